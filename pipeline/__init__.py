@@ -1,0 +1,1 @@
+"""tetherlift's orchestration: compose config -> expand runs -> execute -> write -> report."""

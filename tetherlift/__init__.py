@@ -1,0 +1,100 @@
+"""tetherlift: raising a payload by deploying it upward on a tether and releasing it.
+
+The physics of the paper "Effects of Deployment Rates and Librations on Tethered Payload
+Raising": the 3-D libration model with tether mass and variable-mass deployment (Eq. 2),
+deployment schemes, the release at the local vertical, the released payload's orbit
+(Eqs. 5-15) and the closed forms (Eqs. 26, 29). Pure functions and frozen dataclasses;
+no I/O.
+
+Example
+-------
+>>> import tetherlift as tl
+>>> system = tl.TetherSystem(86_000, 23_100, 500, initial_length_m=10, max_length_km=100)
+>>> result = tl.simulate(system, tl.InitialOrbit(7516.0), tl.InitialAttitude(roll_deg=10),
+...                      tl.Uniform(rate_mps=15.0))
+>>> result.status, round(result.apogee_gain_km)  # doctest: +SKIP
+('released', 1104)
+"""
+
+from .closed_form import (
+    eq26_apogee_radius_km,
+    exponential_drift_threshold,
+    pendulum_release_rate,
+    rule_7_4delta_gain_km,
+    uniform_extremum_rates_mps,
+)
+from .deployment import (
+    SCHEMES,
+    DeploymentScheme,
+    Exponential,
+    FullLength,
+    SmoothStart,
+    Uniform,
+    exponential_rate_for_c_over_n,
+    make_scheme,
+)
+from .dynamics import energy, mass_ratios, orbit_normal_angular_momentum, state_derivative
+from .geometry import body_positions_km, conic_points_km, end_offsets_km
+from .orbit import OrbitElements, orbit_elements, payload_state
+from .params import (
+    MU_EARTH_KM3_S2,
+    InitialAttitude,
+    InitialOrbit,
+    IntegratorOptions,
+    TetherSystem,
+)
+from .simulate import (
+    FAILED,
+    METRIC_NAMES,
+    NO_RELEASE,
+    RELEASED,
+    RunResult,
+    Trajectory,
+    initial_state,
+    release_from_prescribed_state,
+    release_metrics,
+    simulate,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FAILED",
+    "METRIC_NAMES",
+    "MU_EARTH_KM3_S2",
+    "NO_RELEASE",
+    "RELEASED",
+    "SCHEMES",
+    "DeploymentScheme",
+    "Exponential",
+    "FullLength",
+    "InitialAttitude",
+    "InitialOrbit",
+    "IntegratorOptions",
+    "OrbitElements",
+    "RunResult",
+    "SmoothStart",
+    "TetherSystem",
+    "Trajectory",
+    "Uniform",
+    "body_positions_km",
+    "conic_points_km",
+    "end_offsets_km",
+    "energy",
+    "eq26_apogee_radius_km",
+    "exponential_drift_threshold",
+    "exponential_rate_for_c_over_n",
+    "initial_state",
+    "make_scheme",
+    "mass_ratios",
+    "orbit_elements",
+    "orbit_normal_angular_momentum",
+    "payload_state",
+    "pendulum_release_rate",
+    "release_from_prescribed_state",
+    "release_metrics",
+    "rule_7_4delta_gain_km",
+    "simulate",
+    "state_derivative",
+    "uniform_extremum_rates_mps",
+]
