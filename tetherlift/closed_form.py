@@ -40,7 +40,7 @@ def pendulum_release_rate(pitch_amplitude_rad):
 
 
 def uniform_extremum_rates_mps(mean_motion_rad_s: float, lmax_m: float, k):
-    """Uniform rates at which the released pitch rate is extremal: ``sqrt(3) n l_max / (pi k)``, m/s.
+    """Uniform rates of extremal release pitch rate: ``sqrt(3) n l_max / (pi k)``, m/s.
 
     53.4/k m/s for the paper's circular case (R = 7516 km, l_max = 100 km).
     """
@@ -48,5 +48,8 @@ def uniform_extremum_rates_mps(mean_motion_rad_s: float, lmax_m: float, k):
 
 
 def exponential_drift_threshold() -> float:
-    """``c/n`` above which exponential deployment has no steady pitch: ``sin 2alpha = -(4/3) c/n``."""
+    """``c/n`` above which exponential deployment has no steady pitch.
+
+    The steady pitch solves ``sin 2alpha = -(4/3) c/n``, which has a root only for c/n <= 3/4.
+    """
     return 0.75

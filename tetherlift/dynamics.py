@@ -87,13 +87,17 @@ def energy(y, length_ratio, mubar):
     R, dR, _th, dth, alpha, dalpha, gamma, dgamma = np.asarray(y)
     cg2 = np.cos(gamma) ** 2
     inertia = mubar * length_ratio**2  # m_e l_t^2 / (m a^2)
-    kinetic = 0.5 * (dR**2 + R**2 * dth**2) + 0.5 * inertia * ((dth + dalpha) ** 2 * cg2 + dgamma**2)
+    kinetic = 0.5 * (dR**2 + R**2 * dth**2) + 0.5 * inertia * (
+        (dth + dalpha) ** 2 * cg2 + dgamma**2
+    )
     potential = -1.0 / R + 0.5 * inertia / R**3 * (1.0 - 3.0 * np.cos(alpha) ** 2 * cg2)
     return kinetic + potential
 
 
 def orbit_normal_angular_momentum(y, length_ratio, mubar):
-    """Angular momentum normal to the orbit, ``(m R^2 theta' + m_e l^2 (theta'+alpha') cos^2 gamma) / (m a^2 n)``.
+    """Angular momentum normal to the orbit over ``m a^2 n``.
+
+    ``m R^2 theta' + m_e l^2 (theta' + alpha') cos^2 gamma``, made dimensionless.
 
     Conserved whenever the tether length is fixed (``theta`` is cyclic in Eq. 1).
     """

@@ -27,10 +27,16 @@ def body_positions_km(
 
     ``X`` is the normal of the original orbit; the tether unit vector is that of Eq. (5).
     """
-    R_km, theta, alpha, gamma = (np.asarray(v, dtype=float) for v in (R_km, theta_rad, alpha_rad, gamma_rad))
+    R_km, theta, alpha, gamma = (
+        np.asarray(v, dtype=float) for v in (R_km, theta_rad, alpha_rad, gamma_rad)
+    )
     cm = np.stack([np.zeros_like(R_km), R_km * np.cos(theta), R_km * np.sin(theta)], axis=-1)
     along = np.stack(
-        [-np.sin(gamma), np.cos(gamma) * np.cos(theta + alpha), np.cos(gamma) * np.sin(theta + alpha)],
+        [
+            -np.sin(gamma),
+            np.cos(gamma) * np.cos(theta + alpha),
+            np.cos(gamma) * np.sin(theta + alpha),
+        ],
         axis=-1,
     )
     orbiter_off, payload_off = end_offsets_km(length_km, system)

@@ -58,8 +58,12 @@ class TetherSystem:
 
     def __post_init__(self) -> None:
         o = "system"
-        object.__setattr__(self, "orbiter_mass_kg", _positive(o, "orbiter_mass_kg", self.orbiter_mass_kg))
-        object.__setattr__(self, "payload_mass_kg", _positive(o, "payload_mass_kg", self.payload_mass_kg))
+        object.__setattr__(
+            self, "orbiter_mass_kg", _positive(o, "orbiter_mass_kg", self.orbiter_mass_kg)
+        )
+        object.__setattr__(
+            self, "payload_mass_kg", _positive(o, "payload_mass_kg", self.payload_mass_kg)
+        )
         mt = _finite(o, "tether_mass_kg", self.tether_mass_kg)
         if mt < 0.0:
             raise ValueError(f"{o}.tether_mass_kg must be >= 0, got {mt!r}")
@@ -86,7 +90,11 @@ class TetherSystem:
     @property
     def payload_offset_km(self) -> float:
         """``r2 = (m1 + mt/2) / m * l_max``: payload distance from the c.m. after deployment, km."""
-        return (self.orbiter_mass_kg + 0.5 * self.tether_mass_kg) / self.total_mass_kg * self.max_length_km
+        return (
+            (self.orbiter_mass_kg + 0.5 * self.tether_mass_kg)
+            / self.total_mass_kg
+            * self.max_length_km
+        )
 
 
 @dataclass(frozen=True)
@@ -109,12 +117,16 @@ class InitialOrbit:
 
     def __post_init__(self) -> None:
         o = "orbit"
-        object.__setattr__(self, "perigee_radius_km", _positive(o, "perigee_radius_km", self.perigee_radius_km))
+        object.__setattr__(
+            self, "perigee_radius_km", _positive(o, "perigee_radius_km", self.perigee_radius_km)
+        )
         e = _finite(o, "eccentricity", self.eccentricity)
         if not 0.0 <= e < 1.0:
             raise ValueError(f"orbit.eccentricity must be in [0, 1), got {e!r}")
         object.__setattr__(self, "eccentricity", e)
-        object.__setattr__(self, "true_anomaly_deg", _finite(o, "true_anomaly_deg", self.true_anomaly_deg))
+        object.__setattr__(
+            self, "true_anomaly_deg", _finite(o, "true_anomaly_deg", self.true_anomaly_deg)
+        )
 
     @property
     def semimajor_axis_km(self) -> float:
@@ -158,7 +170,9 @@ class InitialAttitude:
             object.__setattr__(self, name, _finite(o, name, getattr(self, name)))
         if abs(self.roll_deg) >= 90.0:
             # The pitch/roll angles are singular at |roll| = 90 deg (tether along the normal).
-            raise ValueError(f"initial.roll_deg must satisfy |roll_deg| < 90, got {self.roll_deg!r}")
+            raise ValueError(
+                f"initial.roll_deg must satisfy |roll_deg| < 90, got {self.roll_deg!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -174,12 +188,16 @@ class IntegratorOptions:
     max_wait_orbits : float
         How long to wait for the release after deployment ends, in orbital periods of the
         initial orbit, before giving up with ``no_release``/``timeout``.
+    max_rhs_evaluations : int
+        Budget of right-hand-side evaluations; a run that needs more (a near-singular
+        attitude, a tolerance too tight) ends as ``failed`` instead of running for ever.
     """
 
     method: str = "DOP853"
     rtol: float = 1e-10
     atol: float = 1e-12
     max_wait_orbits: float = 3.0
+    max_rhs_evaluations: int = 5_000_000
 
     def __post_init__(self) -> None:
         o = "integrator"
@@ -187,4 +205,17 @@ class IntegratorOptions:
             raise ValueError(f"integrator.method must be a solve_ivp method, got {self.method!r}")
         object.__setattr__(self, "rtol", _positive(o, "rtol", self.rtol))
         object.__setattr__(self, "atol", _positive(o, "atol", self.atol))
-        object.__setattr__(self, "max_wait_orbits", _positive("release", "max_wait_orbits", self.max_wait_orbits))
+        object.__setattr__(
+            self, "max_wait_orbits", _positive("release", "max_wait_orbits", self.max_wait_orbits)
+        )
+        budget = self.max_rhs_evaluations
+        if (
+            isinstance(budget, bool)
+            or not isinstance(budget, int | float)
+            or budget != int(budget)
+            or budget < 1
+        ):
+            raise ValueError(
+                f"integrator.max_rhs_evaluations must be a positive integer, got {budget!r}"
+            )
+        object.__setattr__(self, "max_rhs_evaluations", int(budget))

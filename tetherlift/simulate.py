@@ -151,7 +151,8 @@ def release_metrics(
         "inclination_change_deg": el.inclination_deg,
         "r2_km": r2,
         "rule_7_4delta_km": float(rule_7_4delta_gain_km(r2, dalpha)),
-        "eq26_apogee_gain_km": float(eq26_apogee_radius_km(R_km, r2, dalpha)) - orbit.apogee_radius_km,
+        "eq26_apogee_gain_km": float(eq26_apogee_radius_km(R_km, r2, dalpha))
+        - orbit.apogee_radius_km,
         "release_position_km": position,
         "release_velocity_kms": velocity,
         "release_elements": el,
@@ -181,22 +182,50 @@ def release_from_prescribed_state(
     return RunResult(status=RELEASED, deployment_end_s=0.0, **values)
 
 
-def _make_rhs(system: TetherSystem, orbit: InitialOrbit, scheme: DeploymentScheme | None):
-    """Dimensionless RHS ``f(tau, y)``; ``scheme=None`` for the fixed full length."""
+class EvaluationBudgetExceeded(RuntimeError):
+    """The run needed more right-hand-side evaluations than its budget."""
+
+
+def equations_of_motion(
+    system: TetherSystem, orbit: InitialOrbit, scheme: DeploymentScheme | None = None
+):
+    """Eq. (2) as ``f(tau, y)`` for ``solve_ivp``; ``scheme=None`` holds the tether at ``l_max``."""
+    return _make_rhs(system, orbit, scheme)[0]
+
+
+def _make_rhs(
+    system: TetherSystem,
+    orbit: InitialOrbit,
+    scheme: DeploymentScheme | None,
+    budget: int = 2**62,
+    used: int = 0,
+):
+    """Dimensionless RHS ``f(tau, y)`` and its call counter; ``scheme=None``: fixed length.
+
+    The counter starts at ``used``; past ``budget`` calls the RHS raises
+    :class:`EvaluationBudgetExceeded`.
+    """
     a_m = orbit.semimajor_axis_km * 1e3
     n = orbit.mean_motion_rad_s
     l0, lmax = system.initial_length_m, system.max_length_m
     m = system.total_mass_kg
     rho = system.tether_mass_kg / lmax
     mu2 = system.payload_mass_kg / m
-    counter = [0]
+    counter = [used]
+
+    def spend():
+        counter[0] += 1
+        if counter[0] > budget:
+            raise EvaluationBudgetExceeded(
+                f"more than integrator.max_rhs_evaluations={budget} right-hand-side evaluations"
+            )
 
     if scheme is None:
         mu1, _, mu_t, mubar = (float(v) for v in mass_ratios(lmax, system))
         ratio = lmax / a_m
 
         def rhs(tau, y):
-            counter[0] += 1
+            spend()
             return state_derivative(y, ratio, 0.0, mu1, mu2, mu_t, mubar)
 
         return rhs, counter
@@ -204,7 +233,7 @@ def _make_rhs(system: TetherSystem, orbit: InitialOrbit, scheme: DeploymentSchem
     length, speed = scheme.length_m, scheme.speed_mps
 
     def rhs(tau, y):
-        counter[0] += 1
+        spend()
         t = tau / n
         ell = float(length(t, l0, lmax))
         mu_t = rho * ell / m
@@ -264,7 +293,12 @@ def simulate(
     n = orbit.mean_motion_rad_s
     y0 = initial_state(orbit, attitude)
     dense = sample_dt_s is not None
-    ivp = {"method": options.method, "rtol": options.rtol, "atol": options.atol, "dense_output": dense}
+    ivp = {
+        "method": options.method,
+        "rtol": options.rtol,
+        "atol": options.atol,
+        "dense_output": dense,
+    }
     t_dep_s = float(scheme.duration_s(system.initial_length_m, system.max_length_m))
     tau_dep = n * t_dep_s
     pieces = []  # (tau_start, tau_end, dense solution) for sampling
@@ -273,7 +307,16 @@ def simulate(
     def finish(status, reason="", tau_release=None, **values):
         traj = None
         if dense and pieces:
-            traj = _sample(pieces, system, scheme, n, orbit.semimajor_axis_km, sample_dt_s, tau_dep, tau_release)
+            traj = _sample(
+                pieces,
+                system,
+                scheme,
+                n,
+                orbit.semimajor_axis_km,
+                sample_dt_s,
+                tau_dep,
+                tau_release,
+            )
         return RunResult(
             status=status,
             status_reason=reason,
@@ -286,12 +329,13 @@ def simulate(
     # Phase 1: deployment.
     y = y0
     if tau_dep > 0.0:
-        rhs, count = _make_rhs(system, orbit, scheme)
+        rhs, count = _make_rhs(system, orbit, scheme, options.max_rhs_evaluations)
         try:
             sol = solve_ivp(rhs, (0.0, tau_dep), y0, **ivp)
-        except (ArithmeticError, ValueError) as exc:
+        except (ArithmeticError, ValueError, EvaluationBudgetExceeded) as exc:
+            evaluations = count[0]
             return finish(FAILED, f"deployment: {type(exc).__name__}: {exc}")
-        evaluations += count[0]
+        evaluations = count[0]
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             return finish(FAILED, f"deployment: {sol.message}")
         if dense:
@@ -305,7 +349,7 @@ def simulate(
         return finish(RELEASED, tau_release=tau_dep, **release_metrics(y, t_dep_s, system, orbit))
 
     # Phase 2: fixed length until the release or the time-out.
-    rhs, count = _make_rhs(system, orbit, None)
+    rhs, count = _make_rhs(system, orbit, None, options.max_rhs_evaluations, evaluations)
     tau_stop = tau_dep + 2.0 * math.pi * options.max_wait_orbits
     tau_start, restart = tau_dep, None
     inverted_backward = 0  # backward swings through the inverted vertical (payload below)
@@ -314,17 +358,17 @@ def simulate(
         events = [_sin_alpha_event(restart, 1.0, True), _sin_alpha_event(restart, -1.0, False)]
         try:
             sol = solve_ivp(rhs, (tau_start, tau_stop), y, events=events, **ivp)
-        except (ArithmeticError, ValueError) as exc:
-            evaluations += count[0]
+        except (ArithmeticError, ValueError, EvaluationBudgetExceeded) as exc:
+            evaluations = count[0]
             return finish(FAILED, f"post-deployment: {type(exc).__name__}: {exc}")
         if dense:
             pieces.append((tau_start, float(sol.t[-1]), sol.sol))
         upright_backward += sum(1 for ye in sol.y_events[1] if math.cos(ye[4]) > 0.0)
         if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
-            evaluations += count[0]
+            evaluations = count[0]
             return finish(FAILED, f"post-deployment: {sol.message}")
         if sol.status == 0:
-            evaluations += count[0]
+            evaluations = count[0]
             if inverted_backward and upright_backward:
                 return finish(NO_RELEASE, "tumbling")
             if inverted_backward or math.cos(y[4]) < 0.0:
@@ -333,7 +377,7 @@ def simulate(
         tau_e = float(sol.t_events[0][0])
         y_e = sol.y_events[0][0]
         if math.cos(y_e[4]) > 0.0:
-            evaluations += count[0]
+            evaluations = count[0]
             values = release_metrics(y_e, tau_e / n, system, orbit)
             return finish(RELEASED, tau_release=tau_e, **values)
         # sin(alpha) rising through zero with cos(alpha) < 0: a backward swing through the
@@ -359,7 +403,9 @@ def _sample(pieces, system, scheme, n, a_km, dt_s, tau_dep, tau_release) -> Traj
     if not filled.all():  # the none scheme has no deployment piece: t = 0 is in the first
         y[:, ~filled] = pieces[0][2](tau[~filled])
     l0, lmax = system.initial_length_m, system.max_length_m
-    length_m = np.where(t < tau_dep / n, scheme.length_m(np.minimum(t, tau_dep / n), l0, lmax), lmax)
+    length_m = np.where(
+        t < tau_dep / n, scheme.length_m(np.minimum(t, tau_dep / n), l0, lmax), lmax
+    )
     return Trajectory(
         t_s=t,
         R_km=y[0] * a_km,

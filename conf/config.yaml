@@ -1,0 +1,27 @@
+# tetherlift: the configuration of one run. A study (`+study=NAME`, conf/study/) adds a sweep
+# over any of these keys; every key can be overridden on the command line, e.g.
+#   python -m pipeline +study=single deployment.rate_mps=15 initial.roll_deg=30
+defaults:
+  - system: circular_paper     # masses and tether lengths      (conf/system/)
+  - orbit: circular_paper      # initial orbit of the c.m.       (conf/orbit/)
+  - deployment: uniform        # scheme and nominal rate         (conf/deployment/)
+  - initial: at_rest           # initial pitch, roll, rates      (conf/initial/)
+  - release: simulate          # when the payload is let go      (conf/release/)
+  - integrator: reference      # engine and tolerances           (conf/integrator/)
+  - runner: process            # how the runs are executed       (conf/runner/)
+  - outputs: default           # trajectories (MCAP, Rerun) and sampling (conf/outputs/)
+  - paths: default             # where data and reports go       (conf/paths/)
+  - _self_
+  # Hydra writes nothing of its own: no run directory, no log file.
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .
+  sweep:
+    dir: ${paths.data}/.multirun
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,15 @@
+# @package _global_
+# Fig. 3: pitch and roll during uniform deployment and until release,
+# a) 15 m/s with initial roll 30 deg, b) 25 m/s with initial roll 60 deg (circular case).
+# Run: python -m pipeline +study=fig3
+defaults:
+  - override /deployment: uniform
+study:
+  name: fig3
+  cases:   # runs given case by case (not a product)
+    - {deployment.rate_mps: 15.0, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 25.0, initial.roll_deg: 60.0}
+  sweep: {}
+outputs:
+  trajectories: true
+  sample_dt_s: 5.0

@@ -1,0 +1,14 @@
+# @package _global_
+# Fig. 4: continual pitch drift during exponential deployment when c/n > 0.75; the nominal
+# 10 m/s case (c/n = 0.95) and a sweep of c/n around the 0.75 threshold.
+# Run: python -m pipeline +study=fig4
+defaults:
+  - override /deployment: exponential
+study:
+  name: fig4
+  sweep:
+    deployment:
+      c_over_n: [0.6, 0.65, 0.7, 0.725, 0.74, 0.76, 0.775, 0.8, 0.85, 0.95]
+outputs:
+  trajectories: true
+  sample_dt_s: 10.0

@@ -1,0 +1,210 @@
+"""Command line.
+
+    python -m pipeline +study=NAME [KEY=VALUE ...]    run a study (Hydra; --multirun works)
+    python -m pipeline report [STUDY ...] [paths.*=...] rebuild the report from stored data
+    python -m pipeline replay RUN_ID_OR_PATH          open a run's Rerun recording
+
+Exit status: 0 on success, 2 on bad input (nothing is written), 3 when a run failed.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+EXIT_BAD_INPUT, EXIT_RUN_FAILED = 2, 3
+log = logging.getLogger("pipeline")
+
+
+def _one_line(exc: BaseException) -> str:
+    """Hydra's multi-line composition errors, as one line."""
+    text = str(exc)
+    missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
+    if missing:
+        group, name = missing.groups()
+        options = re.findall(r"^\t(\S+)$", text, flags=re.M)
+        hint = f" (available: {', '.join(options)})" if options else ""
+        return f"unknown {group} {name!r}{hint}"
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    lines = [ln for ln in lines if not ln.startswith(("To append", "object_type", "Set the env"))]
+    return "; ".join(lines) or type(exc).__name__
+
+
+def _fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _compose(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():  # inside the Hydra task
+        return compose(config_name="config", overrides=overrides)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+SWEEP_OVERRIDE = re.compile(r"^(study\.sweep\.[\w.]+)=(.*)$", re.S)
+
+
+def normalize_overrides(overrides: list[str]) -> list[str]:
+    """Let a sweep leaf be replaced by a value of another shape.
+
+    ``study.sweep.K=[5, 10]`` on a leaf that holds a range ``{start, stop, step}`` would make
+    Hydra *merge* a list into a mapping, which fails; such an override becomes
+    ``~study.sweep.K`` then ``+study.sweep.K=[5, 10]``.
+    """
+    from omegaconf import OmegaConf
+
+    plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
+    sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
+    if not sweeps:
+        return list(overrides)
+    base = _compose(plain)
+    out = list(plain)
+    for override in sweeps:
+        key, value = SWEEP_OVERRIDE.match(override).groups()
+        if OmegaConf.select(base, key, default=None) is None:
+            out.append(override)  # not there: let Hydra say so
+        else:
+            out += [f"~{key}", f"+{key}={value}"]
+    return out
+
+
+def _precheck(argv: list[str]) -> None:
+    """Compose every job the arguments describe before Hydra starts, so that a typo fails
+    with one line and exit status 2, having written nothing."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    overrides = [a for a in argv if not a.startswith("-")]
+    multirun = any(a in ("-m", "--multirun") for a in argv)
+    try:
+        overrides = normalize_overrides(overrides)
+        if multirun:
+            parsed = OverridesParser.create().parse_overrides(overrides)
+            jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+        else:
+            jobs = [overrides]
+        for job in jobs:
+            cfg = _compose(list(job))
+            if "study" not in cfg:
+                _fail("no study given: add +study=NAME (see conf/study/)")
+            _plans(cfg, list(job))
+    except SystemExit:
+        raise
+    except Exception as exc:
+        _fail(_one_line(exc))
+
+
+def _plans(cfg, overrides: list[str]) -> list[Any]:
+    """The validated plans of a composed config (``all`` expands into its studies)."""
+    from omegaconf import OmegaConf
+
+    from .config import ConfigError
+    from .study import plan_study
+
+    container = OmegaConf.to_container(cfg, resolve=True)
+    includes = container["study"].get("includes")
+    try:
+        if not includes:
+            return [plan_study(container)]
+        rest = [o for o in overrides if not o.lstrip("+~").startswith("study")]
+        return [
+            plan_study(OmegaConf.to_container(_compose([f"+study={n}", *rest]), resolve=True))
+            for n in includes
+        ]
+    except ConfigError as exc:
+        _fail(str(exc))
+    raise AssertionError("unreachable")
+
+
+def _report(studies: list[str], data_dir: Path, reports_dir: Path) -> None:
+    try:
+        from .report import build_report
+    except ImportError as exc:  # the report stage is optional for a study run
+        log.warning("report stage unavailable: %s", exc)
+        return
+    written = build_report(data_dir, reports_dir, studies)
+    log.info("report: %d files in %s", len(written), reports_dir)
+
+
+def run_main(cfg) -> int:
+    """The Hydra task: run the study (or each study of ``all``) and rebuild its report."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from .study import run_plan
+
+    overrides = list(HydraConfig.get().overrides.task)
+    plans = _plans(cfg, overrides)
+    failed = 0
+    for plan in plans:
+        failed += run_plan(plan)["failed"]
+    _report([p.name for p in plans], Path(cfg.paths.data), Path(cfg.paths.reports))
+    if failed:
+        log.error("%d run(s) failed; see status_reason in metrics.parquet", failed)
+    return EXIT_RUN_FAILED if failed else 0
+
+
+def _hydra_entry(argv: list[str]) -> None:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    codes: list[int] = []
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
+    def task(cfg) -> None:
+        code = run_main(cfg)
+        codes.append(code)
+        if HydraConfig.get().mode != RunMode.MULTIRUN and code:
+            raise SystemExit(code)
+
+    sys.argv = [sys.argv[0], *argv]
+    task()
+    if any(codes):
+        raise SystemExit(max(codes))
+
+
+def _split_words(args: list[str]) -> tuple[list[str], list[str]]:
+    words = [a for a in args if "=" not in a]
+    return words, [a for a in args if "=" in a]
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    if argv and argv[0] == "replay":
+        from .replay import replay
+
+        words, overrides = _split_words(argv[1:])
+        if len(words) != 1:
+            _fail("usage: python -m pipeline replay RUN_ID_OR_PATH [paths.data=DIR]")
+        try:
+            cfg = _compose(overrides)
+        except Exception as exc:
+            _fail(_one_line(exc))
+        raise SystemExit(replay(words[0], Path(cfg.paths.data)))
+    if argv and argv[0] == "report":
+        from .report import run_report_cli
+
+        studies, overrides = _split_words(argv[1:])
+        try:
+            cfg = _compose(overrides)
+        except Exception as exc:
+            _fail(_one_line(exc))
+        raise SystemExit(run_report_cli(studies, Path(cfg.paths.data), Path(cfg.paths.reports)))
+    if argv and not argv[0].startswith("-") and "=" not in argv[0]:
+        _fail(f"unknown command {argv[0]!r} (commands: report, replay; or +study=NAME)")
+    _precheck(argv)
+    flags = [a for a in argv if a.startswith("-")]
+    _hydra_entry(flags + normalize_overrides([a for a in argv if not a.startswith("-")]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,164 @@
+"""One study, end to end: expand -> skip what the journal has -> execute -> write -> report."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .config import ConfigError, build_case, run_id
+from .execute import RunSpec, execute_batch
+from .runner import Progress, make_executor
+from .sinks.parquet_sink import Journal, provenance, write_table
+from .sweep import expand_study
+
+log = logging.getLogger("pipeline")
+
+STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
+
+
+@dataclass
+class StudyPlan:
+    """A validated study: its runs and where they go. Building one writes nothing."""
+
+    name: str
+    study_dir: Path
+    specs: list[RunSpec]
+    swept: list[str]
+    config: dict[str, Any]
+    trajectories: bool
+    workers: int | None
+    backend: str
+    batch_size: int | None
+    reports_dir: Path
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
+    """Validate a composed config (plain containers) into a plan; bad input -> ConfigError."""
+    study = cfg.get("study") or {}
+    name = study.get("name")
+    if not isinstance(name, str) or not name or not set(name) <= STUDY_NAME_CHARS:
+        raise ConfigError(f"study.name must be a plain name, got {name!r}")
+    outputs, runner, paths = cfg["outputs"], cfg["runner"], cfg["paths"]
+    trajectories = outputs.get("trajectories")
+    if not isinstance(trajectories, bool):
+        raise ConfigError(f"outputs.trajectories must be true or false, got {trajectories!r}")
+    dt_s = outputs.get("sample_dt_s")
+    if isinstance(dt_s, bool) or not isinstance(dt_s, int | float) or not dt_s > 0:
+        raise ConfigError(f"outputs.sample_dt_s must be > 0, got {dt_s!r}")
+    workers = runner.get("workers")
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise ConfigError(f"runner.workers must be a positive integer or null, got {workers!r}")
+    batch = runner.get("batch_size")
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise ConfigError(f"runner.batch_size must be a positive integer or null, got {batch!r}")
+    backend = runner.get("backend")
+    from .runner import BACKENDS
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"runner.backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+    for key in ("data", "reports"):
+        if not isinstance(paths.get(key), str) or not paths[key]:
+            raise ConfigError(f"paths.{key} must be a path, got {paths.get(key)!r}")
+    runs, swept = expand_study(cfg)
+    study_dir = Path(paths["data"]) / name
+    runs_dir = str(study_dir / "runs") if trajectories else None
+    specs, seen = [], set()
+    for run in runs:
+        try:
+            build_case(run)  # every run is validated before any starts
+        except ConfigError as exc:
+            where = ", ".join(f"{k}={_get(run, k)!r}" for k in swept)
+            raise ConfigError(f"{exc}" + (f" (in the run with {where})" if where else "")) from None
+        rid = run_id(run)
+        if rid in seen:  # the same run twice in a sweep: computed once
+            continue
+        seen.add(rid)
+        specs.append(RunSpec(rid, name, run, runs_dir, float(dt_s)))
+    return StudyPlan(
+        name=name,
+        study_dir=study_dir,
+        specs=specs,
+        swept=swept,
+        config=dict(cfg),
+        trajectories=trajectories,
+        workers=workers,
+        backend=backend,
+        batch_size=batch,
+        reports_dir=Path(paths["reports"]),
+    )
+
+
+def _get(run: Mapping[str, Any], dotted: str) -> Any:
+    section, _, leaf = dotted.partition(".")
+    return run[section][leaf]
+
+
+def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
+    """Finished, and with its trajectory files if they are asked for."""
+    if entry is None:
+        return False
+    status, mode = entry
+    if spec.runs_dir is None or mode != "simulate" or status == "failed":
+        return True
+    run_dir = Path(spec.runs_dir) / spec.run_id
+    return (run_dir / "trajectory.mcap").is_file() and (run_dir / "recording.rrd").is_file()
+
+
+def _batches(specs: list[RunSpec], size: int) -> Iterator[list[RunSpec]]:
+    for i in range(0, len(specs), size):
+        yield specs[i : i + size]
+
+
+def run_plan(plan: StudyPlan) -> dict[str, Any]:
+    """Execute a plan: cached runs are read, the rest computed; returns summary stats."""
+    started = time.perf_counter()
+    if plan.study_dir.is_dir():  # debris of a killed sweep: temporary files never renamed
+        for stale in plan.study_dir.rglob(".*.tmp"):
+            stale.unlink(missing_ok=True)
+    journal = Journal(plan.study_dir)
+    done = journal.index()
+    todo = [s for s in plan.specs if not _is_cached(done.get(s.run_id), s)]
+    log.info(
+        "study %s: %d runs, %d cached, %d to compute",
+        plan.name, len(plan.specs), len(plan.specs) - len(todo), len(todo),
+    )  # fmt: skip
+    if todo:
+        executor = make_executor(plan.backend, plan.workers)
+        workers = getattr(executor, "workers", 1)
+        size = plan.batch_size or max(1, min(256, math.ceil(len(todo) / (8 * workers))))
+        progress = Progress(len(todo), plan.name)
+        try:
+            for rows in executor.map_unordered(execute_batch, _batches(todo, size)):
+                journal.append(rows)  # results stream to disk; nothing accumulates here
+                progress.update(rows)
+        finally:
+            progress.close()
+            executor.close()
+    frame = journal.frame([s.run_id for s in plan.specs])
+    write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
+    journal.compact()
+    failed = int((frame["status"] == "failed").sum())
+    stats = {
+        "study": plan.name,
+        "runs": len(frame),
+        "computed": len(todo),
+        "cached": len(frame) - len(todo),
+        "failed": failed,
+        "released": int((frame["status"] == "released").sum()),
+        "wall_s": time.perf_counter() - started,
+    }
+    log.info(
+        "study %s: %d runs (%d computed, %d cached), %d released, %d failed, %.1f s -> %s",
+        plan.name, stats["runs"], stats["computed"], stats["cached"], stats["released"],
+        failed, stats["wall_s"], plan.study_dir / "metrics.parquet",
+    )  # fmt: skip
+    plan.stats = stats
+    return stats

@@ -1,0 +1,116 @@
+"""Expand a study into its runs.
+
+``study.sweep`` is a nested mapping mirroring the run config; each leaf is a list of values or
+a range ``{start, stop, step}`` (stop included). The runs are the Cartesian product of the
+leaves, in the order they are written, times ``study.cases`` (a list of dotted-key overrides
+applied case by case), on top of the base run config.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from .config import RUN_SCHEMA, ConfigError, flatten, run_config_from, set_dotted
+
+RANGE_KEYS = {"start", "stop", "step"}
+
+
+def expand_range(key: str, spec: Mapping[str, Any]) -> list[float]:
+    """``{start, stop, step}`` -> values, stop included (to a tolerance of 1e-9 steps)."""
+    if set(spec) != RANGE_KEYS:
+        raise ConfigError(f"{key}: a range needs exactly start, stop, step; got {sorted(spec)}")
+    for part in ("start", "stop", "step"):
+        v = spec[part]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(f"{key}.{part} must be a number, got {v!r}")
+    start, stop, step = (float(spec[p]) for p in ("start", "stop", "step"))
+    if step <= 0:
+        raise ConfigError(f"{key}.step must be > 0, got {spec['step']!r}")
+    if stop < start:
+        raise ConfigError(f"{key}.stop must be >= start, got start={start!r} stop={stop!r}")
+    count = math.floor((stop - start) / step + 1e-9) + 1
+    # Round to 12 significant digits so that 0.1 + 2 * 0.25 prints and hashes as 0.6.
+    return [float(f"{start + i * step:.12g}") for i in range(count)]
+
+
+def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in sweep.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping) and not (set(value) & RANGE_KEYS):
+            out.update(_leaves(value, dotted + "."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _check_key(where: str, dotted: str) -> None:
+    section, _, leaf = dotted.partition(".")
+    if section not in RUN_SCHEMA or leaf not in RUN_SCHEMA[section]:
+        raise ConfigError(f"{where}: unknown key {dotted}")
+
+
+def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, list[Any]]:
+    """The sweep's axes: dotted key -> list of values."""
+    axes: dict[str, list[Any]] = {}
+    for dotted, spec in _leaves(sweep or {}).items():
+        _check_key(f"study.sweep.{dotted}", dotted)
+        if isinstance(spec, Mapping):
+            values = expand_range(f"study.sweep.{dotted}", spec)
+        elif isinstance(spec, list | tuple):
+            values = list(spec)
+        else:
+            raise ConfigError(
+                f"study.sweep.{dotted} must be a list or a range {{start, stop, step}}, "
+                f"got {spec!r}"
+            )
+        if not values:
+            raise ConfigError(f"study.sweep.{dotted} is empty")
+        axes[dotted] = values
+    return axes
+
+
+def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """All run configs of a composed study config, and the swept keys.
+
+    Parameters
+    ----------
+    cfg : mapping
+        The composed config as plain containers (``OmegaConf.to_container(resolve=True)``).
+
+    Returns
+    -------
+    runs : list of dict
+        Typed run configs (:func:`pipeline.config.run_config_from`), in sweep order.
+    swept : list of str
+        Dotted keys that vary across the runs (sweep axes, then case keys).
+    """
+    study = cfg.get("study") or {}
+    base = {section: dict(cfg[section]) for section in RUN_SCHEMA if section in cfg}
+    axes = sweep_axes(study.get("sweep"))
+    cases = study.get("cases") or [{}]
+    if not isinstance(cases, list) or not all(isinstance(c, Mapping) for c in cases):
+        raise ConfigError(f"study.cases must be a list of mappings, got {cases!r}")
+    case_keys: list[str] = []
+    for i, case in enumerate(cases):
+        for dotted in case:
+            _check_key(f"study.cases[{i}]", dotted)
+            if dotted not in case_keys and dotted not in axes:
+                case_keys.append(dotted)
+    runs = []
+    for case in cases:
+        for combo in itertools.product(*axes.values()):
+            tree = copy.deepcopy(base)
+            for dotted, value in (*case.items(), *zip(axes, combo, strict=True)):
+                set_dotted(tree, dotted, value)
+            runs.append(run_config_from(tree))
+    return runs, [*axes, *case_keys]
+
+
+def run_columns(run: Mapping[str, Any]) -> dict[str, Any]:
+    """The run config as flat dotted columns (the Parquet parameter columns)."""
+    return flatten(run)

@@ -1,0 +1,190 @@
+"""The pipeline's pieces: sweep expansion, run ids, the journal, caching and failure isolation."""
+
+import math
+import os
+
+import pandas as pd
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from pipeline.__main__ import CONF_DIR, normalize_overrides
+from pipeline.config import ConfigError, build_case, run_id
+from pipeline.sinks.parquet_sink import read_provenance
+from pipeline.study import plan_study, run_plan
+from pipeline.sweep import expand_range, expand_study
+
+STUDIES = ["fig3", "fig4", "fig5", "fig6", "fig7", "table1", "single", "all"]
+
+
+def compose_plain(*overrides: str) -> dict:
+    overrides = normalize_overrides(list(overrides))  # as the command line does
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides)
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_range_includes_stop_and_rounds():
+    assert expand_range("k", {"start": 1, "stop": 2, "step": 0.25}) == [1.0, 1.25, 1.5, 1.75, 2.0]
+    values = expand_range("k", {"start": 0.1, "stop": 0.7, "step": 0.1})
+    assert values == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]  # no 0.30000000000000004
+    assert len(expand_range("k", {"start": 1, "stop": 60, "step": 0.25})) == 237
+    with pytest.raises(ConfigError, match=r"k\.step must be > 0"):
+        expand_range("k", {"start": 1, "stop": 2, "step": 0})
+    with pytest.raises(ConfigError, match=r"k: a range needs exactly start, stop, step"):
+        expand_range("k", {"start": 1, "stop": 2})
+
+
+@pytest.mark.parametrize("study", STUDIES)
+def test_every_study_composes_and_validates(study, tmp_path):
+    cfg = compose_plain(f"+study={study}", f"paths.data={tmp_path}/data")
+    if cfg["study"].get("includes"):
+        for name in cfg["study"]["includes"]:
+            plan_study(compose_plain(f"+study={name}", f"paths.data={tmp_path}/data"))
+    else:
+        plan = plan_study(cfg)
+        assert plan.specs
+    assert not (tmp_path / "data").exists()  # planning writes nothing
+
+
+def test_fig5_grid_is_the_product_of_rates_and_rolls():
+    runs, swept = expand_study(compose_plain("+study=fig5"))
+    assert swept == ["deployment.rate_mps", "initial.roll_deg"]
+    assert len(runs) == 237 * 3
+    assert runs[0]["deployment"]["rate_mps"] == 1.0 and runs[0]["initial"]["roll_deg"] == 0.0
+    assert runs[1]["initial"]["roll_deg"] == 10.0  # the last axis varies fastest
+    assert {r["deployment"]["scheme"] for r in runs} == {"uniform"}
+
+
+def test_sweep_leaves_are_overridable_from_the_command_line():
+    runs, _ = expand_study(
+        compose_plain(
+            "+study=fig5",
+            "study.sweep.deployment.rate_mps={start: 5, stop: 20, step: 0.25}",
+            "study.sweep.initial.roll_deg=[0]",
+            "system.payload_mass_kg=1000",
+        )
+    )
+    assert len(runs) == 61
+    assert runs[-1]["deployment"]["rate_mps"] == 20.0
+    assert {r["system"]["payload_mass_kg"] for r in runs} == {1000.0}
+
+
+def test_cases_are_run_case_by_case():
+    runs, swept = expand_study(compose_plain("+study=fig3"))
+    assert [(r["deployment"]["rate_mps"], r["initial"]["roll_deg"]) for r in runs] == [
+        (15.0, 30.0),
+        (25.0, 60.0),
+    ]
+    assert swept == ["deployment.rate_mps", "initial.roll_deg"]
+
+
+def test_unknown_sweep_key_is_refused():
+    with pytest.raises(ConfigError, match=r"study\.sweep\.deployment\.rat_mps: unknown key"):
+        expand_study(compose_plain("+study=fig5", "+study.sweep.deployment.rat_mps=[1]"))
+
+
+def test_run_id_is_stable_and_ignores_paths_and_workers():
+    base = expand_study(compose_plain("+study=single"))[0][0]
+    again = expand_study(
+        compose_plain("+study=single", "paths.data=/elsewhere", "runner.workers=7", "outputs.sample_dt_s=3")
+    )[0][0]
+    assert run_id(base) == run_id(again)
+    as_int = expand_study(compose_plain("+study=single", "deployment.rate_mps=10"))[0][0]
+    assert run_id(as_int) == run_id(base)  # 10 and 10.0 are one run
+    other = expand_study(compose_plain("+study=single", "deployment.rate_mps=10.5"))[0][0]
+    assert run_id(other) != run_id(base)
+    tighter = expand_study(compose_plain("+study=single", "integrator.rtol=1e-11"))[0][0]
+    assert run_id(tighter) != run_id(base)
+    # Pinned regression value: changing it invalidates every cached run.
+    assert run_id(base) == PINNED_SINGLE_RUN_ID
+
+
+PINNED_SINGLE_RUN_ID = "e2d7b2e621bb02b0"  # regression pin of the default run config
+
+
+def _plan(tmp_path, *overrides):
+    return plan_study(
+        compose_plain(*overrides, f"paths.data={tmp_path}/data", f"paths.reports={tmp_path}/reports")
+    )
+
+
+def test_study_writes_metrics_with_provenance_and_caches(tmp_path):
+    plan = _plan(
+        tmp_path,
+        "+study=fig5",
+        "study.sweep.deployment.rate_mps=[10, 15]",
+        "study.sweep.initial.roll_deg=[0, 30]",
+        "runner.backend=serial",
+        "outputs.sample_dt_s=60",
+    )
+    stats = run_plan(plan)
+    assert stats == {**stats, "runs": 4, "computed": 4, "cached": 0, "failed": 0}
+    table_path = tmp_path / "data/fig5/metrics.parquet"
+    frame = pd.read_parquet(table_path)
+    assert list(frame["deployment.rate_mps"]) == [10.0, 10.0, 15.0, 15.0]
+    assert list(frame["initial.roll_deg"]) == [0.0, 30.0, 0.0, 30.0]
+    for column in ("run_id", "study", "status", "status_reason", "release_time_s", "delta",
+                   "apogee_gain_km", "apogee_gain_from_perigee_km", "semimajor_axis_gain_km",
+                   "eccentricity_after", "inclination_change_deg", "r2_km", "rule_7_4delta_km",
+                   "eq26_apogee_gain_km"):  # fmt: skip
+        assert column in frame.columns
+    assert (frame["status"] == "released").all()
+    assert frame["inclination_change_deg"].iloc[0] == 0.0 < frame["inclination_change_deg"].iloc[1]
+    meta = read_provenance(table_path)
+    assert meta["version"] and meta["created_utc"] and meta["study_config"]["study"]["name"] == "fig5"
+    for rid in frame["run_id"]:
+        assert (tmp_path / f"data/fig5/runs/{rid}/trajectory.mcap").stat().st_size > 0
+        assert (tmp_path / f"data/fig5/runs/{rid}/recording.rrd").stat().st_size > 0
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "data/fig5/runs").rglob("*.*")}
+    # Second time: nothing computed, nothing rewritten, same table.
+    again = run_plan(_plan(
+        tmp_path, "+study=fig5", "study.sweep.deployment.rate_mps=[10, 15]",
+        "study.sweep.initial.roll_deg=[0, 30]", "runner.backend=serial", "outputs.sample_dt_s=60",
+    ))  # fmt: skip
+    assert again["computed"] == 0 and again["cached"] == 4
+    assert mtimes == {p: p.stat().st_mtime_ns for p in (tmp_path / "data/fig5/runs").rglob("*.*")}
+    pd.testing.assert_frame_equal(pd.read_parquet(table_path), frame)
+    # A wider sweep computes only the new runs.
+    wider = run_plan(_plan(
+        tmp_path, "+study=fig5", "study.sweep.deployment.rate_mps=[10, 15, 20]",
+        "study.sweep.initial.roll_deg=[0, 30]", "runner.backend=serial", "outputs.trajectories=false",
+    ))  # fmt: skip
+    assert wider["computed"] == 2 and wider["cached"] == 4
+    assert len(list((tmp_path / "data/fig5/.journal").glob("part-*.parquet"))) == 1  # compacted
+
+
+def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path):
+    """The 1 m/s deployment needs ~8,000 RHS evaluations: over a 5,000 budget it fails."""
+    plan = _plan(
+        tmp_path,
+        "+study=fig5",
+        "study.sweep.deployment.rate_mps=[1, 10, 20]",
+        "study.sweep.initial.roll_deg=[0]",
+        "integrator.max_rhs_evaluations=5000",
+        "runner.backend=process",
+        "runner.workers=2",
+        "outputs.trajectories=false",
+    )
+    stats = run_plan(plan)
+    assert stats["failed"] == 1 and stats["released"] == 2
+    frame = pd.read_parquet(tmp_path / "data/fig5/metrics.parquet")
+    failed = frame[frame["status"] == "failed"]
+    assert list(failed["deployment.rate_mps"]) == [1.0]
+    assert "max_rhs_evaluations=5000" in failed["status_reason"].iloc[0]
+    assert math.isnan(failed["apogee_gain_km"].iloc[0])
+
+
+def test_bad_physics_value_fails_before_any_run(tmp_path):
+    with pytest.raises(ConfigError, match=r"deployment\.rate_mps must be > 0, got -5\.0"):
+        _plan(tmp_path, "+study=fig5", "study.sweep.deployment.rate_mps=[5, -5]")
+    assert not (tmp_path / "data").exists()
+
+
+def test_c_over_n_sets_the_exponential_rate():
+    runs, _ = expand_study(compose_plain("+study=fig4"))
+    case = build_case(runs[-1])
+    assert case.c_over_n == pytest.approx(0.95)
+    assert case.scheme.rate_mps == pytest.approx(10.0, rel=0.01)
+
+
