@@ -7,7 +7,7 @@ defaults:
   - deployment: uniform        # scheme and nominal rate         (conf/deployment/)
   - initial: at_rest           # initial pitch, roll, rates      (conf/initial/)
   - release: simulate          # when the payload is let go      (conf/release/)
-  - integrator: reference      # engine and tolerances           (conf/integrator/)
+  - integrator: fast           # engine and tolerances: fast | reference (conf/integrator/)
   - runner: process            # how the runs are executed       (conf/runner/)
   - outputs: default           # trajectories (MCAP, Rerun) and sampling (conf/outputs/)
   - paths: default             # where data and reports go       (conf/paths/)

@@ -39,7 +39,7 @@ RUN_SCHEMA: dict[str, dict[str, type]] = {
     },
 }
 RELEASE_MODES = ("simulate", "prescribed")
-ENGINES = ("scipy",)
+ENGINES = ("heyoka", "scipy")
 
 
 class ConfigError(ValueError):
@@ -140,6 +140,7 @@ def build_case(run: Mapping[str, Mapping[str, Any]]) -> Case:
                 f"integrator.engine must be one of {ENGINES}, got {integ['engine']!r}"
             )
         options = tl.IntegratorOptions(
+            engine=integ["engine"],
             method=integ["method"],
             rtol=integ["rtol"],
             atol=integ["atol"],

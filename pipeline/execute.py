@@ -19,6 +19,8 @@ import tetherlift as tl
 from .config import Case, build_case
 from .sweep import run_columns
 
+SCENE_FRAMES = 200
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -48,21 +50,34 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
     from .sinks.rerun_sink import write_rrd_file
 
     run_dir.mkdir(parents=True, exist_ok=True)
+    # 200 frames of the 3-D scene are plenty for viewing; the state channels keep every sample.
     write_mcap_file(
-        run_dir / "trajectory.mcap", result, case.system, run_id=spec.run_id, run_config=spec.run
+        run_dir / "trajectory.mcap",
+        result,
+        case.system,
+        run_id=spec.run_id,
+        run_config=spec.run,
+        max_scene_frames=SCENE_FRAMES,
     )
-    write_rrd_file(run_dir / "recording.rrd", result, case.system, run_id=spec.run_id)
+    write_rrd_file(
+        run_dir / "recording.rrd",
+        result,
+        case.system,
+        run_id=spec.run_id,
+        max_scene_frames=SCENE_FRAMES,
+    )
 
 
 def execute(spec: RunSpec) -> dict[str, Any]:
     """Run ``spec``; return its Parquet row. Trajectory files are written atomically."""
     started = time.perf_counter()
     row: dict[str, Any] = {"run_id": spec.run_id, "study": spec.study}
-    c_over_n = math.nan
+    c_over_n = effective_rate = math.nan
     metrics = dict.fromkeys(tl.METRIC_NAMES, math.nan)
     try:
         case = build_case(spec.run)
         c_over_n = case.c_over_n
+        effective_rate = float(getattr(case.scheme, "rate_mps", math.nan))
         want_trajectory = spec.runs_dir is not None and case.release_mode == "simulate"
         result = simulate_case(case, spec.sample_dt_s if want_trajectory else None)
         status, reason = result.status, result.status_reason
@@ -74,6 +89,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
     row.update(status=status, status_reason=reason)
     row.update(run_columns(spec.run))
     row["c_over_n"] = c_over_n
+    row["effective_rate_mps"] = effective_rate
     row.update(metrics)
     row["compute_s"] = time.perf_counter() - started
     return row

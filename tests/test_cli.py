@@ -25,15 +25,30 @@ def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProc
 BAD_INPUT = [
     (["+study=fig9"], r"unknown study 'fig9'"),
     (["+study=single", "system.typo_kg=1"], "system.typo_kg"),
-    (["+study=single", "deployment.rate_mps=fast"], "deployment.rate_mps must be a number, got 'fast'"),
+    (
+        ["+study=single", "deployment.rate_mps=fast"],
+        "deployment.rate_mps must be a number, got 'fast'",
+    ),
     (["+study=single", "deployment.rate_mps=-3"], "deployment.rate_mps must be > 0, got -3.0"),
-    (["+study=single", "system.max_length_km=0.005"], "system.max_length_km must exceed system.initial_length_m"),
+    (
+        ["+study=single", "system.max_length_km=0.005"],
+        "system.max_length_km must exceed system.initial_length_m",
+    ),
     (["+study=single", "orbit.eccentricity=1.0"], "orbit.eccentricity must be in [0, 1), got 1.0"),
     (["+study=single", "deployment.scheme=spiral"], "deployment.scheme must be one of"),
     (["+study=fig5", "+study.sweep.deployment.rat_mps=[1]"], "unknown key deployment.rat_mps"),
-    (["+study=fig5", "study.sweep.deployment.rate_mps={start: 1, stop: 5, step: -1}"], "step must be > 0"),
-    (["+study=fig5", "study.sweep.deployment.rate_mps=[5, -1]"], "deployment.rate_mps must be > 0, got -1.0"),
-    (["+study=table1", "study.sweep.orbit.eccentricity=[0.2, 1.2]"], "orbit.eccentricity must be in [0, 1), got 1.2"),
+    (
+        ["+study=fig5", "study.sweep.deployment.rate_mps={start: 1, stop: 5, step: -1}"],
+        "step must be > 0",
+    ),
+    (
+        ["+study=fig5", "study.sweep.deployment.rate_mps=[5, -1]"],
+        "deployment.rate_mps must be > 0, got -1.0",
+    ),
+    (
+        ["+study=table1", "study.sweep.orbit.eccentricity=[0.2, 1.2]"],
+        "orbit.eccentricity must be in [0, 1), got 1.2",
+    ),
     (["+study=single", "outputs.trajectories=maybe"], "outputs.trajectories must be true or false"),
     (["+study=single", "runner.workers=0"], "runner.workers must be a positive integer"),
     (["deployment.rate_mps=3"], "no study given"),
@@ -63,8 +78,10 @@ def test_study_run_leaves_nothing_outside_data_and_reports(tmp_path):
 
 def test_failed_run_gives_exit_status_3(tmp_path):
     out = cli(
-        "+study=fig5", "study.sweep.deployment.rate_mps=[1, 20]", "study.sweep.initial.roll_deg=[0]",
-        "integrator.max_rhs_evaluations=5000", "outputs.trajectories=false", "runner.workers=1",
+        "+study=fig5", "study.sweep.deployment.rate_mps=[1, 20]",
+        "study.sweep.initial.roll_deg=[0]",
+        "integrator=reference", "integrator.max_rhs_evaluations=5000", "outputs.trajectories=false",
+        "runner.workers=1",
         "paths.data=d", "paths.reports=r", cwd=tmp_path,
     )  # fmt: skip
     assert out.returncode == 3, out.stderr
@@ -120,7 +137,9 @@ def test_replay_prints_the_command_without_a_display(tmp_path):
     out = cli("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     rid = pd.read_parquet(tmp_path / "d/fig3/metrics.parquet")["run_id"].iloc[0]
-    env_no_display = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env_no_display = {
+        k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")
+    }
     shown = subprocess.run(
         [sys.executable, "-m", "pipeline", "replay", rid, "paths.data=d"],
         cwd=tmp_path, capture_output=True, text=True, env=env_no_display, timeout=60,

@@ -1,7 +1,6 @@
 """The pipeline's pieces: sweep expansion, run ids, the journal, caching and failure isolation."""
 
 import math
-import os
 
 import pandas as pd
 import pytest
@@ -87,7 +86,9 @@ def test_unknown_sweep_key_is_refused():
 def test_run_id_is_stable_and_ignores_paths_and_workers():
     base = expand_study(compose_plain("+study=single"))[0][0]
     again = expand_study(
-        compose_plain("+study=single", "paths.data=/elsewhere", "runner.workers=7", "outputs.sample_dt_s=3")
+        compose_plain(
+            "+study=single", "paths.data=/elsewhere", "runner.workers=7", "outputs.sample_dt_s=3"
+        )
     )[0][0]
     assert run_id(base) == run_id(again)
     as_int = expand_study(compose_plain("+study=single", "deployment.rate_mps=10"))[0][0]
@@ -100,12 +101,14 @@ def test_run_id_is_stable_and_ignores_paths_and_workers():
     assert run_id(base) == PINNED_SINGLE_RUN_ID
 
 
-PINNED_SINGLE_RUN_ID = "e2d7b2e621bb02b0"  # regression pin of the default run config
+PINNED_SINGLE_RUN_ID = "ae37f275d43c1960"  # regression pin of the default run config
 
 
 def _plan(tmp_path, *overrides):
     return plan_study(
-        compose_plain(*overrides, f"paths.data={tmp_path}/data", f"paths.reports={tmp_path}/reports")
+        compose_plain(
+            *overrides, f"paths.data={tmp_path}/data", f"paths.reports={tmp_path}/reports"
+        )
     )
 
 
@@ -132,7 +135,9 @@ def test_study_writes_metrics_with_provenance_and_caches(tmp_path):
     assert (frame["status"] == "released").all()
     assert frame["inclination_change_deg"].iloc[0] == 0.0 < frame["inclination_change_deg"].iloc[1]
     meta = read_provenance(table_path)
-    assert meta["version"] and meta["created_utc"] and meta["study_config"]["study"]["name"] == "fig5"
+    assert (
+        meta["version"] and meta["created_utc"] and meta["study_config"]["study"]["name"] == "fig5"
+    )
     for rid in frame["run_id"]:
         assert (tmp_path / f"data/fig5/runs/{rid}/trajectory.mcap").stat().st_size > 0
         assert (tmp_path / f"data/fig5/runs/{rid}/recording.rrd").stat().st_size > 0
@@ -148,17 +153,20 @@ def test_study_writes_metrics_with_provenance_and_caches(tmp_path):
     # A wider sweep computes only the new runs.
     wider = run_plan(_plan(
         tmp_path, "+study=fig5", "study.sweep.deployment.rate_mps=[10, 15, 20]",
-        "study.sweep.initial.roll_deg=[0, 30]", "runner.backend=serial", "outputs.trajectories=false",
+        "study.sweep.initial.roll_deg=[0, 30]", "runner.backend=serial",
+        "outputs.trajectories=false",
     ))  # fmt: skip
     assert wider["computed"] == 2 and wider["cached"] == 4
     assert len(list((tmp_path / "data/fig5/.journal").glob("part-*.parquet"))) == 1  # compacted
 
 
 def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path):
-    """The 1 m/s deployment needs ~8,000 RHS evaluations: over a 5,000 budget it fails."""
+    """On the reference engine the 1 m/s deployment needs ~8,000 RHS evaluations: over a 5,000
+    budget it fails, for real, inside the integrator."""
     plan = _plan(
         tmp_path,
         "+study=fig5",
+        "integrator=reference",
         "study.sweep.deployment.rate_mps=[1, 10, 20]",
         "study.sweep.initial.roll_deg=[0]",
         "integrator.max_rhs_evaluations=5000",
@@ -186,5 +194,3 @@ def test_c_over_n_sets_the_exponential_rate():
     case = build_case(runs[-1])
     assert case.c_over_n == pytest.approx(0.95)
     assert case.scheme.rate_mps == pytest.approx(10.0, rel=0.01)
-
-

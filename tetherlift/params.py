@@ -177,10 +177,14 @@ class InitialAttitude:
 
 @dataclass(frozen=True)
 class IntegratorOptions:
-    """Numerical settings of the reference engine (SciPy ``solve_ivp``).
+    """Numerical settings of a run.
 
     Parameters
     ----------
+    engine : str
+        ``heyoka`` (the fast engine: a compiled Taylor integrator at machine precision) or
+        ``scipy`` (the reference engine, ``solve_ivp``). Schemes with no compiled form run on
+        the reference engine.
     method : str
         ``solve_ivp`` method; DOP853 is the reference.
     rtol, atol : float
@@ -193,6 +197,7 @@ class IntegratorOptions:
         attitude, a tolerance too tight) ends as ``failed`` instead of running for ever.
     """
 
+    engine: str = "heyoka"
     method: str = "DOP853"
     rtol: float = 1e-10
     atol: float = 1e-12
@@ -201,6 +206,8 @@ class IntegratorOptions:
 
     def __post_init__(self) -> None:
         o = "integrator"
+        if self.engine not in ("heyoka", "scipy"):
+            raise ValueError(f"integrator.engine must be 'heyoka' or 'scipy', got {self.engine!r}")
         if self.method not in ("DOP853", "RK45", "Radau", "LSODA", "BDF", "RK23"):
             raise ValueError(f"integrator.method must be a solve_ivp method, got {self.method!r}")
         object.__setattr__(self, "rtol", _positive(o, "rtol", self.rtol))

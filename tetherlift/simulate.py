@@ -92,7 +92,8 @@ class RunResult:
     release_velocity_kms: np.ndarray | None = None
     release_elements: OrbitElements | None = None
     trajectory: Trajectory | None = field(default=None, repr=False)
-    rhs_evaluations: int = 0
+    rhs_evaluations: int = 0  #: RHS calls (scipy) or Taylor steps (heyoka)
+    engine: str = "scipy"
 
     @property
     def released(self) -> bool:
@@ -290,6 +291,11 @@ def simulate(
     options = options or IntegratorOptions()
     if sample_dt_s is not None and not sample_dt_s > 0:
         raise ValueError(f"outputs.sample_dt_s must be > 0, got {sample_dt_s!r}")
+    if options.engine == "heyoka":
+        from .taylor import family_of, simulate_taylor
+
+        if family_of(scheme) is not None:
+            return simulate_taylor(system, orbit, attitude, scheme, options, sample_dt_s)
     n = orbit.mean_motion_rad_s
     y0 = initial_state(orbit, attitude)
     dense = sample_dt_s is not None
@@ -327,7 +333,7 @@ def simulate(
         )
 
     # Phase 1: deployment.
-    y = y0
+    y = y0  # the reference engine
     if tau_dep > 0.0:
         rhs, count = _make_rhs(system, orbit, scheme, options.max_rhs_evaluations)
         try:

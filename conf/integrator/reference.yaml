@@ -1,4 +1,4 @@
-# The reference engine: SciPy solve_ivp.
+# The reference engine: SciPy solve_ivp (select with integrator=reference).
 engine: scipy
 method: DOP853
 rtol: 1.0e-10

@@ -1,0 +1,91 @@
+"""Rebuild the report from what the pipeline wrote; the CLI entry ``python -m pipeline report``."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from . import fig3, fig4, fig5, fig6, fig7, table1
+from .claims import write_claims
+from .data import STUDIES, ReadState, ReportData, metrics_path
+from .index import write_index
+
+MODULES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "table1": table1}
+assert tuple(MODULES) == STUDIES
+
+
+class MissingStudyData(FileNotFoundError):
+    """A study named explicitly has no ``metrics.parquet``."""
+
+
+def build_report(
+    data_dir: Path,
+    reports_dir: Path,
+    studies: list[str] | None = None,
+    read_state: ReadState | None = None,
+) -> list[Path]:
+    """Rebuild the report artefacts into ``reports_dir`` from ``data_dir``; no simulation.
+
+    Parameters
+    ----------
+    data_dir, reports_dir : Path
+        ``DATA`` (holding ``STUDY/metrics.parquet`` and ``STUDY/runs/RUN_ID/trajectory.mcap``)
+        and the output directory (created if needed).
+    studies : list of str, optional
+        Studies whose figures/tables to redraw (default: every study with data). Unknown
+        names raise ``ValueError``; a named study without data raises
+        :class:`MissingStudyData`.
+    read_state : callable, optional
+        ``read_state(path) -> dict`` of trajectory arrays (``t_s, alpha_rad, ...``); default
+        ``pipeline.sinks.mcap_sink.read_state_series``.
+
+    Returns
+    -------
+    list of Path
+        Every file written. ``claims.json`` and ``index.md`` always cover all studies with
+        data (claims are cheap and follow the data; a claim of a study without data is
+        omitted, never faked). Nothing is written when no study has data.
+    """
+    data = ReportData(Path(data_dir), read_state)
+    available = data.studies_with_data()
+    if studies is None:
+        selected = available
+    else:
+        unknown = [s for s in studies if s not in MODULES]
+        if unknown:
+            raise ValueError(f"unknown study {unknown[0]!r}; known: {', '.join(STUDIES)}")
+        missing = [s for s in studies if s not in available]
+        if missing:
+            raise MissingStudyData(
+                f"no data for study {missing[0]!r}: {metrics_path(data_dir, missing[0])} "
+                "not found (or empty)"
+            )
+        selected = list(dict.fromkeys(studies))
+    if not available:
+        return []
+    reports_dir = Path(reports_dir)
+    reports_dir.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    for study in selected:
+        paths += MODULES[study].render(data, reports_dir)
+    claims = [c for study in available for c in MODULES[study].claims(data)]
+    paths.append(write_claims(reports_dir / "claims.json", claims))
+    paths.append(write_index(data, reports_dir, MODULES, claims))
+    return paths
+
+
+def run_report_cli(argv_studies: Sequence[str], data_dir: Path, reports_dir: Path) -> int:
+    """``python -m pipeline report [STUDY ...]``: 0 on success, 2 with a one-line message on
+    stderr when a named study is unknown or has no data, or when no study has data."""
+    studies = list(argv_studies) or None
+    try:
+        paths = build_report(Path(data_dir), Path(reports_dir), studies)
+    except (ValueError, MissingStudyData) as exc:
+        print(f"report: {exc}", file=sys.stderr)
+        return 2
+    if not paths:
+        print(f"report: no study data under {data_dir}", file=sys.stderr)
+        return 2
+    print(f"report: wrote {len(paths)} files to {reports_dir}")
+    return 0

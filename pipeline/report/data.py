@@ -1,0 +1,188 @@
+"""Reading what the pipeline wrote: ``DATA/STUDY/metrics.parquet`` and the trajectories.
+
+No simulation is run here. Trajectories (Figs. 3-4) are read with ``read_state(path)``, by
+default :func:`pipeline.sinks.mcap_sink.read_state_series` (imported lazily); a test may
+inject any callable returning the arrays ``t_s, alpha_rad, gamma_rad, ...`` by name.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import tetherlift as tl
+
+log = logging.getLogger(__name__)
+
+#: The studies that have a report artefact, in report order.
+STUDIES = ("fig3", "fig4", "fig5", "fig6", "fig7", "table1")
+
+ReadState = Callable[[Path], dict]
+
+_TEXT_COLUMNS = ("run_id", "study", "status", "status_reason", "deployment.scheme", "release.mode")
+
+
+def metrics_path(data_dir: Path, study: str) -> Path:
+    return Path(data_dir) / study / "metrics.parquet"
+
+
+def trajectory_path(data_dir: Path, study: str, run_id: str) -> Path:
+    return Path(data_dir) / study / "runs" / str(run_id) / "trajectory.mcap"
+
+
+def has_data(data_dir: Path, study: str) -> bool:
+    return metrics_path(data_dir, study).is_file()
+
+
+def load_metrics(data_dir: Path, study: str) -> pd.DataFrame | None:
+    """The study's metrics table, or ``None`` when the study has no data (or no rows)."""
+    path = metrics_path(data_dir, study)
+    if not path.is_file():
+        return None
+    df = pd.read_parquet(path)
+    if df.empty:
+        return None
+    for column in df.columns:
+        if column in _TEXT_COLUMNS:
+            df[column] = df[column].fillna("").astype(str)
+        elif df[column].dtype == object:
+            converted = pd.to_numeric(df[column], errors="coerce")
+            if converted.notna().sum() == df[column].notna().sum():
+                df[column] = converted
+    if "status_reason" not in df.columns:
+        df["status_reason"] = ""
+    return df.reset_index(drop=True)
+
+
+def default_read_state(path: Path) -> dict:
+    """Read a trajectory with the MCAP sink (imported only when a trajectory is needed)."""
+    from pipeline.sinks.mcap_sink import read_state_series
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(path)
+    return read_state_series(path)
+
+
+def released(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["status"] == tl.RELEASED]
+
+
+def orbit_of(row) -> tl.InitialOrbit:
+    e = row.get("orbit.eccentricity", 0.0)
+    return tl.InitialOrbit(float(row["orbit.perigee_radius_km"]), 0.0 if pd.isna(e) else float(e))
+
+
+def system_of(row) -> tl.TetherSystem:
+    return tl.TetherSystem(
+        float(row["system.orbiter_mass_kg"]),
+        float(row["system.payload_mass_kg"]),
+        float(row["system.tether_mass_kg"]),
+        float(row["system.initial_length_m"]),
+        float(row["system.max_length_km"]),
+    )
+
+
+def mean_motion(row) -> float:
+    return orbit_of(row).mean_motion_rad_s
+
+
+def _present(row, name: str) -> float | None:
+    value = row.get(name, None)
+    if value is None or pd.isna(value):
+        return None
+    return float(value)
+
+
+def c_over_n(row) -> float:
+    """Exponential ``c/n``: the ``c_over_n`` (or ``deployment.c_over_n``) column, else from the
+    nominal rate (Eq. 18)."""
+    for name in ("c_over_n", "deployment.c_over_n"):
+        value = _present(row, name)
+        if value is not None:
+            return value
+    system = system_of(row)
+    scheme = tl.Exponential(float(row["deployment.rate_mps"]))
+    c = scheme.growth_rate_per_s(system.initial_length_m, system.max_length_m)
+    return c / mean_motion(row)
+
+
+def deployment_end_s(row) -> float:
+    """The row's end of deployment: its metric, else the scheme's duration (for the exponential
+    scheme, at the rate that gives the row's ``c/n``)."""
+    value = _present(row, "deployment_end_s")
+    if value is not None:
+        return value
+    system = system_of(row)
+    name = str(row["deployment.scheme"])
+    rate = _present(row, "deployment.rate_mps") or 1.0
+    if name == "exponential":
+        rate = tl.exponential_rate_for_c_over_n(
+            c_over_n(row), mean_motion(row), system.initial_length_m, system.max_length_m
+        )
+    scheme = tl.make_scheme(name, rate)
+    return float(scheme.duration_s(system.initial_length_m, system.max_length_m))
+
+
+def most_common_row(df: pd.DataFrame, columns: list[str]) -> pd.Series:
+    """A row carrying the most frequent combination of ``columns`` (the study's system)."""
+    keys = df[columns].round(9).astype(str).agg("|".join, axis=1)
+    return df.loc[keys == keys.value_counts().index[0]].iloc[0]
+
+
+SYSTEM_COLUMNS = [
+    "system.orbiter_mass_kg",
+    "system.payload_mass_kg",
+    "system.tether_mass_kg",
+    "system.initial_length_m",
+    "system.max_length_km",
+    "orbit.perigee_radius_km",
+    "orbit.eccentricity",
+]
+
+
+@dataclass
+class ReportData:
+    """Lazy, cached access to every study's metrics and trajectories under ``data_dir``."""
+
+    data_dir: Path
+    read_state: ReadState | None = None
+    _metrics: dict = field(default_factory=dict)
+    _trajectories: dict = field(default_factory=dict)
+    trajectory_problems: list[str] = field(default_factory=list)
+
+    def metrics(self, study: str) -> pd.DataFrame | None:
+        if study not in self._metrics:
+            self._metrics[study] = load_metrics(self.data_dir, study)
+        return self._metrics[study]
+
+    def studies_with_data(self) -> list[str]:
+        return [s for s in STUDIES if self.metrics(s) is not None]
+
+    def trajectory(self, study: str, run_id: str) -> dict[str, np.ndarray] | None:
+        """The run's trajectory arrays, or ``None`` (the reason is logged once)."""
+        key = (study, str(run_id))
+        if key not in self._trajectories:
+            reader = self.read_state or default_read_state
+            path = trajectory_path(self.data_dir, study, run_id)
+            try:
+                raw = reader(path)
+                self._trajectories[key] = (
+                    None if raw is None else {k: np.asarray(v) for k, v in dict(raw).items()}
+                )
+            except ImportError as exc:
+                self._note(f"trajectory reader unavailable ({exc})")
+                self._trajectories[key] = None
+            except (OSError, KeyError, ValueError) as exc:
+                self._note(f"{study}/{run_id}: no trajectory ({type(exc).__name__}: {exc})")
+                self._trajectories[key] = None
+        return self._trajectories[key]
+
+    def _note(self, message: str) -> None:
+        if message not in self.trajectory_problems:
+            self.trajectory_problems.append(message)
+            log.warning(message)

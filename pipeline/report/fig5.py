@@ -1,0 +1,364 @@
+"""Fig. 5: apogee gain vs uniform deployment rate; extrema at 53.4/k; the 7 + 4 delta rule."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import tetherlift as tl
+
+from . import style
+from ._io import atomic_write_bytes, save_figure
+from .analysis import local_extrema, nearest_extremum, scaling_exponent, second_order_term_km
+from .claims import claim
+from .data import SYSTEM_COLUMNS, ReportData, mean_motion, most_common_row, released
+
+STUDY = "fig5"
+ARTEFACT = "fig5.png"
+CAPTION = (
+    "Fig. 5 Typical variation of gain in apogee altitude as influenced by the uniform "
+    "deployment rate."
+)
+EXTREMUM_K = range(3, 9)
+EXTREMUM_TOL_MPS = 0.5
+RULE_RATIO_TOL = 0.2
+SCALING_TOL = 0.1
+EQ26_RATIO_TOL = 0.1
+
+
+def measure(data: ReportData) -> dict | None:
+    df = data.metrics(STUDY)
+    if df is None:
+        return None
+    df = df[df["deployment.scheme"] == "uniform"]
+    if df.empty:
+        return None
+    ref = most_common_row(df, SYSTEM_COLUMNS)
+    n = mean_motion(ref)
+    lmax_m = float(ref["system.max_length_km"]) * 1e3
+    curves = {}
+    for roll, group in df.groupby("initial.roll_deg", sort=True):
+        group = group.sort_values("deployment.rate_mps", kind="stable")
+        rel = released(group)
+        curves[float(roll)] = {
+            "all": group,
+            "rel": rel,
+            "extrema": local_extrema(rel["deployment.rate_mps"], rel["apogee_gain_km"]),
+        }
+    rates = np.sort(df["deployment.rate_mps"].unique())
+    step = float(np.median(np.diff(rates))) if rates.size > 1 else 1.0
+    marks = []
+    k = 1
+    while True:
+        rk = float(tl.uniform_extremum_rates_mps(n, lmax_m, k))
+        spacing = rk - float(tl.uniform_extremum_rates_mps(n, lmax_m, k + 1))
+        if rk < rates.min() or spacing < 2.0 * step:
+            break
+        if rk <= rates.max():
+            marks.append((k, rk))
+        k += 1
+    return {"curves": curves, "n": n, "lmax_m": lmax_m, "marks": marks, "rates": rates}
+
+
+def _planar(data: ReportData) -> pd.DataFrame | None:
+    df = data.metrics(STUDY)
+    if df is None:
+        return None
+    rel = released(df)
+    roll_rate = rel.get("initial.roll_rate", pd.Series(0.0, index=rel.index)).fillna(0.0)
+    ecc = rel.get("orbit.eccentricity", pd.Series(0.0, index=rel.index)).fillna(0.0)
+    rel = rel[(rel["initial.roll_deg"] == 0) & (roll_rate == 0) & (ecc == 0)]
+    return None if rel.empty else rel
+
+
+def extrema_table(m: dict) -> pd.DataFrame:
+    rows = []
+    for roll, curve in m["curves"].items():
+        for e in curve["extrema"]:
+            k = max(1, round(float(tl.uniform_extremum_rates_mps(m["n"], m["lmax_m"], 1)) / e.x))
+            pk = float(tl.uniform_extremum_rates_mps(m["n"], m["lmax_m"], k))
+            rows.append(
+                {
+                    "roll_deg": roll,
+                    "kind": e.kind,
+                    "rate_mps": round(e.x, 4),
+                    "apogee_gain_km": round(e.y, 3),
+                    "nearest_k": k,
+                    "predicted_rate_mps": round(pk, 4),
+                    "difference_mps": round(e.x - pk, 4),
+                }
+            )
+    columns = [
+        "roll_deg",
+        "kind",
+        "rate_mps",
+        "apogee_gain_km",
+        "nearest_k",
+        "predicted_rate_mps",
+        "difference_mps",
+    ]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def render(data: ReportData, reports_dir: Path) -> list[Path]:
+    m = measure(data)
+    if m is None:
+        return []
+    with style.journal_style():
+        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 3.0, ncols=2)
+        ax, bx = axes[0]
+        rolls = list(m["curves"])
+        for (roll, curve), color in zip(m["curves"].items(), style.colors(len(rolls)), strict=True):
+            rel = curve["rel"]
+            x = rel["deployment.rate_mps"]
+            ax.plot(
+                x, rel["apogee_gain_km"], color=color, label=rf"$\gamma_0$ = {roll:g}°, numerical"
+            )
+            ax.plot(
+                x,
+                rel["rule_7_4delta_km"],
+                color=color,
+                ls="--",
+                lw=0.7,
+                label=rf"$\gamma_0$ = {roll:g}°, $(7 + 4\delta)\,r_2$",
+            )
+            for e in curve["extrema"]:
+                ax.plot(e.x, e.y, "^" if e.kind == "max" else "v", color=color, ms=3.5)
+            failed = curve["all"][curve["all"]["status"] != tl.RELEASED]
+            if not failed.empty:
+                ax.plot(
+                    failed["deployment.rate_mps"],
+                    np.full(len(failed), 0.02),
+                    "x",
+                    color=color,
+                    transform=ax.get_xaxis_transform(),
+                    ms=3,
+                    label=rf"$\gamma_0$ = {roll:g}°, no release",
+                )
+            if roll != 0.0:
+                continue  # Eq. (26) and its expansion are planar: panel (b) shows gamma0 = 0
+            r_hat = rel["r2_km"] / rel["orbit.perigee_radius_km"]
+            d = rel["delta"]
+            bx.plot(
+                x,
+                (rel["apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                color="C0",
+                label="numerical − rule",
+            )
+            bx.plot(
+                x,
+                (rel["eq26_apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                color="C1",
+                ls="--",
+                label="Eq. (26) − rule",
+            )
+            bx.plot(
+                x,
+                (30 + 36 * d + 10 * d * d) * r_hat,
+                color="k",
+                ls=":",
+                label=r"$(30 + 36\delta + 10\delta^2)\,\hat r_2$",
+            )
+        span = float(m["rates"].max() - m["rates"].min()) or 1.0
+        last_label = math.inf
+        for k, rk in sorted(m["marks"], key=lambda kr: -kr[1]):  # label from k = 1 down
+            ax.axvline(rk, color="0.5", ls=":", lw=0.6)
+            if last_label - rk >= 0.035 * span:
+                last_label = rk
+                ax.text(
+                    rk,
+                    1.0,
+                    f"k={k}" if k == 1 else f"{k}",
+                    transform=ax.get_xaxis_transform(),
+                    ha="center",
+                    va="bottom",
+                    fontsize=5.5,
+                    color="0.3",
+                )
+        ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
+        ax.set_ylabel(r"apogee gain $\Delta R_{a2} = R_{a2} - R_a$, km")
+        ax.set_title(r"(a) gain vs rate; dotted: $\sqrt{3}\,n\,\ell_{max}/(\pi k)$", pad=10)
+        ax.legend(loc="lower right", fontsize=5.5)
+        bx.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
+        bx.set_ylabel(r"(gain $-\ (7 + 4\delta)\,r_2$) / $r_2$")
+        bx.set_title(r"(b) $\gamma_0$ = 0: error of the $7 + 4\delta$ rule", pad=10)
+        if 0.0 not in m["curves"]:
+            style.note(bx, "no planar (γ0 = 0) runs")
+        bx.legend(loc="lower right", fontsize=5.5)
+        paths = save_figure(fig, reports_dir, "fig5")
+    buffer = io.StringIO()
+    extrema_table(m).to_csv(buffer, index=False)
+    paths.append(
+        atomic_write_bytes(Path(reports_dir) / "fig5_extrema.csv", buffer.getvalue().encode())
+    )
+    return paths
+
+
+def _extrema_claim(m: dict) -> dict | None:
+    if 0.0 not in m["curves"]:
+        return None
+    lo, hi = float(m["rates"].min()), float(m["rates"].max())
+    per_k, per_roll = {}, {}
+    for roll, curve in m["curves"].items():
+        found = {}
+        for k in EXTREMUM_K:
+            pk = float(tl.uniform_extremum_rates_mps(m["n"], m["lmax_m"], k))
+            if not lo < pk < hi:
+                continue
+            e = nearest_extremum(curve["extrema"], pk)
+            found[k] = {
+                "predicted_mps": pk,
+                "found_mps": None if e is None else e.x,
+                "kind": None if e is None else e.kind,
+                "difference_mps": math.inf if e is None else e.x - pk,
+            }
+        if roll == 0.0:
+            per_k = found
+        else:
+            per_roll[f"roll_{roll:g}deg"] = {k: v["difference_mps"] for k, v in found.items()}
+    if not per_k:
+        return None
+    worst = max(abs(v["difference_mps"]) for v in per_k.values())
+    ok = worst <= EXTREMUM_TOL_MPS
+    k_text = ", ".join(
+        f"k={k}: {v['predicted_mps']:.2f}→"
+        + ("none" if v["found_mps"] is None else f"{v['found_mps']:.2f} ({v['kind']})")
+        for k, v in per_k.items()
+    )
+    return claim(
+        "fig5.extrema_at_53.4_over_k",
+        "it can be shown that δ is a maximum or minimum when l̇t = √3 n lmax/πk, where k is an "
+        "integer. For the parameters considered here, it becomes l̇t = (54/k) m/s.",
+        {
+            "roll_0deg": per_k,
+            "max_abs_difference_mps": worst,
+            "other_rolls_difference_mps": per_roll,
+        },
+        f"for each k in 3..8 whose rate lies inside the sampled range, the nearest "
+        f"parabola-refined extremum of the γ0 = 0 gain curve within {EXTREMUM_TOL_MPS:g} m/s",
+        ok,
+        f"γ0 = 0: {k_text}; worst |difference| {worst:.3f} m/s. √3 n lmax/π = "
+        f"{float(tl.uniform_extremum_rates_mps(m['n'], m['lmax_m'], 1)):.2f} m/s (the paper "
+        "rounds to 54).",
+        ARTEFACT,
+    )
+
+
+def _peaks_claim(m: dict) -> dict | None:
+    counts = {}
+    for roll, curve in m["curves"].items():
+        if len(curve["rel"]) >= 3:
+            counts[f"roll_{roll:g}deg"] = {
+                "maxima": sum(e.kind == "max" for e in curve["extrema"]),
+                "minima": sum(e.kind == "min" for e in curve["extrema"]),
+                "released_runs": len(curve["rel"]),
+            }
+    if not counts:
+        return None
+    ok = all(c["maxima"] >= 1 and c["minima"] >= 1 for c in counts.values())
+    return claim(
+        "fig5.peaks_and_valleys",
+        "an increase in deployment rate does not necessarily lead to an increase in apogee "
+        "altitude of the payload after release. Instead, the plots are characterized by the "
+        "presence of peaks and valleys.",
+        counts,
+        "every roll curve has at least one interior maximum and one interior minimum",
+        ok,
+        "; ".join(f"{r}: {c['maxima']} peaks, {c['minima']} valleys" for r, c in counts.items()),
+        ARTEFACT,
+    )
+
+
+def _rule_claims(data: ReportData) -> list[dict]:
+    planar = _planar(data)
+    if planar is None:
+        return []
+    R = planar["orbit.perigee_radius_km"].to_numpy(float)
+    r2 = planar["r2_km"].to_numpy(float)
+    d = planar["delta"].to_numpy(float)
+    gain = planar["apogee_gain_km"].to_numpy(float)
+    rule = planar["rule_7_4delta_km"].to_numpy(float)
+    eq26 = planar["eq26_apogee_gain_km"].to_numpy(float)
+    second = second_order_term_km(R, r2, d)
+    ratio_num = (gain - rule) / second
+    ratio_eq26 = (eq26 - rule) / second
+
+    def err(r2_value, R_value, delta):
+        exact = float(tl.eq26_apogee_radius_km(R_value, r2_value, delta)) - R_value
+        return exact - float(tl.rule_7_4delta_gain_km(r2_value, delta))
+
+    slopes = np.array(
+        [
+            scaling_exponent(lambda x, Ri=Ri, di=di: err(x, Ri, di), r2i)
+            for Ri, r2i, di in zip(R, r2, d, strict=True)
+        ]
+    )
+    r_hat = float(np.median(r2 / R))
+    ok_rule = bool(
+        np.all(np.abs(ratio_num - 1) <= RULE_RATIO_TOL)
+        and np.all(np.abs(slopes - 2) <= SCALING_TOL)
+    )
+    rule_claim = claim(
+        "fig5.rule_7_plus_4delta",
+        "One can thus expand the right-hand side of Eqs. (26) using the binomial theorem to "
+        "obtain ... ΔRa2 = Ra2 − R = (7 + 4δ) r2 (29)",
+        {
+            "runs": len(planar),
+            "r2_over_R": r_hat,
+            "rule_error_over_r2": {
+                "min": float(np.min((gain - rule) / r2)),
+                "max": float(np.max((gain - rule) / r2)),
+            },
+            "error_over_second_order_term_numerical": {
+                "min": float(ratio_num.min()),
+                "max": float(ratio_num.max()),
+            },
+            "error_over_second_order_term_eq26": {
+                "min": float(ratio_eq26.min()),
+                "max": float(ratio_eq26.max()),
+            },
+            "scaling_exponent_in_r2_over_R": {
+                "min": float(slopes.min()),
+                "max": float(slopes.max()),
+            },
+        },
+        f"first order in r̂ = r2/R: for every planar released run the numerical gain minus "
+        f"(7 + 4δ) r2 equals (30 + 36δ + 10δ²) r̂² R within {RULE_RATIO_TOL:.0%}, and the "
+        f"rule's error against Eq. (26) at the run's δ scales as r̂^(2 ± {SCALING_TOL:g})",
+        ok_rule,
+        f"{len(planar)} planar runs, r̂ = {r_hat:.4f}: the rule underestimates the gain by "
+        f"{np.min((gain - rule) / r2):.3f}–{np.max((gain - rule) / r2):.3f} r2; that error is "
+        f"{ratio_num.min():.3f}–{ratio_num.max():.3f} × the second-order term (third-order "
+        f"remainder O(r̂)); exponent {slopes.min():.3f}–{slopes.max():.3f}.",
+        ARTEFACT,
+    )
+    closeness = np.abs(gain - eq26) / np.abs(gain - rule)
+    eq26_claim = claim(
+        "fig5.eq26_matches_numerical",
+        "Ra2 = a2(1 + e2) = R(1 + r̂2)²[1 + r̂2(1 + δ)]² / {2 − (1 + r̂2)[1 + r̂2(1 + δ)]²} (26) "
+        "(NOTES.md: Eq. 26 and the numerical release agree much better than the rule)",
+        {
+            "max_abs_numerical_minus_eq26_km": float(np.max(np.abs(gain - eq26))),
+            "min_abs_numerical_minus_rule_km": float(np.min(np.abs(gain - rule))),
+            "max_ratio": float(np.max(closeness)),
+        },
+        f"|numerical − Eq. 26| ≤ {EQ26_RATIO_TOL:g} × |numerical − (7 + 4δ) r2| for every planar "
+        "released run",
+        bool(np.all(closeness <= EQ26_RATIO_TOL)),
+        f"max |numerical − Eq. 26| = {np.max(np.abs(gain - eq26)):.2f} km vs min |numerical − "
+        f"rule| = {np.min(np.abs(gain - rule)):.1f} km (worst ratio {np.max(closeness):.3f}).",
+        ARTEFACT,
+    )
+    return [rule_claim, eq26_claim]
+
+
+def claims(data: ReportData) -> list[dict]:
+    m = measure(data)
+    if m is None:
+        return []
+    out = [c for c in (_extrema_claim(m), _peaks_claim(m)) if c is not None]
+    return out + _rule_claims(data)

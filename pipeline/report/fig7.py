@@ -1,0 +1,89 @@
+"""Fig. 7: inclination change of the payload orbit vs uniform rate, for several initial rolls."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import tetherlift as tl
+
+from . import style
+from ._io import save_figure
+from .claims import claim
+from .data import ReportData, released
+
+STUDY = "fig7"
+ARTEFACT = "fig7.png"
+CAPTION = (
+    "Fig. 7 Typical changes in the inclination of the orbital plane as influenced by γa "
+    "(uniform deployment)."
+)
+SMALL_INCLINATION_DEG = 1.0
+
+
+def render(data: ReportData, reports_dir: Path) -> list[Path]:
+    df = data.metrics(STUDY)
+    if df is None:
+        return []
+    groups = list(df.groupby("initial.roll_deg", sort=True))
+    with style.journal_style():
+        fig, axes = style.new_figure(style.COLUMN_IN, 2.6)
+        ax = axes[0, 0]
+        for (roll, group), color in zip(groups, style.colors(len(groups)), strict=True):
+            group = group.sort_values("deployment.rate_mps", kind="stable")
+            rel = released(group)
+            ax.plot(
+                rel["deployment.rate_mps"],
+                rel["inclination_change_deg"],
+                "o-",
+                ms=2.5,
+                color=color,
+                label=rf"$\gamma_0$ = {roll:g}°",
+            )
+            failed = group[group["status"] != tl.RELEASED]
+            if not failed.empty:
+                ax.plot(
+                    failed["deployment.rate_mps"],
+                    np.full(len(failed), 0.03),
+                    "x",
+                    color=color,
+                    transform=ax.get_xaxis_transform(),
+                    ms=4,
+                )
+        ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
+        ax.set_ylabel(r"inclination change $i_2$, deg")
+        ax.legend(loc="upper left")
+        return save_figure(fig, reports_dir, "fig7")
+
+
+def claims(data: ReportData) -> list[dict]:
+    df = data.metrics(STUDY)
+    if df is None:
+        return []
+    rel = released(df)
+    if rel.empty:
+        return []
+    by_roll = rel.groupby("initial.roll_deg")["inclination_change_deg"].agg(
+        lambda s: float(np.max(np.abs(s)))
+    )
+    worst = float(by_roll.max())
+    return [
+        claim(
+            "fig7.inclination_change_small",
+            "The changes in orientation of the payload orbit after release are found to be "
+            "rather small, however.",
+            {
+                "max_abs_inclination_change_deg": worst,
+                "by_initial_roll_deg": {f"{k:g}": v for k, v in by_roll.items()},
+                "released_runs": len(rel),
+                "runs": len(df),
+            },
+            f"max |i2| < {SMALL_INCLINATION_DEG:g}° over all released runs",
+            worst < SMALL_INCLINATION_DEG,
+            "Max |i2| by initial roll: "
+            + ", ".join(f"γ0 = {k:g}°: {v:.3f}°" for k, v in by_roll.items())
+            + f" ({len(rel)} of {len(df)} runs released).",
+            ARTEFACT,
+        )
+    ]

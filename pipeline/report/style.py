@@ -1,0 +1,63 @@
+"""Journal-column figure style; figures are built without pyplot (headless by construction)."""
+
+from __future__ import annotations
+
+import contextlib
+
+import matplotlib as mpl
+from matplotlib.figure import Figure
+
+COLUMN_IN = 3.5
+TWO_COLUMN_IN = 7.0
+
+STYLE = {
+    "font.size": 8,
+    "axes.labelsize": 8,
+    "axes.titlesize": 8,
+    "legend.fontsize": 6.5,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "lines.linewidth": 1.0,
+    "lines.markersize": 3.0,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.5,
+    "legend.frameon": False,
+    "svg.hashsalt": "tetherlift-report",
+    "svg.fonttype": "none",
+}
+
+
+@contextlib.contextmanager
+def journal_style():
+    with mpl.rc_context(STYLE):
+        yield
+
+
+def new_figure(width_in: float = COLUMN_IN, height_in: float = 2.6, ncols: int = 1, nrows: int = 1):
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, axes
+
+
+def colors(count: int) -> list:
+    cmap = mpl.colormaps["viridis"]
+    if count <= 1:
+        return [cmap(0.2)]
+    return [cmap(0.9 * i / (count - 1)) for i in range(count)]
+
+
+def note(ax, text: str, loc: str = "upper left") -> None:
+    """A small boxed text in a corner of ``ax``."""
+    x, ha = (0.03, "left") if "left" in loc else (0.97, "right")
+    y, va = (0.95, "top") if "upper" in loc else (0.05, "bottom")
+    ax.text(
+        x,
+        y,
+        text,
+        transform=ax.transAxes,
+        ha=ha,
+        va=va,
+        fontsize=6.5,
+        bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.6", "lw": 0.5},
+    )

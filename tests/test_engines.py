@@ -1,0 +1,89 @@
+"""The fast engine (heyoka) against the SciPy reference engine on the same cases.
+
+Both integrate the same Eq. (2); they must agree on the outcome and, when released, on delta
+and the gains to 1e-8 relative. The reference runs at tight tolerances so that its own error
+is well below that.
+"""
+
+import numpy as np
+import pytest
+
+import tetherlift as tl
+
+REFERENCE = tl.IntegratorOptions(engine="scipy", rtol=1e-12, atol=1e-14)
+FAST = tl.IntegratorOptions(engine="heyoka")
+CIRCULAR = tl.InitialOrbit(7516.0)
+
+CASES = {
+    "uniform 7 m/s": (CIRCULAR, tl.InitialAttitude(), tl.Uniform(7.0)),
+    "uniform 15 m/s, roll 30": (CIRCULAR, tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)),
+    "uniform 40 m/s, roll 10": (CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.Uniform(40.0)),
+    "uniform 25 m/s, roll 60 (no release)": (
+        CIRCULAR,
+        tl.InitialAttitude(roll_deg=60),
+        tl.Uniform(25.0),
+    ),
+    "exponential c/n 0.7": (CIRCULAR, tl.InitialAttitude(roll_deg=5), tl.Exponential(7.363218007)),
+    "exponential c/n 0.8 (tumbling)": (CIRCULAR, tl.InitialAttitude(), tl.Exponential(8.415106294)),
+    "exponential 10 m/s": (CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.Exponential(10.0)),
+    "smooth 10 m/s": (CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.SmoothStart(10.0)),
+    "none, swing 40/20": (
+        CIRCULAR,
+        tl.InitialAttitude(pitch_deg=-40, roll_deg=20),
+        tl.FullLength(),
+    ),
+    "none, rates": (CIRCULAR, tl.InitialAttitude(pitch_rate=0.8, roll_rate=-0.3), tl.FullLength()),
+    "elliptic e=0.2, uniform 12 m/s": (
+        tl.InitialOrbit(6818.0, 0.2),
+        tl.InitialAttitude(roll_deg=15),
+        tl.Uniform(12.0),
+    ),
+    "elliptic e=0.1 at nu=90, 20 m/s": (
+        tl.InitialOrbit(6818.0, 0.1, 90.0),
+        tl.InitialAttitude(),
+        tl.Uniform(20.0),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_engines_agree(circular_system, name):
+    orbit, attitude, scheme = CASES[name]
+    ref = tl.simulate(circular_system, orbit, attitude, scheme, REFERENCE)
+    fast = tl.simulate(circular_system, orbit, attitude, scheme, FAST)
+    assert ref.engine == "scipy" and fast.engine == "heyoka"
+    assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
+    if ref.released:
+        metrics = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km",
+                   "semimajor_axis_gain_km", "release_time_s", "eccentricity_after")  # fmt: skip
+        for metric in metrics:
+            assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
+        assert fast.inclination_change_deg == pytest.approx(
+            ref.inclination_change_deg, rel=1e-8, abs=1e-12
+        )
+
+
+def test_fast_trajectory_matches_the_reference(circular_system):
+    attitude, scheme = tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)
+    ref = tl.simulate(
+        circular_system, CIRCULAR, attitude, scheme, REFERENCE, sample_dt_s=30.0
+    ).trajectory
+    fast = tl.simulate(
+        circular_system, CIRCULAR, attitude, scheme, FAST, sample_dt_s=30.0
+    ).trajectory
+    np.testing.assert_allclose(fast.t_s, ref.t_s, rtol=1e-9)
+    for name in ("alpha_rad", "gamma_rad", "R_km", "length_km"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-7, atol=1e-9)
+
+
+def test_unknown_scheme_falls_back_to_the_reference_engine(circular_system):
+    from test_deployment import TwoRate
+
+    result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), TwoRate(20.0, 20.0), FAST)
+    assert result.engine == "scipy" and result.released
+
+
+def test_step_budget_fails_the_run(circular_system):
+    options = tl.IntegratorOptions(engine="heyoka", max_rhs_evaluations=10)
+    result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), tl.Uniform(1.0), options)
+    assert result.status == "failed"

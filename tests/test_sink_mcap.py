@@ -1,0 +1,262 @@
+"""The MCAP sink: a real file read back with the mcap reader."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+import tetherlift as tl
+from pipeline.sinks import mcap_sink
+from pipeline.sinks.mcap_sink import read_release, read_state_series, write_mcap_file
+
+SCENE_TOPICS = {"/scene/static", "/scene/bodies", "/scene/release_orbit"}
+RUN_CONFIG = {"deployment": {"scheme": "uniform", "rate_mps": 15.0}, "seed": 3, "name": "x"}
+EXOTIC_CONFIG = {"rate": np.float32(1.5), "n": np.int64(3), "roll": (0, 30), "set": {2}}
+
+
+@pytest.fixture(scope="module")
+def run(circular_system, circular_orbit) -> tl.RunResult:
+    result = tl.simulate(
+        circular_system,
+        circular_orbit,
+        tl.InitialAttitude(roll_deg=30),
+        tl.Uniform(15.0),
+        sample_dt_s=10.0,
+    )
+    assert result.status == tl.RELEASED
+    return result
+
+
+@pytest.fixture(scope="module")
+def mcap_path(run, circular_system, tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "trajectory.mcap"
+    write_mcap_file(path, run, circular_system, run_id="run-15", run_config=RUN_CONFIG)
+    return path
+
+
+def _messages(path, topic):
+    with open(path, "rb") as stream:
+        return [
+            (c, m)
+            for _, c, m in make_reader(stream, validate_crcs=True).iter_messages(topics=[topic])
+        ]
+
+
+def _summary(path):
+    with open(path, "rb") as stream:
+        return make_reader(stream).get_summary()
+
+
+def test_channels_schemas_and_encodings(mcap_path):
+    summary = _summary(mcap_path)
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert set(channels) == {"/tether/state", "/tether/release", *SCENE_TOPICS}
+    for topic, channel in channels.items():
+        schema = summary.schemas[channel.schema_id]
+        assert channel.message_encoding == "json"
+        assert schema.encoding == "jsonschema"
+        content = json.loads(schema.data)
+        assert content["title"] == schema.name
+        expected = "foxglove.SceneUpdate" if topic in SCENE_TOPICS else None
+        if expected:
+            assert schema.name == expected
+            entity = content["properties"]["entities"]["items"]
+            assert entity["title"] == "foxglove.SceneEntity"
+            assert {"timestamp", "frame_id", "id", "lifetime", "spheres", "lines"} <= set(
+                entity["properties"]
+            )
+    assert summary.schemas[channels["/tether/state"].schema_id].name == "tetherlift.TetherState"
+
+
+def test_chunks_are_zstd_compressed(mcap_path):
+    summary = _summary(mcap_path)
+    assert summary.chunk_indexes
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+def test_one_state_message_per_sample_at_the_simulation_time(mcap_path, run):
+    tr = run.trajectory
+    messages = _messages(mcap_path, "/tether/state")
+    assert len(messages) == tr.t_s.size
+    counts = _summary(mcap_path).statistics.channel_message_counts
+    assert counts[messages[0][0].id] == tr.t_s.size
+    log_times = np.array([m.log_time for _, m in messages])
+    assert np.all(np.diff(log_times) >= 0)
+    assert log_times[-1] > log_times[0]
+    assert all(m.log_time == m.publish_time for _, m in messages)
+    np.testing.assert_array_equal(log_times, [round(t * 1e9) for t in tr.t_s])
+    first = json.loads(messages[0][1].data)
+    assert set(first) == set(mcap_sink.STATE_FIELDS)
+
+
+def test_state_series_round_trip(mcap_path, run):
+    series = read_state_series(mcap_path)
+    expected = run.trajectory.as_dict()
+    assert set(series) == set(expected)
+    np.testing.assert_array_equal(series["t_s"], expected["t_s"])
+    for name, values in expected.items():
+        np.testing.assert_allclose(series[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
+
+
+def test_exact_state_values_when_asked(run, circular_system, tmp_path):
+    path = write_mcap_file(
+        tmp_path / "exact.mcap", run, circular_system, run_id="r", significant_digits=None
+    )
+    series = read_state_series(path)
+    for name, values in run.trajectory.as_dict().items():
+        np.testing.assert_array_equal(series[name], values, err_msg=name)
+
+
+def test_release_message(mcap_path, run):
+    messages = _messages(mcap_path, "/tether/release")
+    assert len(messages) == 1
+    message = messages[0][1]
+    assert message.log_time == message.publish_time == round(run.release_time_s * 1e9)
+    release = read_release(mcap_path)
+    assert release is not None
+    for name, value in run.metrics().items():
+        assert release[name] == pytest.approx(value, rel=1e-12), name
+    np.testing.assert_allclose(release["position_km"], run.release_position_km, rtol=1e-12)
+    np.testing.assert_allclose(release["velocity_kms"], run.release_velocity_kms, rtol=1e-12)
+    assert release["apogee_gain_km"] > 0.0 and release["delta"] > 0.0
+
+
+def test_scene_messages(mcap_path, run, circular_system):
+    tr = run.trajectory
+    (_, static), *rest = _messages(mcap_path, "/scene/static")
+    assert not rest
+    earth, track = json.loads(static.data)["entities"]
+    assert earth["id"] == "earth" and earth["frame_id"] == "inertial"
+    unit = mcap_sink.SCENE_UNIT_KM
+    assert earth["spheres"][0]["size"]["x"] * unit == pytest.approx(2 * 6378.137)
+    assert track["lines"][0]["type"] == 0 and len(track["lines"][0]["points"]) > 10
+
+    bodies = _messages(mcap_path, "/scene/bodies")
+    assert 2 <= len(bodies) <= 1000
+    last = json.loads(bodies[-1][1].data)
+    assert bodies[-1][1].log_time == round(tr.t_s[-1] * 1e9)
+    by_id = {e["id"]: e for e in last["entities"]}
+    assert set(by_id) == {"orbiter", "payload", "tether"}
+    positions = tl.body_positions_km(
+        tr.R_km, tr.theta_rad, tr.alpha_rad, tr.gamma_rad, tr.length_km, circular_system
+    )
+    payload = by_id["payload"]["spheres"][0]["pose"]["position"]
+    np.testing.assert_allclose(
+        np.array([payload["x"], payload["y"], payload["z"]]) * unit,
+        positions["payload"][-1],
+        atol=1e-3,
+    )
+    end_a, end_b = by_id["tether"]["lines"][0]["points"]
+    length = math.dist(end_a.values(), end_b.values()) * unit
+    assert length == pytest.approx(tr.length_km[-1], abs=1e-2)
+    stamp = by_id["tether"]["timestamp"]
+    assert stamp["sec"] * 10**9 + stamp["nsec"] == bodies[-1][1].log_time
+
+    (_, orbit), *rest = _messages(mcap_path, "/scene/release_orbit")
+    assert not rest
+    assert orbit.log_time == round(run.release_time_s * 1e9)
+    assert len(json.loads(orbit.data)["entities"][0]["lines"][0]["points"]) == 361
+
+
+def test_scene_frames_are_bounded(run, circular_system, tmp_path):
+    path = write_mcap_file(
+        tmp_path / "a.mcap", run, circular_system, run_id="r", max_scene_frames=50
+    )
+    bodies = _messages(path, "/scene/bodies")
+    assert 40 <= len(bodies) <= 50
+    assert bodies[-1][1].log_time == round(run.trajectory.t_s[-1] * 1e9)
+
+
+def test_metadata(mcap_path, run):
+    with open(mcap_path, "rb") as stream:
+        records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    assert records["run"] == {"run_id": "run-15", "status": "released", "status_reason": ""}
+    config = {k: json.loads(v) for k, v in records["run_config"].items()}
+    assert config == RUN_CONFIG
+
+
+def test_metadata_of_non_json_config_values(run, circular_system, tmp_path):
+    path = tmp_path / "c.mcap"
+    write_mcap_file(path, run, circular_system, run_id="c", run_config=EXOTIC_CONFIG)
+    with open(path, "rb") as stream:
+        records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    config = {k: json.loads(v) for k, v in records["run_config"].items()}
+    assert config == {"rate": 1.5, "n": 3, "roll": [0, 30], "set": [2]}
+
+
+def test_not_released_run_has_no_release(run, circular_system, tmp_path):
+    not_released = dataclasses.replace(
+        run,
+        status=tl.NO_RELEASE,
+        status_reason="timeout",
+        release_time_s=math.nan,
+        release_position_km=None,
+        release_velocity_kms=None,
+    )
+    path = write_mcap_file(tmp_path / "n.mcap", not_released, circular_system, run_id="n")
+    assert read_release(path) is None
+    assert _messages(path, "/scene/release_orbit") == []
+    assert len(_messages(path, "/tether/state")) == run.trajectory.t_s.size
+
+
+def test_write_run_into_an_open_writer(run, circular_system, tmp_path):
+    path = tmp_path / "open.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        mcap_sink.write_run(
+            writer,
+            run.trajectory,
+            circular_system,
+            run_id="open",
+            status=run.status,
+            release=None,
+        )
+        writer.finish()
+    assert len(read_state_series(path)["t_s"]) == run.trajectory.t_s.size
+
+
+def _leftovers(directory):
+    return sorted(p.name for p in directory.iterdir())
+
+
+def test_bad_trajectory_leaves_nothing(run, circular_system, tmp_path):
+    tr = run.trajectory
+    bad = dataclasses.replace(run, trajectory=dataclasses.replace(tr, R_km=tr.R_km[:-1]))
+    with pytest.raises(ValueError, match="trajectory fields"):
+        write_mcap_file(tmp_path / "bad.mcap", bad, circular_system, run_id="bad")
+    assert _leftovers(tmp_path) == []
+
+
+def test_failure_midway_leaves_nothing_and_keeps_an_old_file(
+    run, circular_system, tmp_path, monkeypatch
+):
+    path = tmp_path / "trajectory.mcap"
+    path.write_bytes(b"old")
+    calls = []
+
+    def failing_add_message(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) > 100:
+            raise RuntimeError("disk on fire")
+        return original(self, *args, **kwargs)
+
+    original = Writer.add_message
+    monkeypatch.setattr(Writer, "add_message", failing_add_message)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        write_mcap_file(path, run, circular_system, run_id="r")
+    assert _leftovers(tmp_path) == ["trajectory.mcap"]
+    assert path.read_bytes() == b"old"
+
+
+def test_no_trajectory_is_an_error(run, circular_system, tmp_path):
+    bare = dataclasses.replace(run, trajectory=None)
+    with pytest.raises(ValueError, match="no trajectory"):
+        write_mcap_file(tmp_path / "x.mcap", bare, circular_system, run_id="x")
+    assert _leftovers(tmp_path) == []

@@ -1,0 +1,308 @@
+"""The fast engine: Eq. (2) compiled once into a Taylor integrator (heyoka, via LLVM).
+
+Same physics, same phases and same release rule as the SciPy reference engine
+(:mod:`tetherlift.simulate`), about two orders of magnitude faster:
+
+- one integrator per deployment-scheme *family*, compiled once per process and reused for
+  every run and both phases: the tether length is a closed-form expression of time whose
+  coefficients are runtime parameters (uniform ``l = p1 + p0 t``; exponential
+  ``l = p1 exp(p0 t)``; smooth ``l = p1 + p0 (3u^2 - 2u^3)``, ``u = p4 t``); the
+  post-deployment phase sets ``p0 = 0, p1 = l_max``;
+- the release is a terminal event on ``sin alpha`` (upward) whose callback ignores
+  deployment-phase crossings and stops only at ``cos alpha > 0``; a non-terminal event on the
+  downward crossings feeds the no-release classification;
+- compiled integrators are pickled to a per-user cache directory, so a new worker process
+  loads one in milliseconds instead of compiling it.
+
+heyoka integrates at machine precision (its tolerance is fixed at ``TOL``); the SciPy
+``rtol``/``atol`` do not apply here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import pickle
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .deployment import DeploymentScheme, Exponential, FullLength, SmoothStart, Uniform
+from .params import InitialAttitude, InitialOrbit, IntegratorOptions, TetherSystem
+
+TOL = 1e-15
+FAMILIES = ("uniform", "exponential", "smooth")
+_CACHE: dict[str, object] = {}
+
+
+def family_of(scheme: DeploymentScheme) -> str | None:
+    """The compiled family that can represent ``scheme`` (None: use the reference engine)."""
+    if isinstance(scheme, Uniform | FullLength):
+        return "uniform"
+    if isinstance(scheme, Exponential):
+        return "exponential"
+    if isinstance(scheme, SmoothStart):
+        return "smooth"
+    return None
+
+
+class _Release:
+    """Terminal-event callback: sin(alpha) rising through zero."""
+
+    def __init__(self) -> None:
+        self.armed = False  # False during deployment: crossings there are not releases
+        self.released = False
+        self.inverted_backward = 0
+
+    def __call__(self, ta, d_sgn) -> bool:
+        if not self.armed:
+            return True
+        if math.cos(ta.state[4]) > 0.0:
+            self.released = True
+            return False  # stop: this is the release
+        self.inverted_backward += 1  # backwards through the inverted vertical
+        return True
+
+
+class _Downward:
+    """Non-terminal-event callback: sin(alpha) falling through zero."""
+
+    def __init__(self) -> None:
+        self.armed = False
+        self.upright_backward = 0
+
+    def __call__(self, ta, time, d_sgn) -> None:
+        if self.armed:
+            # The state at the event is not ta.state (the step went on); evaluate it.
+            alpha = ta.state[4] if time == ta.time else _alpha_at(ta, time)
+            if math.cos(alpha) > 0.0:
+                self.upright_backward += 1
+
+
+def _alpha_at(ta, time: float) -> float:
+    # The dense output of the last step: Taylor coefficients around its start time.
+    ta.update_d_output(time)
+    return float(ta.d_output[4])
+
+
+def _build(family: str):
+    import heyoka as hy
+
+    R, dR, th, dth, al, dal, ga, dga = hy.make_vars(
+        "R", "dR", "th", "dth", "al", "dal", "ga", "dga"
+    )
+    t = hy.time
+    p = [hy.par[i] for i in range(5)]
+    # p0, p1: length law; p2 = rho a / m (mu_t = p2 * ell); p3 = mu2; p4 = 1/T (smooth).
+    if family == "uniform":
+        ell = p[1] + p[0] * t
+        ell_rate = p[0]
+    elif family == "exponential":
+        ell = p[1] * hy.exp(p[0] * t)
+        ell_rate = p[0] * ell
+    else:
+        u = p[4] * t
+        ell = p[1] + p[0] * (3.0 * u * u - 2.0 * u * u * u)
+        ell_rate = p[0] * p[4] * 6.0 * u * (1.0 - u)
+    mu_t = p[2] * ell
+    mu2 = p[3]
+    mu1 = 1.0 - mu2 - mu_t
+    mubar = (mu1 + 0.5 * mu_t) * (mu2 + 0.5 * mu_t) - mu_t / 6.0
+    k = mu1 * (mu2 + 0.5 * mu_t) / mubar * (ell_rate / ell)
+    ca, sa, cg, sg = hy.cos(al), hy.sin(al), hy.cos(ga), hy.sin(ga)
+    cg2 = cg * cg
+    inv_r3 = 1.0 / (R * R * R)
+    s = mubar * (ell / R) ** 2
+    w = dth + dal
+    sin2a = 2.0 * sa * ca
+    sys = [
+        (R, dR),
+        (dR, R * dth * dth - inv_r3 * R * (1.0 - 1.5 * s * (1.0 - 3.0 * ca * ca * cg2))),
+        (th, dth),
+        (dth, -2.0 * dR / R * dth + 1.5 * s * inv_r3 * sin2a * cg2),
+        (al, dal),
+        (
+            dal,
+            2.0 * w * (dga * sg / cg - k)
+            + 2.0 * dR / R * dth
+            - 1.5 * inv_r3 * sin2a * (1.0 + s * cg2),
+        ),
+        (ga, dga),
+        (dga, -(2.0 * k * dga + sg * cg * (w * w + 3.0 * inv_r3 * ca * ca))),
+    ]
+    events_t = [hy.t_event(sa, callback=_Release(), direction=hy.event_direction.positive)]
+    events_nt = [hy.nt_event(sa, callback=_Downward(), direction=hy.event_direction.negative)]
+    return hy.taylor_adaptive(
+        sys,
+        [1.0] * 8,
+        tol=TOL,
+        pars=[0.0] * (5 if family == "smooth" else 4),
+        t_events=events_t,
+        nt_events=events_nt,
+    )
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("TETHERLIFT_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "tetherlift"
+    )
+    return Path(root)
+
+
+def integrator(family: str):
+    """The compiled integrator of ``family``: from this process, the disk cache, or compiled."""
+    if family in _CACHE:
+        return _CACHE[family]
+    import heyoka as hy
+
+    # Keyed by this module's source: an edited equation never loads a stale integrator.
+    source = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
+    path = _cache_dir() / f"taylor-{family}-heyoka{hy.__version__}-{source}.pickle"
+    ta = None
+    if path.is_file():
+        try:
+            ta = pickle.loads(path.read_bytes())
+        except Exception:
+            ta = None
+    if ta is None:
+        ta = _build(family)
+        try:  # best effort; a read-only home just means compiling in each process
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(ta, fh)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    _CACHE[family] = ta
+    return ta
+
+
+def simulate_taylor(
+    system: TetherSystem,
+    orbit: InitialOrbit,
+    attitude: InitialAttitude,
+    scheme: DeploymentScheme,
+    options: IntegratorOptions,
+    sample_dt_s: float | None = None,
+):
+    """One run with the compiled engine; same contract as :func:`tetherlift.simulate`."""
+    from .simulate import FAILED, NO_RELEASE, RELEASED, RunResult, initial_state, release_metrics
+
+    family = family_of(scheme)
+    if family is None:
+        raise ValueError(f"the heyoka engine has no compiled form of scheme {scheme.name!r}")
+    ta = integrator(family)
+    release_cb = ta.t_events[0].callback
+    down_cb = ta.nt_events[0].callback
+    a_m = orbit.semimajor_axis_km * 1e3
+    n = orbit.mean_motion_rad_s
+    l0, lmax = system.initial_length_m, system.max_length_m
+    t_dep_s = float(scheme.duration_s(l0, lmax))
+    tau_dep = n * t_dep_s
+    ell0, ell_max = l0 / a_m, lmax / a_m
+    pars = np.zeros(5)
+    pars[2] = system.tether_mass_kg / system.total_mass_kg / ell_max
+    pars[3] = system.payload_mass_kg / system.total_mass_kg
+    if isinstance(scheme, FullLength):
+        pars[1] = ell_max
+    elif family == "uniform":
+        pars[0], pars[1] = scheme.rate_mps / (n * a_m), ell0
+    elif family == "exponential":
+        pars[0], pars[1] = scheme.growth_rate_per_s(l0, lmax) / n, ell0
+    else:
+        pars[0], pars[1], pars[4] = ell_max - ell0, ell0, 1.0 / tau_dep
+    ta.time = 0.0
+    ta.state[:] = initial_state(orbit, attitude)
+    ta.pars[:] = pars[: len(ta.pars)]
+    ta.reset_cooldowns()
+    release_cb.armed = down_cb.armed = False
+    release_cb.released = False
+    release_cb.inverted_backward = down_cb.upright_backward = 0
+    dense = sample_dt_s is not None
+    pieces = []
+    steps = 0
+
+    def finish(status, reason="", tau_release=None, **values):
+        traj = None
+        if dense and pieces:
+            from .simulate import _sample
+
+            traj = _sample(
+                pieces,
+                system,
+                scheme,
+                n,
+                orbit.semimajor_axis_km,
+                sample_dt_s,
+                tau_dep,
+                tau_release,
+            )
+        return RunResult(
+            status=status,
+            status_reason=reason,
+            deployment_end_s=t_dep_s,
+            trajectory=traj,
+            rhs_evaluations=steps,
+            engine="heyoka",
+            **values,
+        )
+
+    import heyoka as hy
+
+    if tau_dep > 0.0:
+        outcome, _, _, nsteps, c_out, _ = ta.propagate_until(
+            tau_dep, c_output=dense, max_steps=options.max_rhs_evaluations
+        )
+        steps += nsteps
+        if outcome != hy.taylor_outcome.time_limit or not np.all(np.isfinite(ta.state)):
+            return finish(FAILED, f"deployment: heyoka stopped with {outcome!r}")
+        if dense:
+            pieces.append((0.0, tau_dep, _Dense(c_out)))
+    y = np.array(ta.state)
+    sa, ca = math.sin(y[4]), math.cos(y[4])
+    at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
+    if abs(sa) <= 1e-15 and ca > 0.0 and (y[5] > 0.0 or at_rest):
+        return finish(RELEASED, tau_release=tau_dep, **release_metrics(y, t_dep_s, system, orbit))
+
+    ta.pars[0], ta.pars[1] = 0.0, ell_max  # fixed length from here on
+    ta.reset_cooldowns()
+    release_cb.armed = down_cb.armed = True
+    tau_stop = tau_dep + 2.0 * math.pi * options.max_wait_orbits
+    outcome, _, _, nsteps, c_out, _ = ta.propagate_until(
+        tau_stop, c_output=dense, max_steps=options.max_rhs_evaluations
+    )
+    steps += nsteps
+    release_cb.armed = down_cb.armed = False
+    if dense and c_out is not None:
+        pieces.append((tau_dep, float(ta.time), _Dense(c_out)))
+    if not np.all(np.isfinite(ta.state)):
+        return finish(FAILED, f"post-deployment: heyoka stopped with {outcome!r}")
+    if release_cb.released:
+        tau_e = float(ta.time)
+        return finish(
+            RELEASED,
+            tau_release=tau_e,
+            **release_metrics(np.array(ta.state), tau_e / n, system, orbit),
+        )
+    if outcome == hy.taylor_outcome.step_limit:
+        return finish(FAILED, f"post-deployment: more than {options.max_rhs_evaluations} steps")
+    if outcome != hy.taylor_outcome.time_limit:
+        return finish(FAILED, f"post-deployment: heyoka stopped with {outcome!r}")
+    if release_cb.inverted_backward and down_cb.upright_backward:
+        return finish(NO_RELEASE, "tumbling")
+    if release_cb.inverted_backward or math.cos(y[4]) < 0.0:
+        return finish(NO_RELEASE, "flipped")
+    return finish(NO_RELEASE, "timeout")
+
+
+class _Dense:
+    """heyoka's continuous output with the (8, N) calling convention of SciPy's."""
+
+    def __init__(self, c_out) -> None:
+        self._c_out = c_out
+
+    def __call__(self, tau):
+        return np.asarray(self._c_out(np.asarray(tau, dtype=float))).T
