@@ -39,7 +39,8 @@ def _per_run_seconds(engine: str, rates: np.ndarray) -> list[float]:
     times = []
     for rate in rates:
         start = time.perf_counter()
-        tl.simulate(system, orbit, tl.InitialAttitude(roll_deg=10.0), tl.Uniform(float(rate)), options)
+        attitude, scheme = tl.InitialAttitude(roll_deg=10.0), tl.Uniform(float(rate))
+        tl.simulate(system, orbit, attitude, scheme, options)
         times.append(time.perf_counter() - start)
     return times
 
@@ -72,7 +73,9 @@ def _sweep_args(n_runs: int, engine: str, trajectories: bool, data: Path) -> lis
     ]
 
 
-def marginal_cost_s(engine: str, trajectories: bool, repeats: int, small: int = 20, large: int = 420) -> float:
+def marginal_cost_s(
+    engine: str, trajectories: bool, repeats: int, small: int = 20, large: int = 420
+) -> float:
     """Median slope of wall time between ``small``- and ``large``-run sweeps, s per run."""
     slopes = []
     for _ in range(repeats):
@@ -134,13 +137,13 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  heyoka, MCAP + Rerun        {m_traj * 1e3:9.3f} ms")
 
     first, cached = study_all_s(args.repeats)
-    print(f"\n+study=all from a clean data dir: {first:6.1f} s;  again, all cached: {cached:5.1f} s")
+    print(f"\n+study=all from a clean data dir: {first:6.1f} s;  again, cached: {cached:5.1f} s")
     if args.big:
         wall = big_sweep_s(args.big)
         print(f"\n{args.big}-run sweep, no trajectories: {wall:6.1f} s")
     peak_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     peak_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\npeak memory: largest pipeline process {peak_children:.0f} MB, bench itself {peak_self:.0f} MB")
+    print(f"\npeak memory: pipeline processes {peak_children:.0f} MB, bench {peak_self:.0f} MB")
 
 
 if __name__ == "__main__":

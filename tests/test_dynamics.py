@@ -58,8 +58,8 @@ def test_energy_and_angular_momentum_conserved(circular_system, e, pitch, roll, 
     assert rel_e < 1e-9
     assert rel_h < 1e-9
     # ... and to a small fraction of the libration energy scale m_e l^2 n^2.
-    assert frac_e < 1e-4
-    assert frac_h < 1e-4
+    assert frac_e < 1e-6
+    assert frac_h < 1e-6
 
 
 def _planted(rhs, slot, size):
@@ -81,7 +81,7 @@ def test_conservation_detects_a_wrong_pitch_or_roll_equation(circular_system, ci
     y0 = tl.initial_state(circular_orbit, tl.InitialAttitude(30.0, 20.0, 0.0, 0.0))
     rhs = _planted(tl.equations_of_motion(circular_system, circular_orbit), slot, 0.01)
     rel_e, _rel_h, frac_e, _ = _drifts(rhs, circular_system, circular_orbit, y0)
-    assert rel_e > 1e-9 and frac_e > 1e-4
+    assert rel_e > 1e-9 and frac_e > 1e-6
 
 
 def test_mass_ratios_sum_and_inertia_factor(circular_system):
