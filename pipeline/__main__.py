@@ -95,11 +95,14 @@ def _precheck(argv: list[str]) -> None:
             cfg = _compose(list(job))
             if "study" not in cfg:
                 _fail("no study given: add +study=NAME (see conf/study/)")
-            _plans(cfg, list(job))
+            _PLANNED[tuple(job)] = _plans(cfg, list(job))
     except SystemExit:
         raise
     except Exception as exc:
         _fail(_one_line(exc))
+
+
+_PLANNED: dict[tuple[str, ...], list[Any]] = {}  # plans the precheck validated, by overrides
 
 
 def _plans(cfg, overrides: list[str]) -> list[Any]:
@@ -124,6 +127,15 @@ def _plans(cfg, overrides: list[str]) -> list[Any]:
     raise AssertionError("unreachable")
 
 
+def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
+    """Nothing new since the report was last built from these studies' tables."""
+    index = reports_dir / "index.md"
+    if not index.is_file() or any(p.stats.get("rewritten", True) for p in plans):
+        return False
+    newest = max((p.study_dir / "metrics.parquet").stat().st_mtime for p in plans)
+    return index.stat().st_mtime >= newest
+
+
 def _report(studies: list[str], data_dir: Path, reports_dir: Path) -> None:
     try:
         from .report import build_report
@@ -141,11 +153,16 @@ def run_main(cfg) -> int:
     from .study import run_plan
 
     overrides = list(HydraConfig.get().overrides.task)
-    plans = _plans(cfg, overrides)
+    plans = _PLANNED.pop(tuple(overrides), None) or _plans(cfg, overrides)
     failed = 0
     for plan in plans:
         failed += run_plan(plan)["failed"]
-    _report([p.name for p in plans], Path(cfg.paths.data), Path(cfg.paths.reports))
+    if _report_is_current(plans, Path(cfg.paths.reports)):
+        log.info(
+            "report: up to date in %s (python -m pipeline report rebuilds it)", cfg.paths.reports
+        )
+    else:
+        _report([p.name for p in plans], Path(cfg.paths.data), Path(cfg.paths.reports))
     if failed:
         log.error("%d run(s) failed; see status_reason in metrics.parquet", failed)
     return EXIT_RUN_FAILED if failed else 0

@@ -10,6 +10,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from .config import ConfigError, build_case, run_id
 from .execute import RunSpec, execute_batch
 from .runner import Progress, make_executor
@@ -112,6 +116,14 @@ def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
     return (run_dir / "trajectory.mcap").is_file() and (run_dir / "recording.rrd").is_file()
 
 
+def _table_holds(path: Path, run_ids: list[str]) -> bool:
+    """``path`` is a metrics table of exactly these runs, in this order."""
+    try:
+        return pq.read_table(path, columns=["run_id"]).column(0).to_pylist() == run_ids
+    except (OSError, KeyError, pa.ArrowException):
+        return False
+
+
 def _batches(specs: list[RunSpec], size: int) -> Iterator[list[RunSpec]]:
     for i in range(0, len(specs), size):
         yield specs[i : i + size]
@@ -131,7 +143,7 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         plan.name, len(plan.specs), len(plan.specs) - len(todo), len(todo),
     )  # fmt: skip
     if todo:
-        executor = make_executor(plan.backend, plan.workers)
+        executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
         workers = getattr(executor, "workers", 1)
         size = plan.batch_size or max(1, min(256, math.ceil(len(todo) / (8 * workers))))
         progress = Progress(len(todo), plan.name)
@@ -142,9 +154,15 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         finally:
             progress.close()
             executor.close()
-    frame = journal.frame([s.run_id for s in plan.specs])
-    write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
-    journal.compact()
+    run_ids = [s.run_id for s in plan.specs]
+    table_path = plan.study_dir / "metrics.parquet"
+    rewritten = bool(todo) or not _table_holds(table_path, run_ids)
+    if rewritten:  # a cached study with an up-to-date table only reads
+        frame = journal.frame(run_ids)
+        write_table(table_path, frame, provenance(plan.config))
+        journal.compact()
+    else:
+        frame = pd.read_parquet(table_path, columns=["run_id", "status"])
     failed = int((frame["status"] == "failed").sum())
     stats = {
         "study": plan.name,
@@ -154,6 +172,7 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         "failed": failed,
         "released": int((frame["status"] == "released").sum()),
         "wall_s": time.perf_counter() - started,
+        "rewritten": rewritten,
     }
     log.info(
         "study %s: %d runs (%d computed, %d cached), %d released, %d failed, %.1f s -> %s",
