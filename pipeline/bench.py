@@ -59,11 +59,11 @@ def _cli(args: list[str], cwd: Path) -> float:
 def _sweep_args(n_runs: int, engine: str, trajectories: bool, data: Path) -> list[str]:
     rolls = [0.0] if n_runs <= 140 else [0.0, 10.0, 30.0]
     n_rates = n_runs // len(rolls)
-    # Distinct rates for each size so that nothing is shared between the two sweeps.
-    stop = 1.0 + 0.25 * (n_rates - 1)
+    step = 59.0 / max(n_rates - 1, 1)  # rates spread over 1-60 m/s, as in Fig. 5
+    stop = 1.0 + step * (n_rates - 1)
     return [
         "+study=fig5",
-        f"study.sweep.deployment.rate_mps={{start: 1.0, stop: {stop}, step: 0.25}}",
+        f"study.sweep.deployment.rate_mps={{start: 1.0, stop: {stop!r}, step: {step!r}}}",
         f"study.sweep.initial.roll_deg={rolls}",
         f"integrator={'fast' if engine == 'heyoka' else 'reference'}",
         f"outputs.trajectories={'true' if trajectories else 'false'}",
@@ -128,13 +128,17 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  scipy (DOP853, rtol 1e-10)  {ref * 1e3:9.3f} ms")
     print(f"  heyoka (Taylor, tol 1e-15)  {fast * 1e3:9.3f} ms   ratio {ref / fast:7.1f}x")
 
-    print("\nmarginal cost per run of a pipeline sweep, 2 workers (slope 20 -> 420 runs):")
+    print("\nmarginal cost per run of a pipeline sweep, 2 workers (slope of wall time):")
     m_ref = marginal_cost_s("scipy", False, args.repeats)
-    m_fast = marginal_cost_s("heyoka", False, args.repeats)
+    m_fast_420 = marginal_cost_s("heyoka", False, args.repeats)
+    # At < 1 ms a run, 400 runs are within the noise of process start-up: a longer sweep.
+    m_fast = marginal_cost_s("heyoka", False, args.repeats, large=4020)
     m_traj = marginal_cost_s("heyoka", True, args.repeats)
-    print(f"  scipy,  no trajectories     {m_ref * 1e3:9.3f} ms")
-    print(f"  heyoka, no trajectories     {m_fast * 1e3:9.3f} ms   ratio {m_ref / m_fast:7.1f}x")
-    print(f"  heyoka, MCAP + Rerun        {m_traj * 1e3:9.3f} ms")
+    print(f"  scipy,  no trajectories (20 -> 420)    {m_ref * 1e3:9.3f} ms")
+    print(f"  heyoka, no trajectories (20 -> 420)    {m_fast_420 * 1e3:9.3f} ms")
+    ratio = m_ref / m_fast
+    print(f"  heyoka, no trajectories (20 -> 4020)   {m_fast * 1e3:9.3f} ms   ratio {ratio:6.1f}x")
+    print(f"  heyoka, MCAP + Rerun    (20 -> 420)    {m_traj * 1e3:9.3f} ms")
 
     first, cached = study_all_s(args.repeats)
     print(f"\n+study=all from a clean data dir: {first:6.1f} s;  again, cached: {cached:5.1f} s")

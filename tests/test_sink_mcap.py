@@ -260,3 +260,25 @@ def test_no_trajectory_is_an_error(run, circular_system, tmp_path):
     with pytest.raises(ValueError, match="no trajectory"):
         write_mcap_file(tmp_path / "x.mcap", bare, circular_system, run_id="x")
     assert _leftovers(tmp_path) == []
+
+
+def test_bodies_template_is_the_dict_built_message():
+    """The fast per-frame template gives exactly the message the dict helpers build."""
+    import json
+
+    from pipeline.sinks import mcap_sink as m
+
+    orbiter, payload, body, t_ns = (
+        (7.1234567, -0.25, 3.3),
+        (7.2, 0.0001234, -1e-7),
+        0.05,
+        12_345_678_901,
+    )
+    expected = m._scene_update(
+        m._entity(t_ns, "orbiter", spheres=[m._sphere(orbiter, body, m.ORBITER)]),
+        m._entity(t_ns, "payload", spheres=[m._sphere(payload, body, m.PAYLOAD)]),
+        m._entity(t_ns, "tether", lines=[m._line([orbiter, payload], m.TETHER, 2.0)]),
+    )
+    slots = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+    slots.update((f"c{k}", repr(round(c, 6))) for k, c in enumerate((*orbiter, *payload)))
+    assert json.loads(m._bodies_template(body) % slots) == expected

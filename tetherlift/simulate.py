@@ -139,7 +139,6 @@ def release_metrics(
         R * a_km, dR * a_km * n, theta, dtheta * n, alpha, dalpha * n, gamma, dgamma * n, r2
     )
     el = orbit_elements(position, velocity)
-    R_km = R * a_km
     return {
         "release_time_s": release_time_s,
         "delta": dalpha,
@@ -152,8 +151,9 @@ def release_metrics(
         "inclination_change_deg": el.inclination_deg,
         "r2_km": r2,
         "rule_7_4delta_km": float(rule_7_4delta_gain_km(r2, dalpha)),
-        "eq26_apogee_gain_km": float(eq26_apogee_radius_km(R_km, r2, dalpha))
-        - orbit.apogee_radius_km,
+        # Eq. (26) with the paper's R, the radius of the (circular) initial orbit: a. On a
+        # circular orbit this is Ra2 - R of Eq. (29); for e > 0 it is only a reference.
+        "eq26_apogee_gain_km": float(eq26_apogee_radius_km(a_km, r2, dalpha)) - a_km,
         "release_position_km": position,
         "release_velocity_kms": velocity,
         "release_elements": el,
@@ -392,26 +392,17 @@ def simulate(
         tau_start, restart, y = tau_e, tau_e, y_e
 
 
-def _sample(pieces, system, scheme, n, a_km, dt_s, tau_dep, tau_release) -> Trajectory:
-    tau_end = pieces[-1][1] if tau_release is None else tau_release
-    t_end = tau_end / n
-    t = np.arange(0.0, t_end, dt_s)
-    extra = [t_end, tau_dep / n] if tau_dep / n <= t_end else [t_end]
-    t = np.unique(np.concatenate([t, extra]))
-    tau = t * n
-    y = np.empty((8, t.size))
-    filled = np.zeros(t.size, dtype=bool)
-    for lo, hi, interp in pieces:
-        sel = (tau >= lo) & (tau <= hi) & ~filled
-        if sel.any():
-            y[:, sel] = interp(tau[sel])
-            filled |= sel
-    if not filled.all():  # the none scheme has no deployment piece: t = 0 is in the first
-        y[:, ~filled] = pieces[0][2](tau[~filled])
+def sample_times_s(dt_s: float, t_dep_s: float, t_end_s: float) -> np.ndarray:
+    """The trajectory's sample times: every ``dt_s``, the end of deployment, the last instant."""
+    t = np.arange(0.0, t_end_s, dt_s)
+    extra = [t_end_s, t_dep_s] if t_dep_s <= t_end_s else [t_end_s]
+    return np.unique(np.concatenate([t, extra]))
+
+
+def trajectory_from_states(t, y, system, scheme, n, a_km, t_dep_s) -> Trajectory:
+    """A :class:`Trajectory` from dimensionless states ``y`` (8, N) at times ``t`` (s)."""
     l0, lmax = system.initial_length_m, system.max_length_m
-    length_m = np.where(
-        t < tau_dep / n, scheme.length_m(np.minimum(t, tau_dep / n), l0, lmax), lmax
-    )
+    length_m = np.where(t < t_dep_s, scheme.length_m(np.minimum(t, t_dep_s), l0, lmax), lmax)
     return Trajectory(
         t_s=t,
         R_km=y[0] * a_km,
@@ -424,3 +415,19 @@ def _sample(pieces, system, scheme, n, a_km, dt_s, tau_dep, tau_release) -> Traj
         gamma_rate=y[7],
         length_km=length_m / 1e3,
     )
+
+
+def _sample(pieces, system, scheme, n, a_km, dt_s, tau_dep, tau_release) -> Trajectory:
+    tau_end = pieces[-1][1] if tau_release is None else tau_release
+    t = sample_times_s(dt_s, tau_dep / n, tau_end / n)
+    tau = t * n
+    y = np.empty((8, t.size))
+    filled = np.zeros(t.size, dtype=bool)
+    for lo, hi, interp in pieces:
+        sel = (tau >= lo) & (tau <= hi) & ~filled
+        if sel.any():
+            y[:, sel] = interp(tau[sel])
+            filled |= sel
+    if not filled.all():  # the none scheme has no deployment piece: t = 0 is in the first
+        y[:, ~filled] = pieces[0][2](tau[~filled])
+    return trajectory_from_states(t, y, system, scheme, n, a_km, tau_dep / n)

@@ -189,7 +189,18 @@ def simulate_taylor(
     sample_dt_s: float | None = None,
 ):
     """One run with the compiled engine; same contract as :func:`tetherlift.simulate`."""
-    from .simulate import FAILED, NO_RELEASE, RELEASED, RunResult, initial_state, release_metrics
+    import heyoka as hy
+
+    from .simulate import (
+        FAILED,
+        NO_RELEASE,
+        RELEASED,
+        RunResult,
+        initial_state,
+        release_metrics,
+        sample_times_s,
+        trajectory_from_states,
+    )
 
     family = family_of(scheme)
     if family is None:
@@ -214,31 +225,41 @@ def simulate_taylor(
         pars[0], pars[1] = scheme.growth_rate_per_s(l0, lmax) / n, ell0
     else:
         pars[0], pars[1], pars[4] = ell_max - ell0, ell0, 1.0 / tau_dep
+    y0 = initial_state(orbit, attitude)
     ta.time = 0.0
-    ta.state[:] = initial_state(orbit, attitude)
+    ta.state[:] = y0
     ta.pars[:] = pars[: len(ta.pars)]
     ta.reset_cooldowns()
     release_cb.armed = down_cb.armed = False
     release_cb.released = False
     release_cb.inverted_backward = down_cb.upright_backward = 0
+    tau_stop = tau_dep + 2.0 * math.pi * options.max_wait_orbits
     dense = sample_dt_s is not None
-    pieces = []
+    samples = [np.concatenate([[0.0], y0])[None, :]]  # rows: tau, then the state
+    if dense:  # the whole grid up front; the integrator fills it as far as it gets
+        grid_tau = sample_times_s(sample_dt_s, t_dep_s, tau_stop / n) * n
     steps = 0
+
+    def propagate(tau_from: float, tau_to: float):
+        """Step to ``tau_to`` (or a terminal event), sampling the grid on the way."""
+        if not dense:
+            out = ta.propagate_until(tau_to, max_steps=options.max_rhs_evaluations)
+            return out[0], out[3]
+        inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
+        grid = np.concatenate([[tau_from], inside, [tau_to]])
+        out = ta.propagate_grid(grid, max_steps=options.max_rhs_evaluations)
+        reached = np.asarray(out[-1])
+        samples.append(np.column_stack([grid[: len(reached)], reached])[1:])
+        if len(reached) and float(ta.time) > grid[len(reached) - 1]:  # stopped between points
+            samples.append(np.concatenate([[float(ta.time)], np.asarray(ta.state)])[None, :])
+        return out[0], out[3]
 
     def finish(status, reason="", tau_release=None, **values):
         traj = None
-        if dense and pieces:
-            from .simulate import _sample
-
-            traj = _sample(
-                pieces,
-                system,
-                scheme,
-                n,
-                orbit.semimajor_axis_km,
-                sample_dt_s,
-                tau_dep,
-                tau_release,
+        if dense:
+            table = np.concatenate(samples)
+            traj = trajectory_from_states(
+                table[:, 0] / n, table[:, 1:].T, system, scheme, n, orbit.semimajor_axis_km, t_dep_s
             )
         return RunResult(
             status=status,
@@ -250,17 +271,11 @@ def simulate_taylor(
             **values,
         )
 
-    import heyoka as hy
-
     if tau_dep > 0.0:
-        outcome, _, _, nsteps, c_out, _ = ta.propagate_until(
-            tau_dep, c_output=dense, max_steps=options.max_rhs_evaluations
-        )
+        outcome, nsteps = propagate(0.0, tau_dep)
         steps += nsteps
         if outcome != hy.taylor_outcome.time_limit or not np.all(np.isfinite(ta.state)):
             return finish(FAILED, f"deployment: heyoka stopped with {outcome!r}")
-        if dense:
-            pieces.append((0.0, tau_dep, _Dense(c_out)))
     y = np.array(ta.state)
     sa, ca = math.sin(y[4]), math.cos(y[4])
     at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
@@ -270,23 +285,15 @@ def simulate_taylor(
     ta.pars[0], ta.pars[1] = 0.0, ell_max  # fixed length from here on
     ta.reset_cooldowns()
     release_cb.armed = down_cb.armed = True
-    tau_stop = tau_dep + 2.0 * math.pi * options.max_wait_orbits
-    outcome, _, _, nsteps, c_out, _ = ta.propagate_until(
-        tau_stop, c_output=dense, max_steps=options.max_rhs_evaluations
-    )
+    outcome, nsteps = propagate(tau_dep, tau_stop)
     steps += nsteps
     release_cb.armed = down_cb.armed = False
-    if dense and c_out is not None:
-        pieces.append((tau_dep, float(ta.time), _Dense(c_out)))
     if not np.all(np.isfinite(ta.state)):
         return finish(FAILED, f"post-deployment: heyoka stopped with {outcome!r}")
     if release_cb.released:
         tau_e = float(ta.time)
-        return finish(
-            RELEASED,
-            tau_release=tau_e,
-            **release_metrics(np.array(ta.state), tau_e / n, system, orbit),
-        )
+        values = release_metrics(np.array(ta.state), tau_e / n, system, orbit)
+        return finish(RELEASED, tau_release=tau_e, **values)
     if outcome == hy.taylor_outcome.step_limit:
         return finish(FAILED, f"post-deployment: more than {options.max_rhs_evaluations} steps")
     if outcome != hy.taylor_outcome.time_limit:
@@ -296,13 +303,3 @@ def simulate_taylor(
     if release_cb.inverted_backward or math.cos(y[4]) < 0.0:
         return finish(NO_RELEASE, "flipped")
     return finish(NO_RELEASE, "timeout")
-
-
-class _Dense:
-    """heyoka's continuous output with the (8, N) calling convention of SciPy's."""
-
-    def __init__(self, c_out) -> None:
-        self._c_out = c_out
-
-    def __call__(self, tau):
-        return np.asarray(self._c_out(np.asarray(tau, dtype=float))).T

@@ -252,6 +252,7 @@ def write_run(
             _entity(log_ns[0], "cm_track", lines=[_line(track, TRACK, 1.0)]),
         ),
     )
+    bodies_template = _bodies_template(body)
     rows = np.column_stack([columns[name] for name in STATE_FIELDS]).tolist()
     # One %-format per sample instead of a dict and json.dumps: the state channel is most of
     # the file and of the time. Non-finite values (written as null) take the slow path.
@@ -271,16 +272,15 @@ def write_run(
             sample["t_s"] = float(t_s[i])
             emit(STATE_TOPIC, log_ns[i], sample)
         if i in frames:
-            orbiter, payload = xyz["orbiter"][i], xyz["payload"][i]
-            emit(
-                SCENE_BODIES_TOPIC,
-                log_ns[i],
-                _scene_update(
-                    _entity(log_ns[i], "orbiter", spheres=[_sphere(orbiter, body, ORBITER)]),
-                    _entity(log_ns[i], "payload", spheres=[_sphere(payload, body, PAYLOAD)]),
-                    _entity(log_ns[i], "tether", lines=[_line([orbiter, payload], TETHER, 2.0)]),
-                ),
+            t_ns = log_ns[i]
+            slots = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+            coords = (*xyz["orbiter"][i], *xyz["payload"][i])
+            slots.update((f"c{k}", repr(round(float(c), 6))) for k, c in enumerate(coords))
+            data = (bodies_template % slots).encode()
+            writer.add_message(
+                channel[SCENE_BODIES_TOPIC], t_ns, data, t_ns, sequence[SCENE_BODIES_TOPIC]
             )
+            sequence[SCENE_BODIES_TOPIC] += 1
     if release is not None:
         t_ns = _ns(float(release["release_time_s"]))
         position = np.asarray(release["position_km"], dtype=float)
@@ -515,6 +515,35 @@ def _entity(
 
 def _scene_update(*entities: dict[str, Any]) -> dict[str, Any]:
     return {"deletions": [], "entities": list(entities)}
+
+
+def _bodies_template(body: float) -> str:
+    """The JSON of a ``/scene/bodies`` message with %-slots for its time and coordinates.
+
+    Built once per run from the same dicts as the other scene messages (so the structure
+    cannot drift), then filled per frame: ``json.dumps`` of ~200 nested dicts per run was most
+    of the sink's time.
+    """
+    zero = (0.0, 0.0, 0.0)
+    message = _scene_update(
+        _entity(0, "orbiter", spheres=[_sphere(zero, body, ORBITER)]),
+        _entity(0, "payload", spheres=[_sphere(zero, body, PAYLOAD)]),
+        _entity(0, "tether", lines=[_line([zero, zero], TETHER, 2.0)]),
+    )
+
+    def slot(k: int) -> dict[str, str]:
+        return {axis: f"@c{3 * k + j}@" for j, axis in enumerate("xyz")}
+
+    entities = message["entities"]
+    for entity in entities:
+        entity["timestamp"] = {"sec": "@sec@", "nsec": "@nsec@"}
+    entities[0]["spheres"][0]["pose"]["position"] = slot(0)
+    entities[1]["spheres"][0]["pose"]["position"] = slot(1)
+    entities[2]["lines"][0]["points"] = [slot(0), slot(1)]
+    text = json.dumps(message, allow_nan=False, separators=(",", ":")).replace("%", "%%")
+    for name in ("sec", "nsec", *(f"c{k}" for k in range(6))):
+        text = text.replace(f'"@{name}@"', f"%({name})s")
+    return text
 
 
 @contextmanager
