@@ -137,10 +137,10 @@ def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
 
 
 def _report(studies: list[str], data_dir: Path, reports_dir: Path) -> None:
-    try:
-        from .report import build_report
-    except ImportError as exc:  # the report stage is optional for a study run
-        log.warning("report stage unavailable: %s", exc)
+    from .report import STUDIES, build_report
+
+    studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
+    if not studies:
         return
     written = build_report(data_dir, reports_dir, studies)
     log.info("report: %d files in %s", len(written), reports_dir)

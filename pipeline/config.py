@@ -164,8 +164,10 @@ def build_case(run: Mapping[str, Mapping[str, Any]]) -> Case:
 
 
 def run_id(run: Mapping[str, Any]) -> str:
-    """A stable 16-hex-digit hash of a typed run config (canonical JSON, floats by repr)."""
-    text = json.dumps(run, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    """A stable 16-hex-digit hash of a typed run config (canonical JSON, floats by repr) and
+    of :data:`tetherlift.MODEL_VERSION`."""
+    payload = {"model_version": tl.MODEL_VERSION, "run": run}
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

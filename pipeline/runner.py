@@ -13,7 +13,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
@@ -72,13 +72,31 @@ class ProcessExecutor:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _dask_executor(workers: int | None = None, **options: Any) -> Executor:
+    """``runner.backend=dask`` (:mod:`pipeline.dask_backend`); ``distributed`` is imported only
+    when it is used. Options: ``address``, ``dashboard``, ``retries``, ``ship_trajectories``."""
+    from .dask_backend import DaskExecutor
+
+    return DaskExecutor(workers=workers, **options)
+
+
 BACKENDS: dict[str, Callable[..., Executor]] = {
+    "dask": _dask_executor,
     "process": ProcessExecutor,
     "serial": SerialExecutor,
 }
 
 
-def make_executor(backend: str, workers: int | None, **options: Any) -> Executor:
+#: ``runner.*`` keys read by the study itself; any other key is an option of the backend.
+RUNNER_KEYS = ("backend", "workers", "batch_size")
+
+
+def make_executor(
+    backend: str, workers: int | None, runner: Mapping[str, Any] | None = None, **options: Any
+) -> Executor:
+    """The executor of ``backend``; ``runner`` (the config's section) adds its other keys
+    (e.g. ``address``, ``dashboard``, ``retries`` of the dask backend) to ``options``."""
+    options = {k: v for k, v in (runner or {}).items() if k not in RUNNER_KEYS} | options
     try:
         factory = BACKENDS[backend]
     except KeyError:

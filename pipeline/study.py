@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import time
@@ -17,7 +18,7 @@ import pyarrow.parquet as pq
 from .config import ConfigError, build_case, run_id
 from .execute import RunSpec, execute_batch
 from .runner import Progress, make_executor
-from .sinks.parquet_sink import Journal, provenance, write_table
+from .sinks.parquet_sink import Journal, provenance, read_provenance, write_table
 from .sweep import expand_study
 
 log = logging.getLogger("pipeline")
@@ -68,6 +69,10 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
 
     if backend not in BACKENDS:
         raise ConfigError(f"runner.backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+    if backend == "dask":
+        from .dask_backend import check_options
+
+        check_options(runner)
     for key in ("data", "reports"):
         if not isinstance(paths.get(key), str) or not paths[key]:
             raise ConfigError(f"paths.{key} must be a path, got {paths.get(key)!r}")
@@ -116,12 +121,15 @@ def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
     return (run_dir / "trajectory.mcap").is_file() and (run_dir / "recording.rrd").is_file()
 
 
-def _table_holds(path: Path, run_ids: list[str]) -> bool:
-    """``path`` is a metrics table of exactly these runs, in this order."""
+def _table_holds(path: Path, run_ids: list[str], config: Mapping[str, Any]) -> bool:
+    """``path`` is the metrics table of exactly these runs, in this order, written for this
+    study config (a changed report setting, say a threshold, rewrites it)."""
     try:
-        return pq.read_table(path, columns=["run_id"]).column(0).to_pylist() == run_ids
-    except (OSError, KeyError, pa.ArrowException):
+        same_runs = pq.read_table(path, columns=["run_id"]).column(0).to_pylist() == run_ids
+        stored = read_provenance(path)["study_config"]
+    except (OSError, KeyError, ValueError, pa.ArrowException):
         return False
+    return same_runs and stored == json.loads(json.dumps(config, default=str))
 
 
 def _batches(specs: list[RunSpec], size: int) -> Iterator[list[RunSpec]]:
@@ -156,7 +164,7 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
             executor.close()
     run_ids = [s.run_id for s in plan.specs]
     table_path = plan.study_dir / "metrics.parquet"
-    rewritten = bool(todo) or not _table_holds(table_path, run_ids)
+    rewritten = bool(todo) or not _table_holds(table_path, run_ids, plan.config)
     if rewritten:  # a cached study with an up-to-date table only reads
         frame = journal.frame(run_ids)
         write_table(table_path, frame, provenance(plan.config))

@@ -3,7 +3,8 @@
 ``study.sweep`` is a nested mapping mirroring the run config; each leaf is a list of values or
 a range ``{start, stop, step}`` (stop included). The runs are the Cartesian product of the
 leaves, in the order they are written, times ``study.cases`` (a list of dotted-key overrides
-applied case by case), on top of the base run config.
+applied case by case), on top of the base run config. ``study.dispersion`` turns each case
+into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`).
 """
 
 from __future__ import annotations
@@ -95,6 +96,10 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
     cases = study.get("cases") or [{}]
     if not isinstance(cases, list) or not all(isinstance(c, Mapping) for c in cases):
         raise ConfigError(f"study.cases must be a list of mappings, got {cases!r}")
+    if study.get("dispersion") is not None:  # Monte Carlo samples around each case
+        from .dispersion import dispersed_cases
+
+        cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
     case_keys: list[str] = []
     for i, case in enumerate(cases):
         for dotted in case:

@@ -59,6 +59,10 @@ from .simulate import (
 
 __version__ = "0.1.0"
 
+#: Version of the model's results. Part of every run id, so that cached runs are recomputed
+#: after a change to the physics that changes numbers: bump it with such a change.
+MODEL_VERSION = 1
+
 __all__ = [
     "FAILED",
     "METRIC_NAMES",

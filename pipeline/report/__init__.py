@@ -2,8 +2,10 @@
 
 ``build_report(data_dir, reports_dir, studies=None, read_state=None)`` reads
 ``DATA/STUDY/metrics.parquet`` (and the Fig. 3-4 trajectories) and writes ``figN.png/.svg``,
-``fig5_extrema.csv``, ``table1.md/.csv``, ``claims.json`` and ``index.md``; it never runs a
-simulation. ``run_report_cli`` is the body of ``python -m pipeline report [STUDY ...]``.
+``fig5_extrema.csv``, ``table1.md/.csv``, ``claims.json`` and ``index.md`` (and, for the
+Monte Carlo ``dispersion`` study, ``dispersion.png/.svg`` and ``dispersion_summary.json``);
+it never runs a simulation. ``run_report_cli`` is the body of
+``python -m pipeline report [STUDY ...]``.
 """
 
 from .build import MODULES, MissingStudyData, build_report, run_report_cli

@@ -6,12 +6,20 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import fig3, fig4, fig5, fig6, fig7, table1
+from . import dispersion, fig3, fig4, fig5, fig6, fig7, table1
 from .claims import write_claims
 from .data import STUDIES, ReadState, ReportData, metrics_path
 from .index import write_index
 
-MODULES = {"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "table1": table1}
+MODULES = {
+    "fig3": fig3,
+    "fig4": fig4,
+    "fig5": fig5,
+    "fig6": fig6,
+    "fig7": fig7,
+    "table1": table1,
+    "dispersion": dispersion,
+}
 assert tuple(MODULES) == STUDIES
 
 

@@ -19,8 +19,8 @@ import tetherlift as tl
 
 log = logging.getLogger(__name__)
 
-#: The studies that have a report artefact, in report order.
-STUDIES = ("fig3", "fig4", "fig5", "fig6", "fig7", "table1")
+#: The studies that have a report artefact, in report order (``dispersion``: not the paper's).
+STUDIES = ("fig3", "fig4", "fig5", "fig6", "fig7", "table1", "dispersion")
 
 ReadState = Callable[[Path], dict]
 

@@ -16,6 +16,7 @@ _FIGURE_NAMES = {
     "fig6": "Fig. 6",
     "fig7": "Fig. 7",
     "table1": "Table 1",
+    "dispersion": "Dispersion (Monte Carlo)",
 }
 
 
@@ -54,7 +55,7 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         + f" ({len(claims)} claims).",
         "",
     ]
-    missing = [s for s in modules if s not in available]
+    missing = [s for s in modules if s not in available and not getattr(modules[s], "OPTIONAL", 0)]
     if missing:
         out += [f"No data (artefacts and claims omitted): {', '.join(missing)}.", ""]
     if data.trajectory_problems:
@@ -64,6 +65,9 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         df = data.metrics(study)
         status = ", ".join(f"{n} {s}" for s, n in df["status"].value_counts().items())
         out += [f"## {_FIGURE_NAMES.get(study, study)}", ""]
+        if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
+            out += module.index_lines(data, reports_dir)
+            continue
         if study == "table1":
             md = reports_dir / "table1.md"
             if md.is_file():

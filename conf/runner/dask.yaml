@@ -1,0 +1,11 @@
+# Runs as tasks on a Dask cluster (pip install 'dask[distributed]'): select with runner=dask.
+# Results return to this process, which writes the journal and Parquet under paths.data;
+# trajectory files are written by the workers there too (shared file system), unless
+# ship_trajectories=true or outputs.trajectories=false. See pipeline/dask_backend.py.
+backend: dask
+workers: null              # local cluster: worker processes (null = CPU count); with address: wait for this many (null = 1)
+batch_size: null           # runs per task; null = chosen from the sweep size and the worker count
+address: null              # null = start a LocalCluster here; tcp://HOST:PORT (or a scheduler-file .json) = use that scheduler
+dashboard: false           # local cluster: serve the dashboard on :8787 (needs bokeh)
+retries: 3                 # retries of a task that raised; tasks of a lost worker are rescheduled by Dask
+ship_trajectories: false   # true: workers send trajectory files back; no shared file system needed

@@ -1,0 +1,254 @@
+"""``runner.backend=dask``: run the batches on a Dask cluster (``distributed``).
+
+Without ``runner.address`` a :class:`distributed.LocalCluster` is started on this machine
+(one single-threaded worker process per ``runner.workers``, default the CPU count). With
+``runner.address=tcp://HOST:PORT`` (or the path of a ``--scheduler-file`` JSON) the study
+connects to a running scheduler, e.g. started by hand::
+
+    dask scheduler --host 0.0.0.0 --port 8786
+    dask worker tcp://HOST:8786 --nworkers 4 --nthreads 1     # on each worker host
+
+or by ``dask-jobqueue`` on a batch system. Workers need this package (same version) installed.
+
+Results come back to the client (this process), which journals them and writes the Parquet
+under ``paths.data``: the metrics need no file system shared with the workers. Trajectory
+files, however, are written by the workers themselves under ``paths.data/STUDY/runs/``: use
+a shared file system, ``outputs.trajectories=false``, or ``runner.ship_trajectories=true``
+(workers write into a local scratch directory and return the bytes; the client writes them).
+
+Faults: each batch is a task submitted with ``retries``; a finished result is journaled by the
+client as soon as it arrives, so a worker that dies loses none of them, and the scheduler
+reruns the tasks it held on the remaining (or restarted) workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from .config import ConfigError
+
+log = logging.getLogger("pipeline")
+
+#: Batches in flight per worker thread (as the process backend).
+BATCHES_PER_THREAD = 4
+#: How often the number of worker threads is re-read from the scheduler (clusters scale).
+REFRESH_S = 5.0
+
+
+def check_options(runner: Mapping[str, Any]) -> None:
+    """Validate the dask options of a ``runner`` config section (one-line ConfigError); needs
+    no ``distributed``, so a study can call it while planning."""
+    _check_options(
+        runner.get("address"),
+        runner.get("dashboard", False),
+        runner.get("retries", 3),
+        runner.get("ship_trajectories", False),
+    )
+
+
+def _check_options(address: Any, dashboard: Any, retries: Any, ship: Any) -> None:
+    if address is not None and (not isinstance(address, str) or not address.strip()):
+        raise ConfigError(f"runner.address must be a scheduler address or null, got {address!r}")
+    for key, value in (("dashboard", dashboard), ("ship_trajectories", ship)):
+        if not isinstance(value, bool):
+            raise ConfigError(f"runner.{key} must be true or false, got {value!r}")
+    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+        raise ConfigError(f"runner.retries must be an integer >= 0, got {retries!r}")
+
+
+def _run_shipping(fn: Callable[[Any], Any], batch: list) -> tuple[Any, list[tuple[str, bytes]]]:
+    """On a worker: run ``fn(batch)`` with trajectories written to a local scratch directory;
+    return the result and the files as ``(path under the client's runs_dir, bytes)``."""
+    with tempfile.TemporaryDirectory(prefix="tetherlift-") as scratch:
+        local = [
+            dataclasses.replace(s, runs_dir=scratch) if s.runs_dir is not None else s for s in batch
+        ]
+        result = fn(local)
+        files = []
+        for spec in batch:
+            run_dir = Path(scratch) / spec.run_id
+            if spec.runs_dir is not None and run_dir.is_dir():
+                for path in sorted(run_dir.iterdir()):
+                    target = str(Path(spec.runs_dir) / spec.run_id / path.name)
+                    files.append((target, path.read_bytes()))
+    return result, files
+
+
+def _absolute_runs_dirs(batch: Any) -> Any:
+    """Trajectory directories as absolute paths of this (the client's) working directory, so
+    that workers started elsewhere write where the client looks (on a shared file system
+    mounted at the same path)."""
+    if not isinstance(batch, list):
+        return batch
+    return [
+        dataclasses.replace(s, runs_dir=os.path.abspath(s.runs_dir))
+        if isinstance(getattr(s, "runs_dir", None), str) and not os.path.isabs(s.runs_dir)
+        else s
+        for s in batch
+    ]
+
+
+def _write_shipped(files: list[tuple[str, bytes]]) -> None:
+    """On the client: each shipped file, atomically (temporary name, then rename)."""
+    for target, data in files:
+        path = Path(target)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+
+
+class DaskExecutor:
+    """Batches as Dask tasks; results in completion order (``runner.backend=dask``).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local cluster: the number of worker processes (default: the CPU count). Existing
+        scheduler: wait until this many workers have joined before submitting (default 1).
+    address : str, optional
+        ``tcp://HOST:PORT`` of a running scheduler, or a scheduler-file path (``*.json``);
+        ``None`` starts a local cluster.
+    dashboard : bool
+        Local cluster: serve the dashboard (``:8787``, needs bokeh); otherwise none.
+    retries : int
+        Times a failing task is retried (a worker lost mid-task is handled by the
+        scheduler itself: its tasks are rescheduled, ``distributed.scheduler.allowed-failures``).
+    ship_trajectories : bool
+        Send trajectory files back to the client instead of writing them on the workers.
+    """
+
+    def __init__(
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        dashboard: bool = False,
+        retries: int = 3,
+        ship_trajectories: bool = False,
+        **unknown: Any,
+    ) -> None:
+        for key in unknown:
+            log.warning("runner.%s: not an option of the dask backend, ignored", key)
+        _check_options(address, dashboard, retries, ship_trajectories)
+        try:
+            import distributed  # noqa: F401
+        except ImportError as exc:
+            raise RuntimeError(
+                "runner.backend=dask needs dask[distributed]: pip install 'tetherlift[cluster]'"
+                f" ({exc})"
+            ) from None
+        self.retries = retries
+        self.ship_trajectories = ship_trajectories
+        self._cluster = None
+        self.client = None
+        # distributed logs every worker and connection at INFO; the sweep's progress is ours.
+        self._quieted = logging.getLogger("distributed")
+        self._log_level = self._quieted.level
+        if self._quieted.getEffectiveLevel() < logging.WARNING:
+            self._quieted.setLevel(logging.WARNING)
+        try:
+            self._connect(workers, address, dashboard)
+        except BaseException:
+            self.close()
+            raise
+        self._threads_at = time.monotonic()
+        log.info(
+            "dask: %s, %d worker thread(s)%s",
+            address or "local cluster",
+            self.workers,
+            f", dashboard {self.client.dashboard_link}" if dashboard else "",
+        )
+
+    def _connect(self, workers: int | None, address: str | None, dashboard: bool) -> None:
+        from distributed import Client, LocalCluster
+
+        if address is None:
+            self.workers = workers or os.cpu_count() or 1
+            self._cluster = LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                # Without the dashboard the scheduler's HTTP routes (health, metrics) still
+                # listen: on a free port, not on the shared default 8787.
+                dashboard_address=":8787" if dashboard else ":0",
+                scheduler_kwargs={"dashboard": dashboard},
+            )
+            self.client = Client(self._cluster)
+            return
+        try:
+            if address.endswith(".json") and Path(address).is_file():
+                self.client = Client(scheduler_file=address, timeout="30s")
+            else:
+                self.client = Client(address, timeout="30s")
+        except (OSError, TimeoutError) as exc:
+            raise RuntimeError(
+                f"runner.address={address}: no Dask scheduler answered ({exc})"
+            ) from None
+        wanted = workers or 1
+        if self._threads() < wanted:
+            log.info("dask: waiting for %d worker(s) at %s", wanted, address)
+            self.client.wait_for_workers(wanted)
+        self.workers = max(self._threads(), 1)
+
+    def _threads(self) -> int:
+        return sum(self.client.nthreads().values())
+
+    def _window(self) -> int:
+        now = time.monotonic()
+        if now - self._threads_at >= REFRESH_S:
+            self._threads_at = now
+            self.workers = self._threads() or self.workers  # keep the last count at 0
+        return BATCHES_PER_THREAD * self.workers
+
+    def map_unordered(self, fn: Callable[[Any], Any], batches: Iterable[Any]) -> Iterator[Any]:
+        from distributed import as_completed
+
+        batches = iter(batches)
+
+        def task(batch: Any) -> tuple:
+            if self.ship_trajectories:
+                return (_run_shipping, fn, batch)
+            return (fn, _absolute_runs_dirs(batch))
+
+        pending: set = set()
+        finished = as_completed()
+
+        def top_up() -> None:
+            for batch in itertools.islice(batches, max(0, self._window() - len(pending))):
+                future = self.client.submit(*task(batch), retries=self.retries, pure=False)
+                pending.add(future)
+                finished.add(future)
+
+        top_up()
+        try:
+            for future in finished:
+                pending.discard(future)
+                result = future.result()
+                future.release()
+                top_up()  # keep the cluster busy while the client writes this result
+                if self.ship_trajectories:
+                    result, files = result
+                    _write_shipped(files)  # before the rows: a journaled run has its files
+                yield result
+        finally:
+            if pending:
+                self.client.cancel(list(pending))
+
+    def close(self) -> None:
+        try:
+            if self.client is not None:
+                self.client.close()
+        finally:
+            try:
+                if self._cluster is not None:
+                    self._cluster.close()
+            finally:
+                self._quieted.setLevel(self._log_level)

@@ -1,0 +1,204 @@
+"""Monte Carlo dispersion: sampled cases around a nominal run (``study.dispersion``).
+
+A dispersion spec is a mapping::
+
+    n: 2000                      # samples (>= 1)
+    seed: 20240601               # integer >= 0: same seed, same samples, same run ids
+    valley_threshold_km: 780.0   # read by the report (P[apogee gain < threshold]); optional
+    distributions:               # nested like the run config (or dotted keys)
+      deployment:
+        rate_mps: {dist: normal, std_rel: 0.02}   # 2 % (1 sigma) around the nominal rate
+      initial:
+        pitch_deg: {dist: normal, std: 1.0}       # mean: the nominal value unless given
+        roll_deg: {dist: uniform, low: -2.0, high: 2.0}
+
+Distributions: ``normal`` with ``mean`` (default: the nominal value) and exactly one of ``std``
+or ``std_rel`` (times ``|nominal|``); ``uniform`` with ``low``/``high`` or
+``low_rel``/``high_rel`` (``nominal * (1 + x)``). Each key draws from its own stream,
+``numpy.random.default_rng([seed, sha256(key)])``: adding a key leaves the others' samples
+unchanged, and the first ``n`` samples of a larger ``n`` are the samples of ``n``, so growing
+a study reuses every cached run. Values are rounded to 12 significant digits, so run ids are
+the same on every machine (with the same NumPy distribution algorithms: NumPy does not promise
+``Generator`` streams across its versions).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from .config import RUN_SCHEMA, ConfigError, flatten, run_config_from, set_dotted
+
+WHERE = "study.dispersion"
+SPEC_KEYS = ("n", "seed", "valley_threshold_km", "distributions")
+PARAMS = {"normal": {"mean", "std", "std_rel"}, "uniform": {"low", "high", "low_rel", "high_rel"}}
+SIGNIFICANT_DIGITS = 12
+
+
+def _number(where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _integer(where: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{where} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _leaves(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted key -> distribution; a distribution is a mapping with a ``dist`` entry."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping) and "dist" not in value:
+            out.update(_leaves(value, dotted + "."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def distributions(spec: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    """The spec's distributions by dotted run-config key, validated (targets and shapes)."""
+    given = spec.get("distributions")
+    if not isinstance(given, Mapping) or not given:
+        raise ConfigError(f"{WHERE}.distributions must be a non-empty mapping, got {given!r}")
+    out = {}
+    for dotted, dist in _leaves(given).items():
+        where = f"{WHERE}.distributions.{dotted}"
+        section, _, leaf = dotted.partition(".")
+        kind = RUN_SCHEMA.get(section, {}).get(leaf)
+        if kind is None:
+            raise ConfigError(f"{where}: unknown key {dotted}")
+        if kind is not float and kind != float | None:
+            raise ConfigError(f"{where}: {dotted} is not a number and cannot be dispersed")
+        if not isinstance(dist, Mapping):
+            raise ConfigError(f"{where} must be a mapping {{dist: ..., ...}}, got {dist!r}")
+        name = dist.get("dist")
+        if name not in PARAMS:
+            raise ConfigError(f"{where}.dist must be one of {', '.join(PARAMS)}, got {name!r}")
+        allowed = PARAMS[name]
+        unknown = sorted(set(dist) - allowed - {"dist"})
+        if unknown:
+            raise ConfigError(
+                f"{where}: unknown parameter {unknown[0]!r} of a {name} distribution "
+                f"(known: {', '.join(sorted(allowed))})"
+            )
+        out[dotted] = dist
+    return out
+
+
+def validate_spec(spec: Mapping[str, Any]) -> tuple[int, int, dict[str, Mapping[str, Any]]]:
+    """``(n, seed, distributions)`` of a spec; bad input raises a one-line ConfigError."""
+    if not isinstance(spec, Mapping):
+        raise ConfigError(f"{WHERE} must be a mapping, got {spec!r}")
+    unknown = sorted(set(spec) - set(SPEC_KEYS))
+    if unknown:
+        raise ConfigError(f"{WHERE}: unknown key {unknown[0]!r} (known: {', '.join(SPEC_KEYS)})")
+    n = _integer(f"{WHERE}.n", spec.get("n"), 1)
+    seed = _integer(f"{WHERE}.seed", spec.get("seed"), 0)
+    threshold = spec.get("valley_threshold_km")
+    if threshold is not None:
+        _number(f"{WHERE}.valley_threshold_km", threshold)
+    return n, seed, distributions(spec)
+
+
+def _key_stream(seed: int, dotted: str) -> np.random.Generator:
+    """One generator per (seed, key): independent of the other keys and of their order."""
+    digest = hashlib.sha256(dotted.encode()).digest()
+    return np.random.default_rng([seed, int.from_bytes(digest[:8], "little")])
+
+
+def _draw(where: str, dist: Mapping[str, Any], nominal: Any, n: int, rng) -> np.ndarray:
+    def param(name: str) -> float:
+        return _number(f"{where}.{name}", dist[name])
+
+    def nominal_value(instead: str) -> float:
+        if nominal is None:
+            raise ConfigError(f"{where}: the nominal value is null; give {instead}")
+        return float(nominal)
+
+    if dist["dist"] == "normal":
+        if ("std" in dist) == ("std_rel" in dist):
+            raise ConfigError(f"{where}: a normal distribution needs exactly one of std, std_rel")
+        mean = param("mean") if "mean" in dist else nominal_value("mean")
+        name = "std" if "std" in dist else "std_rel"
+        if param(name) < 0:
+            raise ConfigError(f"{where}.{name} must be >= 0, got {dist[name]!r}")
+        std = param("std") if name == "std" else param("std_rel") * abs(nominal_value("std"))
+        return rng.normal(mean, std, size=n)
+    absolute, relative = {"low", "high"} & set(dist), {"low_rel", "high_rel"} & set(dist)
+    if len(absolute) + len(relative) != 2 or (absolute and relative):
+        raise ConfigError(f"{where}: a uniform distribution needs low, high or low_rel, high_rel")
+    names = ("low", "high") if absolute else ("low_rel", "high_rel")
+    low, high = param(names[0]), param(names[1])
+    if high < low:
+        raise ConfigError(
+            f"{where}.{names[1]} must be >= {names[0]}, "
+            f"got {names[0]}={dist[names[0]]!r} {names[1]}={dist[names[1]]!r}"
+        )
+    if relative:
+        base = nominal_value("low, high")
+        low, high = sorted((base * (1 + low), base * (1 + high)))
+    return rng.uniform(low, high, size=n)
+
+
+def _round(value: float) -> float:
+    return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
+
+
+def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[dict[str, float]]:
+    """``n`` sampled cases around ``base_run``: one dict of dotted-key overrides per sample.
+
+    Parameters
+    ----------
+    spec : mapping
+        ``study.dispersion`` (see the module docstring).
+    base_run : mapping
+        The nominal run config (nested, as :func:`pipeline.config.run_config_from` returns);
+        it supplies the nominal of relative distributions and the default means.
+
+    Returns
+    -------
+    list of dict
+        ``[{"deployment.rate_mps": 13.31, "initial.pitch_deg": 0.42, ...}, ...]``, keys in
+        sorted order, values rounded to 12 significant digits.
+    """
+    n, seed, dists = validate_spec(spec)
+    nominal = flatten(base_run)
+    columns = {}
+    for dotted in sorted(dists):
+        where = f"{WHERE}.distributions.{dotted}"
+        values = _draw(where, dists[dotted], nominal.get(dotted), n, _key_stream(seed, dotted))
+        columns[dotted] = [_round(float(v)) for v in values]
+    return [{key: columns[key][i] for key in columns} for i in range(n)]
+
+
+def dispersed_cases(
+    spec: Mapping[str, Any],
+    base: Mapping[str, Any],
+    cases: list[Mapping[str, Any]],
+    sweep_keys: Iterable[str] = (),
+) -> list[dict[str, Any]]:
+    """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
+    base config alone) is a nominal with its ``n`` samples, sampled values overriding the
+    case's. The same seed serves every nominal (common random numbers)."""
+    dists = validate_spec(spec)[2]
+    clash = [k for k in sweep_keys if k in dists]
+    if clash:
+        raise ConfigError(f"{WHERE}.distributions.{clash[0]}: {clash[0]} is also a sweep axis")
+    out = []
+    for i, case in enumerate(cases):
+        tree = {section: dict(values) for section, values in base.items()}
+        for dotted, value in case.items():
+            section, _, leaf = dotted.partition(".")
+            if section not in RUN_SCHEMA or leaf not in RUN_SCHEMA[section]:
+                raise ConfigError(f"study.cases[{i}]: unknown key {dotted}")
+            set_dotted(tree, dotted, value)
+        out += [{**case, **sample} for sample in sample_cases(spec, run_config_from(tree))]
+    return out
