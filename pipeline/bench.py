@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     fast = statistics.median(_per_run_seconds("heyoka", rates))
     print("\nper run, one process, uniform deployment, circular case, 21 rates 5-40 m/s:")
     print(f"  scipy (DOP853, rtol 1e-10)  {ref * 1e3:9.3f} ms")
-    print(f"  heyoka (Taylor, tol 1e-15)  {fast * 1e3:9.3f} ms   ratio {ref / fast:7.1f}x")
+    print(f"  heyoka (Taylor, tol 1e-12)  {fast * 1e3:9.3f} ms   ratio {ref / fast:7.1f}x")
 
     print("\nmarginal cost per run of a pipeline sweep, 2 workers (slope of wall time):")
     m_ref = marginal_cost_s("scipy", False, args.repeats)

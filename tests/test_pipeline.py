@@ -101,7 +101,7 @@ def test_run_id_is_stable_and_ignores_paths_and_workers():
     assert run_id(base) == PINNED_SINGLE_RUN_ID
 
 
-PINNED_SINGLE_RUN_ID = "a85acdb71fefc267"  # regression pin of the default run config
+PINNED_SINGLE_RUN_ID = "c07c6d197a1ec38b"  # regression pin of the default run config
 
 
 def _plan(tmp_path, *overrides):

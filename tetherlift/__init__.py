@@ -61,7 +61,7 @@ __version__ = "0.1.0"
 
 #: Version of the model's results. Part of every run id, so that cached runs are recomputed
 #: after a change to the physics that changes numbers: bump it with such a change.
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 
 __all__ = [
     "FAILED",

@@ -98,11 +98,13 @@ def orbit_elements(
     mu_km3_s2 : float
         Gravitational constant ``K``, km^3/s^2.
     """
-    r_vec = np.asarray(position_km, dtype=float)
-    v_vec = np.asarray(velocity_kms, dtype=float)
-    r = float(np.linalg.norm(r_vec))
-    v = float(np.linalg.norm(v_vec))
-    cos_beta = float(r_vec @ v_vec) / (r * v)
+    # Plain floats: this runs once per run, and NumPy's per-call overhead on 3-vectors
+    # would be most of its cost.
+    x, y, z = (float(c) for c in position_km)
+    vx, vy, vz = (float(c) for c in velocity_kms)
+    r = math.sqrt(x * x + y * y + z * z)
+    v = math.sqrt(vx * vx + vy * vy + vz * vz)
+    cos_beta = (x * vx + y * vy + z * vz) / (r * v)
     nu = r * v * v / mu_km3_s2  # R2 V2^2 / K
     e2 = math.sqrt(max((nu - 1.0) ** 2 + nu * (2.0 - nu) * cos_beta**2, 0.0))
     if nu < 2.0:
@@ -112,7 +114,7 @@ def orbit_elements(
         a2 = math.inf if nu == 2.0 else r / (2.0 - nu)
         apogee = math.inf
     perigee = a2 * (1.0 - e2) if math.isfinite(a2) else r * (1.0 - cos_beta**2) * nu / 2.0
-    h = np.cross(r_vec, v_vec)
+    h = np.array([y * vz - z * vy, z * vx - x * vz, x * vy - y * vx])  # Eq. (13)
     # Eq. (15) in its quadrant-safe form: tan i2 = sqrt(hY^2 + hZ^2) / hX.
     inclination = math.degrees(math.atan2(math.hypot(h[1], h[2]), h[0]))
     return OrbitElements(r, v, cos_beta, a2, e2, apogee, perigee, inclination, h)

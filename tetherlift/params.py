@@ -182,7 +182,7 @@ class IntegratorOptions:
     Parameters
     ----------
     engine : str
-        ``heyoka`` (the fast engine: a compiled Taylor integrator at machine precision) or
+        ``heyoka`` (the fast engine: a compiled Taylor integrator, tolerance 1e-12) or
         ``scipy`` (the reference engine, ``solve_ivp``). Schemes with no compiled form run on
         the reference engine.
     method : str

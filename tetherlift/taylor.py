@@ -14,8 +14,8 @@ Same physics, same phases and same release rule as the SciPy reference engine
 - compiled integrators are pickled to a per-user cache directory, so a new worker process
   loads one in milliseconds instead of compiling it.
 
-heyoka integrates at machine precision (its tolerance is fixed at ``TOL``); the SciPy
-``rtol``/``atol`` do not apply here.
+heyoka integrates at the fixed tolerance ``TOL`` (1e-12, tighter than the reference's default
+``rtol`` of 1e-10); the SciPy ``rtol``/``atol`` do not apply here.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 from .deployment import DeploymentScheme, Exponential, FullLength, SmoothStart, Uniform
 from .params import InitialAttitude, InitialOrbit, IntegratorOptions, TetherSystem
 
-TOL = 1e-15
+TOL = 1e-12  # agrees with SciPy at rtol 1e-13 to ~1e-12; 1e-15 costs 40% more time
 FAMILIES = ("uniform", "exponential", "smooth")
 _CACHE: dict[str, object] = {}
 

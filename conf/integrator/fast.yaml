@@ -1,4 +1,4 @@
-# The fast engine: Eq. (2) compiled once into a Taylor integrator (heyoka), machine precision.
+# The fast engine: Eq. (2) compiled once into a Taylor integrator (heyoka), tolerance 1e-12.
 # Schemes without a compiled form fall back to the reference engine.
 engine: heyoka
 method: DOP853                 # used by the reference engine only
