@@ -220,18 +220,37 @@ class DaskExecutor:
 
         pending: set = set()
         finished = as_completed()
+        batch_of: dict = {}  # future -> (batch, times resubmitted)
+
+        def submit(batch: Any, attempt: int = 0) -> None:
+            future = self.client.submit(*task(batch), retries=self.retries, pure=False)
+            batch_of[future] = (batch, attempt)
+            pending.add(future)
+            finished.add(future)
 
         def top_up() -> None:
             for batch in itertools.islice(batches, max(0, self._window() - len(pending))):
-                future = self.client.submit(*task(batch), retries=self.retries, pure=False)
-                pending.add(future)
-                finished.add(future)
+                submit(batch)
 
         top_up()
         try:
             for future in finished:
                 pending.discard(future)
-                result = future.result()
+                batch, attempt = batch_of.pop(future)
+                try:
+                    result = future.result()
+                except Exception as exc:
+                    # A worker that dies after finishing a task loses its result before the
+                    # client has it; distributed then fails the gather (seen: "Couldn't gather
+                    # keys", then a RuntimeError). The runs are pure: compute the batch again.
+                    if future.status == "error" or attempt >= self.retries:
+                        raise
+                    log.warning(
+                        "dask: lost a result (%s: %s); resubmitting", type(exc).__name__, exc
+                    )
+                    future.release()
+                    submit(batch, attempt + 1)
+                    continue
                 future.release()
                 top_up()  # keep the cluster busy while the client writes this result
                 if self.ship_trajectories:
