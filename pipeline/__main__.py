@@ -76,6 +76,14 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
     return out
 
 
+def compose_plain(*overrides: str) -> dict:
+    """The config the command line would compose for these overrides, as plain containers."""
+    from omegaconf import OmegaConf
+
+    cfg = _compose(normalize_overrides(list(overrides)))
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
 def _precheck(argv: list[str]) -> None:
     """Compose every job the arguments describe before Hydra starts, so that a typo fails
     with one line and exit status 2, having written nothing."""

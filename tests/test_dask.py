@@ -14,10 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-from pipeline.__main__ import CONF_DIR, normalize_overrides
+from pipeline.__main__ import compose_plain
 from pipeline.execute import execute_batch
 from pipeline.runner import make_executor
 from pipeline.study import plan_study, run_plan
@@ -30,12 +28,6 @@ SWEEP = (
     "study.sweep.initial.roll_deg=[0, 10]",
     "outputs.trajectories=false",
 )
-
-
-def compose_plain(*overrides: str) -> dict:
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=normalize_overrides(list(overrides)))
-    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def metrics(data_dir: Path, study: str = "fig5") -> pd.DataFrame:

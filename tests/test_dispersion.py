@@ -11,10 +11,8 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-from pipeline.__main__ import CONF_DIR, normalize_overrides
+from pipeline.__main__ import compose_plain
 from pipeline.config import ConfigError, run_config_from, run_id
 from pipeline.dispersion import sample_cases
 from pipeline.study import plan_study, run_plan
@@ -27,12 +25,6 @@ KEYS = [
     "initial.roll_deg",
     "initial.roll_rate",
 ]
-
-
-def compose_plain(*overrides: str) -> dict:
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=normalize_overrides(list(overrides)))
-    return OmegaConf.to_container(cfg, resolve=True)
 
 
 @pytest.fixture(scope="module")

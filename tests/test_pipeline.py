@@ -4,23 +4,14 @@ import math
 
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
-from pipeline.__main__ import CONF_DIR, normalize_overrides
+from pipeline.__main__ import compose_plain
 from pipeline.config import ConfigError, build_case, run_id
 from pipeline.sinks.parquet_sink import read_provenance
 from pipeline.study import plan_study, run_plan
 from pipeline.sweep import expand_range, expand_study
 
 STUDIES = ["fig3", "fig4", "fig5", "fig6", "fig7", "table1", "single", "all"]
-
-
-def compose_plain(*overrides: str) -> dict:
-    overrides = normalize_overrides(list(overrides))  # as the command line does
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
-    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def test_range_includes_stop_and_rounds():

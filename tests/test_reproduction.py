@@ -12,11 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 import tetherlift as tl
-from pipeline.__main__ import CONF_DIR, normalize_overrides
+from pipeline.__main__ import compose_plain
 from pipeline.report import build_report
 from pipeline.study import plan_study, run_plan
 
@@ -54,13 +52,9 @@ def reproduction(tmp_path_factory):
     root = tmp_path_factory.mktemp("reproduction")
     data, reports = root / "data", root / "reports"
     for study, overrides in REDUCED_GRIDS.items():
-        args = normalize_overrides(
-            [f"+study={study}", *overrides, f"paths.data={data}", f"paths.reports={reports}"]
+        cfg = compose_plain(
+            f"+study={study}", *overrides, f"paths.data={data}", f"paths.reports={reports}"
         )
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = OmegaConf.to_container(
-                compose(config_name="config", overrides=args), resolve=True
-            )
         stats = run_plan(plan_study(cfg))
         assert stats["failed"] == 0, study
     build_report(data, reports)

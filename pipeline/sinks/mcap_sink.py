@@ -31,9 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import uuid
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +40,8 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import tetherlift as tl
+
+from ._shared import atomic_target, release_of, scene_indices, trajectory_columns
 
 STATE_TOPIC = "/tether/state"
 RELEASE_TOPIC = "/tether/release"
@@ -214,7 +214,7 @@ def write_run(
     ValueError
         If the trajectory's fields are not 1-D arrays of one common, non-zero length.
     """
-    columns = _columns(trajectory)
+    columns = trajectory_columns(trajectory)
     t_s = columns["t_s"]
     log_ns = [_ns(t) for t in t_s]
     positions_km = tl.body_positions_km(
@@ -226,7 +226,7 @@ def write_run(
         system,
     )
     xyz = {name: p / SCENE_UNIT_KM for name, p in positions_km.items()}  # scene units
-    frames = set(_scene_indices(t_s.size, max_scene_frames).tolist())
+    frames = set(scene_indices(t_s.size, max_scene_frames).tolist())
     body = max(0.05 * system.max_length_km, 1.0) / SCENE_UNIT_KM  # orbiter, payload diameter
 
     channel = {
@@ -344,7 +344,7 @@ def write_mcap_file(
     if result.trajectory is None:
         raise ValueError(f"run {run_id!r} has no trajectory (simulate with sample_dt_s)")
     path = Path(path)
-    with _atomic_target(path) as tmp, open(tmp, "xb") as stream:
+    with atomic_target(path) as tmp, open(tmp, "xb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile="", library=f"tetherlift {tl.__version__}")
         write_run(
@@ -356,7 +356,7 @@ def write_mcap_file(
             status_reason=result.status_reason,
             metrics=result.metrics(),
             run_config=run_config,
-            release=_release(result),
+            release=release_of(result),
             max_scene_frames=max_scene_frames,
             significant_digits=significant_digits,
         )
@@ -409,30 +409,6 @@ def read_release(path: str | os.PathLike[str]) -> dict[str, Any] | None:
                 out[key] = np.array([math.nan if v is None else v for v in release[key]])
             return out
     return None
-
-
-def _release(result: tl.RunResult) -> dict[str, Any] | None:
-    if not result.released or result.release_position_km is None:
-        return None
-    return {
-        "release_time_s": result.release_time_s,
-        "position_km": result.release_position_km,
-        "velocity_kms": result.release_velocity_kms,
-    }
-
-
-def _columns(trajectory: tl.Trajectory) -> dict[str, np.ndarray]:
-    columns = {name: np.asarray(getattr(trajectory, name), dtype=float) for name in STATE_FIELDS}
-    shapes = {name: c.shape for name, c in columns.items()}
-    if len(set(shapes.values())) != 1 or columns["t_s"].ndim != 1 or columns["t_s"].size == 0:
-        raise ValueError(f"trajectory fields must be 1-D arrays of one length >= 1: {shapes}")
-    return columns
-
-
-def _scene_indices(n: int, max_frames: int) -> np.ndarray:
-    """Every ``k``-th of ``n`` samples and the last, ``k`` the least giving ``<= max_frames``."""
-    step = max(1, math.ceil(n / max(1, max_frames - 1)))
-    return np.unique(np.append(np.arange(0, n, step), n - 1))
 
 
 def _json_default(value: Any) -> Any:
@@ -544,16 +520,3 @@ def _bodies_template(body: float) -> str:
     for name in ("sec", "nsec", *(f"c{k}" for k in range(6))):
         text = text.replace(f'"@{name}@"', f"%({name})s")
     return text
-
-
-@contextmanager
-def _atomic_target(path: Path) -> Iterator[Path]:
-    """Yield a fresh temporary path next to ``path``; rename it to ``path`` on success."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

@@ -28,11 +28,8 @@ outcome is a recording property ``run``.
 
 from __future__ import annotations
 
-import math
 import os
-import uuid
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +39,8 @@ import rerun.blueprint as rrb
 import rerun_bindings
 
 import tetherlift as tl
+
+from ._shared import atomic_target, release_of, scene_indices, trajectory_columns
 
 TIMELINE = "sim_time"
 SCENE_UNIT_KM = 1000.0
@@ -118,7 +117,7 @@ def log_run(
     ValueError
         If the trajectory's fields are not 1-D arrays of one common, non-zero length.
     """
-    columns = _columns(trajectory)
+    columns = trajectory_columns(trajectory)
     bodies = tl.body_positions_km(
         columns["R_km"],
         columns["theta_rad"],
@@ -128,7 +127,7 @@ def log_run(
         system,
     )
     scene = {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
-    frames = _scene_indices(columns["t_s"].size, max_scene_frames)
+    frames = scene_indices(columns["t_s"].size, max_scene_frames)
 
     if properties:
         rec.send_property("run", rr.AnyValues(**properties))
@@ -231,7 +230,7 @@ def write_rrd_file(
     path = Path(path)
     properties = {"run_id": run_id, "status": result.status, "status_reason": result.status_reason}
     properties.update(result.metrics())
-    with _atomic_target(path) as tmp:
+    with atomic_target(path) as tmp:
         rec = rr.RecordingStream(application_id="tetherlift", recording_id=run_id)
         try:
             _save(rec, tmp, blueprint())
@@ -240,7 +239,7 @@ def write_rrd_file(
                 rec,
                 result.trajectory,
                 system,
-                _release(result),
+                release_of(result),
                 properties=properties,
                 max_scene_frames=max_scene_frames,
             )
@@ -277,41 +276,3 @@ def _save(rec: rr.RecordingStream, path: Path, layout: rrb.Blueprint) -> None:
         )
     finally:
         stream.disconnect()
-
-
-def _release(result: tl.RunResult) -> dict[str, Any] | None:
-    if not result.released or result.release_position_km is None:
-        return None
-    return {
-        "release_time_s": result.release_time_s,
-        "position_km": result.release_position_km,
-        "velocity_kms": result.release_velocity_kms,
-    }
-
-
-def _columns(trajectory: tl.Trajectory) -> dict[str, np.ndarray]:
-    names = tl.Trajectory.__dataclass_fields__
-    columns = {name: np.asarray(getattr(trajectory, name), dtype=float) for name in names}
-    shapes = {name: c.shape for name, c in columns.items()}
-    if len(set(shapes.values())) != 1 or columns["t_s"].ndim != 1 or columns["t_s"].size == 0:
-        raise ValueError(f"trajectory fields must be 1-D arrays of one length >= 1: {shapes}")
-    return columns
-
-
-def _scene_indices(n: int, max_frames: int) -> np.ndarray:
-    """Every ``k``-th of ``n`` samples and the last, ``k`` the least giving ``<= max_frames``."""
-    step = max(1, math.ceil(n / max(1, max_frames - 1)))
-    return np.unique(np.append(np.arange(0, n, step), n - 1))
-
-
-@contextmanager
-def _atomic_target(path: Path) -> Iterator[Path]:
-    """Yield a fresh temporary path next to ``path``; rename it to ``path`` on success."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
