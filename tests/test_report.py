@@ -413,6 +413,22 @@ def test_claims_of_missing_studies_are_omitted(study_data, tmp_path):
         build_report(data, out, ["fig99"])
 
 
+def test_a_partial_rebuild_keeps_the_other_studies_part(study_data, report, tmp_path):
+    """A study run rebuilds its own part: the claims and artefacts of studies without data
+    here are carried over from the earlier build in the same reports directory."""
+    out = tmp_path / "reports"
+    shutil.copytree(report[0], out)
+    before = _claims(out)
+    build_report(_copy(study_data[0], tmp_path, studies={"table1"}), out)
+    after = _claims(out)
+    assert set(after) == set(before)
+    assert {k: v["verdict"] for k, v in after.items()} == {
+        k: v["verdict"] for k, v in before.items()
+    }
+    index = (out / "index.md").read_text()
+    assert "Carried over from an earlier build" in index and "No data (" not in index
+
+
 def test_without_a_trajectory_reader_fig3_fig4_are_skipped(study_data, tmp_path):
     data = _copy(study_data[0], tmp_path, studies={"fig3", "fig4", "table1"})
     out = tmp_path / "reports"

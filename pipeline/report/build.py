@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -51,9 +52,12 @@ def build_report(
     Returns
     -------
     list of Path
-        Every file written. ``claims.json`` and ``index.md`` always cover all studies with
-        data (claims are cheap and follow the data; a claim of a study without data is
-        omitted, never faked). Nothing is written when no study has data.
+        Every file written. ``claims.json`` and ``index.md`` cover all studies with data
+        (claims are cheap and follow the data). A study without data under ``data_dir``
+        keeps the claims and artefacts an earlier build left in ``reports_dir`` (marked as
+        carried over in ``index.md``), so that a run of one study updates its own part of
+        the report and leaves the rest; nothing is made up for a study never built.
+        Nothing is written when no study has data.
     """
     data = ReportData(Path(data_dir), read_state)
     available = data.studies_with_data()
@@ -78,9 +82,25 @@ def build_report(
     for study in selected:
         paths += MODULES[study].render(data, reports_dir)
     claims = [c for study in available for c in MODULES[study].claims(data)]
-    paths.append(write_claims(reports_dir / "claims.json", claims))
-    paths.append(write_index(data, reports_dir, MODULES, claims))
+    carried = _carried_claims(reports_dir, [MODULES[s].ARTEFACT for s in available])
+    paths.append(write_claims(reports_dir / "claims.json", claims + carried))
+    paths.append(write_index(data, reports_dir, MODULES, claims + carried))
     return paths
+
+
+def _carried_claims(reports_dir: Path, fresh_artefacts: list[str]) -> list[dict]:
+    """Claims of the previous ``claims.json`` whose artefact is not rebuilt now and exists."""
+    try:
+        previous = json.loads((reports_dir / "claims.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    return [
+        c
+        for c in previous
+        if isinstance(c, dict)
+        and c.get("artefact") not in fresh_artefacts
+        and (reports_dir / str(c.get("artefact"))).is_file()
+    ]
 
 
 def run_report_cli(argv_studies: Sequence[str], data_dir: Path, reports_dir: Path) -> int:

@@ -55,16 +55,30 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         + f" ({len(claims)} claims).",
         "",
     ]
-    missing = [s for s in modules if s not in available and not getattr(modules[s], "OPTIONAL", 0)]
+    carried = {c["artefact"] for c in claims} - {modules[s].ARTEFACT for s in available}
+    shown = [s for s in modules if s in available or modules[s].ARTEFACT in carried]
+    missing = [s for s in modules if s not in shown and not getattr(modules[s], "OPTIONAL", 0)]
     if missing:
         out += [f"No data (artefacts and claims omitted): {', '.join(missing)}.", ""]
     if data.trajectory_problems:
         out += ["Trajectory problems: " + "; ".join(data.trajectory_problems) + ".", ""]
-    for study in available:
+    for study in shown:
         module = modules[study]
+        out += [f"## {_FIGURE_NAMES.get(study, study)}", ""]
+        if study not in available:  # kept from an earlier build: no data here to describe
+            out += [
+                f"![{_FIGURE_NAMES[study]}]({module.ARTEFACT})" if study != "table1" else "",
+                "",
+                f"*Carried over from an earlier build: no data for this study under "
+                f"`{data.data_dir}`. Rebuild it with `python -m pipeline +study={study}`.*",
+                "",
+                f"*Paper's caption:* {module.CAPTION}",
+                "",
+            ]
+            out += _claims_table([c for c in claims if c["artefact"] == module.ARTEFACT])
+            continue
         df = data.metrics(study)
         status = ", ".join(f"{n} {s}" for s, n in df["status"].value_counts().items())
-        out += [f"## {_FIGURE_NAMES.get(study, study)}", ""]
         if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
             out += module.index_lines(data, reports_dir)
             continue
@@ -114,24 +128,29 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         if not mine:
             out += ["No claims could be evaluated from this study's data.", ""]
             continue
-        out += ["| claim | verdict | measured | tolerance | evidence |", "|---|---|---|---|---|"]
-        for c in mine:
-            out.append(
-                "| "
-                + " | ".join(
-                    _cell(x)
-                    for x in (
-                        f"**{c['id']}**: “{c['statement']}”",
-                        f"**{c['verdict']}**",
-                        _measured_summary(c["measured"]),
-                        c["tolerance"],
-                        c["evidence"],
-                    )
-                )
-                + " |"
-            )
-        out.append("")
+        out += _claims_table(mine)
     return "\n".join(out)
+
+
+def _claims_table(mine: list[dict]) -> list[str]:
+    out = ["| claim | verdict | measured | tolerance | evidence |", "|---|---|---|---|---|"]
+    for c in mine:
+        out.append(
+            "| "
+            + " | ".join(
+                _cell(x)
+                for x in (
+                    f"**{c['id']}**: “{c['statement']}”",
+                    f"**{c['verdict']}**",
+                    _measured_summary(c["measured"]),
+                    c["tolerance"],
+                    c["evidence"],
+                )
+            )
+            + " |"
+        )
+    out.append("")
+    return out
 
 
 def write_index(data: ReportData, reports_dir: Path, modules: dict, claims: list[dict]) -> Path:
