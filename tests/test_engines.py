@@ -87,3 +87,37 @@ def test_step_budget_fails_the_run(circular_system):
     options = tl.IntegratorOptions(engine="heyoka", max_rhs_evaluations=10)
     result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), tl.Uniform(1.0), options)
     assert result.status == "failed"
+
+
+def test_engines_agree_on_random_cases():
+    """40 random systems, orbits (e up to 0.6, any start anomaly), attitudes and schemes."""
+    rng = np.random.default_rng(20261213)
+    outcomes = set()
+    for _ in range(40):
+        system = tl.TetherSystem(
+            rng.uniform(1e3, 1e5),
+            rng.uniform(10.0, 3e4),
+            rng.choice([0.0, rng.uniform(1.0, 2000.0)]),
+            rng.uniform(1.0, 100.0),
+            rng.uniform(1.0, 150.0),
+        )
+        orbit = tl.InitialOrbit(
+            rng.uniform(6600.0, 9000.0),
+            rng.choice([0.0, rng.uniform(0.0, 0.6)]),
+            rng.choice([0.0, rng.uniform(0.0, 360.0)]),
+        )
+        attitude = tl.InitialAttitude(
+            rng.uniform(-60, 60), rng.uniform(-70, 70), rng.uniform(-1, 1), rng.uniform(-1, 1)
+        )
+        rate = rng.uniform(1.0, 60.0)
+        scheme = [tl.Uniform(rate), tl.Exponential(rate), tl.SmoothStart(rate), tl.FullLength()][
+            rng.integers(4)
+        ]
+        ref = tl.simulate(system, orbit, attitude, scheme, REFERENCE)
+        fast = tl.simulate(system, orbit, attitude, scheme, FAST)
+        assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
+        outcomes.add((ref.status, ref.status_reason))
+        if ref.released:
+            assert fast.delta == pytest.approx(ref.delta, rel=1e-8, abs=1e-10)
+            assert fast.apogee_gain_km == pytest.approx(ref.apogee_gain_km, rel=1e-8)
+    assert ("released", "") in outcomes and len(outcomes) >= 2  # not only the easy case
