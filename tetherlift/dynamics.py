@@ -33,12 +33,21 @@ def mass_ratios(length_m, system: TetherSystem):
     rho = system.tether_mass_kg / system.max_length_m
     mu_t = rho * np.asarray(length_m) / m
     mu2 = system.payload_mass_kg / m
-    mu1 = 1.0 - mu2 - mu_t
-    mubar = (mu1 + 0.5 * mu_t) * (mu2 + 0.5 * mu_t) - mu_t / 6.0
+    mu1, mubar = orbiter_and_inertia_ratios(mu2, mu_t)
     return mu1, mu2, mu_t, mubar
 
 
-def state_derivative(y, length_ratio, log_rate, mu1, mu2, mu_t, mubar):
+def orbiter_and_inertia_ratios(mu2, mu_t):
+    """``mu1 = 1 - mu2 - mu_t`` and ``mubar``, from the payload's and deployed tether's ratios.
+
+    Plain arithmetic: works on floats, arrays, and the symbolic expressions of the fast
+    engine alike.
+    """
+    mu1 = 1.0 - mu2 - mu_t
+    return mu1, (mu1 + 0.5 * mu_t) * (mu2 + 0.5 * mu_t) - mu_t / 6.0
+
+
+def state_derivative(y, length_ratio, log_rate, mu1, mu2, mu_t, mubar, sin=math.sin, cos=math.cos):
     """Right-hand side of Eq. (2), ``dy/dtau``.
 
     Parameters
@@ -51,6 +60,10 @@ def state_derivative(y, length_ratio, log_rate, mu1, mu2, mu_t, mubar):
         ``lambda'/lambda = (d l_t/d tau) / l_t``; zero after deployment.
     mu1, mu2, mu_t, mubar : float
         Mass ratios at the current length (:func:`mass_ratios`).
+    sin, cos : callable
+        The trigonometric functions to use. The arithmetic is generic, so the fast engine
+        builds its compiled system from this same function with heyoka's ``sin``/``cos`` and
+        symbolic arguments: Eq. (2) is written once for both engines.
 
     Notes
     -----
@@ -59,8 +72,8 @@ def state_derivative(y, length_ratio, log_rate, mu1, mu2, mu_t, mubar):
     with ``k = (mu1/mubar)(mu2 + mu_t/2) lambda'/lambda = (1/2) d ln(m_e l_t^2)/d tau``.
     """
     R, dR, _theta, dtheta, alpha, dalpha, gamma, dgamma = y
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    cg, sg = math.cos(gamma), math.sin(gamma)
+    ca, sa = cos(alpha), sin(alpha)
+    cg, sg = cos(gamma), sin(gamma)
     cg2 = cg * cg
     inv_r3 = 1.0 / (R * R * R)
     # s = m_e l_t^2 / (m R^2): the libration's share of the system's inertia.

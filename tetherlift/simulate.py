@@ -21,7 +21,7 @@ from scipy.integrate import solve_ivp
 
 from .closed_form import eq26_apogee_radius_km, rule_7_4delta_gain_km
 from .deployment import DeploymentScheme
-from .dynamics import mass_ratios, state_derivative
+from .dynamics import mass_ratios, orbiter_and_inertia_ratios, state_derivative
 from .orbit import OrbitElements, orbit_elements, payload_state
 from .params import InitialAttitude, InitialOrbit, IntegratorOptions, TetherSystem
 
@@ -238,8 +238,7 @@ def _make_rhs(
         t = tau / n
         ell = float(length(t, l0, lmax))
         mu_t = rho * ell / m
-        mu1 = 1.0 - mu2 - mu_t
-        mubar = (mu1 + 0.5 * mu_t) * (mu2 + 0.5 * mu_t) - mu_t / 6.0
+        mu1, mubar = orbiter_and_inertia_ratios(mu2, mu_t)
         log_rate = float(speed(t, l0, lmax)) / (n * ell)
         return state_derivative(y, ell / a_m, log_rate, mu1, mu2, mu_t, mubar)
 

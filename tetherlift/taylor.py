@@ -1,7 +1,9 @@
 """The fast engine: Eq. (2) compiled once into a Taylor integrator (heyoka, via LLVM).
 
 Same physics, same phases and same release rule as the SciPy reference engine
-(:mod:`tetherlift.simulate`), about two orders of magnitude faster:
+(:mod:`tetherlift.simulate`), about two orders of magnitude faster. The compiled system is
+:func:`tetherlift.dynamics.state_derivative` itself, evaluated on heyoka's symbolic variables:
+Eq. (2) is written once.
 
 - one integrator per deployment-scheme *family*, compiled once per process and reused for
   every run and both phases: the tether length is a closed-form expression of time whose
@@ -30,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .deployment import DeploymentScheme, Exponential, FullLength, SmoothStart, Uniform
+from .dynamics import orbiter_and_inertia_ratios, state_derivative
 from .params import InitialAttitude, InitialOrbit, IntegratorOptions, TetherSystem
 
 TOL = 1e-12  # agrees with SciPy at rtol 1e-13 to ~1e-12; 1e-15 costs 40% more time
@@ -106,34 +109,17 @@ def _build(family: str):
         u = p[4] * t
         ell = p[1] + p[0] * (3.0 * u * u - 2.0 * u * u * u)
         ell_rate = p[0] * p[4] * 6.0 * u * (1.0 - u)
-    mu_t = p[2] * ell
-    mu2 = p[3]
-    mu1 = 1.0 - mu2 - mu_t
-    mubar = (mu1 + 0.5 * mu_t) * (mu2 + 0.5 * mu_t) - mu_t / 6.0
-    k = mu1 * (mu2 + 0.5 * mu_t) / mubar * (ell_rate / ell)
-    ca, sa, cg, sg = hy.cos(al), hy.sin(al), hy.cos(ga), hy.sin(ga)
-    cg2 = cg * cg
-    inv_r3 = 1.0 / (R * R * R)
-    s = mubar * (ell / R) ** 2
-    w = dth + dal
-    sin2a = 2.0 * sa * ca
-    sys = [
-        (R, dR),
-        (dR, R * dth * dth - inv_r3 * R * (1.0 - 1.5 * s * (1.0 - 3.0 * ca * ca * cg2))),
-        (th, dth),
-        (dth, -2.0 * dR / R * dth + 1.5 * s * inv_r3 * sin2a * cg2),
-        (al, dal),
-        (
-            dal,
-            2.0 * w * (dga * sg / cg - k)
-            + 2.0 * dR / R * dth
-            - 1.5 * inv_r3 * sin2a * (1.0 + s * cg2),
-        ),
-        (ga, dga),
-        (dga, -(2.0 * k * dga + sg * cg * (w * w + 3.0 * inv_r3 * ca * ca))),
+    mu_t, mu2 = p[2] * ell, p[3]
+    mu1, mubar = orbiter_and_inertia_ratios(mu2, mu_t)
+    state = [R, dR, th, dth, al, dal, ga, dga]
+    rates = state_derivative(
+        state, ell, ell_rate / ell, mu1, mu2, mu_t, mubar, sin=hy.sin, cos=hy.cos
+    )
+    sys = list(zip(state, rates, strict=True))
+    events_t = [hy.t_event(hy.sin(al), callback=_Release(), direction=hy.event_direction.positive)]
+    events_nt = [
+        hy.nt_event(hy.sin(al), callback=_Downward(), direction=hy.event_direction.negative)
     ]
-    events_t = [hy.t_event(sa, callback=_Release(), direction=hy.event_direction.positive)]
-    events_nt = [hy.nt_event(sa, callback=_Downward(), direction=hy.event_direction.negative)]
     return hy.taylor_adaptive(
         sys,
         [1.0] * 8,
