@@ -347,10 +347,7 @@ def simulate(
             pieces.append((0.0, tau_dep, sol.sol))
         y = sol.y[:, -1]
 
-    # Release at once if deployment ends exactly on the vertical moving up (or at rest there).
-    sa, ca = math.sin(y[4]), math.cos(y[4])
-    at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
-    if abs(sa) <= 1e-15 and ca > 0.0 and (y[5] > 0.0 or at_rest):
+    if released_at_deployment_end(y):
         return finish(RELEASED, tau_release=tau_dep, **release_metrics(y, t_dep_s, system, orbit))
 
     # Phase 2: fixed length until the release or the time-out.
@@ -374,11 +371,7 @@ def simulate(
             return finish(FAILED, f"post-deployment: {sol.message}")
         if sol.status == 0:
             evaluations = count[0]
-            if inverted_backward and upright_backward:
-                return finish(NO_RELEASE, "tumbling")
-            if inverted_backward or math.cos(y[4]) < 0.0:
-                return finish(NO_RELEASE, "flipped")
-            return finish(NO_RELEASE, "timeout")
+            return finish(NO_RELEASE, no_release_reason(inverted_backward, upright_backward, y[4]))
         tau_e = float(sol.t_events[0][0])
         y_e = sol.y_events[0][0]
         if math.cos(y_e[4]) > 0.0:
@@ -389,6 +382,29 @@ def simulate(
         # inverted vertical. Not a release; carry on from there.
         inverted_backward += 1
         tau_start, restart, y = tau_e, tau_e, y_e
+
+
+def released_at_deployment_end(y) -> bool:
+    """Deployment ended exactly on the vertical, moving up (or at rest there): release now.
+
+    Both engines apply this rule before the post-deployment wait.
+    """
+    at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
+    return abs(math.sin(y[4])) <= 1e-15 and math.cos(y[4]) > 0.0 and (y[5] > 0.0 or at_rest)
+
+
+def no_release_reason(inverted_backward: int, upright_backward: int, alpha_dep_rad: float) -> str:
+    """Why the wait ended without a release; the same rule for both engines.
+
+    ``tumbling``: the tether swung backwards through both the inverted and the upright
+    vertical; ``flipped``: through the inverted vertical only, or the payload was below the
+    orbiter when deployment ended; ``timeout``: neither.
+    """
+    if inverted_backward and upright_backward:
+        return "tumbling"
+    if inverted_backward or math.cos(alpha_dep_rad) < 0.0:
+        return "flipped"
+    return "timeout"
 
 
 def sample_times_s(dt_s: float, t_dep_s: float, t_end_s: float) -> np.ndarray:

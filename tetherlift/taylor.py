@@ -183,7 +183,9 @@ def simulate_taylor(
         RELEASED,
         RunResult,
         initial_state,
+        no_release_reason,
         release_metrics,
+        released_at_deployment_end,
         sample_times_s,
         trajectory_from_states,
     )
@@ -263,9 +265,7 @@ def simulate_taylor(
         if outcome != hy.taylor_outcome.time_limit or not np.all(np.isfinite(ta.state)):
             return finish(FAILED, f"deployment: heyoka stopped with {outcome!r}")
     y = np.array(ta.state)
-    sa, ca = math.sin(y[4]), math.cos(y[4])
-    at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
-    if abs(sa) <= 1e-15 and ca > 0.0 and (y[5] > 0.0 or at_rest):
+    if released_at_deployment_end(y):
         return finish(RELEASED, tau_release=tau_dep, **release_metrics(y, t_dep_s, system, orbit))
 
     ta.pars[0], ta.pars[1] = 0.0, ell_max  # fixed length from here on
@@ -284,8 +284,5 @@ def simulate_taylor(
         return finish(FAILED, f"post-deployment: more than {options.max_rhs_evaluations} steps")
     if outcome != hy.taylor_outcome.time_limit:
         return finish(FAILED, f"post-deployment: heyoka stopped with {outcome!r}")
-    if release_cb.inverted_backward and down_cb.upright_backward:
-        return finish(NO_RELEASE, "tumbling")
-    if release_cb.inverted_backward or math.cos(y[4]) < 0.0:
-        return finish(NO_RELEASE, "flipped")
-    return finish(NO_RELEASE, "timeout")
+    reason = no_release_reason(release_cb.inverted_backward, down_cb.upright_backward, y[4])
+    return finish(NO_RELEASE, reason)
