@@ -84,9 +84,10 @@ def compose_plain(*overrides: str) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def _precheck(argv: list[str]) -> None:
+def _precheck(argv: list[str]) -> list[str]:
     """Compose every job the arguments describe before Hydra starts, so that a typo fails
-    with one line and exit status 2, having written nothing."""
+    with one line and exit status 2, having written nothing. Returns the normalized
+    overrides, for Hydra."""
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
@@ -108,6 +109,7 @@ def _precheck(argv: list[str]) -> None:
         raise
     except Exception as exc:
         _fail(_one_line(exc))
+    return overrides
 
 
 _PLANNED: dict[tuple[str, ...], list[Any]] = {}  # plans the precheck validated, by overrides
@@ -226,9 +228,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(run_report_cli(studies, Path(cfg.paths.data), Path(cfg.paths.reports)))
     if argv and not argv[0].startswith("-") and "=" not in argv[0]:
         _fail(f"unknown command {argv[0]!r} (commands: report, replay; or +study=NAME)")
-    _precheck(argv)
-    flags = [a for a in argv if a.startswith("-")]
-    _hydra_entry(flags + normalize_overrides([a for a in argv if not a.startswith("-")]))
+    overrides = _precheck(argv)
+    _hydra_entry([a for a in argv if a.startswith("-")] + overrides)
 
 
 if __name__ == "__main__":
