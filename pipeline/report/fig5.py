@@ -128,17 +128,10 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             )
             for e in curve["extrema"]:
                 ax.plot(e.x, e.y, "^" if e.kind == "max" else "v", color=color, ms=3.5)
-            failed = curve["all"][curve["all"]["status"] != tl.RELEASED]
-            if not failed.empty:
-                ax.plot(
-                    failed["deployment.rate_mps"],
-                    np.full(len(failed), 0.02),
-                    "x",
-                    color=color,
-                    transform=ax.get_xaxis_transform(),
-                    ms=3,
-                    label=rf"$\gamma_0$ = {roll:g}°, no release",
-                )
+            style.mark_no_release(
+                ax, curve["all"], "deployment.rate_mps", color, y=0.02, ms=3,
+                label=rf"$\gamma_0$ = {roll:g}°, no release",
+            )  # fmt: skip
             if roll != 0.0:
                 continue  # Eq. (26) and its expansion are planar: panel (b) shows gamma0 = 0
             r_hat = rel["r2_km"] / rel["orbit.perigee_radius_km"]

@@ -52,16 +52,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 color=color,
                 label=rf"$\alpha_a$ = {alpha_a:g}°",
             )
-            failed = group[group["status"] != tl.RELEASED]
-            if not failed.empty:
-                ax.plot(
-                    failed["gamma_a"],
-                    np.full(len(failed), 0.03),
-                    "x",
-                    color=color,
-                    transform=ax.get_xaxis_transform(),
-                    ms=4,
-                )
+            style.mark_no_release(ax, group, "gamma_a", color)
         if (df["status"] != tl.RELEASED).any():
             ax.plot([], [], "x", color="0.3", label="no release")
         ax.set_xlabel(r"roll amplitude $\gamma_a$, deg")

@@ -6,8 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-import tetherlift as tl
-
 from . import style
 from ._io import save_figure
 from .claims import claim
@@ -41,16 +39,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 color=color,
                 label=rf"$\gamma_0$ = {roll:g}°",
             )
-            failed = group[group["status"] != tl.RELEASED]
-            if not failed.empty:
-                ax.plot(
-                    failed["deployment.rate_mps"],
-                    np.full(len(failed), 0.03),
-                    "x",
-                    color=color,
-                    transform=ax.get_xaxis_transform(),
-                    ms=4,
-                )
+            style.mark_no_release(ax, group, "deployment.rate_mps", color)
         ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
         ax.set_ylabel(r"inclination change $i_2$, deg")
         ax.legend(loc="upper left")

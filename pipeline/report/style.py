@@ -5,7 +5,10 @@ from __future__ import annotations
 import contextlib
 
 import matplotlib as mpl
+import numpy as np
 from matplotlib.figure import Figure
+
+import tetherlift as tl
 
 COLUMN_IN = 3.5
 TWO_COLUMN_IN = 7.0
@@ -60,4 +63,22 @@ def note(ax, text: str, loc: str = "upper left") -> None:
         va=va,
         fontsize=6.5,
         bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.6", "lw": 0.5},
+    )
+
+
+def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float = 4, label=None):
+    """Mark the runs of ``group`` that were not released as crosses at height ``y`` (axes
+    fraction) above their x: a gap in a curve then shows why it is there."""
+    failed = group[group["status"] != tl.RELEASED]
+    if failed.empty:
+        return
+    kwargs = {} if label is None else {"label": label}
+    ax.plot(
+        failed[x_column],
+        np.full(len(failed), y),
+        "x",
+        color=color,
+        transform=ax.get_xaxis_transform(),
+        ms=ms,
+        **kwargs,
     )
