@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -378,12 +378,10 @@ def read_state_series(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
         By :data:`STATE_FIELDS`, in sample order.
     """
     values: dict[str, list[float]] = {name: [] for name in STATE_FIELDS}
-    with open(path, "rb") as stream:
-        for _, _, message in make_reader(stream).iter_messages(topics=[STATE_TOPIC]):
-            sample = json.loads(message.data)
-            for name in STATE_FIELDS:
-                value = sample.get(name)
-                values[name].append(math.nan if value is None else value)
+    for sample in _json_messages(path, STATE_TOPIC):
+        for name in STATE_FIELDS:
+            value = sample.get(name)
+            values[name].append(math.nan if value is None else value)
     return {name: np.asarray(v, dtype=float) for name, v in values.items()}
 
 
@@ -401,14 +399,19 @@ def read_release(path: str | os.PathLike[str]) -> dict[str, Any] | None:
         ``release_time_s``, ``position_km`` and ``velocity_kms`` (arrays of 3) and the
         metrics; ``null`` values as NaN.
     """
-    with open(path, "rb") as stream:
-        for _, _, message in make_reader(stream).iter_messages(topics=[RELEASE_TOPIC]):
-            release = json.loads(message.data)
-            out = {k: math.nan if v is None else v for k, v in release.items()}
-            for key in ("position_km", "velocity_kms"):
-                out[key] = np.array([math.nan if v is None else v for v in release[key]])
-            return out
+    for release in _json_messages(path, RELEASE_TOPIC):
+        out = {k: math.nan if v is None else v for k, v in release.items()}
+        for key in ("position_km", "velocity_kms"):
+            out[key] = np.array([math.nan if v is None else v for v in release[key]])
+        return out
     return None
+
+
+def _json_messages(path: str | os.PathLike[str], topic: str) -> Iterator[dict[str, Any]]:
+    """The decoded JSON messages of ``topic``, in log-time order."""
+    with open(path, "rb") as stream:
+        for _, _, message in make_reader(stream).iter_messages(topics=[topic]):
+            yield json.loads(message.data)
 
 
 def _json_default(value: Any) -> Any:
