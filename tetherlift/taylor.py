@@ -13,8 +13,10 @@ Eq. (2) is written once.
 - the release is a terminal event on ``sin alpha`` (upward) whose callback ignores
   deployment-phase crossings and stops only at ``cos alpha > 0``; a non-terminal event on the
   downward crossings feeds the no-release classification;
-- compiled integrators are pickled to a per-user cache directory, so a new worker process
-  loads one in milliseconds instead of compiling it.
+- compiled code is kept in heyoka's own LLVM disk cache, keyed by the compiled code itself,
+  in a private per-user directory (:func:`cache_dir`), so a new worker process builds an
+  integrator in milliseconds instead of compiling it, and an edit to the physics can never
+  load a stale one.
 
 heyoka integrates at the fixed tolerance ``TOL`` (1e-12, tighter than the reference's default
 ``rtol`` of 1e-10); the SciPy ``rtol``/``atol`` do not apply here.
@@ -22,11 +24,10 @@ heyoka integrates at the fixed tolerance ``TOL`` (1e-12, tighter than the refere
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import pickle
-import tempfile
+import stat
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -130,40 +131,65 @@ def _build(family: str):
     )
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
+    """Where compiled integrators are kept: ``$TETHERLIFT_CACHE``, else
+    ``$XDG_CACHE_HOME/tetherlift`` (default ``~/.cache/tetherlift``)."""
     root = os.environ.get("TETHERLIFT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "tetherlift"
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tetherlift"
     )
-    return Path(root)
+    return Path(root).expanduser()
+
+
+def unsafe_reason(path: Path) -> str | None:
+    """Why ``path`` must not be trusted (as ssh judges key files), or None if it may be.
+
+    A cache holds native code that this process will run: it must be owned by the user and
+    writable by nobody else.
+    """
+    try:
+        st = path.lstat()
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path} is a symbolic link"
+    if st.st_uid != os.getuid():
+        return f"{path} is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):o})"
+    return None
+
+
+def _use_disk_cache() -> None:
+    """Point heyoka's own LLVM disk cache at a private directory, or turn it off.
+
+    heyoka keys its cache by the LLVM code of the compiled system (the symbolic Eq. 2 and the
+    length law), so an edit anywhere in the physics compiles anew and never loads a stale
+    integrator. The directory is created 0700; one that another user could have written is
+    refused (compiled in memory instead, with a warning).
+    """
+    import heyoka as hy
+
+    directory = cache_dir() / "heyoka"
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        reason = unsafe_reason(directory) or unsafe_reason(directory / "cache.db")
+    except OSError as exc:
+        reason = f"{directory}: {exc.strerror}"
+    if reason is None:
+        hy.llvm_state.set_diskcache_path(str(directory))
+        hy.llvm_state.set_diskcache_enabled(True)
+        return
+    hy.llvm_state.set_diskcache_enabled(False)
+    warnings.warn(f"compiled-integrator cache refused: {reason}; compiling in memory", stacklevel=3)
 
 
 def integrator(family: str):
-    """The compiled integrator of ``family``: from this process, the disk cache, or compiled."""
-    if family in _CACHE:
-        return _CACHE[family]
-    import heyoka as hy
-
-    # Keyed by this module's source: an edited equation never loads a stale integrator.
-    source = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
-    path = _cache_dir() / f"taylor-{family}-heyoka{hy.__version__}-{source}.pickle"
-    ta = None
-    if path.is_file():
-        try:
-            ta = pickle.loads(path.read_bytes())
-        except Exception:
-            ta = None
-    if ta is None:
-        ta = _build(family)
-        try:  # best effort; a read-only home just means compiling in each process
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-            with os.fdopen(fd, "wb") as fh:
-                pickle.dump(ta, fh)
-            os.replace(tmp, path)
-        except OSError:
-            pass
-    _CACHE[family] = ta
-    return ta
+    """The compiled integrator of ``family``: from this process, heyoka's disk cache, or
+    compiled (about 0.6 s; 20 ms from the disk cache)."""
+    if family not in _CACHE:
+        _use_disk_cache()
+        _CACHE[family] = _build(family)
+    return _CACHE[family]
 
 
 def simulate_taylor(
