@@ -9,6 +9,8 @@ Exit status: 0 on success, 2 on bad input (nothing is written), 3 when a run fai
 
 from __future__ import annotations
 
+import functools
+import itertools
 import logging
 import re
 import sys
@@ -43,24 +45,78 @@ def _compose(overrides: list[str]):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    register_plugin_configs()
     if GlobalHydra.instance().is_initialized():  # inside the Hydra task
         return compose(config_name="config", overrides=overrides)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(config_name="config", overrides=overrides)
 
 
+#: Config groups whose option is a choice of type, and the key that names the type.
+CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
+
+
+@functools.cache
+def group_options(group: str) -> dict[str, str]:
+    """``{type name: option}`` of a choice group: its YAML files (``conf/integrator/fast.yaml``
+    holds ``engine: heyoka``) and the generated options of plug-in schemes."""
+    import yaml
+
+    key = CHOICE_GROUPS[group]
+    options: dict[str, str] = {}
+    for path in sorted((CONF_DIR / group).glob("*.yaml")):
+        node = yaml.safe_load(path.read_text()) or {}
+        options.setdefault(str(node.get(key)), path.stem)
+        options.setdefault(path.stem, path.stem)
+    if group == "deployment":
+        for name in plugin_schemes():
+            options.setdefault(name, name)
+    return options
+
+
+def plugin_schemes() -> list[str]:
+    """Registered schemes that have no YAML file in ``conf/deployment/``."""
+    import tetherlift as tl
+
+    files = {p.stem for p in (CONF_DIR / "deployment").glob("*.yaml")}
+    return [name for name in tl.SCHEMES if name not in files]
+
+
+@functools.cache
+def register_plugin_configs() -> None:
+    """Give every plug-in scheme a ``deployment`` group option (Hydra's ConfigStore): its
+    fields with their defaults (``???`` where it has none)."""
+    from hydra.core.config_store import ConfigStore
+
+    import tetherlift as tl
+    from tetherlift.validation import field_specs
+
+    store = ConfigStore.instance()
+    for name in plugin_schemes():
+        fields = {
+            k: "???" if f.required else f.default for k, f in field_specs(tl.SCHEMES[name]).items()
+        }
+        store.store(group="deployment", name=name, node={"scheme": name, **fields})
+
+
+CHOICE_OVERRIDE = re.compile(r"^(deployment\.scheme|integrator\.engine|release\.mode)=([\w.-]+)$")
 SWEEP_OVERRIDE = re.compile(r"^(study\.sweep\.[\w.]+)=(.*)$", re.S)
 
 
 def normalize_overrides(overrides: list[str]) -> list[str]:
-    """Let a sweep leaf be replaced by a value of another shape.
+    """Let the command line say what a user means.
 
-    ``study.sweep.K=[5, 10]`` on a leaf that holds a range ``{start, stop, step}`` would make
-    Hydra *merge* a list into a mapping, which fails; such an override becomes
-    ``~study.sweep.K`` then ``+study.sweep.K=[5, 10]``.
+    - ``deployment.scheme=NAME`` (``integrator.engine=``, ``release.mode=``) selects the group
+      option of that type, ``deployment=NAME``, so that its own fields come with it (the
+      uniform scheme's ``rate_mps`` does not follow the user to a two-rate scheme);
+    - a sweep leaf can be replaced by a value of another shape: ``study.sweep.K=[5, 10]`` on a
+      leaf that holds a range ``{start, stop, step}`` would make Hydra *merge* a list into a
+      mapping, which fails; such an override becomes ``~study.sweep.K`` then
+      ``+study.sweep.K=[5, 10]``.
     """
     from omegaconf import OmegaConf
 
+    overrides = [_choice_override(o) for o in overrides]
     plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
     sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
     if not sweeps:
@@ -76,6 +132,16 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
     return out
 
 
+def _choice_override(override: str) -> str:
+    match = CHOICE_OVERRIDE.match(override)
+    if not match:
+        return override
+    key, value = match.groups()
+    group = key.partition(".")[0]
+    option = group_options(group).get(value)
+    return f"{group}={option}" if option else override  # unknown: validation names it
+
+
 def compose_plain(*overrides: str) -> dict:
     """The config the command line would compose for these overrides, as plain containers."""
     from omegaconf import OmegaConf
@@ -88,18 +154,11 @@ def _precheck(argv: list[str]) -> list[str]:
     """Compose every job the arguments describe before Hydra starts, so that a typo fails
     with one line and exit status 2, having written nothing. Returns the normalized
     overrides, for Hydra."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     overrides = [a for a in argv if not a.startswith("-")]
     multirun = any(a in ("-m", "--multirun") for a in argv)
     try:
         overrides = normalize_overrides(overrides)
-        if multirun:
-            parsed = OverridesParser.create().parse_overrides(overrides)
-            jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
-        else:
-            jobs = [overrides]
+        jobs = multirun_jobs(overrides) if multirun else [overrides]
         for job in jobs:
             cfg = _compose(list(job))
             if "study" not in cfg:
@@ -110,6 +169,21 @@ def _precheck(argv: list[str]) -> list[str]:
     except Exception as exc:
         _fail(_one_line(exc))
     return overrides
+
+
+def multirun_jobs(overrides: list[str]) -> list[list[str]]:
+    """The jobs of ``--multirun``: the product of the sweep overrides' values, as Hydra's basic
+    sweeper makes them (public parser API)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    axes = []
+    for override in OverridesParser.create().parse_overrides(overrides):
+        if override.is_sweep_override():
+            key = override.get_key_element()
+            axes.append([f"{key}={value}" for value in override.sweep_string_iterator()])
+        else:
+            axes.append([override.input_line])
+    return [list(job) for job in itertools.product(*axes)]
 
 
 _PLANNED: dict[tuple[str, ...], list[Any]] = {}  # plans the precheck validated, by overrides

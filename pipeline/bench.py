@@ -34,7 +34,7 @@ def _per_run_seconds(engine: str, rates: np.ndarray) -> list[float]:
 
     system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
     orbit = tl.InitialOrbit(7516.0)
-    options = tl.IntegratorOptions(engine=engine)
+    options = tl.ENGINES[engine].options_type()
     tl.simulate(system, orbit, tl.InitialAttitude(), tl.Uniform(10.0), options)  # warm-up
     times = []
     for rate in rates:

@@ -1,174 +1,253 @@
-"""From a composed config to validated runs: typed run configs, physics objects, run ids.
+"""From a composed config to validated runs: cases, canonical run configs, run ids.
 
-A *run config* is the plain nested dict of the physical and numerical sections
-(``system``, ``orbit``, ``deployment``, ``initial``, ``release``, ``integrator``), with every
-value converted to its declared type. Its hash is the run id; paths, runner and output
-settings are not part of it.
+The run's sections and their keys are those of the physics dataclasses
+(:mod:`tetherlift.params`, the schemes, the release choices, the engines' options): the
+schema is read from them (:func:`tetherlift.validation.field_specs`), not written again here.
+Three sections are a choice among types, selected by one key: ``deployment.scheme``,
+``release.mode`` and ``integrator.engine``; their other keys are the chosen type's fields.
+
+A *run config* is the canonical nested dict of the sections that apply to a run (a prescribed
+release needs no deployment, attitude or integrator), every value of its declared type. Its
+hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id; paths, runner
+and output settings are not part of it.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
-import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import tetherlift as tl
+from tetherlift.validation import Spec, field_specs
 
-#: The keys of a run config and their types, section by section.
-RUN_SCHEMA: dict[str, dict[str, type]] = {
-    "system": {
-        "orbiter_mass_kg": float,
-        "payload_mass_kg": float,
-        "tether_mass_kg": float,
-        "initial_length_m": float,
-        "max_length_km": float,
-    },
-    "orbit": {"perigee_radius_km": float, "eccentricity": float, "true_anomaly_deg": float},
-    "deployment": {"scheme": str, "rate_mps": float, "c_over_n": float | None},
-    "initial": {"pitch_deg": float, "roll_deg": float, "pitch_rate": float, "roll_rate": float},
-    "release": {"mode": str, "max_wait_orbits": float, "pitch_rate": float, "rate_reference": str},
-    "integrator": {
-        "engine": str,
-        "method": str,
-        "rtol": float,
-        "atol": float,
-        "max_rhs_evaluations": int,
-    },
-}
-RELEASE_MODES = ("simulate", "prescribed")
-ENGINES = ("heyoka", "scipy")
+from .fingerprint import model_fingerprint
 
 
 class ConfigError(ValueError):
     """Bad input; the message is one line naming the key and the value."""
 
 
-def _convert(key: str, value: Any, kind) -> Any:
-    if kind is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
-        return value
-    if value is None and kind == float | None:
-        return None
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
-        return int(value)
-    # bool is an int subclass: refuse it for numbers (a YAML 'yes' is no mass).
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{key} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"{key} must be finite, got {value!r}")
-    return value
+@dataclass(frozen=True)
+class Section:
+    """One section of a run config: a fixed type, or a choice of types by ``key``."""
+
+    name: str
+    fixed: type | None = None
+    key: str | None = None  #: the key that selects the type (e.g. ``scheme``)
+    kind: str = ""  #: what the choices are called in messages
+    choices: Callable[[], Mapping[str, type]] | None = None
+
+    def types(self) -> dict[str, type]:
+        if self.fixed is not None:
+            return {"": self.fixed}
+        return dict(self.choices())
+
+    def type_for(self, given: Mapping[str, Any]) -> type:
+        if self.fixed is not None:
+            return self.fixed
+        choice = given.get(self.key)
+        types = self.types()
+        if choice not in types:
+            close = difflib.get_close_matches(str(choice), list(types), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"{self.name}.{self.key} must be one of {', '.join(sorted(types))}, "
+                f"got {choice!r}{hint}"
+            )
+        return types[choice]
+
+    def leaves(self) -> dict[str, Spec]:
+        """Every key any type of this section has (its selecting key included)."""
+        out: dict[str, Spec] = {}
+        if self.key is not None:
+            out[self.key] = Spec(self.key, str, doc=f"the {self.kind}")
+        for cls in self.types().values():
+            for name, spec in field_specs(cls).items():
+                out.setdefault(name, spec)
+        return out
 
 
-def run_config_from(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-    """Extract and type-check the run config from a composed (plain-dict) config."""
-    out: dict[str, dict[str, Any]] = {}
-    for section, fields in RUN_SCHEMA.items():
-        given = cfg.get(section)
-        if not isinstance(given, Mapping):
-            raise ConfigError(f"{section} must be a mapping, got {given!r}")
-        unknown = sorted(set(given) - set(fields))
-        if unknown:
-            raise ConfigError(f"unknown key {section}.{unknown[0]} (known: {', '.join(fields)})")
-        missing = [k for k in fields if k not in given]
-        if missing:
-            raise ConfigError(f"missing key {section}.{missing[0]}")
-        out[section] = {k: _convert(f"{section}.{k}", given[k], t) for k, t in fields.items()}
-    return out
+def _engine_options() -> dict[str, type]:
+    return {name: engine.options_type for name, engine in tl.ENGINES.items()}
+
+
+SECTIONS: dict[str, Section] = {
+    s.name: s
+    for s in (
+        Section("system", fixed=tl.TetherSystem),
+        Section("orbit", fixed=tl.InitialOrbit),
+        Section(
+            "deployment", key="scheme", kind="scheme", choices=lambda: dict(tl.SCHEMES.items())
+        ),
+        Section("initial", fixed=tl.InitialAttitude),
+        Section("release", key="mode", kind="release mode", choices=lambda: tl.RELEASES),
+        Section("integrator", key="engine", kind="engine", choices=_engine_options),
+    )
+}
+#: Sections a prescribed release does not use.
+SIMULATION_ONLY = ("deployment", "initial", "integrator")
+
+
+def _build(section: Section, given: Any) -> Any:
+    """The section's dataclass from its config mapping; bad input raises ConfigError."""
+    if not isinstance(given, Mapping):
+        raise ConfigError(f"{section.name} must be a mapping, got {given!r}")
+    cls = section.type_for(given)
+    specs = field_specs(cls)
+    for key in given:
+        if key == section.key or key in specs:
+            continue
+        close = difflib.get_close_matches(key, list(specs), n=1)
+        hint = f"; did you mean {section.name}.{close[0]}?" if close else ""
+        known = ", ".join(specs) or "none"
+        if section.key is None:
+            raise ConfigError(f"unknown key {section.name}.{key} (known: {known}{hint})")
+        raise ConfigError(
+            f"{section.name}.{key} is not a field of the {given[section.key]!r} {section.kind} "
+            f"(its fields: {known}{hint})"
+        )
+    for name, spec in specs.items():
+        if spec.required and name not in given:
+            raise ConfigError(f"missing key {section.name}.{name}")
+        if given.get(name) == "???":  # Hydra's mandatory value, not given
+            raise ConfigError(f"missing value: give {section.name}.{name}=...")
+    try:
+        return cls(**{k: v for k, v in given.items() if k in specs})
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(str(exc)) from None
 
 
 @dataclass(frozen=True)
 class Case:
-    """The physics objects of one run."""
+    """The physics objects of one run (``None`` where a section does not apply)."""
 
     system: tl.TetherSystem
     orbit: tl.InitialOrbit
-    attitude: tl.InitialAttitude
-    scheme: tl.DeploymentScheme
-    options: tl.IntegratorOptions
-    release_mode: str
-    prescribed_pitch_rate: float
-    rate_reference: str
+    release: tl.SimulatedRelease | tl.PrescribedRelease
+    attitude: tl.InitialAttitude | None = None
+    scheme: tl.DeploymentScheme | None = None
+    options: Any = None  #: the engine's options
 
     @property
-    def c_over_n(self) -> float:
-        """``c/n`` of an exponential scheme, NaN otherwise."""
-        if isinstance(self.scheme, tl.Exponential):
-            l0, lmax = self.system.initial_length_m, self.system.max_length_m
-            return self.scheme.growth_rate_per_s(l0, lmax) / self.orbit.mean_motion_rad_s
-        return math.nan
+    def simulated(self) -> bool:
+        return isinstance(self.release, tl.SimulatedRelease)
 
-
-def build_case(run: Mapping[str, Mapping[str, Any]]) -> Case:
-    """Validate a run config into physics objects; bad values raise :class:`ConfigError`."""
-    try:
-        system = tl.TetherSystem(**run["system"])
-        orbit = tl.InitialOrbit(**run["orbit"])
-        attitude = tl.InitialAttitude(**run["initial"])
-        dep = run["deployment"]
-        rate = dep["rate_mps"]
-        if dep["c_over_n"] is not None:
-            if dep["scheme"] != "exponential":
-                raise ConfigError(
-                    f"deployment.c_over_n applies to the exponential scheme only, "
-                    f"got c_over_n={dep['c_over_n']!r} with scheme {dep['scheme']!r}"
-                )
-            if dep["c_over_n"] <= 0:
-                raise ConfigError(f"deployment.c_over_n must be > 0, got {dep['c_over_n']!r}")
-            rate = tl.exponential_rate_for_c_over_n(
-                dep["c_over_n"],
-                orbit.mean_motion_rad_s,
-                system.initial_length_m,
-                system.max_length_m,
-            )
-        scheme = tl.make_scheme(dep["scheme"], rate)
-        rel, integ = run["release"], run["integrator"]
-        if rel["mode"] not in RELEASE_MODES:
-            raise ConfigError(f"release.mode must be one of {RELEASE_MODES}, got {rel['mode']!r}")
-        if rel["rate_reference"] not in ("local", "mean"):
-            raise ConfigError(
-                f"release.rate_reference must be 'local' or 'mean', got {rel['rate_reference']!r}"
-            )
-        if integ["engine"] not in ENGINES:
-            raise ConfigError(
-                f"integrator.engine must be one of {ENGINES}, got {integ['engine']!r}"
-            )
-        options = tl.IntegratorOptions(
-            engine=integ["engine"],
-            method=integ["method"],
-            rtol=integ["rtol"],
-            atol=integ["atol"],
-            max_rhs_evaluations=integ["max_rhs_evaluations"],
-            max_wait_orbits=rel["max_wait_orbits"],
+    @property
+    def span(self) -> tl.Span:
+        return tl.Span(
+            self.system.initial_length_m, self.system.max_length_m, self.orbit.mean_motion_rad_s
         )
-    except ConfigError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(str(exc)) from None
+
+    def run_config(self) -> dict[str, dict[str, Any]]:
+        """The canonical run config: every applicable section, selecting keys first."""
+        objects = {
+            "system": self.system,
+            "orbit": self.orbit,
+            "deployment": self.scheme,
+            "initial": self.attitude,
+            "release": self.release,
+            "integrator": self.options,
+        }
+        out: dict[str, dict[str, Any]] = {}
+        for name, obj in objects.items():
+            if obj is None:
+                continue
+            section = SECTIONS[name]
+            values = {section.key: _choice_name(section, obj)} if section.key else {}
+            values.update((f, getattr(obj, f)) for f in field_specs(type(obj)))
+            out[name] = values
+        return out
+
+    def derived(self) -> dict[str, float]:
+        """Columns computed from the case: the mean deployment rate and ``c/n``."""
+        out = {"c_over_n": float("nan"), "effective_rate_mps": float("nan")}
+        if self.scheme is not None:
+            span = self.span
+            out.update(self.scheme.derived(span))
+            duration = self.scheme.duration_s(span)
+            if duration > 0:
+                out["effective_rate_mps"] = (span.lmax_m - span.l0_m) / duration
+        return out
+
+    def simulate(self, sample_dt_s: float | None = None) -> tl.RunResult:
+        """Run the case with its release and engine."""
+        return tl.simulate(
+            self.system,
+            self.orbit,
+            self.attitude,
+            self.scheme,
+            self.options,
+            sample_dt_s=sample_dt_s,
+            release=self.release,
+        )
+
+
+def _choice_name(section: Section, obj: Any) -> str:
+    for name, cls in section.types().items():
+        if type(obj) is cls:
+            return name
+    raise AssertionError(f"{type(obj).__name__} is not a registered {section.kind}")
+
+
+def build_case(tree: Mapping[str, Any]) -> Case:
+    """Validate a run config (or a composed config's run sections) into a :class:`Case`.
+
+    Every section present is checked, the ones a prescribed release does not use included (a
+    typo there is still a typo); those may be absent from a canonical run config.
+    """
+    release = _build(SECTIONS["release"], tree.get("release"))
+    simulated = isinstance(release, tl.SimulatedRelease)
+    built: dict[str, Any] = {"release": release}
+    for name, section in SECTIONS.items():
+        if name == "release" or (name in SIMULATION_ONLY and not simulated and name not in tree):
+            continue
+        if name not in tree:
+            raise ConfigError(f"missing section {name}")
+        built[name] = _build(section, tree[name])
+    if not simulated:
+        return Case(built["system"], built["orbit"], release)
     return Case(
-        system,
-        orbit,
-        attitude,
-        scheme,
-        options,
-        rel["mode"],
-        rel["pitch_rate"],
-        rel["rate_reference"],
+        built["system"],
+        built["orbit"],
+        release,
+        attitude=built["initial"],
+        scheme=built["deployment"],
+        options=built["integrator"],
     )
 
 
-def run_id(run: Mapping[str, Any]) -> str:
-    """A stable 16-hex-digit hash of a typed run config (canonical JSON, floats by repr) and
-    of :data:`tetherlift.MODEL_VERSION`."""
-    payload = {"model_version": tl.MODEL_VERSION, "run": run}
+def run_id(case: Case) -> str:
+    """A 16-hex-digit hash of the canonical run config and the model's fingerprint."""
+    return run_id_of(case.run_config(), fingerprint_of(case))
+
+
+def fingerprint_of(case: Case) -> str:
+    engine = case.options.engine if case.simulated else None
+    return model_fingerprint(engine, type(case.scheme) if case.scheme is not None else None)
+
+
+def run_id_of(run: Mapping[str, Any], fingerprint: str) -> str:
+    payload = {"model": fingerprint, "run": run}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def check_key(where: str, dotted: str) -> Spec:
+    """The spec of the run-config key ``dotted`` (any type of its section); else a ConfigError
+    naming ``where`` (with a suggestion)."""
+    section_name, _, leaf = dotted.partition(".")
+    section = SECTIONS.get(section_name)
+    leaves = section.leaves() if section is not None else {}
+    if leaf in leaves:
+        return leaves[leaf]
+    known = [f"{s}.{k}" for s, sec in SECTIONS.items() for k in sec.leaves()]
+    close = difflib.get_close_matches(dotted, known, n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    raise ConfigError(f"{where}: unknown key {dotted}{hint}")
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -188,5 +267,10 @@ def set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
     *parents, leaf = dotted.split(".")
     node = tree
     for p in parents:
-        node = node[p]
+        node = node.setdefault(p, {})
     node[leaf] = value
+
+
+def run_sections(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The run sections of a composed config, as plain (copied) mappings."""
+    return {name: dict(cfg[name]) for name in SECTIONS if isinstance(cfg.get(name), Mapping)}

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import ConfigError
+from .files import atomic_write_bytes
 
 log = logging.getLogger("pipeline")
 
@@ -99,11 +100,7 @@ def _absolute_runs_dirs(batch: Any) -> Any:
 def _write_shipped(files: list[tuple[str, bytes]]) -> None:
     """On the client: each shipped file, atomically (temporary name, then rename)."""
     for target, data in files:
-        path = Path(target)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        atomic_write_bytes(target, data)
 
 
 class DaskExecutor:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import RUN_SCHEMA, ConfigError, flatten, run_config_from, set_dotted
+from .config import ConfigError, build_case, check_key, flatten, set_dotted
 
 WHERE = "study.dispersion"
 SPEC_KEYS = ("n", "seed", "valley_threshold_km", "distributions")
@@ -71,11 +71,7 @@ def distributions(spec: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
     out = {}
     for dotted, dist in _leaves(given).items():
         where = f"{WHERE}.distributions.{dotted}"
-        section, _, leaf = dotted.partition(".")
-        kind = RUN_SCHEMA.get(section, {}).get(leaf)
-        if kind is None:
-            raise ConfigError(f"{where}: unknown key {dotted}")
-        if kind is not float and kind != float | None:
+        if check_key(where, dotted).kind is not float:
             raise ConfigError(f"{where}: {dotted} is not a number and cannot be dispersed")
         if not isinstance(dist, Mapping):
             raise ConfigError(f"{where} must be a mapping {{dist: ..., ...}}, got {dist!r}")
@@ -160,7 +156,7 @@ def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[d
     spec : mapping
         ``study.dispersion`` (see the module docstring).
     base_run : mapping
-        The nominal run config (nested, as :func:`pipeline.config.run_config_from` returns);
+        The nominal run config (nested, as :meth:`pipeline.config.Case.run_config` returns);
         it supplies the nominal of relative distributions and the default means.
 
     Returns
@@ -196,9 +192,8 @@ def dispersed_cases(
     for i, case in enumerate(cases):
         tree = {section: dict(values) for section, values in base.items()}
         for dotted, value in case.items():
-            section, _, leaf = dotted.partition(".")
-            if section not in RUN_SCHEMA or leaf not in RUN_SCHEMA[section]:
-                raise ConfigError(f"study.cases[{i}]: unknown key {dotted}")
+            check_key(f"study.cases[{i}]", dotted)
             set_dotted(tree, dotted, value)
-        out += [{**case, **sample} for sample in sample_cases(spec, run_config_from(tree))]
+        nominal = build_case(tree).run_config()
+        out += [{**case, **sample} for sample in sample_cases(spec, nominal)]
     return out

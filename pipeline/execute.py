@@ -16,10 +16,8 @@ from typing import Any
 
 import tetherlift as tl
 
-from .config import Case, build_case
-from .sweep import run_columns
-
-SCENE_FRAMES = 200
+from .config import Case, build_case, flatten
+from .sinks import DEFAULT_SINKS, SINKS, RunRecord
 
 
 @dataclass(frozen=True)
@@ -28,71 +26,61 @@ class RunSpec:
 
     run_id: str
     study: str
-    run: Mapping[str, Any]
+    run: Mapping[str, Any]  #: the canonical run config
     runs_dir: str | None  #: write trajectory files under runs_dir/run_id/ (None: none)
     sample_dt_s: float
+    sinks: tuple[str, ...] = DEFAULT_SINKS  #: the trajectory sinks (``outputs.sinks``)
 
 
-def simulate_case(case: Case, sample_dt_s: float | None = None) -> tl.RunResult:
-    """Run one case with its release mode."""
-    if case.release_mode == "prescribed":
-        return tl.release_from_prescribed_state(
-            case.system, case.orbit, case.prescribed_pitch_rate, case.rate_reference
-        )
-    return tl.simulate(
-        case.system, case.orbit, case.attitude, case.scheme, case.options, sample_dt_s=sample_dt_s
-    )
+def result_row(
+    spec: RunSpec,
+    status: str,
+    reason: str,
+    case: Case | None = None,
+    result: tl.RunResult | None = None,
+    compute_s: float = math.nan,
+) -> dict[str, Any]:
+    """The metrics-table row of a run: identity, outcome, parameters (dotted columns), the
+    columns derived from the case, the metrics (NaN unless released) and the compute time."""
+    row: dict[str, Any] = {
+        "run_id": spec.run_id,
+        "study": spec.study,
+        "status": str(status),
+        "status_reason": reason,
+    }
+    row.update(flatten(spec.run))
+    derived = {"c_over_n": math.nan, "effective_rate_mps": math.nan}
+    if case is not None:
+        derived.update(case.derived())
+    row.update(derived)
+    metrics = dict.fromkeys(tl.METRIC_NAMES, math.nan) if result is None else result.metrics()
+    row.update(metrics)
+    row["compute_s"] = compute_s
+    return row
 
 
 def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.RunResult) -> None:
-    """``trajectory.mcap`` and ``recording.rrd`` of one run, each written atomically."""
-    from .sinks.mcap_sink import write_mcap_file
-    from .sinks.rerun_sink import write_rrd_file
-
-    run_dir.mkdir(parents=True, exist_ok=True)
-    # 200 frames of the 3-D scene are plenty for viewing; the state channels keep every sample.
-    write_mcap_file(
-        run_dir / "trajectory.mcap",
-        result,
-        case.system,
-        run_id=spec.run_id,
-        run_config=spec.run,
-        max_scene_frames=SCENE_FRAMES,
-    )
-    write_rrd_file(
-        run_dir / "recording.rrd",
-        result,
-        case.system,
-        run_id=spec.run_id,
-        max_scene_frames=SCENE_FRAMES,
-    )
+    """One file per configured sink in ``run_dir``, each written atomically."""
+    record = RunRecord(spec.run_id, spec.study, spec.run, case.system, result)
+    for name in spec.sinks:
+        sink = SINKS[name]
+        sink.write(run_dir / sink.file_name, record)
 
 
 def execute(spec: RunSpec) -> dict[str, Any]:
     """Run ``spec``; return its Parquet row. Trajectory files are written atomically."""
     started = time.perf_counter()
-    row: dict[str, Any] = {"run_id": spec.run_id, "study": spec.study}
-    c_over_n = effective_rate = math.nan
-    metrics = dict.fromkeys(tl.METRIC_NAMES, math.nan)
+    case = result = None
     try:
         case = build_case(spec.run)
-        c_over_n = case.c_over_n
-        effective_rate = float(getattr(case.scheme, "rate_mps", math.nan))
-        want_trajectory = spec.runs_dir is not None and case.release_mode == "simulate"
-        result = simulate_case(case, spec.sample_dt_s if want_trajectory else None)
+        want_trajectory = spec.runs_dir is not None and case.simulated and bool(spec.sinks)
+        result = case.simulate(spec.sample_dt_s if want_trajectory else None)
         status, reason = result.status, result.status_reason
-        metrics = result.metrics()
         if want_trajectory and result.trajectory is not None:
             write_trajectory_files(Path(spec.runs_dir) / spec.run_id, spec, case, result)
     except Exception as exc:
-        status, reason = tl.FAILED, f"{type(exc).__name__}: {exc}"
-    row.update(status=status, status_reason=reason)
-    row.update(run_columns(spec.run))
-    row["c_over_n"] = c_over_n
-    row["effective_rate_mps"] = effective_rate
-    row.update(metrics)
-    row["compute_s"] = time.perf_counter() - started
-    return row
+        status, reason, result = tl.FAILED, f"{type(exc).__name__}: {exc}", None
+    return result_row(spec, status, reason, case, result, time.perf_counter() - started)
 
 
 def execute_batch(specs: list[RunSpec]) -> list[dict[str, Any]]:

@@ -16,7 +16,9 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-RECORDING_NAME = "recording.rrd"
+from .sinks import SINKS
+
+RECORDING_NAME = SINKS["rerun"].file_name
 
 
 class ReplayError(LookupError):

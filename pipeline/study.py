@@ -17,8 +17,10 @@ import pyarrow.parquet as pq
 
 from .config import ConfigError, build_case, run_id
 from .execute import RunSpec, execute_batch
+from .files import remove_stale_temps
 from .runner import Progress, make_executor
-from .sinks.parquet_sink import Journal, provenance, read_provenance, write_table
+from .sinks import SINKS, sink_files
+from .store import Journal, provenance, read_provenance, write_table
 from .sweep import expand_study
 
 log = logging.getLogger("pipeline")
@@ -56,6 +58,13 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     dt_s = outputs.get("sample_dt_s")
     if isinstance(dt_s, bool) or not isinstance(dt_s, int | float) or not dt_s > 0:
         raise ConfigError(f"outputs.sample_dt_s must be > 0, got {dt_s!r}")
+    sinks = outputs.get("sinks")
+    if not isinstance(sinks, list | tuple) or not all(isinstance(n, str) for n in sinks):
+        raise ConfigError(f"outputs.sinks must be a list of sink names, got {sinks!r}")
+    for sink in sinks:
+        if sink not in SINKS:
+            raise ConfigError(f"outputs.sinks: {SINKS.unknown(sink)}")
+    sinks = tuple(dict.fromkeys(sinks))
     workers = runner.get("workers")
     if workers is not None and (
         isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
@@ -82,15 +91,15 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     specs, seen = [], set()
     for run in runs:
         try:
-            build_case(run)  # every run is validated before any starts
+            case = build_case(run)  # every run is validated before any starts
         except ConfigError as exc:
             where = ", ".join(f"{k}={_get(run, k)!r}" for k in swept)
             raise ConfigError(f"{exc}" + (f" (in the run with {where})" if where else "")) from None
-        rid = run_id(run)
+        rid = run_id(case)
         if rid in seen:  # the same run twice in a sweep: computed once
             continue
         seen.add(rid)
-        specs.append(RunSpec(rid, name, run, runs_dir, float(dt_s)))
+        specs.append(RunSpec(rid, name, case.run_config(), runs_dir, float(dt_s), sinks))
     return StudyPlan(
         name=name,
         study_dir=study_dir,
@@ -107,7 +116,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
 
 def _get(run: Mapping[str, Any], dotted: str) -> Any:
     section, _, leaf = dotted.partition(".")
-    return run[section][leaf]
+    return run.get(section, {}).get(leaf)
 
 
 def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
@@ -118,7 +127,7 @@ def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
     if spec.runs_dir is None or mode != "simulate" or status == "failed":
         return True
     run_dir = Path(spec.runs_dir) / spec.run_id
-    return (run_dir / "trajectory.mcap").is_file() and (run_dir / "recording.rrd").is_file()
+    return all((run_dir / name).is_file() for name in sink_files(spec.sinks))
 
 
 def _table_holds(path: Path, run_ids: list[str], config: Mapping[str, Any]) -> bool:
@@ -140,9 +149,7 @@ def _batches(specs: list[RunSpec], size: int) -> Iterator[list[RunSpec]]:
 def run_plan(plan: StudyPlan) -> dict[str, Any]:
     """Execute a plan: cached runs are read, the rest computed; returns summary stats."""
     started = time.perf_counter()
-    if plan.study_dir.is_dir():  # debris of a killed sweep: temporary files never renamed
-        for stale in plan.study_dir.rglob(".*.tmp"):
-            stale.unlink(missing_ok=True)
+    remove_stale_temps(plan.study_dir)  # debris of a killed sweep: files never renamed
     journal = Journal(plan.study_dir)
     done = journal.index()
     todo = [s for s in plan.specs if not _is_cached(done.get(s.run_id), s)]

@@ -15,7 +15,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from .config import RUN_SCHEMA, ConfigError, flatten, run_config_from, set_dotted
+from .config import ConfigError, check_key, run_sections, set_dotted
 
 RANGE_KEYS = {"start", "stop", "step"}
 
@@ -49,17 +49,11 @@ def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _check_key(where: str, dotted: str) -> None:
-    section, _, leaf = dotted.partition(".")
-    if section not in RUN_SCHEMA or leaf not in RUN_SCHEMA[section]:
-        raise ConfigError(f"{where}: unknown key {dotted}")
-
-
 def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, list[Any]]:
     """The sweep's axes: dotted key -> list of values."""
     axes: dict[str, list[Any]] = {}
     for dotted, spec in _leaves(sweep or {}).items():
-        _check_key(f"study.sweep.{dotted}", dotted)
+        check_key(f"study.sweep.{dotted}", dotted)
         if isinstance(spec, Mapping):
             values = expand_range(f"study.sweep.{dotted}", spec)
         elif isinstance(spec, list | tuple):
@@ -86,12 +80,12 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
     Returns
     -------
     runs : list of dict
-        Typed run configs (:func:`pipeline.config.run_config_from`), in sweep order.
+        The run sections of each run (plain values, not yet validated), in sweep order.
     swept : list of str
         Dotted keys that vary across the runs (sweep axes, then case keys).
     """
     study = cfg.get("study") or {}
-    base = {section: dict(cfg[section]) for section in RUN_SCHEMA if section in cfg}
+    base = run_sections(cfg)
     axes = sweep_axes(study.get("sweep"))
     cases = study.get("cases") or [{}]
     if not isinstance(cases, list) or not all(isinstance(c, Mapping) for c in cases):
@@ -103,7 +97,7 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
     case_keys: list[str] = []
     for i, case in enumerate(cases):
         for dotted in case:
-            _check_key(f"study.cases[{i}]", dotted)
+            check_key(f"study.cases[{i}]", dotted)
             if dotted not in case_keys and dotted not in axes:
                 case_keys.append(dotted)
     runs = []
@@ -112,10 +106,5 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
             tree = copy.deepcopy(base)
             for dotted, value in (*case.items(), *zip(axes, combo, strict=True)):
                 set_dotted(tree, dotted, value)
-            runs.append(run_config_from(tree))
+            runs.append(tree)
     return runs, [*axes, *case_keys]
-
-
-def run_columns(run: Mapping[str, Any]) -> dict[str, Any]:
-    """The run config as flat dotted columns (the Parquet parameter columns)."""
-    return flatten(run)

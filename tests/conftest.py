@@ -1,4 +1,10 @@
-"""Shared fixtures: the paper's two systems."""
+"""Shared fixtures: the paper's two systems, the README's plug-in scheme."""
+
+import importlib.util
+import os
+import shutil
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -21,3 +27,35 @@ def circular_orbit() -> tl.InitialOrbit:
 def elliptic_system() -> tl.TetherSystem:
     """Table 1 system: 1e5 / 500 / 500 kg, l_max = 100 km."""
     return tl.TetherSystem(1e5, 500.0, 500.0, initial_length_m=10.0, max_length_km=100.0)
+
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.fixture(scope="session")
+def two_rate() -> type:
+    """The README's plug-in scheme (examples/two_rate), registered in this process."""
+    path = EXAMPLES / "two_rate" / "two_rate.py"
+    spec = importlib.util.spec_from_file_location("two_rate", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["two_rate"] = module
+    spec.loader.exec_module(module)
+    if "two-rate" not in tl.SCHEMES:
+        tl.SCHEMES.register("two-rate", module.TwoRate)
+    return tl.SCHEMES["two-rate"]
+
+
+@pytest.fixture(scope="session")
+def two_rate_installed(tmp_path_factory) -> dict[str, str]:
+    """An environment in which the two-rate example is installed as a real distribution:
+    its module and a ``*.dist-info`` with its entry point on ``PYTHONPATH``, as pip would
+    leave them (nothing is installed into the venv)."""
+    site = tmp_path_factory.mktemp("site")
+    shutil.copy(EXAMPLES / "two_rate" / "two_rate.py", site / "two_rate.py")
+    info = site / "tetherlift_two_rate-0.1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: tetherlift-two-rate\nVersion: 0.1.0\n"
+    )
+    (info / "entry_points.txt").write_text("[tetherlift.schemes]\ntwo-rate = two_rate:TwoRate\n")
+    return {**os.environ, "PYTHONPATH": str(site)}

@@ -1,95 +1,137 @@
 """Deployment schemes: lengths, rates, durations, and that a new scheme is one small class."""
 
 import math
-from dataclasses import dataclass
+import subprocess
+import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import tetherlift as tl
 
 L0, LMAX = 10.0, 100_000.0
+SPAN = tl.Span(L0, LMAX, tl.InitialOrbit(7516.0).mean_motion_rad_s)
 
 
 @pytest.mark.parametrize("cls", [tl.Uniform, tl.Exponential, tl.SmoothStart])
 def test_schemes_reach_full_length_in_the_uniform_time(cls):
     scheme = cls(12.5)
-    T = scheme.duration_s(L0, LMAX)
+    T = scheme.duration_s(SPAN)
     assert T == pytest.approx((LMAX - L0) / 12.5)  # Eq. (18): same time as uniform
-    assert float(scheme.length_m(0.0, L0, LMAX)) == pytest.approx(L0)
-    assert float(scheme.length_m(T, L0, LMAX)) == pytest.approx(LMAX, rel=1e-12)
+    assert float(scheme.length_m(0.0, SPAN)) == pytest.approx(L0)
+    assert float(scheme.length_m(T, SPAN)) == pytest.approx(LMAX, rel=1e-12)
     t = np.linspace(0.0, T, 2001)
-    length = scheme.length_m(t, L0, LMAX)
-    speed = scheme.speed_mps(t, L0, LMAX)
+    length = scheme.length_m(t, SPAN)
+    speed = scheme.speed_mps(t, SPAN)
     # speed is the derivative of length
     np.testing.assert_allclose(
         np.gradient(length, t)[1:-1], speed[1:-1], rtol=2e-3, atol=1e-3 * 12.5
     )
 
 
+def test_every_registered_law_has_speed_the_derivative_of_length(two_rate):
+    """Each scheme in the registry, built-in or plug-in: the law's speed is d(length)/dt on
+    every segment, and the length is continuous from l0 to l_max."""
+    examples = {
+        "uniform": tl.Uniform(7.0),
+        "exponential": tl.Exponential(c_over_n=0.6),
+        "smooth": tl.SmoothStart(9.0),
+        "none": tl.FullLength(),
+        "two-rate": two_rate(fast_mps=30.0, slow_mps=10.0),
+    }
+    assert set(examples) == set(tl.SCHEMES)
+    for name, scheme in examples.items():
+        T = scheme.duration_s(SPAN)
+        t = np.linspace(0.0, T, 40_001) if T else np.array([0.0, 1.0])
+        length = scheme.length_m(t, SPAN)
+        assert float(length[0]) == pytest.approx(L0 if T else LMAX), name
+        assert float(length[-1]) == pytest.approx(LMAX, rel=1e-12), name
+        assert np.max(np.abs(np.diff(length))) < 1e-3 * LMAX, name  # no jump
+        if T:
+            mid = 0.5 * (t[1:] + t[:-1])
+            np.testing.assert_allclose(
+                np.diff(length) / np.diff(t), scheme.speed_mps(mid, SPAN), rtol=1e-3, atol=1e-3,
+                err_msg=name,
+            )  # fmt: skip
+
+
 def test_exponential_rate_constant_eq18():
     scheme = tl.Exponential(10.0)
-    c = scheme.growth_rate_per_s(L0, LMAX)
+    c = scheme.growth_rate_per_s(SPAN)
     assert c == pytest.approx(10.0 / (LMAX - L0) * math.log(LMAX / L0))
     orbit = tl.InitialOrbit(7516.0)
     assert c / orbit.mean_motion_rad_s == pytest.approx(0.95, abs=0.005)  # the issue's c/n ~ 0.95
+    by_c = tl.Exponential(c_over_n=c / orbit.mean_motion_rad_s)
+    assert by_c.duration_s(SPAN) == pytest.approx(scheme.duration_s(SPAN), rel=1e-12)
+    with pytest.raises(ValueError, match="exactly one of rate_mps, c_over_n"):
+        tl.Exponential(10.0, c_over_n=0.7)
 
 
 def test_smooth_start_starts_and_stops_at_rest():
     scheme = tl.SmoothStart(10.0)
-    T = scheme.duration_s(L0, LMAX)
-    assert float(scheme.speed_mps(0.0, L0, LMAX)) == 0.0
-    assert float(scheme.speed_mps(T, L0, LMAX)) == 0.0
-    assert float(scheme.speed_mps(T / 2, L0, LMAX)) == pytest.approx(15.0, rel=1e-6)
+    T = scheme.duration_s(SPAN)
+    assert float(scheme.speed_mps(0.0, SPAN)) == 0.0
+    assert float(scheme.speed_mps(T, SPAN)) == 0.0
+    assert float(scheme.speed_mps(T / 2, SPAN)) == pytest.approx(15.0, rel=1e-6)
 
 
 def test_make_scheme_by_name():
-    assert isinstance(tl.make_scheme("uniform", 5.0), tl.Uniform)
-    assert isinstance(tl.make_scheme("exponential", 5.0), tl.Exponential)
-    assert isinstance(tl.make_scheme("smooth", 5.0), tl.SmoothStart)
-    none = tl.make_scheme("none", -1.0)  # the rate is ignored without deployment
-    assert isinstance(none, tl.FullLength) and none.duration_s(L0, LMAX) == 0.0
+    assert isinstance(tl.make_scheme("uniform", rate_mps=5.0), tl.Uniform)
+    assert isinstance(tl.make_scheme("exponential", rate_mps=5.0), tl.Exponential)
+    assert isinstance(tl.make_scheme("smooth", rate_mps=5.0), tl.SmoothStart)
+    none = tl.make_scheme("none")  # no deployment: no fields
+    assert isinstance(none, tl.FullLength) and none.duration_s(SPAN) == 0.0
+    with pytest.raises(ValueError, match=r"deployment\.rate_mps is not a field of the 'none'"):
+        tl.make_scheme("none", rate_mps=10.0)
 
 
-@dataclass(frozen=True)
-class TwoRate:
-    """A user's scheme: fast to half length, then slow. One small class is all it takes."""
-
-    fast_mps: float
-    slow_mps: float
-    name: str = "two-rate"
-
-    def duration_s(self, l0_m, lmax_m):
-        half = 0.5 * (lmax_m - l0_m)
-        return half / self.fast_mps + half / self.slow_mps
-
-    def length_m(self, t_s, l0_m, lmax_m):
-        t1 = 0.5 * (lmax_m - l0_m) / self.fast_mps
-        t = np.asarray(t_s)
-        return np.where(
-            t < t1, l0_m + self.fast_mps * t, l0_m + self.fast_mps * t1 + self.slow_mps * (t - t1)
-        )
-
-    def speed_mps(self, t_s, l0_m, lmax_m):
-        t1 = 0.5 * (lmax_m - l0_m) / self.fast_mps
-        return np.where(np.asarray(t_s) < t1, self.fast_mps, self.slow_mps)
-
-
-def test_a_new_scheme_plugs_into_simulate(circular_system, circular_orbit):
-    scheme = TwoRate(30.0, 10.0)
+def test_a_new_scheme_plugs_into_simulate(circular_system, circular_orbit, two_rate):
+    scheme = two_rate(30.0, 10.0)
     assert isinstance(scheme, tl.DeploymentScheme)
     result = tl.simulate(
         circular_system, circular_orbit, tl.InitialAttitude(), scheme, sample_dt_s=30.0
     )
-    assert result.status == "released"
-    assert result.deployment_end_s == pytest.approx(scheme.duration_s(10.0, 1e5))
+    assert result.status == "released" and result.engine == "heyoka"  # compiled, no fallback
+    assert result.deployment_end_s == pytest.approx(5e4 / 30.0 + 5e4 / 10.0, rel=1e-3)
     traj = result.trajectory
     assert traj.length_km[-1] == pytest.approx(100.0)
     # Equal speeds reduce it to the uniform scheme: same release, to integration accuracy.
-    same = tl.simulate(circular_system, circular_orbit, tl.InitialAttitude(), TwoRate(20.0, 20.0))
+    same = tl.simulate(circular_system, circular_orbit, tl.InitialAttitude(), two_rate(20.0, 20.0))
     uniform = tl.simulate(circular_system, circular_orbit, tl.InitialAttitude(), tl.Uniform(20.0))
     assert same.delta == pytest.approx(uniform.delta, rel=1e-7)
     assert same.apogee_gain_km == pytest.approx(uniform.apogee_gain_km, rel=1e-9)
+
+
+@pytest.mark.parametrize("integrator", ["fast", "reference"])
+def test_the_readme_plugin_runs_from_the_command_line(
+    tmp_path, two_rate, two_rate_installed, integrator
+):
+    """The README's two-rate example, installed as a package with its entry point, runs
+    from the command line on both engines and gives the in-process result."""
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", "+study=single", "deployment.scheme=two-rate",
+         "deployment.fast_mps=30", "deployment.slow_mps=10", f"integrator={integrator}",
+         "paths.data=d", "paths.reports=r"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=two_rate_installed,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    row = pd.read_parquet(tmp_path / "d/single/metrics.parquet").iloc[0]
+    assert (row["deployment.scheme"], row["deployment.fast_mps"]) == ("two-rate", 30.0)
+    assert "deployment.rate_mps" not in row.index  # the uniform default did not follow
+    system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
+    expected = tl.simulate(
+        system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), tl.make_scheme("two-rate",
+        fast_mps=30.0, slow_mps=10.0), tl.ScipyOptions(rtol=1e-12, atol=1e-14),
+    )  # fmt: skip
+    assert row["status"] == expected.status == "released"
+    assert row["apogee_gain_km"] == pytest.approx(expected.apogee_gain_km, rel=1e-8)
+    missing = subprocess.run(
+        [sys.executable, "-m", "pipeline", "+study=single", "deployment.scheme=two-rate",
+         "deployment.fast_mps=30", "paths.data=d", "paths.reports=r"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=two_rate_installed,
+    )  # fmt: skip
+    assert missing.returncode == 2 and "deployment.slow_mps" in missing.stderr
 
 
 def test_smooth_start_run_follows_its_length_profile(circular_system, circular_orbit):
@@ -102,5 +144,5 @@ def test_smooth_start_run_follows_its_length_profile(circular_system, circular_o
     assert result.status in ("released", "no_release")
     traj = result.trajectory
     deploying = traj.t_s <= result.deployment_end_s
-    expected = scheme.length_m(traj.t_s[deploying], 10.0, 1e5) / 1e3
+    expected = scheme.length_m(traj.t_s[deploying], SPAN) / 1e3
     np.testing.assert_allclose(traj.length_km[deploying], expected, rtol=1e-12)

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError, run_config_from, run_id
+from pipeline.config import ConfigError, build_case, run_id
 from pipeline.dispersion import sample_cases
 from pipeline.study import plan_study, run_plan
 from pipeline.sweep import expand_study
@@ -34,7 +34,11 @@ def config() -> dict:
 
 @pytest.fixture(scope="module")
 def base_run(config) -> dict:
-    return run_config_from(config)
+    return build_case(config).run_config()
+
+
+def _rid(run) -> str:
+    return run_id(build_case(run))
 
 
 def spec(config, **changes) -> dict:
@@ -44,7 +48,7 @@ def spec(config, **changes) -> dict:
 def test_the_study_config(config, base_run):
     assert config["study"]["dispersion"]["n"] == 2000
     assert config["outputs"]["trajectories"] is False
-    assert base_run["deployment"] == {"scheme": "uniform", "rate_mps": 13.3, "c_over_n": None}
+    assert base_run["deployment"] == {"scheme": "uniform", "rate_mps": 13.3}
     assert isinstance(config["study"]["dispersion"]["valley_threshold_km"], float)
 
 
@@ -53,8 +57,8 @@ def test_same_seed_same_runs_other_seed_other_samples(config, base_run):
     runs, swept = expand_study(cfg)
     again, _ = expand_study(compose_plain("+study=dispersion", "study.dispersion.n=50"))
     assert len(runs) == 50 and swept == KEYS  # the dispersed keys become Parquet columns
-    assert [run_id(r) for r in runs] == [run_id(r) for r in again] and runs == again
-    assert len({run_id(r) for r in runs}) == 50
+    assert [_rid(r) for r in runs] == [_rid(r) for r in again] and runs == again
+    assert len({_rid(r) for r in runs}) == 50
     cases = sample_cases(spec(config, n=50), base_run)
     assert cases == sample_cases(spec(config, n=50), base_run)
     assert [c["deployment.rate_mps"] for c in cases] == [r["deployment"]["rate_mps"] for r in runs]

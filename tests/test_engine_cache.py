@@ -26,8 +26,8 @@ tl = importlib.import_module(os.environ.get("PACKAGE", "tetherlift"))
 warnings.simplefilter("always")
 system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
 gains = {}
-for engine in ("heyoka", "scipy"):
-    options = tl.IntegratorOptions(engine=engine, rtol=1e-12, atol=1e-14)
+for engine, options in (("heyoka", tl.HeyokaOptions()),
+                        ("scipy", tl.ScipyOptions(rtol=1e-12, atol=1e-14))):
     result = tl.simulate(system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), tl.Uniform(15.0),
                          options)
     assert result.engine == engine

@@ -1,8 +1,8 @@
-"""The fast engine (heyoka) against the SciPy reference engine on the same cases.
+"""Every engine of the registry against the SciPy reference engine on the same cases.
 
-Both integrate the same Eq. (2); they must agree on the outcome and, when released, on delta
+All integrate the same Eq. (2); they must agree on the outcome and, when released, on delta
 and the gains to 1e-8 relative. The reference runs at tight tolerances so that its own error
-is well below that.
+is well below that. A new engine is tested by registering it.
 """
 
 import numpy as np
@@ -10,9 +10,15 @@ import pytest
 
 import tetherlift as tl
 
-REFERENCE = tl.IntegratorOptions(engine="scipy", rtol=1e-12, atol=1e-14)
-FAST = tl.IntegratorOptions(engine="heyoka")
+REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
+ENGINES = [name for name in tl.ENGINES if name != tl.ScipyOptions.engine]
 CIRCULAR = tl.InitialOrbit(7516.0)
+
+
+def options(engine: str):
+    """The engine's default options."""
+    return tl.ENGINES[engine].options_type()
+
 
 CASES = {
     "uniform 7 m/s": (CIRCULAR, tl.InitialAttitude(), tl.Uniform(7.0)),
@@ -24,7 +30,11 @@ CASES = {
         tl.Uniform(25.0),
     ),
     "exponential c/n 0.7": (CIRCULAR, tl.InitialAttitude(roll_deg=5), tl.Exponential(7.363218007)),
-    "exponential c/n 0.8 (tumbling)": (CIRCULAR, tl.InitialAttitude(), tl.Exponential(8.415106294)),
+    "exponential c/n 0.8 (tumbling)": (
+        CIRCULAR,
+        tl.InitialAttitude(),
+        tl.Exponential(c_over_n=0.8),
+    ),
     "exponential 10 m/s": (CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.Exponential(10.0)),
     "smooth 10 m/s": (CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.SmoothStart(10.0)),
     "none, swing 40/20": (
@@ -46,12 +56,13 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", list(CASES))
-def test_engines_agree(circular_system, name):
+def test_engines_agree(circular_system, name, engine):
     orbit, attitude, scheme = CASES[name]
     ref = tl.simulate(circular_system, orbit, attitude, scheme, REFERENCE)
-    fast = tl.simulate(circular_system, orbit, attitude, scheme, FAST)
-    assert ref.engine == "scipy" and fast.engine == "heyoka"
+    fast = tl.simulate(circular_system, orbit, attitude, scheme, options(engine))
+    assert ref.engine == "scipy" and fast.engine == engine
     assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
     if ref.released:
         metrics = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km",
@@ -63,33 +74,51 @@ def test_engines_agree(circular_system, name):
         )
 
 
-def test_fast_trajectory_matches_the_reference(circular_system):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_fast_trajectory_matches_the_reference(circular_system, engine):
     attitude, scheme = tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)
     ref = tl.simulate(
         circular_system, CIRCULAR, attitude, scheme, REFERENCE, sample_dt_s=30.0
     ).trajectory
     fast = tl.simulate(
-        circular_system, CIRCULAR, attitude, scheme, FAST, sample_dt_s=30.0
+        circular_system, CIRCULAR, attitude, scheme, options(engine), sample_dt_s=30.0
     ).trajectory
     np.testing.assert_allclose(fast.t_s, ref.t_s, rtol=1e-9)
     for name in ("alpha_rad", "gamma_rad", "R_km", "length_km"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-7, atol=1e-9)
 
 
-def test_unknown_scheme_falls_back_to_the_reference_engine(circular_system):
-    from test_deployment import TwoRate
-
-    result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), TwoRate(20.0, 20.0), FAST)
-    assert result.engine == "scipy" and result.released
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_plugin_scheme_is_compiled_and_agrees(circular_system, two_rate, engine):
+    """A scheme of several segments (the README's two-rate example) runs on every engine."""
+    attitude, scheme = tl.InitialAttitude(roll_deg=20), two_rate(30.0, 8.0)
+    ref = tl.simulate(circular_system, CIRCULAR, attitude, scheme, REFERENCE)
+    fast = tl.simulate(circular_system, CIRCULAR, attitude, scheme, options(engine))
+    assert fast.engine == engine and (fast.status, ref.status) == ("released", "released")
+    assert fast.apogee_gain_km == pytest.approx(ref.apogee_gain_km, rel=1e-8)
+    assert fast.delta == pytest.approx(ref.delta, rel=1e-8)
 
 
 def test_step_budget_fails_the_run(circular_system):
-    options = tl.IntegratorOptions(engine="heyoka", max_rhs_evaluations=10)
-    result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), tl.Uniform(1.0), options)
-    assert result.status == "failed"
+    budgets = {"heyoka": {"max_steps": 10}, "scipy": {"max_rhs_evaluations": 10}}
+    for engine in tl.ENGINES:
+        opts = tl.ENGINES[engine].options_type(**budgets[engine])
+        result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), tl.Uniform(1.0), opts)
+        assert result.status == "failed" and "10" in result.status_reason, engine
 
 
-def test_engines_agree_on_random_cases():
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
+def test_an_overflow_is_a_failure_not_a_verdict(engine):
+    """Masses at the edge of the float range: the state overflows; the run must say so."""
+    system = tl.TetherSystem(1e308, 1.0, 0.0, 10.0, 100.0)
+    result = tl.simulate(
+        system, CIRCULAR, tl.InitialAttitude(pitch_rate=1e308), tl.Uniform(10.0), options(engine)
+    )
+    assert result.status == "failed" and "non-finite" in result.status_reason
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_engines_agree_on_random_cases(engine):
     """40 random systems, orbits (e up to 0.6, any start anomaly), attitudes and schemes."""
     rng = np.random.default_rng(20261213)
     outcomes = set()
@@ -114,7 +143,7 @@ def test_engines_agree_on_random_cases():
             rng.integers(4)
         ]
         ref = tl.simulate(system, orbit, attitude, scheme, REFERENCE)
-        fast = tl.simulate(system, orbit, attitude, scheme, FAST)
+        fast = tl.simulate(system, orbit, attitude, scheme, options(engine))
         assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
         outcomes.add((ref.status, ref.status_reason))
         if ref.released:

@@ -41,13 +41,9 @@ def test_uniform_extrema_at_53_4_over_k(circular_system, circular_orbit):
 
 
 def _exponential(system, orbit, c_over_n):
-    rate = tl.exponential_rate_for_c_over_n(
-        c_over_n, orbit.mean_motion_rad_s, system.initial_length_m, system.max_length_m
-    )
-    scheme = tl.Exponential(rate)
-    assert scheme.growth_rate_per_s(
-        system.initial_length_m, system.max_length_m
-    ) / orbit.mean_motion_rad_s == pytest.approx(c_over_n)
+    scheme = tl.Exponential(c_over_n=c_over_n)
+    span = tl.Span(system.initial_length_m, system.max_length_m, orbit.mean_motion_rad_s)
+    assert scheme.growth_rate_per_s(span) / orbit.mean_motion_rad_s == pytest.approx(c_over_n)
     result = tl.simulate(system, orbit, tl.InitialAttitude(), scheme, sample_dt_s=20.0)
     traj = result.trajectory
     deploying = traj.t_s <= result.deployment_end_s

@@ -72,7 +72,7 @@ def test_scheme_rejects_rate(cls, rate):
 
 def test_unknown_scheme():
     with pytest.raises(ValueError, match=r"deployment\.scheme.*'spiral'"):
-        tl.make_scheme("spiral", 10.0)
+        tl.make_scheme("spiral", rate_mps=10.0)
 
 
 def test_attitude_rejects_roll_at_singularity():
@@ -83,16 +83,31 @@ def test_attitude_rejects_roll_at_singularity():
 
 
 @pytest.mark.parametrize(
-    ("field", "value"), [("rtol", 0.0), ("atol", -1e-9), ("max_wait_orbits", 0.0)]
+    ("cls", "field", "value"),
+    [
+        (tl.ScipyOptions, "rtol", 0.0),
+        (tl.ScipyOptions, "rtol", 0.5),  # plausible but wrong orbits: refused
+        (tl.ScipyOptions, "rtol", 1e308),
+        (tl.ScipyOptions, "atol", -1e-9),
+        (tl.ScipyOptions, "max_rhs_evaluations", 2.5),
+        (tl.ScipyOptions, "max_rhs_evaluations", 0),
+        (tl.HeyokaOptions, "tol", 1e-3),
+        (tl.HeyokaOptions, "max_steps", 1e3 + 0.5),
+        (tl.SimulatedRelease, "max_wait_orbits", 0.0),
+    ],
 )
-def test_integrator_rejects(field, value):
-    with pytest.raises(ValueError, match=field):
-        tl.IntegratorOptions(**{field: value})
+def test_numerical_options_are_bounded(cls, field, value):
+    with pytest.raises(ValueError, match=rf"\.{field} must be"):
+        cls(**{field: value})
 
 
 def test_integrator_rejects_method():
     with pytest.raises(ValueError, match=r"integrator\.method.*'Euler'"):
-        tl.IntegratorOptions(method="Euler")
+        tl.ScipyOptions(method="Euler")
+
+
+def test_minus_zero_is_zero():
+    assert math.copysign(1.0, tl.InitialAttitude(pitch_deg=-0.0).pitch_deg) == 1.0
 
 
 def test_parameters_are_frozen():

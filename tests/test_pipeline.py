@@ -1,13 +1,15 @@
 """The pipeline's pieces: sweep expansion, run ids, the journal, caching and failure isolation."""
 
 import math
+import os
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError, build_case, run_id
-from pipeline.sinks.parquet_sink import read_provenance
+from pipeline.config import ConfigError, build_case, run_id, run_id_of
+from pipeline.store import read_provenance
 from pipeline.study import plan_study, run_plan
 from pipeline.sweep import expand_range, expand_study
 
@@ -81,18 +83,77 @@ def test_run_id_is_stable_and_ignores_paths_and_workers():
             "+study=single", "paths.data=/elsewhere", "runner.workers=7", "outputs.sample_dt_s=3"
         )
     )[0][0]
-    assert run_id(base) == run_id(again)
+    rid = _rid(base)
+    assert rid == _rid(again)
     as_int = expand_study(compose_plain("+study=single", "deployment.rate_mps=10"))[0][0]
-    assert run_id(as_int) == run_id(base)  # 10 and 10.0 are one run
+    assert _rid(as_int) == rid  # 10 and 10.0 are one run
     other = expand_study(compose_plain("+study=single", "deployment.rate_mps=10.5"))[0][0]
-    assert run_id(other) != run_id(base)
-    tighter = expand_study(compose_plain("+study=single", "integrator.rtol=1e-11"))[0][0]
-    assert run_id(tighter) != run_id(base)
-    # Pinned regression value: changing it invalidates every cached run.
-    assert run_id(base) == PINNED_SINGLE_RUN_ID
+    assert _rid(other) != rid
+    tighter = expand_study(compose_plain("+study=single", "integrator.tol=1e-11"))[0][0]
+    assert _rid(tighter) != rid
+    minus_zero = expand_study(compose_plain("+study=single", "initial.pitch_deg=-0.0"))[0][0]
+    assert _rid(minus_zero) == rid  # -0.0 and 0.0 are one run
+    # Pinned regression value of the config part: changing it invalidates every cached run.
+    assert run_id_of(build_case(base).run_config(), "0" * 16) == PINNED_SINGLE_RUN_ID
 
 
-PINNED_SINGLE_RUN_ID = "c07c6d197a1ec38b"  # regression pin of the default run config
+PINNED_SINGLE_RUN_ID = "37f512b202b9766d"  # regression pin of the default run config
+
+
+def _rid(run) -> str:
+    return run_id(build_case(run))
+
+
+def test_only_the_engines_own_options_enter_its_run_ids():
+    """SciPy's tolerances are not options of the fast engine: they cannot be set on it, and
+    a reference run's id changes with them."""
+    with pytest.raises(ConfigError, match=r"integrator\.rtol is not a field of the 'heyoka'"):
+        build_case(expand_study(compose_plain("+study=single", "+integrator.rtol=1e-11"))[0][0])
+    ref = expand_study(compose_plain("+study=single", "integrator=reference"))[0][0]
+    looser = expand_study(
+        compose_plain("+study=single", "integrator=reference", "integrator.rtol=1e-9")
+    )[0][0]
+    assert _rid(ref) != _rid(looser)
+    fast = build_case(expand_study(compose_plain("+study=single"))[0][0]).run_config()
+    assert set(fast["integrator"]) == {"engine", "tol", "max_steps"}
+
+
+def test_a_prescribed_release_records_only_what_it_uses():
+    runs, _ = expand_study(compose_plain("+study=table1"))
+    config = build_case(runs[0]).run_config()
+    assert set(config) == {"system", "orbit", "release"}
+    assert config["release"] == {"mode": "prescribed", "pitch_rate": 0.1, "rate_reference": "local"}
+
+
+def test_run_ids_follow_the_physics_code(tmp_path):
+    """An edit anywhere in the physics package, here a comment, gives new run ids."""
+    import shutil
+    import subprocess
+    import sys
+
+    import tetherlift
+
+    script = (
+        "import importlib, os, sys; sys.modules['tetherlift'] = importlib.import_module("
+        "os.environ.get('PACKAGE', 'tetherlift')); from pipeline.fingerprint import "
+        "package_fingerprint; print(package_fingerprint())"
+    )
+    package = Path(tetherlift.__file__).resolve().parent
+    copy = tmp_path / "tetherlift_copy"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+
+    def fingerprint(env_package: str | None) -> str:
+        env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+        if env_package:
+            env["PACKAGE"] = env_package
+        out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                             text=True, check=True)  # fmt: skip
+        return out.stdout.strip()
+
+    original = fingerprint(None)
+    assert fingerprint("tetherlift_copy") == original  # same sources, same fingerprint
+    (copy / "orbit.py").write_text((copy / "orbit.py").read_text() + "# edited\n")
+    assert fingerprint("tetherlift_copy") != original
 
 
 def _plan(tmp_path, *overrides):
@@ -183,5 +244,5 @@ def test_bad_physics_value_fails_before_any_run(tmp_path):
 def test_c_over_n_sets_the_exponential_rate():
     runs, _ = expand_study(compose_plain("+study=fig4"))
     case = build_case(runs[-1])
-    assert case.c_over_n == pytest.approx(0.95)
-    assert case.scheme.rate_mps == pytest.approx(10.0, rel=0.01)
+    assert case.derived()["c_over_n"] == pytest.approx(0.95)
+    assert case.derived()["effective_rate_mps"] == pytest.approx(10.0, rel=0.01)

@@ -12,8 +12,9 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 import tetherlift as tl
-from pipeline.sinks import mcap_sink
-from pipeline.sinks.mcap_sink import read_release, read_state_series, write_mcap_file
+from pipeline.sinks import SINKS, scene
+from pipeline.sinks.mcap import read_release, read_state_series, schema, write_mcap_file, write_run
+from pipeline.sinks.mcap import scene as fox
 
 SCENE_TOPICS = {"/scene/static", "/scene/bodies", "/scene/release_orbit"}
 RUN_CONFIG = {"deployment": {"scheme": "uniform", "rate_mps": 15.0}, "seed": 3, "name": "x"}
@@ -92,7 +93,7 @@ def test_one_state_message_per_sample_at_the_simulation_time(mcap_path, run):
     assert all(m.log_time == m.publish_time for _, m in messages)
     np.testing.assert_array_equal(log_times, [round(t * 1e9) for t in tr.t_s])
     first = json.loads(messages[0][1].data)
-    assert set(first) == set(mcap_sink.STATE_FIELDS)
+    assert set(first) == set(schema.STATE_FIELDS)
 
 
 def test_state_series_round_trip(mcap_path, run):
@@ -133,7 +134,7 @@ def test_scene_messages(mcap_path, run, circular_system):
     assert not rest
     earth, track = json.loads(static.data)["entities"]
     assert earth["id"] == "earth" and earth["frame_id"] == "inertial"
-    unit = mcap_sink.SCENE_UNIT_KM
+    unit = scene.SCENE_UNIT_KM
     assert earth["spheres"][0]["size"]["x"] * unit == pytest.approx(2 * 6378.137)
     assert track["lines"][0]["type"] == 0 and len(track["lines"][0]["points"]) > 10
 
@@ -210,7 +211,7 @@ def test_write_run_into_an_open_writer(run, circular_system, tmp_path):
     with open(path, "wb") as stream:
         writer = Writer(stream)
         writer.start()
-        mcap_sink.write_run(
+        write_run(
             writer,
             run.trajectory,
             circular_system,
@@ -264,21 +265,29 @@ def test_no_trajectory_is_an_error(run, circular_system, tmp_path):
 
 def test_bodies_template_is_the_dict_built_message():
     """The fast per-frame template gives exactly the message the dict helpers build."""
-    import json
-
-    from pipeline.sinks import mcap_sink as m
-
     orbiter, payload, body, t_ns = (
         (7.1234567, -0.25, 3.3),
         (7.2, 0.0001234, -1e-7),
         0.05,
         12_345_678_901,
     )
-    expected = m._scene_update(
-        m._entity(t_ns, "orbiter", spheres=[m._sphere(orbiter, body, m.ORBITER)]),
-        m._entity(t_ns, "payload", spheres=[m._sphere(payload, body, m.PAYLOAD)]),
-        m._entity(t_ns, "tether", lines=[m._line([orbiter, payload], m.TETHER, 2.0)]),
+    expected = fox.scene_update(
+        fox.entity(t_ns, "orbiter", spheres=[fox.sphere(orbiter, body, fox.rgba(scene.ORBITER))]),
+        fox.entity(t_ns, "payload", spheres=[fox.sphere(payload, body, fox.rgba(scene.PAYLOAD))]),
+        fox.entity(
+            t_ns, "tether", lines=[fox.line([orbiter, payload], fox.rgba(scene.TETHER), 2.0)]
+        ),
     )
     slots = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
     slots.update((f"c{k}", repr(round(c, 6))) for k, c in enumerate((*orbiter, *payload)))
-    assert json.loads(m._bodies_template(body) % slots) == expected
+    assert json.loads(fox.bodies_template(body) % slots) == expected
+
+
+def test_a_damaged_file_is_told_from_a_whole_one(mcap_path, tmp_path):
+    sink = SINKS["mcap"]
+    assert sink.is_complete(mcap_path)
+    data = mcap_path.read_bytes()
+    for name, damaged in (("truncated", data[: len(data) // 2]), ("empty", b""),
+                          ("foreign", b"PAR1" + data[4:])):  # fmt: skip
+        (tmp_path / name).write_bytes(damaged)
+        assert not sink.is_complete(tmp_path / name), name

@@ -14,8 +14,8 @@ import rerun as rr
 import tetherlift as tl
 from pipeline import replay as replay_module
 from pipeline.replay import replay
-from pipeline.sinks import rerun_sink
-from pipeline.sinks.mcap_sink import write_mcap_file
+from pipeline.sinks import SINKS, rerun_compat, rerun_sink
+from pipeline.sinks.mcap import write_mcap_file
 from pipeline.sinks.rerun_sink import write_rrd_file
 
 SERIES = [rerun_sink.ATTITUDE_PATH, rerun_sink.LENGTH_PATH, rerun_sink.PITCH_RATE_PATH]
@@ -192,6 +192,50 @@ def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
     for i in range(10):
         write_rrd_file(tmp_path / "r.rrd", run, circular_system, run_id=f"r{i}")
     assert threads() - before <= 2
+
+
+PUBLIC_SAVE = """
+import os, sys
+import rerun as rr, rerun.blueprint as rrb
+def threads():
+    return len(os.listdir("/proc/self/task"))
+counts = []
+for i in range(30):
+    rec = rr.RecordingStream("leak", recording_id=str(i))
+    rec.save(sys.argv[1], default_blueprint=rrb.Blueprint(rrb.TimeSeriesView(origin="/x")))
+    rec.log("/x", rr.Scalars([float(i)]))
+    rec.disconnect()
+    counts.append(threads())
+print(counts[4], counts[-1])
+"""
+
+
+@pytest.mark.skipif(not rerun_compat.WORKAROUND, reason="no workaround on this rerun version")
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc (Linux)")
+def test_the_public_save_still_leaks(tmp_path):
+    """Why rerun_compat exists: on this version the public ``save(default_blueprint=...)``
+    leaks threads. When this fails, the SDK is fixed: delete the workaround."""
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, "-c", PUBLIC_SAVE, str(tmp_path / "x.rrd")],
+        capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    after_5, after_30 = map(int, out.stdout.split())
+    assert after_30 - after_5 >= 20, (
+        f"rerun {rr.__version__} no longer leaks ({after_5} -> {after_30} threads): "
+        "remove the workaround in pipeline/sinks/rerun_compat.py"
+    )
+
+
+def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
+    sink = SINKS["rerun"]
+    assert sink.is_complete(rrd_path)
+    data = rrd_path.read_bytes()
+    for name, damaged in (("truncated", data[: len(data) // 2]), ("empty", b""),
+                          ("foreign", b"PAR1" + data[4:])):  # fmt: skip
+        (tmp_path / name).write_bytes(damaged)
+        assert not sink.is_complete(tmp_path / name), name
 
 
 def test_file_sizes(run, circular_system, circular_orbit, tmp_path):

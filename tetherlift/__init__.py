@@ -4,7 +4,7 @@ The physics of the paper "Effects of Deployment Rates and Librations on Tethered
 Raising": the 3-D libration model with tether mass and variable-mass deployment (Eq. 2),
 deployment schemes, the release at the local vertical, the released payload's orbit
 (Eqs. 5-15) and the closed forms (Eqs. 26, 29). Pure functions and frozen dataclasses;
-no I/O.
+no I/O (the fast engine keeps its compiled code in a cache directory).
 
 Example
 -------
@@ -24,61 +24,81 @@ from .closed_form import (
     uniform_extremum_rates_mps,
 )
 from .deployment import (
+    EXPONENTIAL,
+    LINEAR,
     SCHEMES,
+    SMOOTHSTEP,
     DeploymentScheme,
     Exponential,
     FullLength,
+    LengthLaw,
+    Segment,
     SmoothStart,
+    Span,
     Uniform,
-    exponential_rate_for_c_over_n,
     make_scheme,
 )
 from .dynamics import energy, mass_ratios, orbit_normal_angular_momentum, state_derivative
+from .engines import ENGINES, HeyokaOptions, ScipyOptions
+from .engines.scipy_engine import equations_of_motion
 from .geometry import body_positions_km, conic_points_km, end_offsets_km
 from .orbit import OrbitElements, orbit_elements, payload_state
-from .params import (
-    MU_EARTH_KM3_S2,
-    InitialAttitude,
-    InitialOrbit,
-    IntegratorOptions,
-    TetherSystem,
-)
-from .simulate import (
-    FAILED,
-    METRIC_NAMES,
-    NO_RELEASE,
-    RELEASED,
-    RunResult,
-    Trajectory,
-    equations_of_motion,
+from .params import MU_EARTH_KM3_S2, InitialAttitude, InitialOrbit, TetherSystem
+from .release import (
+    RELEASES,
+    PrescribedRelease,
+    SimulatedRelease,
     initial_state,
     release_from_prescribed_state,
     release_metrics,
-    simulate,
 )
+from .result import (
+    FAILED,
+    FLIPPED,
+    METRIC_NAMES,
+    NO_RELEASE,
+    RELEASED,
+    TIMEOUT,
+    TUMBLING,
+    RunResult,
+    Status,
+    Trajectory,
+)
+from .simulate import simulate
 
-__version__ = "0.1.0"
-
-#: Version of the model's results. Part of every run id, so that cached runs are recomputed
-#: after a change to the physics that changes numbers: bump it with such a change.
-MODEL_VERSION = 2
+__version__ = "0.2.0"
 
 __all__ = [
+    "ENGINES",
+    "EXPONENTIAL",
     "FAILED",
+    "FLIPPED",
+    "LINEAR",
     "METRIC_NAMES",
     "MU_EARTH_KM3_S2",
     "NO_RELEASE",
     "RELEASED",
+    "RELEASES",
     "SCHEMES",
+    "SMOOTHSTEP",
+    "TIMEOUT",
+    "TUMBLING",
     "DeploymentScheme",
     "Exponential",
     "FullLength",
+    "HeyokaOptions",
     "InitialAttitude",
     "InitialOrbit",
-    "IntegratorOptions",
+    "LengthLaw",
     "OrbitElements",
+    "PrescribedRelease",
     "RunResult",
+    "ScipyOptions",
+    "Segment",
+    "SimulatedRelease",
     "SmoothStart",
+    "Span",
+    "Status",
     "TetherSystem",
     "Trajectory",
     "Uniform",
@@ -89,7 +109,6 @@ __all__ = [
     "eq26_apogee_radius_km",
     "equations_of_motion",
     "exponential_drift_threshold",
-    "exponential_rate_for_c_over_n",
     "initial_state",
     "make_scheme",
     "mass_ratios",

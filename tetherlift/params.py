@@ -1,34 +1,21 @@
-"""Validated physical and numerical parameters of one run.
+"""Validated physical parameters of one run: the tether system, the initial orbit, the attitude.
 
-Every dataclass is frozen and checks its fields on construction; an invalid value raises
-``ValueError`` naming the field and the value, so that the pipeline can report bad input
-before any run starts.
+Every dataclass is frozen and checks its fields on construction (:mod:`tetherlift.validation`);
+an invalid value raises ``ValueError`` naming the field and the value, so that the pipeline can
+report bad input before any run starts. The numerical options belong to the engines
+(:mod:`tetherlift.engines`), the release rule to :mod:`tetherlift.release`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
-#: Earth's gravitational constant K, km^3/s^2 (NOTES.md).
+from .validation import check_fields, param
+
+#: Earth's gravitational constant K, km^3/s^2.
 MU_EARTH_KM3_S2 = 398600.4418
-
-
-def _finite(owner: str, name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return value
-
-
-def _positive(owner: str, name: str, value: float) -> float:
-    value = _finite(owner, name, value)
-    if value <= 0.0:
-        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -50,33 +37,23 @@ class TetherSystem:
         Fully deployed tether length, ``l_max``, km.
     """
 
-    orbiter_mass_kg: float
-    payload_mass_kg: float
-    tether_mass_kg: float
-    initial_length_m: float
-    max_length_km: float
+    section: ClassVar[str] = "system"
+    orbiter_mass_kg: float = param(gt=0, doc="m1, orbiter mass after full deployment")
+    payload_mass_kg: float = param(gt=0, doc="m2, payload mass")
+    tether_mass_kg: float = param(ge=0, doc="mt, tether mass (0: massless tether)")
+    initial_length_m: float = param(gt=0, doc="l_t0, tether length when deployment starts")
+    max_length_km: float = param(gt=0, doc="l_max, fully deployed tether length")
 
     def __post_init__(self) -> None:
-        o = "system"
-        object.__setattr__(
-            self, "orbiter_mass_kg", _positive(o, "orbiter_mass_kg", self.orbiter_mass_kg)
-        )
-        object.__setattr__(
-            self, "payload_mass_kg", _positive(o, "payload_mass_kg", self.payload_mass_kg)
-        )
-        mt = _finite(o, "tether_mass_kg", self.tether_mass_kg)
-        if mt < 0.0:
-            raise ValueError(f"{o}.tether_mass_kg must be >= 0, got {mt!r}")
-        object.__setattr__(self, "tether_mass_kg", mt)
-        l0 = _positive(o, "initial_length_m", self.initial_length_m)
-        lmax = _positive(o, "max_length_km", self.max_length_km)
+        check_fields(self, self.section)
+        l0, lmax = self.initial_length_m, self.max_length_km
         if lmax * 1e3 <= l0:
             raise ValueError(
                 f"system.max_length_km must exceed system.initial_length_m: "
                 f"max_length_km={lmax!r} (= {lmax * 1e3:g} m) <= initial_length_m={l0!r}"
             )
-        object.__setattr__(self, "initial_length_m", l0)
-        object.__setattr__(self, "max_length_km", lmax)
+        if not math.isfinite(self.total_mass_kg):
+            raise ValueError(f"system: the total mass overflows ({self.total_mass_kg!r} kg)")
 
     @property
     def total_mass_kg(self) -> float:
@@ -111,22 +88,13 @@ class InitialOrbit:
         True anomaly at the start of the run, deg (0: start at perigee).
     """
 
-    perigee_radius_km: float
-    eccentricity: float = 0.0
-    true_anomaly_deg: float = 0.0
+    section: ClassVar[str] = "orbit"
+    perigee_radius_km: float = param(gt=0, doc="perigee radius from Earth's centre")
+    eccentricity: float = param(0.0, ge=0, lt=1, doc="eccentricity e")
+    true_anomaly_deg: float = param(0.0, doc="true anomaly where the run starts (0: perigee)")
 
     def __post_init__(self) -> None:
-        o = "orbit"
-        object.__setattr__(
-            self, "perigee_radius_km", _positive(o, "perigee_radius_km", self.perigee_radius_km)
-        )
-        e = _finite(o, "eccentricity", self.eccentricity)
-        if not 0.0 <= e < 1.0:
-            raise ValueError(f"orbit.eccentricity must be in [0, 1), got {e!r}")
-        object.__setattr__(self, "eccentricity", e)
-        object.__setattr__(
-            self, "true_anomaly_deg", _finite(o, "true_anomaly_deg", self.true_anomaly_deg)
-        )
+        check_fields(self, self.section)
 
     @property
     def semimajor_axis_km(self) -> float:
@@ -154,75 +122,17 @@ class InitialAttitude:
     ----------
     pitch_deg, roll_deg : float
         Pitch ``alpha`` (in the orbital plane, positive along the orbital motion) and roll
-        ``gamma`` (out of plane), deg. ``|roll_deg| < 90``.
+        ``gamma`` (out of plane), deg. ``|roll_deg| < 90``: the angles are singular at 90 deg
+        (tether along the orbit normal).
     pitch_rate, roll_rate : float
         ``alpha'`` and ``gamma'``, in units of the mean motion ``n`` (dimensionless).
     """
 
-    pitch_deg: float = 0.0
-    roll_deg: float = 0.0
-    pitch_rate: float = 0.0
-    roll_rate: float = 0.0
+    section: ClassVar[str] = "initial"
+    pitch_deg: float = param(0.0, doc="alpha_0, positive along the orbital motion")
+    roll_deg: float = param(0.0, gt=-90, lt=90, doc="gamma_0, out of the orbital plane")
+    pitch_rate: float = param(0.0, doc="alpha_0', units of the mean motion n")
+    roll_rate: float = param(0.0, doc="gamma_0', units of n")
 
     def __post_init__(self) -> None:
-        o = "initial"
-        for name in ("pitch_deg", "roll_deg", "pitch_rate", "roll_rate"):
-            object.__setattr__(self, name, _finite(o, name, getattr(self, name)))
-        if abs(self.roll_deg) >= 90.0:
-            # The pitch/roll angles are singular at |roll| = 90 deg (tether along the normal).
-            raise ValueError(
-                f"initial.roll_deg must satisfy |roll_deg| < 90, got {self.roll_deg!r}"
-            )
-
-
-@dataclass(frozen=True)
-class IntegratorOptions:
-    """Numerical settings of a run.
-
-    Parameters
-    ----------
-    engine : str
-        ``heyoka`` (the fast engine: a compiled Taylor integrator, tolerance 1e-12) or
-        ``scipy`` (the reference engine, ``solve_ivp``). Schemes with no compiled form run on
-        the reference engine.
-    method : str
-        ``solve_ivp`` method; DOP853 is the reference.
-    rtol, atol : float
-        Relative and absolute tolerances on the dimensionless state.
-    max_wait_orbits : float
-        How long to wait for the release after deployment ends, in orbital periods of the
-        initial orbit, before giving up with ``no_release``/``timeout``.
-    max_rhs_evaluations : int
-        Budget of right-hand-side evaluations; a run that needs more (a near-singular
-        attitude, a tolerance too tight) ends as ``failed`` instead of running for ever.
-    """
-
-    engine: str = "heyoka"
-    method: str = "DOP853"
-    rtol: float = 1e-10
-    atol: float = 1e-12
-    max_wait_orbits: float = 3.0
-    max_rhs_evaluations: int = 5_000_000
-
-    def __post_init__(self) -> None:
-        o = "integrator"
-        if self.engine not in ("heyoka", "scipy"):
-            raise ValueError(f"integrator.engine must be 'heyoka' or 'scipy', got {self.engine!r}")
-        if self.method not in ("DOP853", "RK45", "Radau", "LSODA", "BDF", "RK23"):
-            raise ValueError(f"integrator.method must be a solve_ivp method, got {self.method!r}")
-        object.__setattr__(self, "rtol", _positive(o, "rtol", self.rtol))
-        object.__setattr__(self, "atol", _positive(o, "atol", self.atol))
-        object.__setattr__(
-            self, "max_wait_orbits", _positive("release", "max_wait_orbits", self.max_wait_orbits)
-        )
-        budget = self.max_rhs_evaluations
-        if (
-            isinstance(budget, bool)
-            or not isinstance(budget, int | float)
-            or budget != int(budget)
-            or budget < 1
-        ):
-            raise ValueError(
-                f"integrator.max_rhs_evaluations must be a positive integer, got {budget!r}"
-            )
-        object.__setattr__(self, "max_rhs_evaluations", int(budget))
+        check_fields(self, self.section)

@@ -1,7 +1,4 @@
-# The fast engine: Eq. (2) compiled once into a Taylor integrator (heyoka), tolerance 1e-12.
-# Schemes without a compiled form fall back to the reference engine.
+# The fast engine: Eq. (2) compiled into Taylor integrators (heyoka). Select: integrator=fast.
 engine: heyoka
-method: DOP853                 # used by the reference engine only
-rtol: 1.0e-10                  # reference engine only
-atol: 1.0e-12                  # reference engine only
-max_rhs_evaluations: 5000000   # budget per run (RHS calls or Taylor steps); beyond it: failed
+tol: 1.0e-12           # Taylor tolerance on the dimensionless state, in [1e-16, 1e-6]
+max_steps: 5000000     # budget of Taylor steps per run; beyond it the run is recorded as failed

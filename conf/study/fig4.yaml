@@ -4,6 +4,8 @@
 # Run: python -m pipeline +study=fig4
 defaults:
   - override /deployment: exponential
+deployment:
+  rate_mps: null   # the sweep gives c/n instead
 study:
   name: fig4
   sweep:

@@ -5,13 +5,13 @@
 defaults:
   - override /system: elliptic_paper
   - override /orbit: elliptic_paper
+  - override /release: prescribed
 study:
   name: table1
   sweep:
     orbit:
       eccentricity: [0.0, 0.01, 0.05, 0.1, 0.5]
 release:
-  mode: prescribed
   pitch_rate: 0.1
   rate_reference: local
 outputs:

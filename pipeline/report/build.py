@@ -47,7 +47,7 @@ def build_report(
         :class:`MissingStudyData`.
     read_state : callable, optional
         ``read_state(path) -> dict`` of trajectory arrays (``t_s, alpha_rad, ...``); default
-        ``pipeline.sinks.mcap_sink.read_state_series``.
+        ``pipeline.sinks.mcap.read_state_series``.
 
     Returns
     -------

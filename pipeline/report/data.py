@@ -1,7 +1,7 @@
 """Reading what the pipeline wrote: ``DATA/STUDY/metrics.parquet`` and the trajectories.
 
 No simulation is run here. Trajectories (Figs. 3-4) are read with ``read_state(path)``, by
-default :func:`pipeline.sinks.mcap_sink.read_state_series` (imported lazily); a test may
+default :func:`pipeline.sinks.mcap.read_state_series` (imported lazily); a test may
 inject any callable returning the arrays ``t_s, alpha_rad, gamma_rad, ...`` by name.
 """
 
@@ -32,7 +32,10 @@ def metrics_path(data_dir: Path, study: str) -> Path:
 
 
 def trajectory_path(data_dir: Path, study: str, run_id: str) -> Path:
-    return Path(data_dir) / study / "runs" / str(run_id) / "trajectory.mcap"
+    """The run's MCAP file, where the report reads trajectories (the ``mcap`` sink's file)."""
+    from pipeline.sinks import SINKS
+
+    return Path(data_dir) / study / "runs" / str(run_id) / SINKS["mcap"].file_name
 
 
 def has_data(data_dir: Path, study: str) -> bool:
@@ -61,7 +64,7 @@ def load_metrics(data_dir: Path, study: str) -> pd.DataFrame | None:
 
 def default_read_state(path: Path) -> dict:
     """Read a trajectory with the MCAP sink (imported only when a trajectory is needed)."""
-    from pipeline.sinks.mcap_sink import read_state_series
+    from pipeline.sinks.mcap import read_state_series
 
     if not Path(path).is_file():
         raise FileNotFoundError(path)
@@ -98,34 +101,39 @@ def _present(row, name: str) -> float | None:
     return float(value)
 
 
-def c_over_n(row) -> float:
-    """Exponential ``c/n``: the ``c_over_n`` (or ``deployment.c_over_n``) column, else from the
-    nominal rate (Eq. 18)."""
-    for name in ("c_over_n", "deployment.c_over_n"):
-        value = _present(row, name)
-        if value is not None:
-            return value
+def span_of(row) -> tl.Span:
     system = system_of(row)
-    scheme = tl.Exponential(float(row["deployment.rate_mps"]))
-    c = scheme.growth_rate_per_s(system.initial_length_m, system.max_length_m)
-    return c / mean_motion(row)
+    return tl.Span(system.initial_length_m, system.max_length_m, mean_motion(row))
+
+
+def scheme_of(row) -> tl.DeploymentScheme:
+    """The row's deployment scheme, from its ``deployment.*`` columns."""
+    name = str(row["deployment.scheme"])
+    prefix = "deployment."
+    fields = {
+        k[len(prefix) :]: _present(row, k)
+        for k in row.index
+        if k.startswith(prefix) and k != "deployment.scheme"
+    }
+    known = tl.validation.field_specs(tl.SCHEMES[name])
+    return tl.make_scheme(name, **{k: v for k, v in fields.items() if k in known})
+
+
+def c_over_n(row) -> float:
+    """Exponential ``c/n``: the ``c_over_n`` column, else from the row's scheme (Eq. 18)."""
+    value = _present(row, "c_over_n")
+    if value is not None:
+        return value
+    scheme = scheme_of(row)
+    return scheme.growth_rate_per_s(span_of(row)) / mean_motion(row)
 
 
 def deployment_end_s(row) -> float:
-    """The row's end of deployment: its metric, else the scheme's duration (for the exponential
-    scheme, at the rate that gives the row's ``c/n``)."""
+    """The row's end of deployment: its metric, else the scheme's duration."""
     value = _present(row, "deployment_end_s")
     if value is not None:
         return value
-    system = system_of(row)
-    name = str(row["deployment.scheme"])
-    rate = _present(row, "deployment.rate_mps") or 1.0
-    if name == "exponential":
-        rate = tl.exponential_rate_for_c_over_n(
-            c_over_n(row), mean_motion(row), system.initial_length_m, system.max_length_m
-        )
-    scheme = tl.make_scheme(name, rate)
-    return float(scheme.duration_s(system.initial_length_m, system.max_length_m))
+    return float(scheme_of(row).duration_s(span_of(row)))
 
 
 def most_common_row(df: pd.DataFrame, columns: list[str]) -> pd.Series:

@@ -42,7 +42,7 @@ MAX_BINS = 50
 def _study_config(data: ReportData) -> dict:
     """The resolved config the table was written with ({} when it has no provenance)."""
     try:
-        from pipeline.sinks.parquet_sink import read_provenance
+        from pipeline.store import read_provenance
 
         return read_provenance(metrics_path(data.data_dir, STUDY)).get("study_config") or {}
     except (ImportError, OSError, KeyError, ValueError) as exc:

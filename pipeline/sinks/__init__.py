@@ -1,0 +1,72 @@
+"""Trajectory sinks: where a run's sampled trajectory goes, one file per sink per run.
+
+A sink is one small class with a ``name`` (its key in ``outputs.sinks``), the ``file_name`` it
+writes in the run's directory (``data/STUDY/runs/RUN_ID/``), ``write(path, record)``, which
+writes that file atomically, and ``is_complete(path)``, which tells a whole file from a
+damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
+cache check, the report and replay ask the sinks for their files.
+
+==========  =====================  ===========================================
+name        file                   for
+==========  =====================  ===========================================
+mcap        ``trajectory.mcap``    Foxglove; the report reads trajectories here
+rerun       ``recording.rrd``      the Rerun viewer (``python -m pipeline replay``)
+==========  =====================  ===========================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import tetherlift as tl
+from tetherlift.registry import Registry
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a sink gets of a run: its identity, config and result (with a trajectory)."""
+
+    run_id: str
+    study: str
+    run_config: Mapping[str, Any]  #: the canonical run config (nested)
+    system: tl.TetherSystem
+    result: tl.RunResult
+
+
+class Sink(Protocol):
+    name: str
+    file_name: str
+
+    def write(self, path: Path, record: RunRecord) -> None:
+        """Write ``record`` to ``path`` atomically (the file appears whole or not at all)."""
+        ...
+
+    def is_complete(self, path: Path) -> bool:
+        """``path`` is a whole file of this sink (not truncated, not foreign)."""
+        ...
+
+
+#: Sinks by ``outputs.sinks`` name; third-party ones join through ``tetherlift.sinks``.
+SINKS: Registry[Sink] = Registry("sink", "tetherlift.sinks")
+
+#: The default ``outputs.sinks``.
+DEFAULT_SINKS = ("mcap", "rerun")
+
+
+def _register_builtins() -> None:
+    from .mcap import McapSink
+    from .rerun_sink import RerunSink
+
+    for sink in (McapSink(), RerunSink()):
+        SINKS.register(sink.name, sink)
+
+
+_register_builtins()
+
+
+def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
+    """The file names the sinks ``names`` write in a run's directory."""
+    return [SINKS[name].file_name for name in names]

@@ -1,9 +1,11 @@
-"""Rerun sink: one run as a Rerun recording (``.rrd``), with a blueprint.
+"""Rerun sink: one run as a Rerun recording (``recording.rrd``), with a blueprint.
 
 Timeline ``sim_time``: the simulation time, a duration from the start of the run.
 
 Entities (3-D scene in the paper's inertial X-Y-Z frame, ``X`` the orbit normal, shown up;
-**1 scene unit = 1000 km**, :data:`SCENE_UNIT_KM`, so that the Earth has radius 6.378)
+**1 scene unit = 1000 km**, :data:`~pipeline.sinks.scene.SCENE_UNIT_KM`)
+
+Scene scale and colours: :mod:`pipeline.sinks.scene`.
 
 ``/world/earth``
     Static ellipsoid, the Earth.
@@ -29,6 +31,7 @@ outcome is a recording property ``run``.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -36,15 +39,28 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-import rerun_bindings
 
 import tetherlift as tl
 
-from ._shared import atomic_target, release_of, scene_indices, trajectory_columns
+from ..files import atomic_path
+from .rerun_compat import close, save_with_blueprint
+from .scene import (
+    EARTH,
+    EARTH_RADIUS_KM,
+    ORBITER,
+    PAYLOAD,
+    ROLL,
+    SCENE_FRAMES,
+    SCENE_UNIT_KM,
+    TETHER,
+    TRACK,
+    body_positions,
+    release_of,
+    scene_indices,
+    trajectory_columns,
+)
 
 TIMELINE = "sim_time"
-SCENE_UNIT_KM = 1000.0
-EARTH_RADIUS_KM = 6378.137
 
 EARTH_PATH = "/world/earth"
 TRACK_PATH = "/world/cm_track"
@@ -55,14 +71,6 @@ RELEASE_ORBIT_PATH = "/world/release_orbit"
 ATTITUDE_PATH = "/series/attitude_deg"
 LENGTH_PATH = "/series/length_km"
 PITCH_RATE_PATH = "/series/pitch_rate_n"
-
-# Colours, RGB.
-EARTH = (40, 95, 200)
-TRACK = (170, 170, 170)
-ORBITER = (240, 190, 25)
-PAYLOAD = (230, 50, 50)
-TETHER = (255, 255, 255)
-ROLL = (60, 160, 230)
 
 
 def blueprint() -> rrb.Blueprint:
@@ -118,15 +126,7 @@ def log_run(
         If the trajectory's fields are not 1-D arrays of one common, non-zero length.
     """
     columns = trajectory_columns(trajectory)
-    bodies = tl.body_positions_km(
-        columns["R_km"],
-        columns["theta_rad"],
-        columns["alpha_rad"],
-        columns["gamma_rad"],
-        columns["length_km"],
-        system,
-    )
-    scene = {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
+    scene = body_positions(columns, system)
     frames = scene_indices(columns["t_s"].size, max_scene_frames)
 
     if properties:
@@ -230,10 +230,10 @@ def write_rrd_file(
     path = Path(path)
     properties = {"run_id": run_id, "status": result.status, "status_reason": result.status_reason}
     properties.update(result.metrics())
-    with atomic_target(path) as tmp:
+    with atomic_path(path) as tmp:
         rec = rr.RecordingStream(application_id="tetherlift", recording_id=run_id)
         try:
-            _save(rec, tmp, blueprint())
+            save_with_blueprint(rec, tmp, blueprint())
             rec.send_recording_name(run_id)
             log_run(
                 rec,
@@ -245,34 +245,31 @@ def write_rrd_file(
             )
             rec.flush()
         finally:
-            rec.disconnect()  # closes the file
-            del rec
-            rerun_bindings.flush_and_cleanup_orphaned_recordings()  # frees the stream's threads
+            close(rec)  # closes the file
     return path
 
 
-def _save(rec: rr.RecordingStream, path: Path, layout: rrb.Blueprint) -> None:
-    """``rec.save(path, default_blueprint=layout)``, closing the blueprint's own stream.
+class RerunSink:
+    """``outputs.sinks: [rerun]``: ``recording.rrd``, for the Rerun viewer."""
 
-    In rerun-sdk 0.41, ``save`` builds the blueprint in a recording stream that it never closes:
-    two threads and about 1 MB for every file, which adds up in a worker writing many runs.
-    This does what ``save`` does (``rerun.sinks.save``, ``create_in_memory_blueprint``) and
-    then disconnects that stream.
-    """
-    stream = rr.RecordingStream._from_native(
-        rerun_bindings.new_blueprint(
-            application_id=rec.get_application_id(),
-            make_default=False,
-            make_thread_default=False,
-            default_enabled=True,
+    name = "rerun"
+    file_name = "recording.rrd"
+
+    def write(self, path: Path, record) -> None:
+        write_rrd_file(
+            path,
+            record.result,
+            record.system,
+            run_id=record.run_id,
+            max_scene_frames=SCENE_FRAMES,
         )
-    )
-    try:
-        stream.set_time("blueprint", sequence=0)
-        layout._log_to_stream(stream)
-        storage = stream.memory_recording().storage
-        rerun_bindings.save(
-            path=str(path), default_blueprint=storage, recording=rec.to_native(), write_footer=True
-        )
-    finally:
-        stream.disconnect()
+
+    def is_complete(self, path: Path) -> bool:
+        """A whole recording: its footer and manifest are there (written last) and read."""
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "no footer/manifest": the damage we look for
+                rr.chunk.RrdReader(str(path)).store()
+        except Exception:  # the SDK raises its own errors on truncated or foreign files
+            return False
+        return True

@@ -1,4 +1,4 @@
-"""The metrics table: rows to Arrow, an atomic Parquet writer, and the run journal.
+"""The result store: the run journal and the metrics table (Parquet), written atomically.
 
 The journal is how a sweep survives a crash: every finished batch is written as its own small
 Parquet part under ``STUDY/.journal/`` (temporary file, then rename), so a SIGKILL loses only
@@ -11,8 +11,6 @@ import contextlib
 import datetime as dt
 import json
 import math
-import os
-import subprocess
 import uuid
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -24,31 +22,20 @@ import pyarrow.parquet as pq
 
 import tetherlift as tl
 
+from .files import atomic_path
+from .fingerprint import package_fingerprint, source_tree
+
 PROVENANCE_KEY = b"tetherlift"
 
 
-def git_commit() -> str | None:
-    """The checkout's commit, when the package runs from a git work tree."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
-
-
 def provenance(study_config: Mapping[str, Any]) -> dict[bytes, bytes]:
-    """Schema metadata: package version, git commit, the resolved study config, creation time."""
+    """Schema metadata: package version, git commit and whether the tree was dirty, the
+    physics' fingerprint, the resolved study config, creation time."""
     record = {
         "package": "tetherlift",
         "version": tl.__version__,
-        "git_commit": git_commit(),
+        **source_tree(),
+        "physics_sha256": package_fingerprint(),
         "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "study_config": study_config,
     }
@@ -84,15 +71,9 @@ def write_rows(writer: pq.ParquetWriter, rows: list[Mapping[str, Any]]) -> None:
 @contextlib.contextmanager
 def atomic_parquet(path: Path, schema: pa.Schema) -> Iterator[pq.ParquetWriter]:
     """An open ParquetWriter on a temporary file that becomes ``path`` only on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
+    with atomic_path(path, fsync=True) as tmp:
         with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
             yield writer
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_table(

@@ -1,0 +1,87 @@
+"""Every file the pipeline writes is written atomically, by this one helper.
+
+A file is written to a temporary name beside its target (``.NAME.<random>.tmp``) and renamed
+over the target only when complete, so a reader, a crash or a second process never sees half
+a file. The temporary names are known only here: :func:`remove_stale_temps` sweeps the debris
+a killed process left. Files get the mode any new file of the user gets (``0666`` less the
+umask), not ``mkstemp``'s 0600.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+TEMP_SUFFIX = ".tmp"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Mode of a new file: what ``open()`` would give.
+FILE_MODE = 0o666 & ~_umask()
+
+
+def temp_path(path: Path) -> Path:
+    """A fresh temporary name beside ``path``."""
+    return path.with_name(f".{path.name}.{uuid.uuid4().hex}{TEMP_SUFFIX}")
+
+
+def is_temp(path: Path) -> bool:
+    return path.name.startswith(".") and path.name.endswith(TEMP_SUFFIX)
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike[str], *, fsync: bool = False) -> Iterator[Path]:
+    """Yield a temporary path to write; it becomes ``path`` when the block succeeds.
+
+    On any error (or interrupt) the temporary file is removed and ``path`` is untouched.
+    ``fsync=True`` flushes the file to disk before the rename that publishes it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path)
+    try:
+        yield tmp
+        os.chmod(tmp, FILE_MODE)
+        if fsync:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, *, fsync: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically; returns ``path``."""
+    with atomic_path(path, fsync=fsync) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def remove_stale_temps(directory: Path) -> int:
+    """Remove the temporary files left under ``directory`` by a killed writer; their count.
+
+    Only call this where no other process writes (the study's lock is held).
+    """
+    removed = 0
+    if Path(directory).is_dir():
+        for stale in Path(directory).rglob(f".*{TEMP_SUFFIX}"):
+            if is_temp(stale):
+                stale.unlink(missing_ok=True)
+                removed += 1
+    return removed

@@ -1,0 +1,48 @@
+"""MCAP sink: one run's trajectory, its release and a Foxglove 3-D scene (``trajectory.mcap``).
+
+:mod:`.schema` (the channels' JSON schemas), :mod:`.scene` (Foxglove scene messages),
+:mod:`.writer` (one run into an MCAP file) and :mod:`.reader` (reading it back, with the
+``mcap`` reader).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .reader import read_release, read_state_series
+from .schema import STATE_FIELDS
+from .writer import write_mcap_file, write_run
+
+
+class McapSink:
+    """``outputs.sinks: [mcap]``: ``trajectory.mcap``, for Foxglove and the report."""
+
+    name = "mcap"
+    file_name = "trajectory.mcap"
+
+    def write(self, path: Path, record) -> None:
+        from ..scene import SCENE_FRAMES
+
+        write_mcap_file(
+            path,
+            record.result,
+            record.system,
+            run_id=record.run_id,
+            run_config=record.run_config,
+            max_scene_frames=SCENE_FRAMES,
+        )
+
+    def is_complete(self, path: Path) -> bool:
+        from .reader import is_complete
+
+        return is_complete(path)
+
+
+__all__ = [
+    "STATE_FIELDS",
+    "McapSink",
+    "read_release",
+    "read_state_series",
+    "write_mcap_file",
+    "write_run",
+]

@@ -1,0 +1,80 @@
+"""Named plug-ins: deployment schemes, engines (and, in the pipeline, sinks and executors).
+
+A :class:`Registry` maps configuration names to objects. Built-in entries are registered by
+the module that defines them; third-party packages add theirs through an entry-point group
+(``[project.entry-points."tetherlift.schemes"]`` in their ``pyproject.toml``), which every
+process, a cluster worker on another host included, reads the first time it meets a name it
+does not know.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Iterator
+from importlib.metadata import entry_points
+from typing import Any, Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    """A name -> plug-in mapping that also loads the entry points of ``group``."""
+
+    def __init__(self, kind: str, group: str | None = None) -> None:
+        self.kind = kind  # "deployment scheme", for messages
+        self.group = group
+        self._items: dict[str, T] = {}
+        self._loaded = group is None
+
+    def register(self, name: str, item: T) -> T:
+        if name in self._items and self._items[name] is not item:
+            raise ValueError(f"{self.kind} {name!r} is registered twice")
+        self._items[name] = item
+        return item
+
+    def add(self, name: str) -> Callable[[T], T]:
+        """Decorator: ``@SCHEMES.add("two-rate")`` above a class registers it."""
+        return lambda item: self.register(name, item)
+
+    def _load_entry_points(self) -> None:
+        if self._loaded:
+            return
+        self._loaded = True
+        for ep in entry_points(group=self.group):
+            if ep.name not in self._items:
+                self.register(ep.name, ep.load())
+
+    def __getitem__(self, name: str) -> T:
+        if name not in self._items:
+            self._load_entry_points()
+        try:
+            return self._items[name]
+        except KeyError:
+            raise KeyError(self.unknown(name)) from None
+
+    def get(self, name: str, default: Any = None) -> T | Any:
+        return self[name] if name in self else default
+
+    def unknown(self, name: Any) -> str:
+        """``unknown ... 'x' (known: a, b; did you mean 'y'?)``."""
+        names = sorted(self)
+        close = difflib.get_close_matches(str(name), names, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        return f"unknown {self.kind} {name!r} (known: {', '.join(names)}{hint})"
+
+    def __contains__(self, name: object) -> bool:
+        if name not in self._items:
+            self._load_entry_points()
+        return name in self._items
+
+    def __iter__(self) -> Iterator[str]:
+        self._load_entry_points()
+        return iter(list(self._items))
+
+    def __len__(self) -> int:
+        self._load_entry_points()
+        return len(self._items)
+
+    def items(self) -> list[tuple[str, T]]:
+        self._load_entry_points()
+        return list(self._items.items())
