@@ -17,8 +17,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .errors import EXIT_BAD_INPUT, EXIT_RUN_FAILED
+
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-EXIT_BAD_INPUT, EXIT_RUN_FAILED = 2, 3
 log = logging.getLogger("pipeline")
 
 

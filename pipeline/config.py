@@ -24,11 +24,8 @@ from typing import Any
 import tetherlift as tl
 from tetherlift.validation import Spec, field_specs
 
+from .errors import ConfigError
 from .fingerprint import model_fingerprint
-
-
-class ConfigError(ValueError):
-    """Bad input; the message is one line naming the key and the value."""
 
 
 @dataclass(frozen=True)

@@ -97,41 +97,47 @@ def _kind(hint: Any) -> tuple[type, bool]:
 
 def convert(where: str, spec: Spec, value: Any) -> Any:
     """``value`` converted to the field's type and checked; ``ValueError`` names ``where``."""
+    kind = spec.kind
+    if type(value) is float and kind is float:  # the common case, first
+        if value - value != 0.0:  # inf or nan
+            raise ValueError(f"{where} must be finite, got {value!r}")
+        return _bounded(where, spec, value + 0.0)  # -0.0 -> 0.0: one value, one run id
     if value is None:
         if spec.optional:
             return None
         raise ValueError(f"{where} must be given, got None")
-    if spec.kind is str:
+    if kind is str:
         if not isinstance(value, str):
             raise ValueError(f"{where} must be a string, got {value!r}")
         if spec.choices is not None and value not in spec.choices:
             raise ValueError(f"{where} must be one of {', '.join(spec.choices)}; got {value!r}")
         return value
-    if spec.kind is bool:
+    if kind is bool:
         if not isinstance(value, bool):
             raise ValueError(f"{where} must be true or false, got {value!r}")
         return value
     # bool is an int subclass: refuse it for numbers (a YAML 'yes' is no mass).
     if isinstance(value, bool) or not isinstance(value, _NUMBER_TYPES):
-        kind = "an integer" if spec.kind is int else "a number"
-        raise ValueError(f"{where} must be {kind}, got {value!r}")
-    if spec.kind is int:
+        kind_text = "an integer" if kind is int else "a number"
+        raise ValueError(f"{where} must be {kind_text}, got {value!r}")
+    if kind is int:
         if not math.isfinite(float(value)) or value != int(value):
             raise ValueError(f"{where} must be an integer, got {value!r}")
-        value = int(value)
-    else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f"{where} must be finite, got {value!r}")
-        value += 0.0  # -0.0 -> 0.0: one value, one run id
-    for bound, ok in (
-        (spec.gt, lambda b: value > b),
-        (spec.ge, lambda b: value >= b),
-        (spec.lt, lambda b: value < b),
-        (spec.le, lambda b: value <= b),
+        return _bounded(where, spec, int(value))
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{where} must be finite, got {value!r}")
+    return _bounded(where, spec, value + 0.0)
+
+
+def _bounded(where: str, spec: Spec, value: float | int) -> float | int:
+    if (
+        (spec.gt is not None and not value > spec.gt)
+        or (spec.ge is not None and not value >= spec.ge)
+        or (spec.lt is not None and not value < spec.lt)
+        or (spec.le is not None and not value <= spec.le)
     ):
-        if bound is not None and not ok(bound):
-            raise ValueError(f"{where} must be {spec.bounds_text()}, got {value!r}")
+        raise ValueError(f"{where} must be {spec.bounds_text()}, got {value!r}")
     return value
 
 

@@ -1,0 +1,54 @@
+"""Expected failures: each is one line for the user and an exit status; tracebacks are for bugs.
+
+The command line catches :class:`PipelineError`, prints ``error: <message>`` on stderr and
+exits with the error's ``exit_status``:
+
+====  ===============================================================================
+0     success
+2     bad input (:class:`ConfigError`): nothing was written
+3     a run failed numerically (recorded with ``status=failed``; the others finished)
+4     an I/O error while writing results (:class:`StorageError`); finished runs are kept
+5     the study is in use by another command (:class:`StudyBusy`)
+130   interrupted by Ctrl-C (SIGINT); 143 by SIGTERM (:class:`Interrupted`)
+====  ===============================================================================
+"""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_RUN_FAILED = 3
+EXIT_STORAGE = 4
+EXIT_BUSY = 5
+
+
+class PipelineError(Exception):
+    """An expected failure: its message is one line naming what is wrong."""
+
+    exit_status = 1
+
+
+class ConfigError(PipelineError, ValueError):
+    """Bad input; the message is one line naming the key and the value."""
+
+    exit_status = EXIT_BAD_INPUT
+
+
+class StorageError(PipelineError, OSError):
+    """Results could not be written (disk full, permissions, ...); finished runs are kept."""
+
+    exit_status = EXIT_STORAGE
+
+
+class StudyBusy(PipelineError):
+    """Another command holds the study's lock."""
+
+    exit_status = EXIT_BUSY
+
+
+class Interrupted(PipelineError):
+    """The command was interrupted by a signal; the finished runs are kept."""
+
+    def __init__(self, message: str, signal_number: int) -> None:
+        super().__init__(message)
+        self.exit_status = 128 + signal_number
