@@ -196,3 +196,8 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
     )  # fmt: skip
     plan.stats = stats
     return stats
+
+
+def results(plan: StudyPlan) -> pd.DataFrame:
+    """The metrics rows of the plan's runs, in plan order (after :func:`run_plan`)."""
+    return Journal(plan.study_dir).frame([s.run_id for s in plan.specs])
