@@ -36,26 +36,33 @@ class Section:
     fixed: type | None = None
     key: str | None = None  #: the key that selects the type (e.g. ``scheme``)
     kind: str = ""  #: what the choices are called in messages
-    choices: Callable[[], Mapping[str, type]] | None = None
+    lookup: Callable[[Any], type | None] | None = None  #: choice name -> type (None: unknown)
+    names: Callable[[], list[str]] | None = None  #: the choices' names
+    label: str = ""  #: the class attribute that holds a type's choice name
 
     def types(self) -> dict[str, type]:
         if self.fixed is not None:
             return {"": self.fixed}
-        return dict(self.choices())
+        return {name: self.lookup(name) for name in self.names()}
 
     def type_for(self, given: Mapping[str, Any]) -> type:
         if self.fixed is not None:
             return self.fixed
         choice = given.get(self.key)
-        types = self.types()
-        if choice not in types:
-            close = difflib.get_close_matches(str(choice), list(types), n=1)
+        cls = self.lookup(choice) if isinstance(choice, str) else None
+        if cls is None:
+            names = self.names()
+            close = difflib.get_close_matches(str(choice), names, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ConfigError(
-                f"{self.name}.{self.key} must be one of {', '.join(sorted(types))}, "
+                f"{self.name}.{self.key} must be one of {', '.join(sorted(names))}, "
                 f"got {choice!r}{hint}"
             )
-        return types[choice]
+        return cls
+
+    def choice_of(self, obj: Any) -> str:
+        """The choice name of an object of this section (its type's ``label`` attribute)."""
+        return getattr(type(obj), self.label)
 
     def leaves(self) -> dict[str, Spec]:
         """Every key any type of this section has (its selecting key included)."""
@@ -68,8 +75,12 @@ class Section:
         return out
 
 
-def _engine_options() -> dict[str, type]:
-    return {name: engine.options_type for name, engine in tl.ENGINES.items()}
+def _scheme(name: str) -> type | None:
+    return tl.SCHEMES[name] if name in tl.SCHEMES else None
+
+
+def _engine_options(name: str) -> type | None:
+    return tl.ENGINES[name].options_type if name in tl.ENGINES else None
 
 
 SECTIONS: dict[str, Section] = {
@@ -78,13 +89,20 @@ SECTIONS: dict[str, Section] = {
         Section("system", fixed=tl.TetherSystem),
         Section("orbit", fixed=tl.InitialOrbit),
         Section(
-            "deployment", key="scheme", kind="scheme", choices=lambda: dict(tl.SCHEMES.items())
+            "deployment", key="scheme", kind="scheme", lookup=_scheme,
+            names=lambda: list(tl.SCHEMES), label="name",
         ),
         Section("initial", fixed=tl.InitialAttitude),
-        Section("release", key="mode", kind="release mode", choices=lambda: tl.RELEASES),
-        Section("integrator", key="engine", kind="engine", choices=_engine_options),
+        Section(
+            "release", key="mode", kind="release mode", lookup=tl.RELEASES.get,
+            names=lambda: list(tl.RELEASES), label="mode",
+        ),
+        Section(
+            "integrator", key="engine", kind="engine", lookup=_engine_options,
+            names=lambda: list(tl.ENGINES), label="engine",
+        ),
     )
-}
+}  # fmt: skip
 #: Sections a prescribed release does not use.
 SIMULATION_ONLY = ("deployment", "initial", "integrator")
 
@@ -154,7 +172,7 @@ class Case:
             if obj is None:
                 continue
             section = SECTIONS[name]
-            values = {section.key: _choice_name(section, obj)} if section.key else {}
+            values = {section.key: section.choice_of(obj)} if section.key else {}
             values.update((f, getattr(obj, f)) for f in field_specs(type(obj)))
             out[name] = values
         return out
@@ -181,13 +199,6 @@ class Case:
             sample_dt_s=sample_dt_s,
             release=self.release,
         )
-
-
-def _choice_name(section: Section, obj: Any) -> str:
-    for name, cls in section.types().items():
-        if type(obj) is cls:
-            return name
-    raise AssertionError(f"{type(obj).__name__} is not a registered {section.kind}")
 
 
 def build_case(tree: Mapping[str, Any]) -> Case:

@@ -15,7 +15,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .config import ConfigError, build_case, run_id
+from .config import ConfigError, build_case, fingerprint_of, run_id_of
 from .execute import RunSpec, execute_batch
 from .files import remove_stale_temps
 from .runner import Progress, make_executor
@@ -95,11 +95,12 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         except ConfigError as exc:
             where = ", ".join(f"{k}={_get(run, k)!r}" for k in swept)
             raise ConfigError(f"{exc}" + (f" (in the run with {where})" if where else "")) from None
-        rid = run_id(case)
+        config = case.run_config()
+        rid = run_id_of(config, fingerprint_of(case))
         if rid in seen:  # the same run twice in a sweep: computed once
             continue
         seen.add(rid)
-        specs.append(RunSpec(rid, name, case.run_config(), runs_dir, float(dt_s), sinks))
+        specs.append(RunSpec(rid, name, config, runs_dir, float(dt_s), sinks))
     return StudyPlan(
         name=name,
         study_dir=study_dir,

@@ -9,7 +9,6 @@ into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`).
 
 from __future__ import annotations
 
-import copy
 import itertools
 import math
 from collections.abc import Mapping
@@ -103,7 +102,7 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
     runs = []
     for case in cases:
         for combo in itertools.product(*axes.values()):
-            tree = copy.deepcopy(base)
+            tree = {section: dict(values) for section, values in base.items()}
             for dotted, value in (*case.items(), *zip(axes, combo, strict=True)):
                 set_dotted(tree, dotted, value)
             runs.append(tree)

@@ -10,6 +10,7 @@ does not know.
 from __future__ import annotations
 
 import difflib
+import importlib
 from collections.abc import Callable, Iterator
 from importlib.metadata import entry_points
 from typing import Any, Generic, TypeVar
@@ -24,13 +25,19 @@ class Registry(Generic[T]):
         self.kind = kind  # "deployment scheme", for messages
         self.group = group
         self._items: dict[str, T] = {}
+        self._lazy: dict[str, str] = {}
         self._loaded = group is None
 
     def register(self, name: str, item: T) -> T:
-        if name in self._items and self._items[name] is not item:
+        if (name in self._items and self._items[name] is not item) or name in self._lazy:
             raise ValueError(f"{self.kind} {name!r} is registered twice")
         self._items[name] = item
         return item
+
+    def register_lazy(self, name: str, target: str) -> None:
+        """Register ``"module:attribute"``, imported the first time ``name`` is looked up (a
+        plug-in whose module is slow to import costs nothing until it is used)."""
+        self._lazy[name] = target
 
     def add(self, name: str) -> Callable[[T], T]:
         """Decorator: ``@SCHEMES.add("two-rate")`` above a class registers it."""
@@ -44,7 +51,16 @@ class Registry(Generic[T]):
             if ep.name not in self._items:
                 self.register(ep.name, ep.load())
 
+    def _resolve(self, name: str) -> None:
+        target = self._lazy.pop(name, None)
+        if target is not None:
+            module, _, attribute = target.partition(":")
+            item = getattr(importlib.import_module(module), attribute)
+            self._items[name] = item() if isinstance(item, type) else item
+
     def __getitem__(self, name: str) -> T:
+        if name not in self._items:
+            self._resolve(name)
         if name not in self._items:
             self._load_entry_points()
         try:
@@ -63,18 +79,20 @@ class Registry(Generic[T]):
         return f"unknown {self.kind} {name!r} (known: {', '.join(names)}{hint})"
 
     def __contains__(self, name: object) -> bool:
-        if name not in self._items:
+        if name not in self._items and name not in self._lazy:
             self._load_entry_points()
-        return name in self._items
+        return name in self._items or name in self._lazy
 
     def __iter__(self) -> Iterator[str]:
         self._load_entry_points()
-        return iter(list(self._items))
+        return iter([*self._items, *self._lazy])
 
     def __len__(self) -> int:
         self._load_entry_points()
-        return len(self._items)
+        return len(self._items) + len(self._lazy)
 
     def items(self) -> list[tuple[str, T]]:
         self._load_entry_points()
+        for name in list(self._lazy):
+            self._resolve(name)
         return list(self._items.items())

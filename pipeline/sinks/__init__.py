@@ -56,15 +56,9 @@ SINKS: Registry[Sink] = Registry("sink", "tetherlift.sinks")
 DEFAULT_SINKS = ("mcap", "rerun")
 
 
-def _register_builtins() -> None:
-    from .mcap import McapSink
-    from .rerun_sink import RerunSink
-
-    for sink in (McapSink(), RerunSink()):
-        SINKS.register(sink.name, sink)
-
-
-_register_builtins()
+# Imported when first used: a sweep without trajectories never loads mcap or the Rerun SDK.
+SINKS.register_lazy("mcap", "pipeline.sinks.mcap:McapSink")
+SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink")
 
 
 def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:

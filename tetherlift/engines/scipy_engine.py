@@ -14,8 +14,6 @@ from dataclasses import dataclass
 from typing import ClassVar, Literal
 
 import numpy as np
-import scipy
-from scipy.integrate import solve_ivp
 
 from ..deployment import NUMPY_OPS, DeploymentScheme, LengthLaw
 from ..dynamics import mass_ratios, orbiter_and_inertia_ratios, state_derivative
@@ -152,7 +150,9 @@ class ScipyEngine:
     options_type = ScipyOptions
 
     def version(self) -> str:
-        return f"scipy {scipy.__version__}"
+        from importlib.metadata import version
+
+        return f"scipy {version('scipy')}"
 
     def simulate(
         self,
@@ -164,6 +164,8 @@ class ScipyEngine:
         options: ScipyOptions,
         sample_dt_s: float | None = None,
     ) -> RunResult:
+        from scipy.integrate import solve_ivp  # here: importing SciPy costs 0.4 s a process
+
         s = prepare(system, orbit, attitude, scheme, release, sample_dt_s)
         dense = sample_dt_s is not None
         ivp = {
