@@ -16,6 +16,12 @@ defaults:
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
 
+# Limits of every study (a study file adds its name, sweep and cases to this node).
+study:
+  max_runs: 5000000      # a sweep larger than this is refused before it starts
+  retry_failed: false    # true: compute again the runs that failed numerically last time
+  accumulate: false      # true: metrics.parquet keeps every run ever journaled (+study=single)
+
 hydra:
   output_subdir: null
   run:

@@ -162,7 +162,7 @@ def _precheck(argv: list[str]) -> list[str]:
         jobs = multirun_jobs(overrides) if multirun else [overrides]
         for job in jobs:
             cfg = _compose(list(job))
-            if "study" not in cfg:
+            if not (cfg.get("study") or {}).get("name"):
                 _fail("no study given: add +study=NAME (see conf/study/)")
             _PLANNED[tuple(job)] = _plans(cfg, list(job))
     except SystemExit:
@@ -260,9 +260,15 @@ def _hydra_entry(argv: list[str]) -> None:
 
     codes: list[int] = []
 
+    from .errors import Interrupted, PipelineError
+
     @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
     def task(cfg) -> None:
-        code = run_main(cfg)
+        try:
+            code = run_main(cfg)
+        except PipelineError as exc:  # expected: one line, its exit status
+            print(str(exc) if isinstance(exc, Interrupted) else f"error: {exc}", file=sys.stderr)
+            code = exc.exit_status
         codes.append(code)
         if HydraConfig.get().mode != RunMode.MULTIRUN and code:
             raise SystemExit(code)

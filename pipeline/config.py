@@ -157,8 +157,8 @@ class Case:
             self.system.initial_length_m, self.system.max_length_m, self.orbit.mean_motion_rad_s
         )
 
-    def run_config(self) -> dict[str, dict[str, Any]]:
-        """The canonical run config: every applicable section, selecting keys first."""
+    def sections(self) -> dict[str, Any]:
+        """The section objects that apply, by section name."""
         objects = {
             "system": self.system,
             "orbit": self.orbit,
@@ -167,10 +167,12 @@ class Case:
             "release": self.release,
             "integrator": self.options,
         }
+        return {name: obj for name, obj in objects.items() if obj is not None}
+
+    def run_config(self) -> dict[str, dict[str, Any]]:
+        """The canonical run config: every applicable section, selecting keys first."""
         out: dict[str, dict[str, Any]] = {}
-        for name, obj in objects.items():
-            if obj is None:
-                continue
+        for name, obj in self.sections().items():
             section = SECTIONS[name]
             values = {section.key: section.choice_of(obj)} if section.key else {}
             values.update((f, getattr(obj, f)) for f in field_specs(type(obj)))
@@ -238,10 +240,111 @@ def fingerprint_of(case: Case) -> str:
     return model_fingerprint(engine, type(case.scheme) if case.scheme is not None else None)
 
 
+def _dumps(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
 def run_id_of(run: Mapping[str, Any], fingerprint: str) -> str:
-    payload = {"model": fingerprint, "run": run}
-    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return hashlib.sha256(_dumps({"model": fingerprint, "run": run}).encode()).hexdigest()[:16]
+
+
+class CaseBuilder:
+    """Cases and run ids from base sections plus dotted overrides, each distinct section
+    value validated once and serialised once.
+
+    ``build(base, overrides)`` gives what :func:`build_case` and :func:`run_id` give for the
+    tree ``base`` updated with ``overrides``, but a section whose overrides were seen before
+    is not validated again, and the run id is hashed from cached JSON fragments: planning a
+    million runs costs a few microseconds a run.
+    """
+
+    #: Distinct values kept per section before the cache is cleared (bounded memory).
+    LIMIT = 100_000
+
+    def __init__(self) -> None:
+        self._sections: dict[tuple, tuple[Any, bytes, dict[str, Any]]] = {}
+        self._fingerprints: dict[tuple, bytes] = {}
+        self._derived: dict[tuple, dict[str, float]] = {}
+
+    def section(self, name: str, base: Mapping[str, Any], overrides: tuple) -> tuple:
+        """``(object, JSON fragment, flat columns)`` of section ``name``."""
+        key = (name, overrides)
+        hit = self._sections.get(key)
+        if hit is not None:
+            return hit
+        section = SECTIONS[name]
+        obj = _build(section, {**base, **dict(overrides)})
+        values = {section.key: section.choice_of(obj)} if section.key else {}
+        values.update((f, getattr(obj, f)) for f in field_specs(type(obj)))
+        fragment = f'"{name}":{_dumps(values)}'.encode()
+        flat = {f"{name}.{k}": v for k, v in values.items()}
+        if len(self._sections) >= self.LIMIT:
+            self._sections.clear()
+        self._sections[key] = hit = (obj, fragment, flat)
+        return hit
+
+    def build(self, base: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Any]):
+        """``(Case, run id)`` of ``base`` with the dotted ``overrides``."""
+        by_section: dict[str, list] = {}
+        for dotted, value in overrides.items():
+            name, _, leaf = dotted.partition(".")
+            by_section.setdefault(name, []).append((leaf, value))
+        parts = {}
+        for name in SECTIONS:
+            if name not in base and name not in by_section:
+                continue
+            if name not in base and name in SIMULATION_ONLY:
+                base = {**base, name: {}}  # a canonical prescribed run has none
+            ov = tuple(sorted(by_section.get(name, ())))
+            parts[name] = self.section(name, base.get(name, {}), ov)
+        release = parts["release"][0]
+        simulated = isinstance(release, tl.SimulatedRelease)
+        for name in SECTIONS:
+            if name not in parts and (simulated or name not in SIMULATION_ONLY):
+                raise ConfigError(f"missing section {name}")
+        if simulated:
+            case = Case(
+                parts["system"][0],
+                parts["orbit"][0],
+                release,
+                attitude=parts["initial"][0],
+                scheme=parts["deployment"][0],
+                options=parts["integrator"][0],
+            )
+            used = sorted(SECTIONS)
+        else:
+            case = Case(parts["system"][0], parts["orbit"][0], release)
+            used = sorted(n for n in SECTIONS if n not in SIMULATION_ONLY)
+        fp_key = (case.options.engine if simulated else None, type(case.scheme))
+        fp = self._fingerprints.get(fp_key)
+        if fp is None:
+            fp = self._fingerprints[fp_key] = fingerprint_of(case).encode()
+        text = b'{"model":"' + fp + b'","run":{' + b",".join(parts[n][1] for n in used) + b"}}"
+        return case, hashlib.sha256(text).hexdigest()[:16]
+
+    def columns(self, cases: list[Case]) -> dict[str, list[Any]]:
+        """The dotted parameter columns and the derived ones of ``cases`` (None where a
+        column does not apply to a run)."""
+        names: dict[str, None] = {}
+        rows = []
+        for case in cases:
+            row = {}
+            for name, obj in case.sections().items():
+                section = SECTIONS[name]
+                if section.key:
+                    row[f"{name}.{section.key}"] = section.choice_of(obj)
+                for f in field_specs(type(obj)):
+                    row[f"{name}.{f}"] = getattr(obj, f)
+            key = (id(case.scheme), id(case.system), id(case.orbit))
+            derived = self._derived.get(key)
+            if derived is None:
+                if len(self._derived) >= self.LIMIT:
+                    self._derived.clear()
+                derived = self._derived[key] = case.derived()
+            row.update(derived)
+            names.update(dict.fromkeys(row))
+            rows.append(row)
+        return {name: [row.get(name) for row in rows] for name in names}
 
 
 def check_key(where: str, dotted: str) -> Spec:

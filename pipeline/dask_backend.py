@@ -44,6 +44,9 @@ BATCHES_PER_THREAD = 4
 REFRESH_S = 5.0
 
 
+SECURITY_KEYS = ("ca_file", "cert_file", "key_file")
+
+
 def check_options(runner: Mapping[str, Any]) -> None:
     """Validate the dask options of a ``runner`` config section (one-line ConfigError); needs
     no ``distributed``, so a study can call it while planning."""
@@ -52,12 +55,31 @@ def check_options(runner: Mapping[str, Any]) -> None:
         runner.get("dashboard", False),
         runner.get("retries", 3),
         runner.get("ship_trajectories", False),
+        runner.get("security"),
     )
 
 
-def _check_options(address: Any, dashboard: Any, retries: Any, ship: Any) -> None:
+def _check_options(address: Any, dashboard: Any, retries: Any, ship: Any, security: Any) -> None:
     if address is not None and (not isinstance(address, str) or not address.strip()):
         raise ConfigError(f"runner.address must be a scheduler address or null, got {address!r}")
+    if security is not None:
+        if not isinstance(security, Mapping) or set(security) != set(SECURITY_KEYS):
+            raise ConfigError(
+                f"runner.security must be null or {{{', '.join(SECURITY_KEYS)}}}, got {security!r}"
+            )
+        for key in SECURITY_KEYS:
+            path = security[key]
+            if not isinstance(path, str) or not Path(path).expanduser().is_file():
+                raise ConfigError(f"runner.security.{key} must be a readable file, got {path!r}")
+        if (
+            address is not None
+            and not address.startswith("tls://")
+            and not address.endswith(".json")
+        ):
+            raise ConfigError(
+                f"runner.address must be a tls:// address when runner.security is set, "
+                f"got {address!r}"
+            )
     for key, value in (("dashboard", dashboard), ("ship_trajectories", ship)):
         if not isinstance(value, bool):
             raise ConfigError(f"runner.{key} must be true or false, got {value!r}")
@@ -65,36 +87,29 @@ def _check_options(address: Any, dashboard: Any, retries: Any, ship: Any) -> Non
         raise ConfigError(f"runner.retries must be an integer >= 0, got {retries!r}")
 
 
-def _run_shipping(fn: Callable[[Any], Any], batch: list) -> tuple[Any, list[tuple[str, bytes]]]:
-    """On a worker: run ``fn(batch)`` with trajectories written to a local scratch directory;
+def _run_shipping(fn: Callable[[Any], Any], task: Any) -> tuple[Any, list[tuple[str, bytes]]]:
+    """On a worker: run ``fn(task)`` with trajectories written to a local scratch directory;
     return the result and the files as ``(path under the client's runs_dir, bytes)``."""
     with tempfile.TemporaryDirectory(prefix="tetherlift-") as scratch:
-        local = [
-            dataclasses.replace(s, runs_dir=scratch) if s.runs_dir is not None else s for s in batch
-        ]
-        result = fn(local)
+        result = fn(dataclasses.replace(task, runs_dir=scratch))
         files = []
-        for spec in batch:
-            run_dir = Path(scratch) / spec.run_id
-            if spec.runs_dir is not None and run_dir.is_dir():
+        for run_id in task.run_ids:
+            run_dir = Path(scratch) / run_id
+            if run_dir.is_dir():
                 for path in sorted(run_dir.iterdir()):
-                    target = str(Path(spec.runs_dir) / spec.run_id / path.name)
+                    target = str(Path(task.runs_dir) / run_id / path.name)
                     files.append((target, path.read_bytes()))
     return result, files
 
 
-def _absolute_runs_dirs(batch: Any) -> Any:
-    """Trajectory directories as absolute paths of this (the client's) working directory, so
-    that workers started elsewhere write where the client looks (on a shared file system
-    mounted at the same path)."""
-    if not isinstance(batch, list):
-        return batch
-    return [
-        dataclasses.replace(s, runs_dir=os.path.abspath(s.runs_dir))
-        if isinstance(getattr(s, "runs_dir", None), str) and not os.path.isabs(s.runs_dir)
-        else s
-        for s in batch
-    ]
+def _absolute_runs_dir(task: Any) -> Any:
+    """The task's trajectory directory as an absolute path of this (the client's) working
+    directory, so that workers started elsewhere write where the client looks (on a shared
+    file system mounted at the same path)."""
+    runs_dir = getattr(task, "runs_dir", None)
+    if isinstance(runs_dir, str) and not os.path.isabs(runs_dir):
+        return dataclasses.replace(task, runs_dir=os.path.abspath(runs_dir))
+    return task
 
 
 def _write_shipped(files: list[tuple[str, bytes]]) -> None:
@@ -123,6 +138,8 @@ class DaskExecutor:
         Send trajectory files back to the client instead of writing them on the workers.
     """
 
+    options = ("address", "dashboard", "retries", "ship_trajectories", "security")
+
     def __init__(
         self,
         workers: int | None = None,
@@ -130,11 +147,10 @@ class DaskExecutor:
         dashboard: bool = False,
         retries: int = 3,
         ship_trajectories: bool = False,
-        **unknown: Any,
+        security: Mapping[str, str] | None = None,
     ) -> None:
-        for key in unknown:
-            log.warning("runner.%s: not an option of the dask backend, ignored", key)
-        _check_options(address, dashboard, retries, ship_trajectories)
+        _check_options(address, dashboard, retries, ship_trajectories, security)
+        self._security = security
         try:
             import distributed  # noqa: F401
         except ImportError as exc:
@@ -164,6 +180,20 @@ class DaskExecutor:
             f", dashboard {self.client.dashboard_link}" if dashboard else "",
         )
 
+    def _tls(self):
+        """``distributed.Security`` from ``runner.security``: TLS with these files, required."""
+        if self._security is None:
+            return None
+        from distributed import Security
+
+        files = {k: str(Path(v).expanduser()) for k, v in self._security.items()}
+        return Security(
+            tls_ca_file=files["ca_file"],
+            tls_client_cert=files["cert_file"],
+            tls_client_key=files["key_file"],
+            require_encryption=True,
+        )
+
     def _connect(self, workers: int | None, address: str | None, dashboard: bool) -> None:
         from distributed import Client, LocalCluster
 
@@ -181,12 +211,13 @@ class DaskExecutor:
             self.client = Client(self._cluster)
             return
         try:
+            security = self._tls()
             if address.endswith(".json") and Path(address).is_file():
-                self.client = Client(scheduler_file=address, timeout="30s")
+                self.client = Client(scheduler_file=address, timeout="30s", security=security)
             else:
-                self.client = Client(address, timeout="30s")
+                self.client = Client(address, timeout="30s", security=security)
         except (OSError, TimeoutError) as exc:
-            raise RuntimeError(
+            raise ConfigError(
                 f"runner.address={address}: no Dask scheduler answered ({exc})"
             ) from None
         wanted = workers or 1
@@ -213,7 +244,7 @@ class DaskExecutor:
         def task(batch: Any) -> tuple:
             if self.ship_trajectories:
                 return (_run_shipping, fn, batch)
-            return (fn, _absolute_runs_dirs(batch))
+            return (fn, _absolute_runs_dir(batch))
 
         pending: set = set()
         finished = as_completed()
@@ -257,6 +288,10 @@ class DaskExecutor:
         finally:
             if pending:
                 self.client.cancel(list(pending))
+
+    def terminate(self) -> None:
+        """Interrupted: cancel what is in flight and close (a local cluster's workers go too)."""
+        self.close()
 
     def close(self) -> None:
         try:

@@ -1,37 +1,50 @@
-"""Executors: run batches of runs and yield their rows as they finish.
+"""Executors: run batches of runs and yield their results as they finish.
 
-An executor is anything with ``map_unordered(fn, batches)`` yielding ``fn(batch)`` results in
-completion order, and ``close()``. A backend is one small class; register it in
-:data:`BACKENDS`. At most a few batches per worker are in flight, so memory stays flat however
-long the sweep is.
+An executor is a small class with ``map_unordered(fn, batches)`` yielding ``fn(batch)`` results
+in completion order, ``close()`` and ``terminate()``, and an ``options`` tuple naming the
+``runner.*`` keys it takes; register it in :data:`BACKENDS`. At most a few batches per worker
+are in flight, so memory stays flat however long the sweep is.
 """
 
 from __future__ import annotations
 
+import contextlib
+import difflib
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
+
+from tetherlift.registry import Registry
 
 log = logging.getLogger("pipeline")
 
 
 class Executor(Protocol):
+    workers: int
+
     def map_unordered(self, fn: Callable[[Any], Any], batches: Iterable[Any]) -> Iterator[Any]: ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Wait for the workers to finish and release them."""
+
+    def terminate(self) -> None:
+        """Stop the workers now (interrupts): running tasks are lost, finished ones kept."""
 
 
 class SerialExecutor:
     """Everything in this process (debugging, tiny sweeps)."""
 
     workers = 1
+    options: tuple[str, ...] = ()
 
-    def __init__(self, workers: int | None = None, **_: Any) -> None:
+    def __init__(self, workers: int | None = None) -> None:
         pass
 
     def map_unordered(self, fn, batches):
@@ -41,69 +54,140 @@ class SerialExecutor:
     def close(self) -> None:
         pass
 
+    def terminate(self) -> None:
+        pass
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C reaches the whole process group; the parent handles it and
+    stops the workers, which must not print tracebacks of their own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
 
 class ProcessExecutor:
-    """A pool of worker processes on this machine (``runner.backend=process``)."""
+    """A pool of worker processes on this machine (``runner.backend=process``).
 
-    def __init__(self, workers: int | None = None, **_: Any) -> None:
+    A worker lost mid-task (killed, out of memory) breaks the pool: a new pool is started and
+    the batches in flight are resubmitted (runs are pure, files atomic). A batch that breaks
+    the pool :data:`MAX_TRIES` times is given up: its runs come back ``failed``.
+    """
+
+    MAX_TRIES = 3
+    options: tuple[str, ...] = ()
+
+    def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
         # forkserver: cheap, clean workers that don't inherit the parent's threads.
         context = multiprocessing.get_context("forkserver")
-        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+        return ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=context, initializer=_ignore_sigint
+        )
 
     def map_unordered(self, fn, batches):
         window = 4 * self.workers
-        pending: set[Future] = set()
+        pending: dict[Future, tuple[Any, int]] = {}
         batches = iter(batches)
         exhausted = False
         while True:
             while not exhausted and len(pending) < window:
                 try:
-                    pending.add(self._pool.submit(fn, next(batches)))
+                    batch = next(batches)
                 except StopIteration:
                     exhausted = True
+                    break
+                pending[self._pool.submit(fn, batch)] = (batch, 1)
             if not pending:
                 return
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            broken = []
             for future in done:
-                yield future.result()
+                batch, tries = pending.pop(future)
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    broken.append((batch, tries))
+                    continue
+                yield result
+            if broken:
+                yield from self._recover(fn, pending, broken)
+
+    def _recover(self, fn, pending, broken):
+        """A worker died: start a new pool; resubmit every batch that was in flight."""
+        lost = broken + [pending.pop(f) for f in list(pending)]
+        log.warning("a worker process died; restarting the pool, %d batch(es) again", len(lost))
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
+        for batch, tries in lost:
+            if tries >= self.MAX_TRIES and hasattr(fn, "given_up"):
+                yield fn.given_up(batch, f"the worker process died {tries} times running it")
+                continue
+            pending[self._pool.submit(fn, batch)] = (batch, tries + 1)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
-
-def _dask_executor(workers: int | None = None, **options: Any) -> Executor:
-    """``runner.backend=dask`` (:mod:`pipeline.dask_backend`); ``distributed`` is imported only
-    when it is used. Options: ``address``, ``dashboard``, ``retries``, ``ship_trajectories``."""
-    from .dask_backend import DaskExecutor
-
-    return DaskExecutor(workers=workers, **options)
+    def terminate(self) -> None:
+        terminate_pool(self._pool)
 
 
-BACKENDS: dict[str, Callable[..., Executor]] = {
-    "dask": _dask_executor,
-    "process": ProcessExecutor,
-    "serial": SerialExecutor,
-}
+def terminate_pool(pool: ProcessPoolExecutor) -> None:
+    """Kill the pool's worker processes now (Python 3.14 has ``terminate_workers()``; before,
+    the processes are only reachable through the pool's private table)."""
+    if hasattr(pool, "terminate_workers"):
+        pool.terminate_workers()
+        return
+    processes = dict(getattr(pool, "_processes", None) or {})
+    for process in processes.values():
+        with contextlib.suppress(Exception):
+            process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes.values():
+        with contextlib.suppress(Exception):
+            process.join(5)
 
+
+#: Executors by ``runner.backend``; each lists the ``runner.*`` keys it takes (``options``).
+BACKENDS: Registry[Callable[..., Executor]] = Registry("runner backend", "tetherlift.executors")
+BACKENDS.register("process", ProcessExecutor)
+BACKENDS.register("serial", SerialExecutor)
+BACKENDS.register_lazy("dask", "pipeline.dask_backend:DaskExecutor")
 
 #: ``runner.*`` keys read by the study itself; any other key is an option of the backend.
 RUNNER_KEYS = ("backend", "workers", "batch_size")
 
 
+def backend_options(runner: Mapping[str, Any]) -> dict[str, Any]:
+    """The backend's own options from a ``runner`` section; a key no one reads is an error
+    (a misspelled ``runner.address`` must not fall back to a local cluster)."""
+    from .errors import ConfigError
+
+    backend = runner.get("backend")
+    if backend not in BACKENDS:
+        raise ConfigError(f"runner.backend: {BACKENDS.unknown(backend)}")
+    factory = BACKENDS[backend]
+    known = getattr(factory, "options", ())
+    options = {k: v for k, v in runner.items() if k not in RUNNER_KEYS}
+    for key in options:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"; did you mean runner.{close[0]}?" if close else ""
+            listed = ", ".join(known) or "none"
+            raise ConfigError(
+                f"runner.{key} is not an option of the {backend} backend "
+                f"(its options: {listed}{hint})"
+            )
+    return options
+
+
 def make_executor(
-    backend: str, workers: int | None, runner: Mapping[str, Any] | None = None, **options: Any
+    backend: str, workers: int | None, runner: Mapping[str, Any] | None = None
 ) -> Executor:
-    """The executor of ``backend``; ``runner`` (the config's section) adds its other keys
-    (e.g. ``address``, ``dashboard``, ``retries`` of the dask backend) to ``options``."""
-    options = {k: v for k, v in (runner or {}).items() if k not in RUNNER_KEYS} | options
-    try:
-        factory = BACKENDS[backend]
-    except KeyError:
-        raise ValueError(
-            f"runner.backend must be one of {sorted(BACKENDS)}, got {backend!r}"
-        ) from None
-    return factory(workers=workers, **options)
+    """The executor of ``backend`` with the other keys of the ``runner`` section as options."""
+    options = backend_options({**(runner or {}), "backend": backend})
+    return BACKENDS[backend](workers=workers, **options)
 
 
 class Progress:

@@ -1,8 +1,12 @@
-"""The result store: the run journal and the metrics table (Parquet), written atomically.
+"""The result store: the run journal and the metrics table (Parquet), streamed and atomic.
 
-The journal is how a sweep survives a crash: every finished batch is written as its own small
-Parquet part under ``STUDY/.journal/`` (temporary file, then rename), so a SIGKILL loses only
-the batches in flight. ``metrics.parquet`` is rebuilt from the journal at the end of a study.
+The journal is how a sweep survives a crash: every batch of finished runs is written as its
+own Parquet part under ``STUDY/.journal/`` (fsynced temporary file, then rename), so a
+SIGKILL loses only the runs not yet written. Its index (:meth:`Journal.index`) holds the run
+ids as 64-bit integers, 8 bytes a run. ``metrics.parquet`` is written from the journal by a
+streaming merge into plan order (:meth:`Journal.write_table`): a million runs never sit in
+memory at once. A part that cannot be read (truncated, empty, foreign) is set aside under
+``.journal/damaged/`` with a one-line warning and its runs are recomputed.
 """
 
 from __future__ import annotations
@@ -10,22 +14,32 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
-import math
+import logging
+import os
 import uuid
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 import tetherlift as tl
 
+from .errors import StorageError
 from .files import atomic_path
 from .fingerprint import package_fingerprint, source_tree
 
+log = logging.getLogger("pipeline")
+
 PROVENANCE_KEY = b"tetherlift"
+#: Journal columns that are bookkeeping, not results: not copied into ``metrics.parquet``.
+JOURNAL_ONLY = ("run_key", "transient", "files")
+#: Rows per row group of the metrics table (and per step of the streaming merge).
+ROW_GROUP = 65_536
 
 
 def provenance(study_config: Mapping[str, Any]) -> dict[bytes, bytes]:
@@ -47,45 +61,59 @@ def read_provenance(path: Path) -> dict[str, Any]:
     return json.loads(meta[PROVENANCE_KEY])
 
 
-def rows_to_table(
-    rows: list[Mapping[str, Any]], metadata: dict[bytes, bytes] | None = None
-) -> pa.Table:
-    """Rows (dicts) to a table; ``None`` in numeric columns becomes NaN, strings stay strings."""
-    frame = pd.DataFrame.from_records(list(rows))
-    for column in frame.columns:
-        values = frame[column]
-        if values.dtype == object and all(v is None or isinstance(v, float | int) for v in values):
-            frame[column] = values.map(lambda v: math.nan if v is None else float(v)).astype(float)
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    return (
-        table.replace_schema_metadata(metadata) if metadata else table.replace_schema_metadata({})
-    )
-
-
-def write_rows(writer: pq.ParquetWriter, rows: list[Mapping[str, Any]]) -> None:
-    """Append rows to an open writer (its schema decides the column types)."""
-    table = rows_to_table(rows).select(writer.schema.names).cast(writer.schema.remove_metadata())
-    writer.write_table(table.replace_schema_metadata(writer.schema.metadata))
+@contextlib.contextmanager
+def storage_errors(path: Path) -> Iterator[None]:
+    """An OSError while writing ``path`` becomes one line naming the path and the errno."""
+    try:
+        yield
+    except StorageError:
+        raise
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise StorageError(f"cannot write {path}: {reason} (errno {exc.errno})") from exc
 
 
 @contextlib.contextmanager
 def atomic_parquet(path: Path, schema: pa.Schema) -> Iterator[pq.ParquetWriter]:
     """An open ParquetWriter on a temporary file that becomes ``path`` only on success."""
-    with atomic_path(path, fsync=True) as tmp:
+    with storage_errors(path), atomic_path(path, fsync=True) as tmp:
         with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
             yield writer
 
 
-def write_table(
-    path: Path, rows: list[Mapping[str, Any]] | pd.DataFrame, metadata: dict[bytes, bytes]
-) -> None:
-    """Write ``rows`` (dicts or a frame) as one Parquet file, atomically."""
-    if isinstance(rows, pd.DataFrame):
-        table = pa.Table.from_pandas(rows, preserve_index=False).replace_schema_metadata(metadata)
-    else:
-        table = rows_to_table(rows, metadata)
+def write_table(path: Path, table: pa.Table | pd.DataFrame, metadata: dict[bytes, bytes]) -> None:
+    """Write ``table`` (Arrow or pandas) as one Parquet file, atomically."""
+    if isinstance(table, pd.DataFrame):
+        table = pa.Table.from_pandas(table, preserve_index=False)
+    table = table.replace_schema_metadata(metadata)
     with atomic_parquet(path, table.schema) as writer:
         writer.write_table(table)
+
+
+def columns_to_table(columns: Mapping[str, Any]) -> pa.Table:
+    """A table from columns (lists or arrays); a column of only ``None`` stays null-typed."""
+    return pa.table({name: pa.array(values) for name, values in columns.items()})
+
+
+@dataclass
+class DoneIndex:
+    """What the journal holds: sorted run keys, and per key whether it failed, whether the
+    failure was environmental (not cached) and its trajectory files with their sizes."""
+
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint64))
+    failed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    transient: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    files: dict[int, dict[str, int]] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
+        """Index of each key in this index, or -1."""
+        if not len(self.keys):
+            return np.full(len(keys), -1)
+        at = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
+        return np.where(self.keys[at] == keys, at, -1)
 
 
 class Journal:
@@ -93,49 +121,203 @@ class Journal:
 
     def __init__(self, study_dir: Path) -> None:
         self.dir = Path(study_dir) / ".journal"
+        self._schemas: dict[Path, pa.Schema] = {}
 
-    def _parts(self) -> list[Path]:
+    def parts(self) -> list[Path]:
         return sorted(self.dir.glob("part-*.parquet")) if self.dir.is_dir() else []
 
-    def index(self) -> dict[str, tuple[str, str]]:
-        """``run_id -> (status, release.mode)`` of every finished run."""
-        out: dict[str, tuple[str, str]] = {}
-        for part in self._parts():
-            cols = pq.read_table(part, columns=["run_id", "status", "release.mode"]).to_pydict()
-            out.update(
-                zip(
-                    cols["run_id"],
-                    zip(cols["status"], cols["release.mode"], strict=True),
-                    strict=True,
+    def check(self) -> list[str]:
+        """Set aside every part that cannot be read as a journal part; one line each."""
+        notes = []
+        for part in self.parts():
+            try:
+                schema = pq.read_schema(part)
+                if "run_id" not in schema.names or "status" not in schema.names:
+                    raise ValueError("no run_id/status columns: not a journal part")
+                pq.ParquetFile(part).metadata  # noqa: B018  (reads the footer)
+                self._schemas[part] = schema
+            except (OSError, ValueError, pa.ArrowException) as exc:
+                damaged = self.dir / "damaged"
+                damaged.mkdir(exist_ok=True)
+                os.replace(part, damaged / part.name)
+                detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                note = (
+                    f"journal: set aside a damaged part {damaged / part.name} "
+                    f"({type(exc).__name__}: {detail}); its runs will be recomputed"
                 )
+                log.warning(note)
+                notes.append(note)
+        return notes
+
+    def _keys(self, part: Path) -> np.ndarray:
+        names = self._schema(part).names
+        if "run_key" in names:
+            return pq.read_table(part, columns=["run_key"]).column(0).to_numpy().astype(np.uint64)
+        ids = pq.read_table(part, columns=["run_id"]).column(0).to_pylist()
+        return np.array([int(r, 16) for r in ids], dtype=np.uint64)
+
+    def _schema(self, part: Path) -> pa.Schema:
+        if part not in self._schemas:
+            self._schemas[part] = pq.read_schema(part)
+        return self._schemas[part]
+
+    def index(self) -> DoneIndex:
+        """Every finished run, the last written winning (read column by column, part by
+        part: 8 bytes and two flags a run)."""
+        keys, failed, transient, files = [], [], [], {}
+        for part in self.parts():
+            names = self._schema(part).names
+            wanted = ["status", *(c for c in ("transient", "files") if c in names)]
+            cols = pq.read_table(part, columns=wanted)
+            k = self._keys(part)
+            keys.append(k)
+            failed.append(pc_equal(cols["status"], "failed"))
+            transient.append(
+                cols["transient"].to_numpy(zero_copy_only=False).astype(bool)
+                if "transient" in names
+                else np.zeros(len(k), dtype=bool)
             )
-        return out
+            if "files" in names:
+                for key, text in zip(k.tolist(), cols["files"].to_pylist(), strict=True):
+                    if text:
+                        files[key] = json.loads(text)
+                    else:
+                        files.pop(key, None)
+        if not keys:
+            return DoneIndex()
+        all_keys = np.concatenate(keys)
+        # The last occurrence of each key wins: unique on the reversed order.
+        rev = all_keys[::-1]
+        unique, first_in_rev = np.unique(rev, return_index=True)
+        last = len(all_keys) - 1 - first_in_rev
+        return DoneIndex(
+            unique,
+            np.concatenate(failed)[last],
+            np.concatenate(transient)[last],
+            files,
+        )
+
+    def append(self, table: pa.Table) -> Path | None:
+        """Write ``table`` as a new part (fsynced, then published by a rename)."""
+        if table.num_rows == 0:
+            return None
+        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%f")
+        path = self.dir / f"part-{stamp}-{uuid.uuid4().hex[:8]}.parquet"
+        write_table(path, table, {})
+        self._schemas[path] = table.schema
+        return path
+
+    def _winners(self, plan_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[Path]]:
+        """For each plan position, the part and row holding its latest journal row."""
+        n = len(plan_keys)
+        order = np.argsort(plan_keys, kind="stable")
+        sorted_keys = plan_keys[order]
+        part_of = np.full(n, -1, dtype=np.int32)
+        row_of = np.full(n, -1, dtype=np.int64)
+        parts = self.parts()
+        for i, part in enumerate(parts):
+            keys = self._keys(part)
+            if not n or not len(keys):
+                continue
+            at = np.minimum(np.searchsorted(sorted_keys, keys), n - 1)
+            hit = sorted_keys[at] == keys
+            positions = order[at[hit]]
+            part_of[positions] = i
+            row_of[positions] = np.flatnonzero(hit)
+        return part_of, row_of, parts
+
+    def write_table(self, path: Path, plan_keys: np.ndarray, metadata: dict[bytes, bytes]) -> None:
+        """Write the rows of the runs ``plan_keys`` (uint64, plan order) to ``path``,
+        streaming: row groups in plan order, each part read once, kept only while needed."""
+        part_of, row_of, parts = self._winners(plan_keys)
+        if (part_of < 0).any():
+            missing = int((part_of < 0).sum())
+            raise RuntimeError(f"{missing} runs of the plan are not in the journal")
+        used = sorted(set(np.unique(part_of).tolist()))
+        schema = pa.unify_schemas(
+            [self._schema(parts[i]) for i in used], promote_options="permissive"
+        )
+        schema = pa.schema([f for f in schema if f.name not in JOURNAL_ONLY], metadata=metadata)
+        last_use = {i: int(np.flatnonzero(part_of == i).max()) for i in used}
+        loaded: dict[int, pa.Table] = {}
+        with atomic_parquet(path, schema) as writer:
+            for start in range(0, len(plan_keys), ROW_GROUP):
+                parts_here = part_of[start : start + ROW_GROUP]
+                rows_here = row_of[start : start + ROW_GROUP]
+                pieces, where = [], []
+                for i in np.unique(parts_here).tolist():
+                    if i not in loaded:
+                        loaded[i] = _conform(pq.read_table(parts[i]), schema)
+                    mine = np.flatnonzero(parts_here == i)
+                    pieces.append(loaded[i].take(pa.array(rows_here[mine])))
+                    where.append(mine)
+                chunk = pa.concat_tables(pieces).take(pa.array(np.argsort(np.concatenate(where))))
+                writer.write_table(chunk.replace_schema_metadata(metadata))
+                for i in [i for i, last in last_use.items() if last < start + ROW_GROUP]:
+                    loaded.pop(i, None)
+                    last_use.pop(i)
 
     def frame(self, run_ids: list[str]) -> pd.DataFrame:
-        """The rows of ``run_ids``, in that order, one per run (the last written wins)."""
-        tables = [pq.read_table(p) for p in self._parts()]
-        table = pa.concat_tables(tables, promote_options="default")
-        frame = table.to_pandas().drop_duplicates("run_id", keep="last").set_index("run_id")
-        return frame.loc[run_ids].reset_index()
+        """The rows of ``run_ids``, in that order, one per run (the last written wins); for
+        small plans and tests."""
+        keys = np.array([int(r, 16) for r in run_ids], dtype=np.uint64)
+        part_of, row_of, parts = self._winners(keys)
+        tables = {}
+        rows = []
+        for i, r in zip(part_of.tolist(), row_of.tolist(), strict=True):
+            if i < 0:
+                raise KeyError("a run of the plan is not in the journal")
+            if i not in tables:
+                tables[i] = pq.read_table(parts[i]).to_pandas()
+            rows.append(tables[i].iloc[r])
+        frame = pd.DataFrame(rows).reset_index(drop=True)
+        return frame.drop(columns=[c for c in JOURNAL_ONLY if c in frame.columns])
 
-    def append(self, rows: list[Mapping[str, Any]]) -> None:
-        if not rows:
-            return
-        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%f")
-        write_table(self.dir / f"part-{stamp}-{uuid.uuid4().hex[:8]}.parquet", rows, {})
-
-    def compact(self) -> None:
-        """Replace the parts by one (written before the old parts go; a crash in between
-        leaves duplicates, which :meth:`frame` drops)."""
-        old = self._parts()
+    def compact(self, min_parts: int = 32, small_rows: int = 200_000) -> None:
+        """Merge the parts into one: always when they hold few rows, else once there are
+        ``min_parts`` or more (streamed; written before the old parts go, so a crash in
+        between leaves duplicates, which the index and the table resolve: the last written
+        wins)."""
+        old = self.parts()
         if len(old) <= 1:
             return
-        table = pa.concat_tables([pq.read_table(p) for p in old], promote_options="default")
-        frame = table.to_pandas().drop_duplicates("run_id", keep="last")
+        rows = sum(pq.ParquetFile(p).metadata.num_rows for p in old)
+        if len(old) < min_parts and rows > small_rows:
+            return
+        keys = [self._keys(p) for p in old]
+        everything = np.concatenate(keys)
+        _, first_in_rev = np.unique(everything[::-1], return_index=True)
+        keep = np.zeros(len(everything), dtype=bool)
+        keep[len(everything) - 1 - first_in_rev] = True
+        schema = pa.unify_schemas([self._schema(p) for p in old], promote_options="permissive")
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%f")
-        with atomic_parquet(self.dir / f"part-{stamp}-compact.parquet", table.schema) as writer:
-            writer.write_table(
-                pa.Table.from_pandas(frame, schema=table.schema, preserve_index=False)
-            )
+        target = self.dir / f"part-{stamp}-compact.parquet"
+        offset = 0
+        with atomic_parquet(target, schema) as writer:
+            for part, k in zip(old, keys, strict=True):
+                mask = keep[offset : offset + len(k)]
+                offset += len(k)
+                if mask.any():
+                    table = _conform(pq.read_table(part), schema)
+                    writer.write_table(table.filter(pa.array(mask)))
+        self._schemas[target] = schema
         for part in old:
             part.unlink(missing_ok=True)
+            self._schemas.pop(part, None)
+
+
+def pc_equal(column: pa.ChunkedArray, value: str) -> np.ndarray:
+    import pyarrow.compute as pc
+
+    return pc.equal(column, value).to_numpy(zero_copy_only=False).astype(bool)
+
+
+def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table:
+    """``table`` with exactly ``schema``'s columns and types (missing ones null)."""
+    columns = []
+    for f in schema:
+        if f.name in table.column_names:
+            columns.append(table[f.name].cast(f.type))
+        else:
+            columns.append(pa.nulls(table.num_rows, f.type))
+    return pa.Table.from_arrays(columns, schema=schema.remove_metadata())

@@ -1,48 +1,163 @@
-"""One study, end to end: expand -> skip what the journal has -> execute -> write -> report."""
+"""One study, end to end: plan -> skip what the journal has -> execute -> write -> table.
+
+:func:`plan_study` validates a composed config into a :class:`StudyPlan` and writes nothing: it
+counts the runs before building any, validates each, and refuses bad paths. :func:`run_plan`
+executes it under the study's lock: the runs the journal does not hold (or holds only as an
+environmental failure) go to the executor in tasks; finished runs are journaled about once a
+second; ``metrics.parquet`` is streamed from the journal in plan order. Ctrl-C or SIGTERM
+keeps every finished run and stops the workers (:class:`~pipeline.errors.Interrupted`).
+"""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
-import math
+import os
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
-from .config import ConfigError, build_case, fingerprint_of, run_id_of
-from .execute import RunSpec, execute_batch
+import tetherlift as tl
+
+from .config import ConfigError
+from .errors import Interrupted
+from .execute import Task, execute_task
 from .files import remove_stale_temps
-from .runner import Progress, make_executor
+from .locks import deferred_signals, exclusive, interruptible
+from .plan import Chunk, RunTable
+from .runner import BACKENDS, Progress, backend_options, make_executor
 from .sinks import SINKS, sink_files
-from .store import Journal, provenance, read_provenance, write_table
-from .sweep import expand_study
+from .store import DoneIndex, Journal, columns_to_table, provenance, read_provenance
+from .sweep import run_table
 
 log = logging.getLogger("pipeline")
 
 STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
+#: Default ``study.max_runs``: a sweep larger than this is refused before it starts.
+MAX_RUNS = 5_000_000
+#: Default ``outputs.max_samples``: samples a trajectory may hold.
+MAX_SAMPLES = 200_000
+#: Finished runs are journaled at least this often, s (what a kill can lose).
+JOURNAL_EVERY_S = 1.0
+#: Work per task: runs without trajectories are cheap, with trajectories ~15 ms each.
+TASK_RUNS, TASK_RUNS_TRAJECTORIES = 512, 32
+
+
+@dataclass(frozen=True)
+class TrajectoryPolicy:
+    """Which runs keep trajectory files (``outputs.trajectories``).
+
+    ``true``/``all``: every run; ``false``/``none``: none; an integer N: N runs spread evenly
+    over the sweep; ``extrema:COLUMN``: the runs at the local extrema of COLUMN along the first
+    swept key (per value of the other swept keys), chosen after the sweep. Any run can be
+    replayed later whatever the policy (``python -m pipeline replay``).
+    """
+
+    kind: str  # all | none | count | extrema
+    count: int = 0
+    column: str = ""
+
+    @classmethod
+    def parse(cls, value: Any) -> TrajectoryPolicy:
+        if value is True or value == "all":
+            return cls("all")
+        if value is False or value == "none":
+            return cls("none")
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            return cls("count", count=value) if value else cls("none")
+        if isinstance(value, str) and value.startswith("extrema:") and value[8:]:
+            column = value[8:]
+            if column not in (*tl.METRIC_NAMES,):
+                raise ConfigError(
+                    f"outputs.trajectories=extrema:COLUMN needs a metric column, got {column!r}"
+                )
+            return cls("extrema", column=column)
+        raise ConfigError(
+            "outputs.trajectories must be true or false, all or none, a number of runs to "
+            f"keep, or extrema:COLUMN; got {value!r}"
+        )
+
+    def during_sweep(self, total: int) -> Any:
+        """A test ``position -> bool`` for the runs whose files the sweep itself writes."""
+        if self.kind == "all":
+            return lambda position: True
+        if self.kind == "count":
+            chosen = set(np.unique(np.round(np.linspace(0, total - 1, min(self.count, total)))))
+            return lambda position: position in chosen
+        return lambda position: False
 
 
 @dataclass
 class StudyPlan:
-    """A validated study: its runs and where they go. Building one writes nothing."""
+    """A validated study: its runs (lazy) and where they go. Building one writes nothing."""
 
     name: str
     study_dir: Path
-    specs: list[RunSpec]
+    runs: RunTable
     swept: list[str]
     config: dict[str, Any]
-    trajectories: bool
+    policy: TrajectoryPolicy
+    sample_dt_s: float
+    sinks: tuple[str, ...]
     workers: int | None
     backend: str
     batch_size: int | None
     reports_dir: Path
+    retry_failed: bool = False
+    accumulate: bool = False  #: the table holds every run ever journaled here (``single``)
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint64))
     stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def trajectories(self) -> bool:
+        return self.policy.kind != "none"
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.study_dir / "runs"
+
+    @property
+    def table_path(self) -> Path:
+        return self.study_dir / "metrics.parquet"
+
+    def digest(self) -> str:
+        """sha256 of the plan's run keys, in order (is the table this plan's?)."""
+        return hashlib.sha256(self.keys.tobytes()).hexdigest()
+
+
+def _flag(where: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
+def _count(where: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{where} must be a positive integer, got {value!r}")
+    return value
+
+
+def check_path(key: str, value: Any) -> Path:
+    """``paths.KEY``: ``~`` expanded; an existing writable directory, or a new one whose parent
+    exists and is writable. Found before any run (one line, exit 2)."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"paths.{key} must be a path, got {value!r}")
+    path = Path(value).expanduser()
+    probe = path if path.exists() else path.parent
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"paths.{key}={value}: {path} is a file, not a directory")
+    if not probe.is_dir():
+        raise ConfigError(f"paths.{key}={value}: {probe} does not exist (create it first)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError(f"paths.{key}={value}: {probe} is not writable")
+    return path
 
 
 def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
@@ -52,139 +167,246 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     if not isinstance(name, str) or not name or not set(name) <= STUDY_NAME_CHARS:
         raise ConfigError(f"study.name must be a plain name, got {name!r}")
     outputs, runner, paths = cfg["outputs"], cfg["runner"], cfg["paths"]
-    trajectories = outputs.get("trajectories")
-    if not isinstance(trajectories, bool):
-        raise ConfigError(f"outputs.trajectories must be true or false, got {trajectories!r}")
+    policy = TrajectoryPolicy.parse(outputs.get("trajectories"))
     dt_s = outputs.get("sample_dt_s")
     if isinstance(dt_s, bool) or not isinstance(dt_s, int | float) or not dt_s > 0:
         raise ConfigError(f"outputs.sample_dt_s must be > 0, got {dt_s!r}")
+    max_samples = _count("outputs.max_samples", outputs.get("max_samples", MAX_SAMPLES))
     sinks = outputs.get("sinks")
     if not isinstance(sinks, list | tuple) or not all(isinstance(n, str) for n in sinks):
         raise ConfigError(f"outputs.sinks must be a list of sink names, got {sinks!r}")
     for sink in sinks:
         if sink not in SINKS:
             raise ConfigError(f"outputs.sinks: {SINKS.unknown(sink)}")
-    sinks = tuple(dict.fromkeys(sinks))
     workers = runner.get("workers")
-    if workers is not None and (
-        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
-    ):
-        raise ConfigError(f"runner.workers must be a positive integer or null, got {workers!r}")
+    if workers is not None:
+        _count("runner.workers", workers)
     batch = runner.get("batch_size")
-    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
-        raise ConfigError(f"runner.batch_size must be a positive integer or null, got {batch!r}")
+    if batch is not None:
+        _count("runner.batch_size", batch)
     backend = runner.get("backend")
-    from .runner import BACKENDS
-
     if backend not in BACKENDS:
-        raise ConfigError(f"runner.backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+        raise ConfigError(f"runner.backend: {BACKENDS.unknown(backend)}")
+    backend_options(runner)
     if backend == "dask":
         from .dask_backend import check_options
 
         check_options(runner)
-    for key in ("data", "reports"):
-        if not isinstance(paths.get(key), str) or not paths[key]:
-            raise ConfigError(f"paths.{key} must be a path, got {paths.get(key)!r}")
-    runs, swept = expand_study(cfg)
-    study_dir = Path(paths["data"]) / name
-    runs_dir = str(study_dir / "runs") if trajectories else None
-    specs, seen = [], set()
-    for run in runs:
-        try:
-            case = build_case(run)  # every run is validated before any starts
-        except ConfigError as exc:
-            where = ", ".join(f"{k}={_get(run, k)!r}" for k in swept)
-            raise ConfigError(f"{exc}" + (f" (in the run with {where})" if where else "")) from None
-        config = case.run_config()
-        rid = run_id_of(config, fingerprint_of(case))
-        if rid in seen:  # the same run twice in a sweep: computed once
-            continue
-        seen.add(rid)
-        specs.append(RunSpec(rid, name, config, runs_dir, float(dt_s), sinks))
-    return StudyPlan(
+    data_dir = check_path("data", paths.get("data"))
+    reports_dir = check_path("reports", paths.get("reports"))
+    max_runs = _count("study.max_runs", study.get("max_runs", MAX_RUNS))
+    plan = StudyPlan(
         name=name,
-        study_dir=study_dir,
-        specs=specs,
-        swept=swept,
+        study_dir=data_dir / name,
+        runs=run_table(cfg, max_runs),
+        swept=[],
         config=dict(cfg),
-        trajectories=trajectories,
+        policy=policy,
+        sample_dt_s=float(dt_s),
+        sinks=tuple(dict.fromkeys(sinks)),
         workers=workers,
         backend=backend,
         batch_size=batch,
-        reports_dir=Path(paths["reports"]),
+        reports_dir=reports_dir,
+        retry_failed=_flag("study.retry_failed", study.get("retry_failed", False)),
+        accumulate=_flag("study.accumulate", study.get("accumulate", False)),
     )
+    plan.swept = plan.runs.swept
+    keys = []
+    for chunk in plan.runs.chunks():  # every run is validated before any starts
+        keys.append(chunk.keys)
+        if plan.trajectories:
+            _check_samples(chunk, plan, max_samples)
+    plan.keys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.uint64)
+    return plan
 
 
-def _get(run: Mapping[str, Any], dotted: str) -> Any:
-    section, _, leaf = dotted.partition(".")
-    return run.get(section, {}).get(leaf)
+def _check_samples(chunk: Chunk, plan: StudyPlan, max_samples: int) -> None:
+    for i, case in enumerate(chunk.cases):
+        if not case.simulated:
+            continue
+        span = case.span
+        end_s = case.scheme.duration_s(span) + case.release.max_wait_orbits * case.orbit.period_s
+        samples = end_s / plan.sample_dt_s
+        if samples > max_samples:
+            where = ", ".join(
+                f"{k}={chunk.columns[k][i]!r}" for k in plan.swept if k in chunk.columns
+            )
+            raise ConfigError(
+                f"outputs.sample_dt_s={plan.sample_dt_s:g} gives {samples:,.0f} trajectory "
+                f"samples, more than outputs.max_samples={max_samples:,}"
+                + (f" (in the run with {where})" if where else "")
+                + "; sample more coarsely or keep no trajectory for it"
+            )
 
 
-def _is_cached(entry: tuple[str, str] | None, spec: RunSpec) -> bool:
-    """Finished, and with its trajectory files if they are asked for."""
-    if entry is None:
-        return False
-    status, mode = entry
-    if spec.runs_dir is None or mode != "simulate" or status == "failed":
-        return True
-    run_dir = Path(spec.runs_dir) / spec.run_id
-    return all((run_dir / name).is_file() for name in sink_files(spec.sinks))
-
-
-def _table_holds(path: Path, run_ids: list[str], config: Mapping[str, Any]) -> bool:
-    """``path`` is the metrics table of exactly these runs, in this order, written for this
-    study config (a changed report setting, say a threshold, rewrites it)."""
+def _table_holds(plan: StudyPlan) -> bool:
+    """``metrics.parquet`` is this plan's table, written for this study config (a changed
+    report setting, say a threshold, rewrites it)."""
     try:
-        same_runs = pq.read_table(path, columns=["run_id"]).column(0).to_pylist() == run_ids
-        stored = read_provenance(path)["study_config"]
+        stored = read_provenance(plan.table_path)
     except (OSError, KeyError, ValueError, pa.ArrowException):
         return False
-    return same_runs and stored == json.loads(json.dumps(config, default=str))
+    same_config = stored.get("study_config") == json.loads(json.dumps(plan.config, default=str))
+    return same_config and stored.get("plan_sha256") == plan.digest()
 
 
-def _batches(specs: list[RunSpec], size: int) -> Iterator[list[RunSpec]]:
-    for i in range(0, len(specs), size):
-        yield specs[i : i + size]
+def _done(index: DoneIndex, chunk: Chunk, want_files: list[bool], plan: StudyPlan) -> np.ndarray:
+    """Which runs of ``chunk`` the journal already holds (with their files where wanted)."""
+    at = index.lookup(chunk.keys)
+    done = at >= 0
+    if done.any():
+        hit = at[done]
+        again = index.transient[hit] | (index.failed[hit] & plan.retry_failed)
+        done[np.flatnonzero(done)[again]] = False
+    expected = sink_files(plan.sinks)
+    for i in np.flatnonzero(done):
+        if not want_files[i] or not chunk.cases[i].simulated or index.failed[at[i]]:
+            continue
+        recorded = index.files.get(int(chunk.keys[i]), {})
+        run_dir = plan.runs_dir / chunk.run_ids[i]
+        for name in expected:  # a missing or truncated file: compute the run again
+            try:
+                size = (run_dir / name).stat().st_size
+            except OSError:
+                size = -1
+            if size != recorded.get(name, -2):
+                done[i] = False
+                break
+    return done
+
+
+@dataclass
+class _Pending:
+    columns: dict[str, list]  #: the parameter columns of a task's runs
+
+
+def _tasks(
+    plan: StudyPlan, index: DoneIndex, pending: dict[int, _Pending], counts: dict[str, int]
+) -> Iterator[Task]:
+    """The tasks of the runs still to compute, built chunk by chunk as the executor asks."""
+    keep = plan.policy.during_sweep(len(plan.runs))
+    runs_dir = str(plan.runs_dir)
+    number = 0
+    for chunk in plan.runs.chunks():
+        want = [keep(int(p)) for p in chunk.positions]
+        todo = np.flatnonzero(~_done(index, chunk, want, plan))
+        counts["cached"] += len(chunk) - len(todo)
+        size = plan.batch_size or (TASK_RUNS_TRAJECTORIES if any(want) else TASK_RUNS)
+        for start in range(0, len(todo), size):
+            picks = todo[start : start + size].tolist()
+            number += 1
+            pending[number] = _Pending({k: [v[i] for i in picks] for k, v in chunk.columns.items()})
+            counts["submitted"] += len(picks)
+            yield Task(
+                study=plan.name,
+                run_ids=[chunk.run_ids[i] for i in picks],
+                cases=[chunk.cases[i] for i in picks],
+                trajectory=[want[i] for i in picks],
+                runs_dir=runs_dir,
+                sample_dt_s=plan.sample_dt_s,
+                sinks=plan.sinks,
+                number=number,
+            )
+
+
+def _journal_table(plan: StudyPlan, params: dict[str, list], results: dict[str, list]) -> pa.Table:
+    """A task's rows: identity and outcome, the parameters, the metrics, the bookkeeping."""
+    columns: dict[str, Any] = {
+        "run_id": results["run_id"],
+        "study": [plan.name] * len(results["run_id"]),
+        "status": results["status"],
+        "status_reason": results["status_reason"],
+    }
+    columns.update(params)
+    for name in (*tl.METRIC_NAMES, "compute_s"):
+        columns[name] = results[name]
+    columns["run_key"] = np.array([int(r, 16) for r in results["run_id"]], dtype=np.uint64)
+    columns["transient"] = results["transient"]
+    columns["files"] = pa.array(results["files"], type=pa.string())
+    return columns_to_table(columns)
 
 
 def run_plan(plan: StudyPlan) -> dict[str, Any]:
-    """Execute a plan: cached runs are read, the rest computed; returns summary stats."""
+    """Execute a plan: cached runs are read, the rest computed; returns summary stats.
+
+    Raises :class:`~pipeline.errors.Interrupted` on SIGINT/SIGTERM (after journaling every
+    finished run and stopping the workers) and :class:`~pipeline.errors.StorageError` when the
+    journal cannot be written (the runs journaled so far are kept).
+    """
     started = time.perf_counter()
-    remove_stale_temps(plan.study_dir)  # debris of a killed sweep: files never renamed
-    journal = Journal(plan.study_dir)
-    done = journal.index()
-    todo = [s for s in plan.specs if not _is_cached(done.get(s.run_id), s)]
-    log.info(
-        "study %s: %d runs, %d cached, %d to compute",
-        plan.name, len(plan.specs), len(plan.specs) - len(todo), len(todo),
-    )  # fmt: skip
-    if todo:
-        executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
-        workers = getattr(executor, "workers", 1)
-        size = plan.batch_size or max(1, min(256, math.ceil(len(todo) / (8 * workers))))
-        progress = Progress(len(todo), plan.name)
-        try:
-            for rows in executor.map_unordered(execute_batch, _batches(todo, size)):
-                journal.append(rows)  # results stream to disk; nothing accumulates here
-                progress.update(rows)
-        finally:
-            progress.close()
-            executor.close()
-    run_ids = [s.run_id for s in plan.specs]
-    table_path = plan.study_dir / "metrics.parquet"
-    rewritten = bool(todo) or not _table_holds(table_path, run_ids, plan.config)
-    if rewritten:  # a cached study with an up-to-date table only reads
-        frame = journal.frame(run_ids)
-        write_table(table_path, frame, provenance(plan.config))
-        journal.compact()
-    else:
-        frame = pd.read_parquet(table_path, columns=["run_id", "status"])
+    with exclusive(plan.study_dir, f"study {plan.name}"), interruptible():
+        remove_stale_temps(plan.study_dir)  # debris of a killed sweep: files never renamed
+        journal = Journal(plan.study_dir)
+        journal.check()
+        index = journal.index()
+        counts = {"cached": 0, "submitted": 0, "computed": 0, "failed": 0}
+        pending: dict[int, _Pending] = {}
+        buffer: list[pa.Table] = []
+        last_flush = time.monotonic()
+
+        def flush() -> None:
+            nonlocal last_flush
+            with deferred_signals():  # a signal now would lose rows already computed
+                if buffer:
+                    journal.append(pa.concat_tables(buffer, promote_options="permissive"))
+                    buffer.clear()
+            last_flush = time.monotonic()
+
+        tasks = _tasks(plan, index, pending, counts)
+        first = next(tasks, None)
+        if first is not None:
+            log.info(
+                "study %s: %d runs, computing what the journal does not hold",
+                plan.name, len(plan.keys),
+            )  # fmt: skip
+            executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
+            progress = Progress(len(plan.keys) - counts["cached"], plan.name)
+            clean = False
+            try:
+                stream = _chain(first, tasks)
+                for number, results in executor.map_unordered(execute_task, stream):
+                    table = _journal_table(plan, pending.pop(number).columns, results)
+                    buffer.append(table)
+                    counts["computed"] += table.num_rows
+                    counts["failed"] += results["status"].count("failed")
+                    progress.update([{"status": s} for s in results["status"]])
+                    if time.monotonic() - last_flush >= JOURNAL_EVERY_S:
+                        flush()
+                clean = True
+            except Interrupted as exc:
+                flush()
+                executor.terminate()
+                done = int((journal.index().lookup(plan.keys) >= 0).sum())
+                raise Interrupted(
+                    f"interrupted: {done} of {len(plan.keys)} runs kept; "
+                    "run the same command to resume",
+                    exc.exit_status - 128,
+                ) from None
+            finally:
+                if clean or buffer:
+                    flush()
+                progress.close()
+                if clean:
+                    executor.close()
+                else:
+                    executor.terminate()
+        else:
+            log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
+        rewritten = bool(counts["computed"]) or not _table_holds(plan)
+        if rewritten:
+            _write_table(plan, journal)
+            journal.compact()
+        if plan.policy.kind == "extrema":
+            _extrema_trajectories(plan)
+        _remove_orphan_runs(plan, journal)
+        frame = pd.read_parquet(plan.table_path, columns=["status"])
     failed = int((frame["status"] == "failed").sum())
     stats = {
         "study": plan.name,
         "runs": len(frame),
-        "computed": len(todo),
-        "cached": len(frame) - len(todo),
+        "computed": counts["computed"],
+        "cached": len(frame) - counts["computed"],
         "failed": failed,
         "released": int((frame["status"] == "released").sum()),
         "wall_s": time.perf_counter() - started,
@@ -193,12 +415,100 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
     log.info(
         "study %s: %d runs (%d computed, %d cached), %d released, %d failed, %.1f s -> %s",
         plan.name, stats["runs"], stats["computed"], stats["cached"], stats["released"],
-        failed, stats["wall_s"], plan.study_dir / "metrics.parquet",
+        failed, stats["wall_s"], plan.table_path,
     )  # fmt: skip
     plan.stats = stats
     return stats
 
 
+def _chain(first: Task, rest: Iterator[Task]) -> Iterator[Task]:
+    yield first
+    yield from rest
+
+
+def _write_table(plan: StudyPlan, journal: Journal) -> None:
+    meta = provenance(plan.config)
+    record = json.loads(meta[b"tetherlift"])
+    keys = plan.keys
+    if plan.accumulate:  # every run journaled here, in the order first journaled
+        journaled = journal.index().keys
+        keys = np.concatenate([plan.keys, np.setdiff1d(journaled, plan.keys)])
+    record["plan_sha256"] = plan.digest()
+    meta = {b"tetherlift": json.dumps(record, default=str).encode()}
+    journal.write_table(plan.table_path, keys, meta)
+
+
+def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
+    """Run directories of runs the journal never received (a killed worker's) go."""
+    if not plan.runs_dir.is_dir():
+        return
+    index = journal.index()
+    for run_dir in plan.runs_dir.iterdir():
+        try:
+            key = int(run_dir.name, 16)
+        except ValueError:
+            continue
+        if index.lookup(np.array([key], dtype=np.uint64))[0] < 0:
+            for path in run_dir.iterdir():
+                path.unlink(missing_ok=True)
+            run_dir.rmdir()
+
+
+def _extrema_trajectories(plan: StudyPlan) -> None:
+    """``outputs.trajectories=extrema:COLUMN``: recompute the runs at the local extrema of
+    COLUMN along the first swept key, with their trajectory files."""
+    from .report.analysis import local_extrema  # the report's definition of an extremum
+
+    if not plan.swept:
+        return
+    frame = pd.read_parquet(plan.table_path)
+    first, others = plan.swept[0], [k for k in plan.swept[1:] if k in frame.columns]
+    groups = frame.groupby(others) if others else [(None, frame)]
+    chosen = []
+    for _, group in groups:
+        group = group.sort_values(first)
+        finite = group[np.isfinite(group[plan.policy.column].to_numpy(dtype=float))]
+        for extremum in local_extrema(finite[first], finite[plan.policy.column]):
+            chosen.append(finite["run_id"].iloc[extremum.index])
+    wanted = set(chosen)
+    for chunk in plan.runs.chunks():
+        picks = [i for i, rid in enumerate(chunk.run_ids) if rid in wanted]
+        missing = [i for i in picks if not all(
+            (plan.runs_dir / chunk.run_ids[i] / name).is_file() for name in sink_files(plan.sinks)
+        )]  # fmt: skip
+        if missing:
+            task = Task(plan.name, [chunk.run_ids[i] for i in missing],
+                        [chunk.cases[i] for i in missing], [True] * len(missing),
+                        str(plan.runs_dir), plan.sample_dt_s, plan.sinks)  # fmt: skip
+            execute_task(task)
+
+
+def plan_tasks(plan: StudyPlan) -> list[Task]:
+    """Every run of a (small) plan as the tasks a study would send, journal not consulted."""
+    counts = {"cached": 0, "submitted": 0}
+    return list(_tasks(plan, DoneIndex(), {}, counts))
+
+
+def run_ids(plan: StudyPlan) -> list[str]:
+    """The plan's run ids, in plan order."""
+    return [f"{int(k):016x}" for k in plan.keys]
+
+
 def results(plan: StudyPlan) -> pd.DataFrame:
     """The metrics rows of the plan's runs, in plan order (after :func:`run_plan`)."""
-    return Journal(plan.study_dir).frame([s.run_id for s in plan.specs])
+    frame = pd.read_parquet(plan.table_path)
+    if plan.accumulate:
+        frame = frame.iloc[: len(plan.keys)]
+    return frame.reset_index(drop=True)
+
+
+__all__ = [
+    "MAX_RUNS",
+    "StudyPlan",
+    "TrajectoryPolicy",
+    "plan_study",
+    "plan_tasks",
+    "results",
+    "run_ids",
+    "run_plan",
+]

@@ -11,15 +11,42 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .config import ConfigError, check_key, run_sections, set_dotted
+from .plan import RunTable
 
 RANGE_KEYS = {"start", "stop", "step"}
 
 
-def expand_range(key: str, spec: Mapping[str, Any]) -> list[float]:
+class Range(Sequence):
+    """The values of a range ``{start, stop, step}``, computed when asked for: a range of a
+    billion values costs nothing until it is expanded (and is refused before, by count)."""
+
+    def __init__(self, start: float, step: float, count: int) -> None:
+        self.start, self.step, self.count = start, step, count
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self.count))]
+        if not -self.count <= i < self.count:
+            raise IndexError(i)
+        i %= self.count
+        # Round to 12 significant digits so that 0.1 + 2 * 0.25 prints and hashes as 0.6.
+        return float(f"{self.start + i * self.step:.12g}")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return f"Range(start={self.start!r}, step={self.step!r}, count={self.count})"
+
+
+def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
     """``{start, stop, step}`` -> values, stop included (to a tolerance of 1e-9 steps)."""
     if set(spec) != RANGE_KEYS:
         raise ConfigError(f"{key}: a range needs exactly start, stop, step; got {sorted(spec)}")
@@ -32,9 +59,7 @@ def expand_range(key: str, spec: Mapping[str, Any]) -> list[float]:
         raise ConfigError(f"{key}.step must be > 0, got {spec['step']!r}")
     if stop < start:
         raise ConfigError(f"{key}.stop must be >= start, got start={start!r} stop={stop!r}")
-    count = math.floor((stop - start) / step + 1e-9) + 1
-    # Round to 12 significant digits so that 0.1 + 2 * 0.25 prints and hashes as 0.6.
-    return [float(f"{start + i * step:.12g}") for i in range(count)]
+    return Range(start, step, math.floor((stop - start) / step + 1e-9) + 1)
 
 
 def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -48,7 +73,7 @@ def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, list[Any]]:
+def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, Sequence[Any]]:
     """The sweep's axes: dotted key -> list of values."""
     axes: dict[str, list[Any]] = {}
     for dotted, spec in _leaves(sweep or {}).items():
@@ -68,20 +93,10 @@ def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, list[Any]]:
     return axes
 
 
-def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
-    """All run configs of a composed study config, and the swept keys.
+def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
+    """The runs of a composed study config, lazily (:class:`pipeline.plan.RunTable`).
 
-    Parameters
-    ----------
-    cfg : mapping
-        The composed config as plain containers (``OmegaConf.to_container(resolve=True)``).
-
-    Returns
-    -------
-    runs : list of dict
-        The run sections of each run (plain values, not yet validated), in sweep order.
-    swept : list of str
-        Dotted keys that vary across the runs (sweep axes, then case keys).
+    The runs are counted before any is built: more than ``max_runs`` is refused with one line.
     """
     study = cfg.get("study") or {}
     base = run_sections(cfg)
@@ -89,21 +104,43 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
     cases = study.get("cases") or [{}]
     if not isinstance(cases, list) or not all(isinstance(c, Mapping) for c in cases):
         raise ConfigError(f"study.cases must be a list of mappings, got {cases!r}")
-    if study.get("dispersion") is not None:  # Monte Carlo samples around each case
-        from .dispersion import dispersed_cases
-
-        cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
-    case_keys: list[str] = []
     for i, case in enumerate(cases):
         for dotted in case:
             check_key(f"study.cases[{i}]", dotted)
+    count = len(cases) * math.prod(len(v) for v in axes.values())
+    if study.get("dispersion") is not None:  # Monte Carlo samples around each case
+        from .dispersion import dispersed_cases, validate_spec
+
+        count *= validate_spec(study["dispersion"])[0]
+        _refuse_beyond(count, max_runs)
+        cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
+    _refuse_beyond(count, max_runs)
+    case_keys: list[str] = []
+    for case in cases:
+        for dotted in case:
             if dotted not in case_keys and dotted not in axes:
                 case_keys.append(dotted)
+    return RunTable(base, [dict(c) for c in cases], dict(axes), [*axes, *case_keys])
+
+
+def _refuse_beyond(count: int, max_runs: int | None) -> None:
+    if max_runs is not None and count > max_runs:
+        raise ConfigError(
+            f"study.sweep gives {count:,} runs, more than study.max_runs={max_runs:,} "
+            "(sweep fewer values, or raise study.max_runs)"
+        )
+
+
+def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """All runs of a small study as run-section trees (plain values, not validated), and the
+    swept keys (sweep axes, then case keys). Studies run through :func:`run_table`."""
+    table = run_table(cfg)
+    axes = list(table.axes)
     runs = []
-    for case in cases:
-        for combo in itertools.product(*axes.values()):
-            tree = {section: dict(values) for section, values in base.items()}
+    for case in table.cases:
+        for combo in itertools.product(*table.axes.values()):
+            tree = {section: dict(values) for section, values in table.base.items()}
             for dotted, value in (*case.items(), *zip(axes, combo, strict=True)):
                 set_dotted(tree, dotted, value)
             runs.append(tree)
-    return runs, [*axes, *case_keys]
+    return runs, table.swept

@@ -100,6 +100,17 @@ def test_multirun_sweeps_whole_studies(tmp_path):
     assert {p.name for p in tmp_path.iterdir()} <= {"d", "r"}
 
 
+def journaled(journal: Path) -> int:
+    """Runs in the journal's parts (a part being renamed into place is skipped)."""
+    count = 0
+    for part in journal.glob("part-*.parquet"):
+        try:
+            count += pd.read_parquet(part, columns=["run_id"]).shape[0]
+        except OSError:
+            pass
+    return count
+
+
 def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
     args = [
         "+study=fig5", "study.sweep.deployment.rate_mps={start: 2, stop: 30, step: 1}",
@@ -115,11 +126,11 @@ def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
         start_new_session=True,
     )
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(journal.glob("part-*.parquet"))) < 8:
+    while time.monotonic() < deadline and journaled(journal) < 8:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, without warning
     proc.wait()
-    finished_before = len(list(journal.glob("part-*.parquet")))
+    finished_before = journaled(journal)
     assert 8 <= finished_before < 58, "the kill must land mid-sweep"
     assert not (tmp_path / "d/fig5/metrics.parquet").exists()
     out = cli(*args, cwd=tmp_path)

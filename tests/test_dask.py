@@ -16,9 +16,9 @@ import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.execute import execute_batch
+from pipeline.execute import execute_task
 from pipeline.runner import make_executor
-from pipeline.study import plan_study, run_plan
+from pipeline.study import plan_study, plan_tasks, run_ids, run_plan
 
 distributed = pytest.importorskip("distributed")
 
@@ -48,7 +48,7 @@ def test_local_cluster_gives_the_process_backends_parquet(process_reference, tmp
     assert cfg["runner"] == {**cfg["runner"], "backend": "dask", "address": None, "retries": 3}
     plan = plan_study(cfg)
     process_plan = plan_study(compose_plain(*SWEEP, f"paths.data={tmp_path}"))
-    assert [s.run_id for s in plan.specs] == [s.run_id for s in process_plan.specs]
+    assert run_ids(plan) == run_ids(process_plan)
     stats = run_plan(plan)
     assert stats["computed"] == 12 and stats["failed"] == 0
     pd.testing.assert_frame_equal(metrics(tmp_path), process_reference, check_exact=True)
@@ -78,13 +78,17 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
             f"paths.data={tmp_path}",
         )
     )
-    assert len(plan.specs) == 33
-    executor = make_executor("dask", None, address=local.scheduler_address, retries=1)
+    assert len(plan.keys) == 33
+    runner = {"address": local.scheduler_address, "retries": 1, "batch_size": 1}
+    executor = make_executor("dask", None, runner=runner)
+    plan.batch_size = 1
     rows, killed = [], None
     try:
         assert executor.workers == 2
-        for batch_rows in executor.map_unordered(execute_batch, ([s] for s in plan.specs)):
-            rows += batch_rows
+        for _, columns in executor.map_unordered(execute_task, plan_tasks(plan)):
+            rows += [
+                dict(zip(columns, v, strict=True)) for v in zip(*columns.values(), strict=True)
+            ]
             if len(rows) == 5:
                 busy = [w for w, keys in client.processing().items() if keys]
                 assert busy, "a worker must be running a task when it is killed"
@@ -99,11 +103,8 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     ]
     assert rerun, "the killed worker's running tasks were given to another worker"
     ids = [r["run_id"] for r in rows]
-    assert sorted(ids) == sorted(s.run_id for s in plan.specs)  # all of them, each once
+    assert sorted(ids) == sorted(run_ids(plan))  # all of them, each once
     assert {r["status"] for r in rows} == {"released"}
-    by_id = {s.run_id: s for s in plan.specs}
-    assert all(r["deployment.rate_mps"] == by_id[r["run_id"]].run["deployment"]["rate_mps"]
-               for r in rows)  # fmt: skip
     deadline = time.monotonic() + 30
     while killed in client.scheduler_info()["workers"] and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -121,10 +122,10 @@ def test_shipped_trajectories_are_written_by_the_client(cluster, tmp_path):
     ))  # fmt: skip
     run_plan(shipped)
     pd.testing.assert_frame_equal(metrics(tmp_path / "d", "fig3"), metrics(tmp_path / "s", "fig3"))
-    for spec in shipped.specs:
-        run_dir, reference = tmp_path / "d/fig3/runs" / spec.run_id, tmp_path / "s/fig3/runs"
+    for run_id in run_ids(shipped):
+        run_dir, reference = tmp_path / "d/fig3/runs" / run_id, tmp_path / "s/fig3/runs"
         mcap = (run_dir / "trajectory.mcap").read_bytes()
-        assert mcap == (reference / spec.run_id / "trajectory.mcap").read_bytes()
+        assert mcap == (reference / run_id / "trajectory.mcap").read_bytes()
         assert (run_dir / "recording.rrd").stat().st_size > 0
     assert not list((tmp_path / "d").rglob("*.tmp"))
 

@@ -92,7 +92,8 @@ def test_a_new_scheme_plugs_into_simulate(circular_system, circular_orbit, two_r
     result = tl.simulate(
         circular_system, circular_orbit, tl.InitialAttitude(), scheme, sample_dt_s=30.0
     )
-    assert result.status == "released" and result.engine == "heyoka"  # compiled, no fallback
+    # Compiled for the default engine: no fallback to the reference.
+    assert result.status == "released" and result.engine == tl.engines.DEFAULT_ENGINE
     assert result.deployment_end_s == pytest.approx(5e4 / 30.0 + 5e4 / 10.0, rel=1e-3)
     traj = result.trajectory
     assert traj.length_km[-1] == pytest.approx(100.0)

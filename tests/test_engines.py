@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import tetherlift as tl
+from tetherlift.validation import field_specs
 
 REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
 ENGINES = [name for name in tl.ENGINES if name != tl.ScipyOptions.engine]
@@ -100,9 +101,10 @@ def test_a_plugin_scheme_is_compiled_and_agrees(circular_system, two_rate, engin
 
 
 def test_step_budget_fails_the_run(circular_system):
-    budgets = {"heyoka": {"max_steps": 10}, "scipy": {"max_rhs_evaluations": 10}}
     for engine in tl.ENGINES:
-        opts = tl.ENGINES[engine].options_type(**budgets[engine])
+        options_type = tl.ENGINES[engine].options_type
+        budget = "max_steps" if "max_steps" in field_specs(options_type) else "max_rhs_evaluations"
+        opts = options_type(**{budget: 10})
         result = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(), tl.Uniform(1.0), opts)
         assert result.status == "failed" and "10" in result.status_reason, engine
 
@@ -150,3 +152,87 @@ def test_engines_agree_on_random_cases(engine):
             assert fast.delta == pytest.approx(ref.delta, rel=1e-8, abs=1e-10)
             assert fast.apogee_gain_km == pytest.approx(ref.apogee_gain_km, rel=1e-8)
     assert ("released", "") in outcomes and len(outcomes) >= 2  # not only the easy case
+
+
+BATCHED = [name for name in tl.ENGINES if hasattr(tl.ENGINES[name], "simulate_batch")]
+GAINS = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km", "semimajor_axis_gain_km",
+         "release_time_s", "eccentricity_after", "inclination_change_deg")  # fmt: skip
+
+
+def _random_runs(count: int, seed: int) -> list[tuple]:
+    rng = np.random.default_rng(seed)
+    runs = []
+    for _ in range(count):
+        system = tl.TetherSystem(
+            rng.uniform(1e3, 1e5), rng.uniform(10.0, 3e4),
+            rng.choice([0.0, rng.uniform(1.0, 2000.0)]), rng.uniform(1.0, 100.0),
+            rng.uniform(1.0, 150.0),
+        )  # fmt: skip
+        orbit = tl.InitialOrbit(
+            rng.uniform(6600.0, 9000.0), rng.choice([0.0, rng.uniform(0.0, 0.6)]),
+            rng.choice([0.0, rng.uniform(0.0, 360.0)]),
+        )  # fmt: skip
+        attitude = tl.InitialAttitude(
+            rng.uniform(-60, 60), rng.uniform(-70, 70), rng.uniform(-1, 1), rng.uniform(-1, 1)
+        )
+        rate = rng.uniform(1.0, 60.0)
+        schemes = [tl.Uniform(rate), tl.Exponential(rate), tl.SmoothStart(rate), tl.FullLength()]
+        runs.append((system, orbit, attitude, schemes[rng.integers(4)], tl.SimulatedRelease()))
+    return runs
+
+
+@pytest.mark.parametrize("engine", BATCHED)
+def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
+    """Many runs at once (every scheme, masses, orbits, attitudes mixed in one batch): the same
+    outcome as the scalar engine, and delta and every gain to 1e-10."""
+    runs = _random_runs(60, seed=7)
+    batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
+    outcomes = set()
+    for run, got in zip(runs, batch, strict=True):
+        want = tl.simulate(*run[:4], tl.HeyokaOptions(), release=run[4])
+        assert (got.status, got.status_reason) == (want.status, want.status_reason)
+        outcomes.add(got.status)
+        if want.released:
+            for metric in GAINS:
+                assert getattr(got, metric) == pytest.approx(
+                    getattr(want, metric), rel=1e-10, abs=1e-10
+                ), metric
+    assert {"released", "no_release"} <= outcomes
+
+
+@pytest.mark.parametrize("engine", BATCHED)
+def test_results_do_not_depend_on_the_lanes(engine, monkeypatch):
+    """Each lane is its own integration: 4 (AVX2) or 8 (AVX-512) lanes give the same numbers
+    to the bit, whatever runs share the batch; one lane (scalar code, other libm) agrees to
+    round-off."""
+    runs = _random_runs(20, seed=11)
+    results = {}
+    for width in ("1", "4", "8"):
+        monkeypatch.setenv("TETHERLIFT_LANES", width)
+        batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
+        results[width] = [(r.status, r.status_reason, r.apogee_gain_km, r.delta) for r in batch]
+    alone = [tl.ENGINES[engine].simulate_batch([run], options(engine))[0] for run in runs[:5]]
+    assert results["4"] == results["8"]
+    assert [(r.status, r.status_reason, r.apogee_gain_km, r.delta) for r in alone] == results["8"][
+        :5
+    ]
+    for one, eight in zip(results["1"], results["8"], strict=True):
+        assert one[:2] == eight[:2]
+        np.testing.assert_allclose(one[2:], eight[2:], rtol=1e-11)
+
+
+@pytest.mark.parametrize("engine", BATCHED)
+def test_batched_trajectories_match_the_scalar_ones(circular_system, engine):
+    cases = [(tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)),
+             (tl.InitialAttitude(pitch_deg=-40, roll_deg=20), tl.FullLength()),
+             (tl.InitialAttitude(roll_deg=60), tl.Uniform(25.0))]  # fmt: skip
+    runs = [(circular_system, CIRCULAR, a, s, tl.SimulatedRelease()) for a, s in cases]
+    batch = tl.ENGINES[engine].simulate_batch(runs, options(engine), sample_dt_s=30.0)
+    for run, got in zip(runs, batch, strict=True):
+        want = tl.simulate(*run[:4], tl.HeyokaOptions(), sample_dt_s=30.0, release=run[4])
+        np.testing.assert_allclose(got.trajectory.t_s, want.trajectory.t_s, rtol=1e-12)
+        for name in tl.Trajectory.__dataclass_fields__:
+            np.testing.assert_allclose(
+                getattr(got.trajectory, name), getattr(want.trajectory, name), rtol=1e-9,
+                atol=1e-10, err_msg=name,
+            )  # fmt: skip

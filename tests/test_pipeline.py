@@ -35,7 +35,7 @@ def test_every_study_composes_and_validates(study, tmp_path):
             plan_study(compose_plain(f"+study={name}", f"paths.data={tmp_path}/data"))
     else:
         plan = plan_study(cfg)
-        assert plan.specs
+        assert len(plan.keys)
     assert not (tmp_path / "data").exists()  # planning writes nothing
 
 
@@ -97,7 +97,7 @@ def test_run_id_is_stable_and_ignores_paths_and_workers():
     assert run_id_of(build_case(base).run_config(), "0" * 16) == PINNED_SINGLE_RUN_ID
 
 
-PINNED_SINGLE_RUN_ID = "37f512b202b9766d"  # regression pin of the default run config
+PINNED_SINGLE_RUN_ID = "245adddcd17bf246"  # regression pin of the default run config
 
 
 def _rid(run) -> str:
@@ -107,7 +107,7 @@ def _rid(run) -> str:
 def test_only_the_engines_own_options_enter_its_run_ids():
     """SciPy's tolerances are not options of the fast engine: they cannot be set on it, and
     a reference run's id changes with them."""
-    with pytest.raises(ConfigError, match=r"integrator\.rtol is not a field of the 'heyoka'"):
+    with pytest.raises(ConfigError, match=r"integrator\.rtol is not a field of the 'heyoka_batch'"):
         build_case(expand_study(compose_plain("+study=single", "+integrator.rtol=1e-11"))[0][0])
     ref = expand_study(compose_plain("+study=single", "integrator=reference"))[0][0]
     looser = expand_study(

@@ -39,7 +39,7 @@ from .deployment import (
     make_scheme,
 )
 from .dynamics import energy, mass_ratios, orbit_normal_angular_momentum, state_derivative
-from .engines import ENGINES, HeyokaOptions, ScipyOptions
+from .engines import ENGINES, HeyokaBatchOptions, HeyokaOptions, ScipyOptions
 from .engines.scipy_engine import equations_of_motion
 from .geometry import body_positions_km, conic_points_km, end_offsets_km
 from .orbit import OrbitElements, orbit_elements, payload_state
@@ -86,6 +86,7 @@ __all__ = [
     "DeploymentScheme",
     "Exponential",
     "FullLength",
+    "HeyokaBatchOptions",
     "HeyokaOptions",
     "InitialAttitude",
     "InitialOrbit",

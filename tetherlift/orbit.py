@@ -6,7 +6,6 @@ original orbital plane, ``theta`` measured from ``Y``. Units: km, s, rad.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,34 +14,35 @@ from .params import MU_EARTH_KM3_S2
 
 
 def payload_state(
-    R_km: float,
-    R_rate_kms: float,
-    theta_rad: float,
-    theta_rate_rad_s: float,
-    alpha_rad: float,
-    alpha_rate_rad_s: float,
-    gamma_rad: float,
-    gamma_rate_rad_s: float,
-    r2_km: float,
+    R_km,
+    R_rate_kms,
+    theta_rad,
+    theta_rate_rad_s,
+    alpha_rad,
+    alpha_rate_rad_s,
+    gamma_rad,
+    gamma_rate_rad_s,
+    r2_km,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Payload position and velocity in the inertial frame, Eqs. (5)-(6).
 
-    The tether length is fixed (deployment has ended), so ``V2 = R_dot + omega x r2``.
+    The tether length is fixed (deployment has ended), so ``V2 = R_dot + omega x r2``. Every
+    argument may be a float or an array (broadcast together): one release or many.
 
     Parameters
     ----------
-    R_km, R_rate_kms : float
+    R_km, R_rate_kms : float or array
         C.m. radius, km, and its rate, km/s.
-    theta_rad, theta_rate_rad_s : float
+    theta_rad, theta_rate_rad_s : float or array
         C.m. true anomaly, rad, and its rate, rad/s.
-    alpha_rad, alpha_rate_rad_s, gamma_rad, gamma_rate_rad_s : float
+    alpha_rad, alpha_rate_rad_s, gamma_rad, gamma_rate_rad_s : float or array
         Pitch, roll and their rates (rad, rad/s).
-    r2_km : float
+    r2_km : float or array
         Payload distance from the c.m., km.
 
     Returns
     -------
-    R2_km, V2_kms : ndarray, shape (3,)
+    R2_km, V2_kms : ndarray, shape (..., 3)
         ``[X2, Y2, Z2]`` in km and ``[V2X, V2Y, V2Z]`` in km/s.
 
     Notes
@@ -50,13 +50,18 @@ def payload_state(
     The printed ``V2Z`` of Eq. (6) lacks a ``sin gamma`` on its last term; this is the
     derivative of Eq. (5) itself.
     """
-    ct, st = math.cos(theta_rad), math.sin(theta_rad)
-    cta, sta = math.cos(theta_rad + alpha_rad), math.sin(theta_rad + alpha_rad)
-    cg, sg = math.cos(gamma_rad), math.sin(gamma_rad)
+    ct, st = np.cos(theta_rad), np.sin(theta_rad)
+    cta, sta = np.cos(theta_rad + alpha_rad), np.sin(theta_rad + alpha_rad)
+    cg, sg = np.cos(gamma_rad), np.sin(gamma_rad)
     w = theta_rate_rad_s + alpha_rate_rad_s
-    position = np.array([-r2_km * sg, R_km * ct + r2_km * cg * cta, R_km * st + r2_km * cg * sta])
-    velocity = np.array(
-        [
+    position = np.stack(
+        np.broadcast_arrays(
+            -r2_km * sg, R_km * ct + r2_km * cg * cta, R_km * st + r2_km * cg * sta
+        ),
+        axis=-1,
+    )
+    velocity = np.stack(
+        np.broadcast_arrays(
             -r2_km * gamma_rate_rad_s * cg,
             R_rate_kms * ct
             - R_km * theta_rate_rad_s * st
@@ -66,14 +71,18 @@ def payload_state(
             + R_km * theta_rate_rad_s * ct
             + r2_km * w * cg * cta
             - r2_km * gamma_rate_rad_s * sg * sta,
-        ]
+        ),
+        axis=-1,
     )
     return position, velocity
 
 
 @dataclass(frozen=True)
 class OrbitElements:
-    """Orbit of a point mass from its position and velocity (km, km/s)."""
+    """Orbit of a point mass from its position and velocity (km, km/s).
+
+    Fields are floats for one state, arrays for many.
+    """
 
     radius_km: float
     speed_kms: float
@@ -93,28 +102,30 @@ def orbit_elements(
 
     Parameters
     ----------
-    position_km, velocity_kms : array_like, shape (3,)
-        Inertial position (km) and velocity (km/s) in the paper's ``X, Y, Z`` frame.
+    position_km, velocity_kms : array_like, shape (3,) or (N, 3)
+        Inertial position (km) and velocity (km/s) in the paper's ``X, Y, Z`` frame; one
+        state, or N states at once.
     mu_km3_s2 : float
         Gravitational constant ``K``, km^3/s^2.
     """
-    # Plain floats: this runs once per run, and NumPy's per-call overhead on 3-vectors
-    # would be most of its cost.
-    x, y, z = (float(c) for c in position_km)
-    vx, vy, vz = (float(c) for c in velocity_kms)
-    r = math.sqrt(x * x + y * y + z * z)
-    v = math.sqrt(vx * vx + vy * vy + vz * vz)
+    position = np.asarray(position_km, dtype=float)
+    velocity = np.asarray(velocity_kms, dtype=float)
+    x, y, z = np.moveaxis(position, -1, 0)
+    vx, vy, vz = np.moveaxis(velocity, -1, 0)
+    r = np.sqrt(x * x + y * y + z * z)
+    v = np.sqrt(vx * vx + vy * vy + vz * vz)
     cos_beta = (x * vx + y * vy + z * vz) / (r * v)
     nu = r * v * v / mu_km3_s2  # R2 V2^2 / K
-    e2 = math.sqrt(max((nu - 1.0) ** 2 + nu * (2.0 - nu) * cos_beta**2, 0.0))
-    if nu < 2.0:
-        a2 = r / (2.0 - nu)
-        apogee = a2 * (1.0 + e2)
-    else:  # parabolic or hyperbolic: no apogee
-        a2 = math.inf if nu == 2.0 else r / (2.0 - nu)
-        apogee = math.inf
-    perigee = a2 * (1.0 - e2) if math.isfinite(a2) else r * (1.0 - cos_beta**2) * nu / 2.0
-    h = np.array([y * vz - z * vy, z * vx - x * vz, x * vy - y * vx])  # Eq. (13)
+    e2 = np.sqrt(np.maximum((nu - 1.0) ** 2 + nu * (2.0 - nu) * cos_beta**2, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = nu < 2.0  # else parabolic or hyperbolic: no apogee
+        a2 = np.where(nu == 2.0, np.inf, r / (2.0 - nu))
+        apogee = np.where(bound, a2 * (1.0 + e2), np.inf)
+        perigee = np.where(np.isfinite(a2), a2 * (1.0 - e2), r * (1.0 - cos_beta**2) * nu / 2.0)
+    h = np.stack([y * vz - z * vy, z * vx - x * vz, x * vy - y * vx], axis=-1)  # Eq. (13)
     # Eq. (15) in its quadrant-safe form: tan i2 = sqrt(hY^2 + hZ^2) / hX.
-    inclination = math.degrees(math.atan2(math.hypot(h[1], h[2]), h[0]))
-    return OrbitElements(r, v, cos_beta, a2, e2, apogee, perigee, inclination, h)
+    inclination = np.degrees(np.arctan2(np.hypot(h[..., 1], h[..., 2]), h[..., 0]))
+    values = (r, v, cos_beta, a2, e2, apogee, perigee, inclination)
+    if position.ndim == 1:  # one state: plain floats
+        values = tuple(float(value) for value in values)
+    return OrbitElements(*values, h)

@@ -25,7 +25,7 @@ class Registry(Generic[T]):
         self.kind = kind  # "deployment scheme", for messages
         self.group = group
         self._items: dict[str, T] = {}
-        self._lazy: dict[str, str] = {}
+        self._lazy: dict[str, tuple[str, bool]] = {}
         self._loaded = group is None
 
     def register(self, name: str, item: T) -> T:
@@ -34,10 +34,11 @@ class Registry(Generic[T]):
         self._items[name] = item
         return item
 
-    def register_lazy(self, name: str, target: str) -> None:
+    def register_lazy(self, name: str, target: str, *, instance: bool = False) -> None:
         """Register ``"module:attribute"``, imported the first time ``name`` is looked up (a
-        plug-in whose module is slow to import costs nothing until it is used)."""
-        self._lazy[name] = target
+        plug-in whose module is slow to import costs nothing until it is used); with
+        ``instance=True`` the registered item is an instance of that class."""
+        self._lazy[name] = (target, instance)
 
     def add(self, name: str) -> Callable[[T], T]:
         """Decorator: ``@SCHEMES.add("two-rate")`` above a class registers it."""
@@ -52,11 +53,12 @@ class Registry(Generic[T]):
                 self.register(ep.name, ep.load())
 
     def _resolve(self, name: str) -> None:
-        target = self._lazy.pop(name, None)
-        if target is not None:
+        entry = self._lazy.pop(name, None)
+        if entry is not None:
+            target, instance = entry
             module, _, attribute = target.partition(":")
             item = getattr(importlib.import_module(module), attribute)
-            self._items[name] = item() if isinstance(item, type) else item
+            self._items[name] = item() if instance else item
 
     def __getitem__(self, name: str) -> T:
         if name not in self._items:

@@ -102,33 +102,62 @@ def release_metrics(
     orbit: InitialOrbit,
 ) -> dict:
     """Release metrics from the dimensionless state ``y`` at the release (Eqs. 5-15, 26, 29)."""
-    a_km = orbit.semimajor_axis_km
-    n = orbit.mean_motion_rad_s
-    r2 = system.payload_offset_km
-    R, dR, theta, dtheta, alpha, dalpha, gamma, dgamma = (float(v) for v in y)
+    return release_metrics_of(
+        y,
+        release_time_s,
+        a_km=orbit.semimajor_axis_km,
+        n_rad_s=orbit.mean_motion_rad_s,
+        r2_km=system.payload_offset_km,
+        apogee_km=orbit.apogee_radius_km,
+        perigee_km=orbit.perigee_radius_km,
+    )
+
+
+def release_metrics_of(y, release_time_s, *, a_km, n_rad_s, r2_km, apogee_km, perigee_km) -> dict:
+    """:func:`release_metrics` of one release (``y`` of shape (8,), float arguments) or of many
+    (``y`` of shape (8, N), arrays of N): the same equations for every engine.
+
+    ``a_km``, ``n_rad_s``: semimajor axis and mean motion of the initial orbit; ``r2_km``: the
+    payload's distance from the c.m.; ``apogee_km``, ``perigee_km``: the initial orbit's radii.
+    """
+    R, dR, theta, dtheta, alpha, dalpha, gamma, dgamma = np.asarray(y, dtype=float)
     position, velocity = payload_state(
-        R * a_km, dR * a_km * n, theta, dtheta * n, alpha, dalpha * n, gamma, dgamma * n, r2
+        R * a_km,
+        dR * a_km * n_rad_s,
+        theta,
+        dtheta * n_rad_s,
+        alpha,
+        dalpha * n_rad_s,
+        gamma,
+        dgamma * n_rad_s,
+        r2_km,
     )
     el = orbit_elements(position, velocity)
-    return {
+    one = np.ndim(R) == 0
+    delta = float(dalpha) if one else dalpha
+    values = {
         "release_time_s": release_time_s,
-        "delta": dalpha,
-        "apogee_gain_km": el.apogee_radius_km - orbit.apogee_radius_km,
-        "apogee_gain_from_perigee_km": el.apogee_radius_km - orbit.perigee_radius_km,
+        "delta": delta,
+        "apogee_gain_km": el.apogee_radius_km - apogee_km,
+        "apogee_gain_from_perigee_km": el.apogee_radius_km - perigee_km,
         "semimajor_axis_gain_km": el.semimajor_axis_km - a_km,
         "semimajor_axis_after_km": el.semimajor_axis_km,
         "apogee_radius_after_km": el.apogee_radius_km,
         "eccentricity_after": el.eccentricity,
         "inclination_change_deg": el.inclination_deg,
-        "r2_km": r2,
-        "rule_7_4delta_km": float(rule_7_4delta_gain_km(r2, dalpha)),
+        "r2_km": r2_km,
+        "rule_7_4delta_km": rule_7_4delta_gain_km(r2_km, delta),
         # Eq. (26) with the paper's R, the radius of the (circular) initial orbit: a. On a
         # circular orbit this is Ra2 - R of Eq. (29); for e > 0 it is only a reference.
-        "eq26_apogee_gain_km": float(eq26_apogee_radius_km(a_km, r2, dalpha)) - a_km,
+        "eq26_apogee_gain_km": eq26_apogee_radius_km(a_km, r2_km, delta) - a_km,
         "release_position_km": position,
         "release_velocity_kms": velocity,
         "release_elements": el,
     }
+    if one:
+        for key in ("rule_7_4delta_km", "eq26_apogee_gain_km"):
+            values[key] = float(values[key])
+    return values
 
 
 def release_from_prescribed_state(
@@ -160,6 +189,24 @@ def released_at_deployment_end(y) -> bool:
     """
     at_rest = y[5] == 0.0 and y[6] == 0.0 and y[7] == 0.0
     return abs(math.sin(y[4])) <= 1e-15 and math.cos(y[4]) > 0.0 and (y[5] > 0.0 or at_rest)
+
+
+#: What a crossing of the local vertical (``sin alpha = 0``) is, by :func:`crossing`.
+RELEASE, INVERTED_BACKWARD, UPRIGHT_BACKWARD = "release", "inverted_backward", "upright_backward"
+
+
+def crossing(alpha_rad: float, rising: bool) -> str | None:
+    """What a zero of ``sin alpha`` after deployment is; the same rule for every engine.
+
+    Rising through the upright vertical (``cos alpha > 0``) is the release; rising with
+    ``cos alpha <= 0`` is a backward swing through the inverted vertical (payload below);
+    falling through the upright vertical is a backward crossing of it; falling through the
+    inverted vertical counts for nothing.
+    """
+    upright = math.cos(alpha_rad) > 0.0
+    if rising:
+        return RELEASE if upright else INVERTED_BACKWARD
+    return UPRIGHT_BACKWARD if upright else None
 
 
 def no_release_reason(inverted_backward: int, upright_backward: int, alpha_dep_rad: float) -> str:

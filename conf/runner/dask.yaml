@@ -9,3 +9,4 @@ address: null              # null = start a LocalCluster here; tcp://HOST:PORT (
 dashboard: false           # local cluster: serve the dashboard on :8787 (needs bokeh)
 retries: 3                 # retries of a task that raised; tasks of a lost worker are rescheduled by Dask
 ship_trajectories: false   # true: workers send trajectory files back; no shared file system needed
+security: null             # TLS for a remote scheduler: {ca_file: ..., cert_file: ..., key_file: ...} with a tls:// address

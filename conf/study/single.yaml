@@ -4,3 +4,4 @@
 study:
   name: single
   sweep: {}
+  accumulate: true   # every single run is kept in data/single/metrics.parquet

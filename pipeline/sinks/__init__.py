@@ -57,8 +57,8 @@ DEFAULT_SINKS = ("mcap", "rerun")
 
 
 # Imported when first used: a sweep without trajectories never loads mcap or the Rerun SDK.
-SINKS.register_lazy("mcap", "pipeline.sinks.mcap:McapSink")
-SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink")
+SINKS.register_lazy("mcap", "pipeline.sinks.mcap:McapSink", instance=True)
+SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink", instance=True)
 
 
 def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:

@@ -9,9 +9,11 @@ length law are written once.
 - one integrator per length law for deployment (the law's numbers, the mean motion, the
   orbit's size and the mass ratios are runtime parameters, so one compiled integrator serves
   every run and every segment of that law), and one for the fixed-length wait;
-- the wait's release is a terminal event on ``sin alpha`` (upward) that stops only at
-  ``cos alpha > 0``; a non-terminal event on the downward crossings feeds the no-release
-  classification;
+- the wait's crossings of the local vertical are a non-terminal event on ``sin alpha``; after
+  each step they are examined on the step's dense output (:class:`Wait`): the first upward
+  one with ``cos alpha > 0`` is the release, the others feed the no-release classification.
+  No step is cut at a crossing, so the batched engine, which cannot stop one lane alone,
+  takes exactly the same steps;
 - compiled code is kept in heyoka's own LLVM disk cache, keyed by the code itself, in a
   private per-user directory (:func:`cache_dir`): a new worker process builds an integrator
   in milliseconds instead of compiling it, and an edit to the physics can never load a
@@ -20,7 +22,6 @@ length law are written once.
 
 from __future__ import annotations
 
-import math
 import os
 import stat
 import warnings
@@ -35,7 +36,11 @@ from ..deployment import DeploymentScheme, LengthLaw
 from ..dynamics import orbiter_and_inertia_ratios, state_derivative
 from ..params import InitialAttitude, InitialOrbit, TetherSystem
 from ..release import (
+    INVERTED_BACKWARD,
+    RELEASE,
+    UPRIGHT_BACKWARD,
     SimulatedRelease,
+    crossing,
     no_release_reason,
     release_metrics,
     released_at_deployment_end,
@@ -69,38 +74,54 @@ class HeyokaOptions:
 _INTEGRATORS: dict[tuple, object] = {}  # this process's compiled integrators
 
 
-class _Release:
-    """Terminal-event callback: sin(alpha) rising through zero."""
+class Crossings:
+    """Non-terminal event callback: every zero of ``sin alpha``, as ``(lane, tau, direction)``
+    (``lane`` 0 for the scalar integrator). Examined after each step by :class:`Wait`."""
 
     def __init__(self) -> None:
-        self.released = False
-        self.inverted_backward = 0
+        self.events: list[tuple[int, float, int]] = []
 
-    def __call__(self, ta, d_sgn) -> bool:
-        if math.cos(ta.state[4]) > 0.0:
-            self.released = True
-            return False  # stop: this is the release
-        self.inverted_backward += 1  # backwards through the inverted vertical
-        return True
+    def __call__(self, ta, tau, direction, lane=0) -> None:
+        self.events.append((lane, tau, direction))
 
 
-class _Downward:
-    """Non-terminal-event callback: sin(alpha) falling through zero."""
+class Wait:
+    """One run's wait at full length: the crossings it has made, and its release.
+
+    Both heyoka engines step the wait naturally (no step is cut at a crossing) and examine the
+    crossings a step found on its dense output, so a run takes the same steps whether it runs
+    alone or in a lane beside others.
+    """
+
+    __slots__ = ("inverted_backward", "release_state", "release_tau", "upright_backward")
 
     def __init__(self) -> None:
-        self.upright_backward = 0
+        self.inverted_backward = self.upright_backward = 0
+        self.release_tau: float | None = None
+        self.release_state: np.ndarray | None = None
 
-    def __call__(self, ta, time, d_sgn) -> None:
-        # The state at the event is not ta.state (the step went on); evaluate it.
-        alpha = ta.state[4] if time == ta.time else _alpha_at(ta, time)
-        if math.cos(alpha) > 0.0:
-            self.upright_backward += 1
+    def examine(self, found: list[tuple[float, int]], state_at) -> bool:
+        """Take the crossings ``(tau, direction)`` of one step, in time order; ``state_at(tau)``
+        gives the state there. True at the release (the later crossings do not count)."""
+        for tau, direction in sorted(found):
+            y = state_at(tau)
+            kind = crossing(y[4], rising=direction > 0)
+            if kind == RELEASE:
+                self.release_tau, self.release_state = tau, np.array(y)
+                return True
+            if kind == INVERTED_BACKWARD:
+                self.inverted_backward += 1
+            elif kind == UPRIGHT_BACKWARD:
+                self.upright_backward += 1
+        return False
+
+    def reason(self, alpha_dep_rad: float) -> str:
+        return no_release_reason(self.inverted_backward, self.upright_backward, alpha_dep_rad)
 
 
-def _alpha_at(ta, time: float) -> float:
-    # The dense output of the last step: Taylor coefficients around its start time.
-    ta.update_d_output(time)
-    return float(ta.d_output[4])
+def _dense(ta, tau: float) -> np.ndarray:
+    """The state at ``tau`` inside the last step (dense output: its Taylor polynomials)."""
+    return np.array(ta.update_d_output(tau))
 
 
 def _state_variables():
@@ -146,7 +167,7 @@ def _fixed_length_system():
 
 def integrator(law: LengthLaw | None, tol: float):
     """The compiled integrator of deployment with ``law`` (``None``: the fixed-length wait,
-    with the release events), from this process, heyoka's disk cache, or compiled (about
+    with the crossings of ``sin alpha``), from this process, heyoka's disk cache, or compiled (about
     0.6 s; 20 ms from the disk cache)."""
     key = (law, tol)
     if key in _INTEGRATORS:
@@ -156,18 +177,13 @@ def integrator(law: LengthLaw | None, tol: float):
     _use_disk_cache()
     if law is None:
         system, n_pars = _fixed_length_system()
-        al = system[4][0]
+        alpha = system[4][0]
         ta = hy.taylor_adaptive(
             system,
             [1.0] * 8,
             tol=tol,
             pars=[0.0] * n_pars,
-            t_events=[
-                hy.t_event(hy.sin(al), callback=_Release(), direction=hy.event_direction.positive)
-            ],
-            nt_events=[
-                hy.nt_event(hy.sin(al), callback=_Downward(), direction=hy.event_direction.negative)
-            ],
+            nt_events=[hy.nt_event(hy.sin(alpha), callback=Crossings())],
         )
     else:
         system, n_pars = _deployment_system(law)
@@ -269,19 +285,21 @@ class HeyokaEngine:
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
         steps = 0
 
-        def propagate(ta, tau_from: float, tau_to: float):
-            """Step to ``tau_to`` (or a terminal event), sampling the grid on the way."""
+        def propagate(ta, tau_from: float, tau_to: float, after_step=None, wait=None):
+            """Step to ``tau_to`` (or until ``after_step`` stops at the release), sampling the
+            grid on the way."""
             budget = max(options.max_steps - steps, 1)
             if not dense:
-                out = ta.propagate_until(tau_to, max_steps=budget)
+                out = ta.propagate_until(tau_to, max_steps=budget, callback=after_step)
                 return out[0], out[3]
             inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
             grid = np.concatenate([[tau_from], inside, [tau_to]])
-            out = ta.propagate_grid(grid, max_steps=budget)
-            reached = np.asarray(out[-1])
-            samples.append(np.column_stack([grid[: len(reached)], reached])[1:])
-            if len(reached) and float(ta.time) > grid[len(reached) - 1]:  # stopped in between
-                samples.append(np.concatenate([[float(ta.time)], np.asarray(ta.state)])[None, :])
+            out = ta.propagate_grid(grid, max_steps=budget, callback=after_step)
+            rows = np.column_stack([grid[: len(out[-1])], np.asarray(out[-1])])[1:]
+            if wait is not None and wait.release_tau is not None:  # the samples up to it
+                rows = rows[rows[:, 0] < wait.release_tau]
+                rows = np.vstack([rows, np.concatenate([[wait.release_tau], wait.release_state])])
+            samples.append(rows)
             return out[0], out[3]
 
         def finish(status, reason="", **values):
@@ -323,25 +341,31 @@ class HeyokaEngine:
 
         # Phase 2: fixed length until the release or the time-out.
         tb = integrator(None, options.tol)
-        release_cb, down_cb = tb.t_events[0].callback, tb.nt_events[0].callback
-        release_cb.released = False
-        release_cb.inverted_backward = down_cb.upright_backward = 0
+        crossings = tb.nt_events[0].callback
+        crossings.events.clear()
+        wait = Wait()
+
+        def after_step(ta) -> bool:
+            """Examine the step's crossings; stop at the release."""
+            if not crossings.events:
+                return True
+            found = [(tau, direction) for _, tau, direction in crossings.events]
+            crossings.events.clear()
+            return not wait.examine(found, lambda tau: _dense(ta, tau))
+
         tb.time = s.tau_dep
         tb.state[:] = y
         tb.pars[:] = [system.max_length_m / a_m, rho_over_m * system.max_length_m, mu2]
         tb.reset_cooldowns()
-        outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop)
+        outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, after_step, wait)
         steps += nsteps
+        if wait.release_tau is not None:
+            values = release_metrics(wait.release_state, wait.release_tau / s.n, system, orbit)
+            return finish(RELEASED, **values)
         if not np.all(np.isfinite(tb.state)):
             return finish(FAILED, non_finite("post-deployment", float(tb.time), s.n))
-        if release_cb.released:
-            tau_e = float(tb.time)
-            return finish(
-                RELEASED, **release_metrics(np.array(tb.state), tau_e / s.n, system, orbit)
-            )
         if outcome == hy.taylor_outcome.step_limit:
             return finish(FAILED, f"post-deployment: more than {options.max_steps} steps")
         if outcome != hy.taylor_outcome.time_limit:
             return finish(FAILED, f"post-deployment: heyoka stopped with {outcome!r}")
-        reason = no_release_reason(release_cb.inverted_backward, down_cb.upright_backward, y[4])
-        return finish(NO_RELEASE, reason)
+        return finish(NO_RELEASE, wait.reason(y[4]))

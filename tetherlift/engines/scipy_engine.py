@@ -19,7 +19,10 @@ from ..deployment import NUMPY_OPS, DeploymentScheme, LengthLaw
 from ..dynamics import mass_ratios, orbiter_and_inertia_ratios, state_derivative
 from ..params import InitialAttitude, InitialOrbit, TetherSystem
 from ..release import (
+    RELEASE,
+    UPRIGHT_BACKWARD,
     SimulatedRelease,
+    crossing,
     no_release_reason,
     release_metrics,
     released_at_deployment_end,
@@ -234,7 +237,9 @@ class ScipyEngine:
                 return finish(FAILED, f"post-deployment: {type(exc).__name__}: {exc}")
             if dense:
                 pieces.append((tau_start, float(sol.t[-1]), sol.sol))
-            upright_backward += sum(1 for ye in sol.y_events[1] if math.cos(ye[4]) > 0.0)
+            upright_backward += sum(
+                1 for ye in sol.y_events[1] if crossing(ye[4], rising=False) == UPRIGHT_BACKWARD
+            )
             if not np.all(np.isfinite(sol.y[:, -1])):
                 return finish(FAILED, non_finite("post-deployment", float(sol.t[-1]), s.n))
             if sol.status == -1:
@@ -244,7 +249,7 @@ class ScipyEngine:
                 return finish(NO_RELEASE, reason)
             tau_e = float(sol.t_events[0][0])
             y_e = sol.y_events[0][0]
-            if math.cos(y_e[4]) > 0.0:
+            if crossing(y_e[4], rising=True) == RELEASE:
                 values = release_metrics(y_e, tau_e / s.n, system, orbit)
                 return finish(RELEASED, tau_release=tau_e, **values)
             # sin(alpha) rising through zero with cos(alpha) < 0: a backward swing through the

@@ -1,0 +1,89 @@
+"""One writer per study directory (and per report directory), and signals turned into a clean stop.
+
+:func:`exclusive` takes an ``flock`` on ``DIR/.lock``: a second command on the same study waits
+for the first (saying so once) instead of corrupting its journal; the kernel releases the lock
+when the holder dies, even by SIGKILL. :func:`interruptible` turns SIGINT and SIGTERM into an
+:class:`~pipeline.errors.Interrupted` raised in the main thread, so the study can keep every
+finished run, stop its workers and exit with 130 or 143.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import Interrupted
+
+log = logging.getLogger("pipeline")
+
+LOCK_NAME = ".lock"
+
+
+@contextlib.contextmanager
+def exclusive(directory: Path, what: str) -> Iterator[None]:
+    """Hold the lock of ``directory`` (created if needed); wait for it if another holds it."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another command"
+            log.info("%s is in use by %s; waiting for it to finish", what, holder)
+            started = time.monotonic()
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            log.info("%s: the other command finished after %.0f s; going on", what,
+                     time.monotonic() - started)  # fmt: skip
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread while inside."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name}", signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back while inside (a short critical section, e.g. journaling what
+    finished), then deliver them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {
+        s: signal.signal(s, lambda signum, frame: caught.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+        for signum in caught[:1]:
+            os.kill(os.getpid(), signum)
