@@ -117,7 +117,7 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
     """
     from omegaconf import OmegaConf
 
-    overrides = [_choice_override(o) for o in overrides]
+    overrides = [_quote_home(_choice_override(o)) for o in overrides]
     plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
     sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
     if not sweeps:
@@ -131,6 +131,15 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
         else:
             out += [f"~{key}", f"+{key}={value}"]
     return out
+
+
+HOME_PATH_OVERRIDE = re.compile(r"^(\+{0,2}paths\.\w+)=(~[^'\"]*)$")
+
+
+def _quote_home(override: str) -> str:
+    """``paths.data=~/d``: Hydra's grammar reads a bare ``~`` as a deletion; quote it."""
+    match = HOME_PATH_OVERRIDE.match(override)
+    return f'{match[1]}="{match[2]}"' if match else override
 
 
 def _choice_override(override: str) -> str:
@@ -222,12 +231,14 @@ def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
 
 
 def _report(studies: list[str], data_dir: Path, reports_dir: Path) -> None:
+    from .locks import exclusive
     from .report import STUDIES, build_report
 
     studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
     if not studies:
         return
-    written = build_report(data_dir, reports_dir, studies)
+    with exclusive(reports_dir, f"report {reports_dir}"):  # two studies share its index
+        written = build_report(data_dir, reports_dir, studies)
     log.info("report: %d files in %s", len(written), reports_dir)
 
 
@@ -242,12 +253,16 @@ def run_main(cfg) -> int:
     failed = 0
     for plan in plans:
         failed += run_plan(plan)["failed"]
-    if _report_is_current(plans, Path(cfg.paths.reports)):
+    if _report_is_current(plans, Path(cfg.paths.reports).expanduser()):
         log.info(
             "report: up to date in %s (python -m pipeline report rebuilds it)", cfg.paths.reports
         )
     else:
-        _report([p.name for p in plans], Path(cfg.paths.data), Path(cfg.paths.reports))
+        _report(
+            [p.name for p in plans],
+            Path(cfg.paths.data).expanduser(),
+            Path(cfg.paths.reports).expanduser(),
+        )
     if failed:
         log.error("%d run(s) failed; see status_reason in metrics.parquet", failed)
     return EXIT_RUN_FAILED if failed else 0
@@ -297,7 +312,7 @@ def main(argv: list[str] | None = None) -> None:
             cfg = _compose(overrides)
         except Exception as exc:
             _fail(_one_line(exc))
-        raise SystemExit(replay(words[0], Path(cfg.paths.data)))
+        raise SystemExit(replay(words[0], Path(cfg.paths.data).expanduser()))
     if argv and argv[0] == "report":
         from .report import run_report_cli
 
@@ -306,7 +321,11 @@ def main(argv: list[str] | None = None) -> None:
             cfg = _compose(overrides)
         except Exception as exc:
             _fail(_one_line(exc))
-        raise SystemExit(run_report_cli(studies, Path(cfg.paths.data), Path(cfg.paths.reports)))
+        raise SystemExit(
+            run_report_cli(
+                studies, Path(cfg.paths.data).expanduser(), Path(cfg.paths.reports).expanduser()
+            )
+        )
     if argv and not argv[0].startswith("-") and "=" not in argv[0]:
         _fail(f"unknown command {argv[0]!r} (commands: report, replay; or +study=NAME)")
     overrides = _precheck(argv)

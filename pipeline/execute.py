@@ -4,15 +4,16 @@ A :class:`Task` carries validated cases (the planner validated each distinct sec
 the worker does not again). Runs of an engine that integrates many at once
 (``simulate_batch``, the SIMD lanes of the fast engine) are handed over together. A run that
 fails numerically, or raises, gets ``status='failed'`` and the message; it never takes the
-task down. A failure of the environment rather than of the run (a trajectory file that could
-not be written: disk full, permissions, memory) is marked ``transient``: it is not cached,
-and the next invocation computes the run again.
+task down. A failure to write a trajectory file (disk full, permissions, memory, the Rerun
+SDK's writer thread giving up) is not the run's result: it is marked ``transient``, not
+cached, and the next invocation computes the run again.
 
 This module must stay importable without Hydra, and a task picklable.
 """
 
 from __future__ import annotations
 
+import errno
 import math
 import time
 from collections.abc import Mapping
@@ -94,6 +95,8 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
         sink = SINKS[name]
         path = run_dir / sink.file_name
         sink.write(path, record)
+        if not sink.is_complete(path):  # a writer thread that met a full disk stays silent
+            raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
         sizes[sink.file_name] = path.stat().st_size
     return sizes
 
@@ -153,7 +156,7 @@ def execute_task(task: Task) -> tuple[int, dict[str, list]]:
                     Path(task.runs_dir) / spec.run_id, spec, case, result
                 )
                 files = _json(sizes)
-            except (OSError, MemoryError) as exc:  # the environment's failure, not the run's
+            except Exception as exc:  # a file not written is not the run's result: retried
                 status, transient = tl.FAILED, True
                 reason = f"environment: {type(exc).__name__}: {exc}"
             compute_s += time.perf_counter() - started

@@ -339,67 +339,23 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         remove_stale_temps(plan.study_dir)  # debris of a killed sweep: files never renamed
         journal = Journal(plan.study_dir)
         journal.check()
-        index = journal.index()
         counts = {"cached": 0, "submitted": 0, "computed": 0, "failed": 0}
-        pending: dict[int, _Pending] = {}
-        buffer: list[pa.Table] = []
-        last_flush = time.monotonic()
-
-        def flush() -> None:
-            nonlocal last_flush
-            with deferred_signals():  # a signal now would lose rows already computed
-                if buffer:
-                    journal.append(pa.concat_tables(buffer, promote_options="permissive"))
-                    buffer.clear()
-            last_flush = time.monotonic()
-
-        tasks = _tasks(plan, index, pending, counts)
-        first = next(tasks, None)
-        if first is not None:
-            log.info(
-                "study %s: %d runs, computing what the journal does not hold",
-                plan.name, len(plan.keys),
-            )  # fmt: skip
-            executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
-            progress = Progress(len(plan.keys) - counts["cached"], plan.name)
-            clean = False
-            try:
-                stream = _chain(first, tasks)
-                for number, results in executor.map_unordered(execute_task, stream):
-                    table = _journal_table(plan, pending.pop(number).columns, results)
-                    buffer.append(table)
-                    counts["computed"] += table.num_rows
-                    counts["failed"] += results["status"].count("failed")
-                    progress.update([{"status": s} for s in results["status"]])
-                    if time.monotonic() - last_flush >= JOURNAL_EVERY_S:
-                        flush()
-                clean = True
-            except Interrupted as exc:
-                flush()
-                executor.terminate()
-                done = int((journal.index().lookup(plan.keys) >= 0).sum())
-                raise Interrupted(
-                    f"interrupted: {done} of {len(plan.keys)} runs kept; "
-                    "run the same command to resume",
-                    exc.exit_status - 128,
-                ) from None
-            finally:
-                if clean or buffer:
-                    flush()
-                progress.close()
-                if clean:
-                    executor.close()
-                else:
-                    executor.terminate()
-        else:
-            log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
-        rewritten = bool(counts["computed"]) or not _table_holds(plan)
-        if rewritten:
-            _write_table(plan, journal)
-            journal.compact()
-        if plan.policy.kind == "extrema":
-            _extrema_trajectories(plan)
-        _remove_orphan_runs(plan, journal)
+        try:
+            _execute(plan, journal, counts)
+            rewritten = bool(counts["computed"]) or not _table_holds(plan)
+            if rewritten:
+                _write_table(plan, journal)
+                journal.compact()
+            if plan.policy.kind == "extrema":
+                _extrema_trajectories(plan)
+            _remove_orphan_runs(plan, journal)
+        except Interrupted as exc:
+            kept = int((journal.index().lookup(plan.keys) >= 0).sum())
+            raise Interrupted(
+                f"interrupted: {kept} of {len(plan.keys)} runs kept; "
+                "run the same command to resume",
+                exc.exit_status - 128,
+            ) from None
         frame = pd.read_parquet(plan.table_path, columns=["status"])
     failed = int((frame["status"] == "failed").sum())
     stats = {
@@ -419,6 +375,49 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
     )  # fmt: skip
     plan.stats = stats
     return stats
+
+
+def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
+    """Compute the runs the journal does not hold; journal them about once a second. On an
+    interrupt, what finished is journaled and the workers are stopped before it propagates."""
+    pending: dict[int, _Pending] = {}
+    buffer: list[pa.Table] = []
+    last_flush = time.monotonic()
+
+    def flush() -> None:
+        nonlocal last_flush
+        with deferred_signals():  # a signal now would lose rows already computed
+            if buffer:
+                journal.append(pa.concat_tables(buffer, promote_options="permissive"))
+                buffer.clear()
+        last_flush = time.monotonic()
+
+    tasks = _tasks(plan, journal.index(), pending, counts)
+    first = next(tasks, None)
+    if first is None:
+        log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
+        return
+    log.info("study %s: %d runs, %d cached", plan.name, len(plan.keys), counts["cached"])
+    executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
+    progress = Progress(len(plan.keys) - counts["cached"], plan.name)
+    clean = False
+    try:
+        for number, results in executor.map_unordered(execute_task, _chain(first, tasks)):
+            table = _journal_table(plan, pending.pop(number).columns, results)
+            buffer.append(table)
+            counts["computed"] += table.num_rows
+            counts["failed"] += results["status"].count("failed")
+            progress.update([{"status": s} for s in results["status"]])
+            if time.monotonic() - last_flush >= JOURNAL_EVERY_S:
+                flush()
+        clean = True
+    finally:
+        if not clean:
+            executor.terminate()  # first: no worker keeps writing while we journal
+        flush()
+        progress.close()
+        if clean:
+            executor.close()
 
 
 def _chain(first: Task, rest: Iterator[Task]) -> Iterator[Task]:

@@ -59,3 +59,23 @@ def two_rate_installed(tmp_path_factory) -> dict[str, str]:
     )
     (info / "entry_points.txt").write_text("[tetherlift.schemes]\ntwo-rate = two_rate:TwoRate\n")
     return {**os.environ, "PYTHONPATH": str(site)}
+
+
+def run_cli(*args: str, cwd: Path, timeout: float = 300, env=None):
+    """``python -m pipeline ARGS`` in ``cwd``, as a user runs it."""
+    import subprocess
+
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+    )
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """``cli(*args, cwd=...)``: run the command line (see :func:`run_cli`)."""
+    return run_cli

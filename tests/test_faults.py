@@ -1,0 +1,351 @@
+"""Fault injection: every fault a user can meet, injected for real, and nothing lost.
+
+Real processes, real files, real signals. Issue items: a stale compiled integrator (1), code
+planted in a cache (5), environmental failures (7), two commands on one study (8), damaged
+files (9), Ctrl-C and SIGTERM (10), bad paths and a full disk (11), resource limits (12).
+
+The fast engines' compiled-code cache: each test runs them in a fresh interpreter with its own
+``TETHERLIFT_CACHE``, so that the cache is really written to and read from disk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+import tetherlift
+
+PACKAGE = Path(tetherlift.__file__).resolve().parent
+PITCH_TERM = "- 1.5 * inv_r3 * sin2a * (1.0 + s * cg2)"
+
+GAINS = """
+import importlib, json, os, warnings
+tl = importlib.import_module(os.environ.get("PACKAGE", "tetherlift"))
+warnings.simplefilter("always")
+system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
+gains = {}
+for engine in tl.ENGINES:
+    options = tl.ENGINES[engine].options_type()
+    if engine == "scipy":
+        options = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
+    result = tl.simulate(system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), tl.Uniform(15.0),
+                         options)
+    assert result.engine == engine
+    gains[engine] = result.apogee_gain_km
+print(json.dumps(gains))
+"""
+
+
+def gains(cache: Path, copy: Path | None = None) -> tuple[dict, str]:
+    """Gains of both engines, from the installed package or from a copy at ``copy``."""
+    env = {**os.environ, "TETHERLIFT_CACHE": str(cache)}
+    if copy is not None:  # imported under its own name: the installed package stays out
+        env.update(PYTHONPATH=str(copy.parent), PACKAGE=copy.name)
+    out = subprocess.run(
+        [sys.executable, "-c", GAINS], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout), out.stderr
+
+
+def test_an_edited_equation_reaches_the_fast_engine_through_a_warm_cache(tmp_path):
+    cache = tmp_path / "cache"
+    before, _ = gains(cache)  # compiles the unedited Eq. (2) and stores it
+    assert any((cache / "heyoka").iterdir())
+    for engine in before:
+        assert before[engine] == pytest.approx(before["scipy"], rel=1e-9), engine
+
+    # The same package with one coefficient of the pitch equation changed, same cache.
+    edited = tmp_path / "tetherlift_edited"
+    shutil.copytree(PACKAGE, edited, ignore=shutil.ignore_patterns("__pycache__"))
+    dynamics = edited / "dynamics.py"
+    text = dynamics.read_text()
+    assert text.count(PITCH_TERM) == 1
+    dynamics.write_text(text.replace(PITCH_TERM, PITCH_TERM.replace("1.5", "1.6")))
+    after, _ = gains(cache, copy=edited)
+
+    assert abs(after["scipy"] - before["scipy"]) > 1.0  # the edit changes the physics ...
+    for engine in after:  # ... and every engine follows it
+        assert after[engine] == pytest.approx(after["scipy"], rel=1e-9), engine
+
+
+def test_a_cache_others_can_write_is_refused(tmp_path):
+    cache = tmp_path / "cache"
+    (cache / "heyoka").mkdir(parents=True)
+    (cache / "heyoka").chmod(0o777)  # anyone could have planted compiled code here
+    result, stderr = gains(cache)
+    assert "cache refused" in stderr and "writable by group or others" in stderr
+    for engine in result:
+        assert result[engine] == pytest.approx(result["scipy"], rel=1e-9), engine
+    assert list((cache / "heyoka").iterdir()) == []  # nothing read, nothing written
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="changing a directory's owner needs root")
+def test_a_cache_owned_by_someone_else_is_refused(tmp_path):
+    cache = tmp_path / "cache"
+    (cache / "heyoka").mkdir(parents=True, mode=0o700)
+    os.chown(cache / "heyoka", 65534, 65534)  # nobody
+    _, stderr = gains(cache)
+    assert "cache refused" in stderr and "owned by uid 65534" in stderr
+    assert list((cache / "heyoka").iterdir()) == []
+
+
+def test_a_new_cache_is_private(tmp_path):
+    cache = tmp_path / "cache"
+    gains(cache)
+    assert (cache / "heyoka").stat().st_mode & 0o777 == 0o700
+
+
+# ------------------------------------------------------------------------- the study's faults
+TRAJECTORY_SWEEP = (
+    "+study=fig5",
+    "study.sweep.deployment.rate_mps={start: 10, stop: 30, step: 0.25}",
+    "study.sweep.initial.roll_deg=[0, 10]",
+    "runner.workers=2",
+    "runner.batch_size=2",
+    "outputs.sample_dt_s=30",
+    "paths.data=d",
+    "paths.reports=r",
+)  # 162 runs with trajectory files, about 20 ms each
+
+
+def table(tmp_path: Path, study: str = "fig5") -> pd.DataFrame:
+    return pd.read_parquet(tmp_path / "d" / study / "metrics.parquet")
+
+
+def journaled(tmp_path: Path, study: str = "fig5") -> int:
+    count = 0
+    for part in (tmp_path / "d" / study / ".journal").glob("part-*.parquet"):
+        with contextlib.suppress(OSError, pa.ArrowException):
+            count += pq.ParquetFile(part).metadata.num_rows
+    return count
+
+
+def start(*args: str, cwd: Path) -> subprocess.Popen:
+    """The command line in its own process group (so that a test can signal all of it)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def wait_for(condition, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+def computed(stderr: str) -> int:
+    return int(stderr.split(" runs (")[1].split(" computed")[0])
+
+
+def lines(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if ln.strip()]
+
+
+def test_environmental_failures_are_retried_and_numerical_ones_cached(tmp_path, cli):
+    """A file where the runs directory belongs: every trajectory write fails. Those runs are
+    failed for the environment, not for the physics: the next command computes them again."""
+    (tmp_path / "d/fig3").mkdir(parents=True)
+    (tmp_path / "d/fig3/runs").write_text("not a directory")
+    out = cli("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path)
+    assert out.returncode == 3, out.stderr
+    first = table(tmp_path, "fig3")
+    assert (first["status"] == "failed").all()
+    assert first["status_reason"].str.startswith("environment: ").all()
+    (tmp_path / "d/fig3/runs").unlink()
+    again = cli("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert computed(again.stderr) == 2
+    assert set(table(tmp_path, "fig3")["status"]) == {"released", "no_release"}
+
+    # A numerical failure (over the RHS budget) is the run's own result: cached ...
+    budget = ("+study=fig5", "study.sweep.deployment.rate_mps=[1, 20]",
+              "study.sweep.initial.roll_deg=[0]", "integrator=reference",
+              "integrator.max_rhs_evaluations=5000", "outputs.trajectories=false",
+              "paths.data=d", "paths.reports=r")  # fmt: skip
+    assert cli(*budget, cwd=tmp_path).returncode == 3
+    cached = cli(*budget, cwd=tmp_path)
+    assert cached.returncode == 3 and computed(cached.stderr) == 0
+    # ... until the user asks for it again.
+    retried = cli(*budget, "study.retry_failed=true", cwd=tmp_path)
+    assert retried.returncode == 3 and computed(retried.stderr) == 1
+
+
+def test_two_commands_on_one_study_wait_and_never_corrupt(tmp_path):
+    procs = [start(*TRAJECTORY_SWEEP, cwd=tmp_path) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    errs = [err for _, err in outs]
+    assert any("in use by pid" in err and "waiting" in err for err in errs), errs
+    assert sorted(computed(err) for err in errs) == [0, 162]  # every run computed once
+    frame = table(tmp_path)
+    assert len(frame) == 162 and frame["run_id"].is_unique and (frame["status"] == "released").all()
+
+
+def test_two_studies_side_by_side_in_one_data_directory(tmp_path):
+    procs = [
+        start("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path),
+        start("+study=table1", "paths.data=d", "paths.reports=r", cwd=tmp_path),
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    index = (tmp_path / "r/index.md").read_text()
+    assert "Fig. 3" in index and "Table 1" in index  # both parts of the shared report
+
+
+def test_damaged_journal_parts_are_set_aside_and_recomputed(tmp_path, cli):
+    args = ("+study=table1", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    journal = tmp_path / "d/table1/.journal"
+    (part,) = journal.glob("part-*.parquet")
+    part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])  # truncated
+    (journal / "part-20990101T000000000000-empty000.parquet").write_bytes(b"")
+    (journal / "part-20990101T000000000000-foreign0.parquet").write_text("run_id,status\n")
+    out = cli(*args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    notes = [ln for ln in lines(out.stderr) if "set aside a damaged part" in ln]
+    assert len(notes) == 3 and "Traceback" not in out.stderr
+    assert len(list((journal / "damaged").iterdir())) == 3  # kept for inspection
+    assert computed(out.stderr) == 5
+    assert (table(tmp_path, "table1")["status"] == "released").all()
+
+
+def test_a_truncated_trajectory_file_is_recomputed(tmp_path, cli):
+    args = ("+study=fig3", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    mcap = sorted((tmp_path / "d/fig3/runs").glob("*/trajectory.mcap"))[0]
+    whole = mcap.read_bytes()
+    mcap.write_bytes(whole[: len(whole) // 3])
+    out = cli(*args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert computed(out.stderr) == 1
+    from pipeline.sinks import SINKS
+
+    assert SINKS["mcap"].is_complete(mcap) and (tmp_path / "r/fig3.png").is_file()
+
+
+def _no_processes_in_group(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_keeps_finished_runs_stops_the_workers_and_says_one_line(
+    tmp_path, cli, signum, status
+):
+    """Ctrl-C reaches the whole process group; SIGTERM (e.g. a batch system's) only the
+    main process. Either way: every finished run kept, workers gone, one line, 130/143."""
+    proc = start(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    wait_for(lambda: journaled(tmp_path) >= 4)
+    if signum == signal.SIGINT:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == status, stderr
+    last = lines(stderr)[-1]
+    assert last.startswith("interrupted: ") and "runs kept; run the same command to resume" in last
+    assert "Traceback" not in stderr
+    kept = int(last.split("interrupted: ")[1].split(" of ")[0])
+    assert kept == journaled(tmp_path) >= 4
+    wait_for(lambda: _no_processes_in_group(proc.pid), timeout=15)  # no orphan left behind
+    resumed = cli(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert computed(resumed.stderr) == 162 - kept
+    frame = table(tmp_path)
+    assert len(frame) == 162 and frame["run_id"].is_unique
+    run_dirs = {p.name for p in (tmp_path / "d/fig5/runs").iterdir()}
+    assert run_dirs == set(frame["run_id"])  # no folder of a lost run left behind
+    assert not [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize(
+    ("setup", "override", "message"),
+    [
+        (lambda t: (t / "afile").write_text("x"), "paths.data=afile", "is a file, not a directory"),
+        (lambda t: None, "paths.data=no/such/parent", "does not exist"),
+        (lambda t: (t / "rfile").write_text("x"), "paths.reports=rfile", "is a file"),
+    ],
+)
+def test_bad_paths_are_found_before_any_run(tmp_path, cli, setup, override, message):
+    setup(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    out = cli("+study=table1", "paths.data=d", "paths.reports=r", override, cwd=tmp_path)
+    assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr
+    assert message in out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def test_a_tilde_in_a_path_is_the_home_directory(tmp_path, cli):
+    home = tmp_path / "home"
+    home.mkdir()
+    out = cli("+study=table1", "paths.data=~/d", "paths.reports=~/r", cwd=tmp_path,
+              env={"HOME": str(home)})  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert (home / "d/table1/metrics.parquet").is_file() and not (tmp_path / "~").exists()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MB tmpfs where the machine allows mounting one (root), else skip."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)],
+                          capture_output=True)  # fmt: skip
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_a_full_disk_ends_with_one_line_and_resumes(small_disk, cli):
+    out = cli(*TRAJECTORY_SWEEP, cwd=small_disk)
+    assert out.returncode in (3, 4), out.stderr  # runs failed for the environment, or the journal
+    assert "Traceback" not in out.stderr
+    if out.returncode == 4:
+        (line,) = [ln for ln in lines(out.stderr) if ln.startswith("error: ")]
+        assert "No space left on device (errno 28)" in line
+    subprocess.run(["mount", "-o", "remount,size=256m", str(small_disk)], check=True)
+    again = cli(*TRAJECTORY_SWEEP, cwd=small_disk)
+    assert again.returncode == 0, again.stderr
+    frame = table(small_disk)
+    assert len(frame) == 162 and (frame["status"] == "released").all()
+
+
+def test_a_huge_sweep_is_refused_before_it_is_expanded(tmp_path, cli):
+    out = cli("+study=fig5", "study.sweep.deployment.rate_mps={start: 1, stop: 60, step: 1e-9}",
+              "paths.data=d", "paths.reports=r", cwd=tmp_path, timeout=60)  # fmt: skip
+    assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr
+    assert "177,000,000,003 runs, more than study.max_runs=5,000,000" in out.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_trajectory_too_long_to_keep_is_refused(tmp_path, cli):
+    out = cli("+study=single", "deployment.rate_mps=0.001", "paths.data=d", "paths.reports=r",
+              cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr
+    assert "more than outputs.max_samples=200,000" in out.stderr
