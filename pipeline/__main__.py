@@ -282,16 +282,9 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     if argv and argv[0] == "replay":
-        from .replay import replay
+        from .replay import main as replay_main
 
-        words, overrides = _split_words(argv[1:])
-        if len(words) != 1:
-            _fail("usage: python -m pipeline replay RUN_ID_OR_PATH [paths.data=DIR]")
-        try:
-            cfg = _compose(overrides)
-        except Exception as exc:
-            _fail(_one_line(exc))
-        raise SystemExit(replay(words[0], Path(cfg.paths.data)))
+        raise SystemExit(replay_main(argv[1:]))
     if argv and argv[0] == "report":
         from .report import run_report_cli
 

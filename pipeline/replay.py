@@ -1,67 +1,308 @@
-"""Open a run's Rerun recording: in the viewer if there is a display, else say how.
+"""Replay runs in the Rerun viewer: one run, or several side by side.
 
-``python -m pipeline.replay TARGET [--data-dir DIR]``, where ``TARGET`` is a run id (found as
-``DIR/*/runs/RUN_ID/recording.rrd``), an ``.rrd`` file or a run directory.
+    python -m pipeline replay RUN_ID                  a run, in a new native viewer
+    python -m pipeline replay STUDY/RUN_ID            the run of that study (an id in several)
+    python -m pipeline replay RUN_ID --study STUDY    the same
+    python -m pipeline replay RUN_ID --web [--port N] serve the web viewer; print its URL
+    python -m pipeline replay FILE.rrd | RUN_DIR      a recording file
+    python -m pipeline replay STUDY --runs ID ID ...  compare runs in one recording
+    python -m pipeline replay STUDY --where deployment.rate_mps=13.3,17.8 [--where K=V,...]
+
+Every run of every study can be replayed: a run whose recording was not kept
+(``outputs.trajectories=false``) is recomputed from its row in ``metrics.parquet`` (its
+parameters are the dotted columns), its ``recording.rrd`` written into its run directory
+(atomically; the same file a sweep with trajectories writes), then opened.
+
+A native viewer is started where there is a display (``DISPLAY``/``WAYLAND_DISPLAY``, macOS,
+Windows), always a new one (``rerun --new``): a viewer already running, perhaps someone
+else's, is left alone. Without a display, or with ``--web``, the web viewer is served on
+``--port`` (default 9090) and its URL printed; Ctrl-C stops it. ``--print`` only prints the
+recording's path. The viewer is started without ``FORCE_RERUN_ANALYTICS`` in its environment
+(the one variable that turns Rerun's analytics on); ``rerun analytics disable`` turns them off
+for good (``docs/replay.md``).
+
+Exit status: 0 on success, 2 when the target names no run (one line on stderr), 1 when the
+viewer cannot start.
 """
 
 from __future__ import annotations
 
 import argparse
 import glob
+import hashlib
+import math
 import os
-import shlex
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from .sinks import SINKS
+from .errors import EXIT_BAD_INPUT
 
-RECORDING_NAME = SINKS["rerun"].file_name
+RECORDING_NAME = "recording.rrd"
+DEFAULT_WEB_PORT = 9090
+#: At most this many runs in one comparison recording.
+MAX_COMPARED = 12
 
 
 class ReplayError(LookupError):
-    """The target names no recording."""
+    """The target names no run or recording."""
 
 
-def find_recording(target: str, data_dir: Path) -> Path:
-    """The ``.rrd`` file that ``target`` names.
+# --- finding runs ----------------------------------------------------------------------------
 
-    Parameters
-    ----------
-    target : str
-        An ``.rrd`` file, a run directory holding ``recording.rrd``, or a run id.
-    data_dir : pathlib.Path
-        The data root, searched as ``data_dir/*/runs/RUN_ID/recording.rrd`` for a run id.
 
-    Returns
-    -------
-    pathlib.Path
-        The recording.
+@dataclass(frozen=True)
+class RunRef:
+    """A run found in a study's table."""
+
+    study: str
+    run_id: str
+    study_dir: Path
+
+    @property
+    def run_dir(self) -> Path:
+        return self.study_dir / "runs" / self.run_id
+
+    @property
+    def recording(self) -> Path:
+        return self.run_dir / RECORDING_NAME
+
+
+def _tables(data_dir: Path, study: str | None) -> list[Path]:
+    pattern = Path(glob.escape(str(data_dir))) / (glob.escape(study) if study else "*")
+    return sorted(Path(p) for p in glob.glob(str(pattern / "metrics.parquet")))
+
+
+def find_run(target: str, data_dir: Path, study: str | None = None) -> RunRef:
+    """The run ``target`` (``RUN_ID`` or ``STUDY/RUN_ID``) names in ``data_dir``.
 
     Raises
     ------
     ReplayError
-        If there is no such recording, or the run id matches several.
+        If no study has it, or several do and none was named.
     """
+    if "/" in target and study is None:
+        study, _, target = target.partition("/")
+    import pyarrow.parquet as pq
+
+    found = []
+    for table in _tables(data_dir, study):
+        ids = pq.read_table(table, columns=["run_id"]).column(0).to_pylist()
+        if target in ids:
+            found.append(RunRef(table.parent.name, target, table.parent))
+    if not found:  # a run directory without a table (a sweep in progress): its recording
+        pattern = Path(glob.escape(str(data_dir))) / (glob.escape(study) if study else "*")
+        dirs = sorted(Path(p) for p in glob.glob(str(pattern / "runs" / glob.escape(target))))
+        found = [RunRef(d.parent.parent.name, target, d.parent.parent) for d in dirs]
+    if len(found) == 1:
+        return found[0]
+    if found:
+        names = ", ".join(f"{r.study}/{r.run_id}" for r in found)
+        raise ReplayError(
+            f"run id {target!r} is in several studies ({names}): "
+            f"give STUDY/{target} or --study STUDY"
+        )
+    where = f"study {study!r} of {data_dir}" if study else f"any study of {data_dir}"
+    raise ReplayError(f"no run {target!r} in {where} (a run id, STUDY/RUN_ID, or an .rrd file)")
+
+
+def study_rows(study_dir: Path):
+    """The study's metrics table (pandas) and its provenance record."""
+    import pandas as pd
+
+    from .store import read_provenance
+
+    table = study_dir / "metrics.parquet"
+    if not table.is_file():
+        raise ReplayError(f"no metrics.parquet in {study_dir}")
+    return pd.read_parquet(table), read_provenance(table)
+
+
+def run_config_of(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's nested run config from its metrics row: the dotted columns of the run sections
+    (``deployment.rate_mps`` -> ``{"deployment": {"rate_mps": ...}}``), missing values (a
+    column another run of the table has) left out."""
+    from .config import SECTIONS, set_dotted
+
+    tree: dict[str, Any] = {}
+    for key, value in row.items():
+        section = str(key).partition(".")[0]
+        if section not in SECTIONS or "." not in str(key):
+            continue
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            continue
+        if hasattr(value, "item"):  # NumPy scalar -> Python
+            value = value.item()
+        set_dotted(tree, str(key), value)
+    return tree
+
+
+def _sampling(provenance: Mapping[str, Any]) -> float:
+    outputs = (provenance.get("study_config") or {}).get("outputs") or {}
+    return float(outputs.get("sample_dt_s", 20.0))
+
+
+def recompute(ref: RunRef) -> Path:
+    """Simulate a run again from its stored config and write its recording (atomically) into
+    its run directory; the same file the sweep would have written. Returns the path."""
+    from .config import build_case, run_id
+    from .execute import RunSpec, write_trajectory_files
+
+    frame, provenance = study_rows(ref.study_dir)
+    rows = frame[frame["run_id"] == ref.run_id]
+    if rows.empty:
+        raise ReplayError(f"run {ref.run_id!r} is not in {ref.study_dir / 'metrics.parquet'}")
+    case = build_case(run_config_of(rows.iloc[0].to_dict()))
+    if not case.simulated:
+        raise ReplayError(f"run {ref.run_id!r} is a prescribed release: it has no trajectory")
+    if run_id(case) != ref.run_id:
+        print(
+            f"replay: note: run {ref.run_id} was computed by another version of the model; "
+            "this is the current model's run of the same parameters",
+            file=sys.stderr,
+        )
+    dt_s = _sampling(provenance)
+    result = case.simulate(dt_s)
+    spec = RunSpec(ref.run_id, ref.study, case.run_config(), str(ref.study_dir / "runs"),
+                   dt_s, ("rerun",))  # fmt: skip
+    write_trajectory_files(ref.run_dir, spec, case, result)
+    return ref.recording
+
+
+def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path:
+    """The ``.rrd`` of ``target`` (a file, a run directory, ``RUN_ID`` or ``STUDY/RUN_ID``),
+    recomputed if the run's recording was not kept."""
     path = Path(target)
     if path.is_file() and path.suffix == ".rrd":
         return path
-    if path.is_dir():
-        if (path / RECORDING_NAME).is_file():
-            return path / RECORDING_NAME
-        raise ReplayError(f"no {RECORDING_NAME} in {path}")
-    pattern = Path(glob.escape(str(data_dir))) / "*" / "runs" / glob.escape(target) / RECORDING_NAME
-    matches = sorted(Path(p) for p in glob.glob(str(pattern)))
-    if len(matches) == 1:
-        return matches[0]
-    if matches:
-        found = ", ".join(str(m) for m in matches)
-        raise ReplayError(f"run id {target!r} is in several studies ({found}); pass a path")
-    raise ReplayError(
-        f"no recording for {target!r}: not an .rrd file, a run directory or a run id in {data_dir}"
-    )
+    if path.is_dir() and (path / RECORDING_NAME).is_file():
+        return path / RECORDING_NAME
+    ref = find_run(target, data_dir, study)
+    if ref.recording.is_file():
+        return ref.recording
+    print(f"replay: recomputing {ref.study}/{ref.run_id} (its recording was not kept)",
+          file=sys.stderr)  # fmt: skip
+    return recompute(ref)
+
+
+# --- comparisons -----------------------------------------------------------------------------
+
+PALETTE = [
+    (230, 50, 50), (60, 160, 230), (240, 190, 25), (80, 200, 120), (190, 90, 220),
+    (250, 130, 40), (0, 200, 200), (220, 220, 220), (150, 110, 60), (255, 105, 180),
+    (120, 120, 255), (160, 200, 60),
+]  # fmt: skip
+
+
+def parse_where(clauses: Sequence[str]) -> dict[str, list[Any]]:
+    """``["deployment.rate_mps=13.3,17.8"]`` -> ``{"deployment.rate_mps": [13.3, 17.8]}``."""
+    out: dict[str, list[Any]] = {}
+    for clause in clauses:
+        key, sep, values = clause.partition("=")
+        if not sep or not key or not values:
+            raise ReplayError(f"--where {clause!r}: give COLUMN=VALUE[,VALUE...]")
+        parsed: list[Any] = []
+        for v in values.split(","):
+            try:
+                parsed.append(float(v))
+            except ValueError:
+                parsed.append(v.strip())
+        out.setdefault(key.strip(), []).extend(parsed)
+    return out
+
+
+def select_runs(frame, run_ids: Sequence[str], where: Mapping[str, list[Any]]):
+    """The rows of ``run_ids`` (in that order) or those matching every ``where`` clause (a
+    number matches to 1e-9 relative)."""
+    import numpy as np
+
+    if run_ids:
+        missing = [r for r in run_ids if r not in set(frame["run_id"])]
+        if missing:
+            raise ReplayError(f"not in this study: {', '.join(missing)}")
+        return frame.set_index("run_id").loc[list(run_ids)].reset_index()
+    mask = np.ones(len(frame), dtype=bool)
+    for key, values in where.items():
+        if key not in frame.columns:
+            import difflib
+
+            close = difflib.get_close_matches(key, list(frame.columns), n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise ReplayError(f"--where: no column {key!r} in metrics.parquet{hint}")
+        column = frame[key]
+        hit = np.zeros(len(frame), dtype=bool)
+        for value in values:
+            if isinstance(value, float) and column.dtype.kind in "fiu":
+                hit |= np.isclose(column.to_numpy(dtype=float), value, rtol=1e-9, atol=1e-12)
+            else:
+                hit |= (column.astype(str) == str(value)).to_numpy()
+        mask &= hit
+    return frame[mask]
+
+
+def _labels(configs: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Each run's label: the parameters whose values differ between the compared runs."""
+    from .sinks.scene import _with_unit, run_parameters
+
+    flats = [run_parameters(c) for c in configs]
+    keys = [k for k in flats[0] if len({repr(f.get(k)) for f in flats}) > 1]
+    labels = []
+    for flat in flats:
+        parts = [" ".join(_with_unit(k, flat.get(k))) for k in keys]
+        labels.append(", ".join(parts) or "run")
+    return labels
+
+
+def build_comparison(study_dir: Path, rows, out: Path | None = None) -> Path:
+    """One recording in which the runs' pitch, roll, length and pitch-rate series overlay
+    (one view each) and their scenes sit side by side. Written (atomically) to
+    ``STUDY/comparisons/<hash of the run ids>.rrd``; returns its path."""
+    from .config import build_case
+    from .files import atomic_write_bytes
+    from .sinks import rerun_compat, rerun_sink
+    from .sinks.rerun_sink import EntityPaths, RunStory
+
+    if len(rows) < 1:
+        raise ReplayError("no run matches: nothing to compare")
+    if len(rows) > MAX_COMPARED:
+        raise ReplayError(f"{len(rows)} runs match; compare at most {MAX_COMPARED}")
+    _, provenance = study_rows(study_dir)
+    dt_s = _sampling(provenance)
+    records = [r for _, r in rows.iterrows()]
+    configs = [run_config_of(r.to_dict()) for r in records]
+    labels = _labels(configs)
+    chunks, runs = [], []
+    for i, (record, config, label) in enumerate(zip(records, configs, labels, strict=True)):
+        case = build_case(config)
+        if not case.simulated:
+            raise ReplayError(f"run {record['run_id']} is a prescribed release: no trajectory")
+        result = case.simulate(dt_s)
+        story = RunStory.of(result, case.system, run_id=str(record["run_id"]),
+                            study=study_dir.name, run_config=case.run_config())  # fmt: skip
+        key = f"run{i}"
+        paths = EntityPaths.for_comparison(key, label, PALETTE[i % len(PALETTE)])
+        run_chunks, facts = rerun_sink.run_chunks(story, paths)
+        chunks += run_chunks
+        runs.append((key, label, facts, case.system.max_length_km))
+    ids = ",".join(str(r["run_id"]) for r in records)
+    digest = hashlib.sha256(ids.encode()).hexdigest()[:12]
+    name = f"{study_dir.name} · compare {len(runs)} runs: {' | '.join(labels)}"
+    chunks.append(rerun_sink.name_chunk(name))
+    chunks.append(rerun_sink.comparison_property_chunk(study_dir.name, records, labels))
+    layout = rerun_sink.comparison_blueprint(runs)
+    storage = rerun_compat.blueprint_storage(rerun_sink.APPLICATION_ID, layout)
+    data = rerun_compat.encode(rerun_sink.APPLICATION_ID, f"compare-{digest}", chunks, storage)
+    path = out or study_dir / "comparisons" / f"{digest}.rrd"
+    atomic_write_bytes(path, data)
+    return path
+
+
+# --- viewers ---------------------------------------------------------------------------------
 
 
 def has_display(environ: Mapping[str, str] | None = None, platform: str | None = None) -> bool:
@@ -73,64 +314,129 @@ def has_display(environ: Mapping[str, str] | None = None, platform: str | None =
     return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
 
 
-def viewer_command(path: Path) -> list[str]:
-    """The command that opens ``path`` in the Rerun viewer: ``rerun PATH``.
-
-    ``rerun`` if it is on ``PATH``, else the one next to this Python, else ``python -m rerun``.
-    """
-    if shutil.which("rerun"):
-        return ["rerun", str(path)]
+def rerun_executable() -> list[str]:
+    """``rerun`` next to this Python (the SDK's own), else on ``PATH``, else ``python -m rerun``."""
     beside = Path(sys.executable).with_name("rerun")
     if beside.is_file():
-        return [str(beside), str(path)]
-    return [sys.executable, "-m", "rerun", str(path)]
+        return [str(beside)]
+    if shutil.which("rerun"):
+        return ["rerun"]
+    return [sys.executable, "-m", "rerun"]
 
 
-def replay(target: str, data_dir: Path) -> int:
-    """Open a run's recording in the Rerun viewer, or print its path and the command.
+def native_command(path: Path) -> list[str]:
+    """A new native viewer on ``path`` (``--new``: never into a viewer already listening)."""
+    return [*rerun_executable(), "--new", str(path)]
 
-    Parameters
-    ----------
-    target : str
-        A run id, an ``.rrd`` file or a run directory (see :func:`find_recording`).
-    data_dir : pathlib.Path
-        The data root.
 
-    Returns
-    -------
-    int
-        0 on success (viewer started, or path and command printed); 2 if ``target`` names no
-        recording, 1 if the viewer cannot start (a one-line error on stderr).
-    """
+def web_command(path: Path, port: int) -> list[str]:
+    """The web viewer serving ``path`` on ``port`` (HTTP); its gRPC proxy on a free port."""
+    return [*rerun_executable(), "--web-viewer", "--web-viewer-port", str(port), "--port",
+            "auto", str(path)]  # fmt: skip
+
+
+def viewer_environment() -> dict[str, str]:
+    """The viewer's environment: ours without the variable that forces analytics on."""
+    return {k: v for k, v in os.environ.items() if k != "FORCE_RERUN_ANALYTICS"}
+
+
+def web_url(port: int, path: Path) -> str:
+    return f"http://localhost:{port}"
+
+
+def open_native(path: Path) -> int:
+    command = native_command(path)
     try:
-        path = find_recording(target, Path(data_dir))
-    except ReplayError as exc:
-        print(f"replay: {exc}", file=sys.stderr)
-        return 2
-    command = viewer_command(path)
-    if has_display():
-        try:
-            subprocess.Popen(command, start_new_session=True)
-        except OSError as exc:
-            print(
-                f"replay: cannot start the viewer ({exc}); run: {shlex.join(command)}",
-                file=sys.stderr,
-            )
-            return 1
-        print(f"opening {path} in the Rerun viewer")
-        return 0
-    print(path)
-    print(f"no display; open it with: {shlex.join(command)}")
+        subprocess.Popen(command, start_new_session=True, env=viewer_environment())
+    except OSError as exc:
+        print(f"replay: cannot start the viewer ({exc})", file=sys.stderr)
+        return 1
+    print(f"opening {path} in a new Rerun viewer")
     return 0
 
 
+def serve_web(path: Path, port: int) -> int:
+    """Serve the web viewer until Ctrl-C; prints its URL first."""
+    command = web_command(path, port)
+    try:
+        proc = subprocess.Popen(command, env=viewer_environment(), stdin=subprocess.DEVNULL)
+    except OSError as exc:
+        print(f"replay: cannot start the web viewer ({exc})", file=sys.stderr)
+        return 1
+    print(f"serving {path}\nopen {web_url(port, path)} in a browser (Ctrl-C stops it)",
+          flush=True)  # fmt: skip
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        return 0
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m pipeline replay",
+        description=__doc__.split("\n\n", 1)[0],
+        epilog=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "target", help="RUN_ID, STUDY/RUN_ID, an .rrd file, a run directory; or STUDY to compare"
+    )
+    parser.add_argument("--study", help="the study whose run this is (an id in several)")
+    parser.add_argument("--runs", nargs="+", metavar="RUN_ID", help="compare these runs of STUDY")
+    parser.add_argument(
+        "--where",
+        action="append",
+        default=[],
+        metavar="COLUMN=V[,V...]",
+        help="compare the runs of STUDY with these values (repeat: all must hold)",
+    )
+    parser.add_argument("--web", action="store_true", help="serve the web viewer, print its URL")
+    parser.add_argument("--port", type=int, default=DEFAULT_WEB_PORT, help="web viewer's port")
+    parser.add_argument("--print", action="store_true", help="only print the recording's path")
+    parser.add_argument("--data-dir", type=Path, default=None, help="data root (default: data)")
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m pipeline.replay TARGET [--data-dir DIR]``."""
-    parser = argparse.ArgumentParser(prog="python -m pipeline.replay", description=__doc__)
-    parser.add_argument("target", help="run id, .rrd file or run directory")
-    parser.add_argument("--data-dir", type=Path, default=Path("data"), help="data root")
-    args = parser.parse_args(argv)
-    return replay(args.target, args.data_dir)
+    """``python -m pipeline replay ...`` (see the module docstring). ``paths.data=DIR`` works
+    as ``--data-dir DIR``."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    data_override = [a for a in args_in if a.startswith("paths.data=")]
+    args_in = [a for a in args_in if not a.startswith("paths.data=")]
+    args = _parser().parse_args(args_in)
+    data_dir = args.data_dir or (
+        Path(data_override[-1].partition("=")[2]) if data_override else Path("data")
+    )
+    try:
+        if args.runs or args.where:
+            study_dir = data_dir / args.target
+            frame, _ = study_rows(study_dir)
+            rows = select_runs(frame, args.runs or [], parse_where(args.where))
+            path = build_comparison(study_dir, rows)
+        else:
+            path = recording_for(args.target, data_dir, args.study)
+    except ReplayError as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.print:
+        print(path)
+        return 0
+    if args.web or not has_display():
+        return serve_web(path, args.port)
+    return open_native(path)
+
+
+def replay(target: str, data_dir: Path) -> int:
+    """Open ``target``'s recording (as ``main([target, "--data-dir", data_dir])``)."""
+    return main([target, "--data-dir", str(data_dir)])
 
 
 if __name__ == "__main__":

@@ -1,74 +1,77 @@
-"""Workarounds for the Rerun SDK, in one place, behind a version check.
+"""How a recording is encoded with the Rerun SDK, in one place.
 
-rerun-sdk 0.41's ``RecordingStream.save(path, default_blueprint=...)`` builds the blueprint in
-a recording stream that it never closes: two threads and about 1 MB for every file, which adds
-up in a worker writing thousands of recordings (1,206 threads after 300 files, measured).
-:func:`save_with_blueprint` does what ``save`` does (``rerun.sinks.save``,
-``create_in_memory_blueprint``) and then disconnects that stream. It needs private calls, so
-it is used only on the versions known to leak (:data:`WORKAROUND`); elsewhere the public call
-runs. ``tests/test_sink_rerun.py::test_the_public_save_still_leaks`` fails on the first
-version that no longer leaks: then this module can go.
+A run's ``.rrd`` holds two stores: the recording and its blueprint. The public
+``RecordingStream.save(path, default_blueprint=...)`` encodes the blueprint again for every
+file, opens a file sink and, on rerun-sdk 0.41, leaks the blueprint's stream (two threads and
+about 1 MB a file: 1,206 threads after 300 files, measured). Instead:
+
+- a blueprint is encoded once per layout into an in-memory store (:func:`blueprint_storage`,
+  kept for the life of the process: a handful per sweep);
+- a run's chunks go to a short-lived recording stream with an in-memory sink, and the file's
+  bytes are the blueprint's store followed by the recording's, with one footer
+  (``concat_as_bytes``, what the SDK itself does for notebooks) (:func:`encode`).
+
+The stream's sinks are then removed (so that it has nothing left to drop, with a warning, when
+it goes) and the SDK's orphaned streams are released, so that a worker writing
+thousands of recordings keeps a flat thread count
+(``tests/test_sink_rerun.py::test_many_files_do_not_leak_threads``).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from collections.abc import Iterable
+from typing import Any
 
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.chunk import Chunk
 
-LEAKY_VERSIONS = ("0.41.",)
+
+def blueprint_storage(application_id: str, layout: rrb.Blueprint) -> Any:
+    """``layout`` as an in-memory store that holds the blueprint and the command that makes
+    it the recording's default (what ``save(default_blueprint=...)`` writes; without it the
+    viewer ignores the blueprint and lays the views out itself). Reusable: never drained."""
+    carrier = rr.RecordingStream(application_id, send_properties=False)
+    memory = carrier.memory_recording()
+    carrier.send_blueprint(layout, make_active=False, make_default=True)
+    _CARRIERS.append(carrier)  # kept alive: its storage is read for every file of the layout
+    return memory
 
 
-def _private_api() -> bool:
+_CARRIERS: list[Any] = []
+
+
+def encode(
+    application_id: str, recording_id: str, chunks: Iterable[Chunk], blueprint: Any
+) -> bytes:
+    """The ``.rrd`` bytes of one recording (``chunks``) with its ``blueprint`` store.
+
+    Parameters
+    ----------
+    application_id, recording_id : str
+        The recording's identity.
+    chunks : iterable of rerun.chunk.Chunk
+        Its data.
+    blueprint : rerun.MemoryRecording
+        From :func:`blueprint_storage`.
+    """
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
     try:
-        import rerun_bindings
-    except ImportError:
-        return False
-    return (
-        hasattr(rr.RecordingStream, "_from_native")
-        and hasattr(rrb.Blueprint, "_log_to_stream")
-        and all(
-            hasattr(rerun_bindings, f)
-            for f in ("new_blueprint", "save", "flush_and_cleanup_orphaned_recordings")
-        )
-    )
+        memory = rec.memory_recording()
+        rec.send_chunks(list(chunks))
+        return blueprint.storage.concat_as_bytes(memory.storage)
+    finally:
+        # No sinks left: nothing for the stream to drop (with a warning) when it goes. Then
+        # the SDK frees the threads of the streams no longer referenced.
+        rr.set_sinks(recording=rec)
+        del rec
+        _release_orphans()
 
 
-#: The workaround applies: a leaky version whose private calls are the ones it uses.
-WORKAROUND = rr.__version__.startswith(LEAKY_VERSIONS) and _private_api()
-
-
-def save_with_blueprint(rec: rr.RecordingStream, path: Path, layout: rrb.Blueprint) -> None:
-    """``rec.save(path, default_blueprint=layout)``, without leaking the blueprint's stream."""
-    if not WORKAROUND:
-        rec.save(path, default_blueprint=layout)
-        return
+def _release_orphans() -> None:
+    """Free the threads of streams no longer referenced (the SDK keeps them otherwise)."""
     import rerun_bindings
 
-    stream = rr.RecordingStream._from_native(
-        rerun_bindings.new_blueprint(
-            application_id=rec.get_application_id(),
-            make_default=False,
-            make_thread_default=False,
-            default_enabled=True,
-        )
-    )
-    try:
-        stream.set_time("blueprint", sequence=0)
-        layout._log_to_stream(stream)
-        storage = stream.memory_recording().storage
-        rerun_bindings.save(
-            path=str(path), default_blueprint=storage, recording=rec.to_native(), write_footer=True
-        )
-    finally:
-        stream.disconnect()
-
-
-def close(rec: rr.RecordingStream) -> None:
-    """Disconnect ``rec`` (closing its file) and free the SDK's threads of orphaned streams."""
-    rec.disconnect()
-    if WORKAROUND:
-        import rerun_bindings
-
-        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    cleanup = getattr(rerun_bindings, "flush_and_cleanup_orphaned_recordings", None)
+    if cleanup is not None:
+        cleanup()

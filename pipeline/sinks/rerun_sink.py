@@ -1,191 +1,611 @@
-"""Rerun sink: one run as a Rerun recording (``recording.rrd``), with a blueprint.
+"""Rerun sink: one run as a Rerun recording (``recording.rrd``) that tells the run's story.
+
+Opened in the Rerun viewer, a recording shows, without touching anything: the orbit with the
+Earth, the centre-of-mass track and both bodies; the tether in the orbiting local-vertical
+frame, seen from the side (pitch) and along the track (roll); pitch and roll, tether length
+and pitch rate over the whole run (one sample per trajectory sample), the release marked on
+each; what the run was (its parameters and outcome, as a document and as recording
+properties); and, after the release, the payload leaving on its new orbit. It plays in about
+a minute (:func:`pipeline.sinks.scene.playback_speed`).
 
 Timeline ``sim_time``: the simulation time, a duration from the start of the run.
 
-Entities (3-D scene in the paper's inertial X-Y-Z frame, ``X`` the orbit normal, shown up;
-**1 scene unit = 1000 km**, :data:`~pipeline.sinks.scene.SCENE_UNIT_KM`)
+Entities (:class:`EntityPaths`; the scene in the paper's inertial X-Y-Z frame, ``X`` the
+orbit normal, shown up, **1 scene unit = 1000 km**; the local frame in km)
 
-Scene scale and colours: :mod:`pipeline.sinks.scene`.
-
-``/world/earth``
-    Static ellipsoid, the Earth.
-``/world/cm_track``
-    Static line strip, the centre-of-mass track over the whole run.
+``/world/earth``, ``/world/cm_track``
+    Static: the Earth (ellipsoid) and the centre-of-mass track over the run.
 ``/world/orbiter``, ``/world/payload``, ``/world/tether``
-    The two ends (points) and the tether (a line between them) over time, on a coarser grid
-    of at most ``max_scene_frames`` samples that always includes the last one.
+    The two ends (points) and the tether (a line between them), on a coarser grid of at most
+    ``max_scene_frames`` samples that always includes the last one; after the release the
+    tether is cleared and both bodies move on their two-body orbits.
 ``/world/release_orbit``
     From the release on, the payload's new orbit (a line strip).
-``/series/attitude_deg``
-    Pitch and roll, deg (two series).
-``/series/length_km``
-    Deployed tether length, km.
-``/series/pitch_rate_n``
-    Pitch rate, in units of the mean motion ``n``.
+``/local/...``
+    The tether in the local frame (``x`` along-track, ``y`` orbit normal, ``z`` up; the
+    orbiter at the origin), with the local vertical, the along-track direction and the
+    direction of the Earth as guides.
+``/series/attitude_deg/{pitch,roll}``, ``/series/length_km``, ``/series/pitch_rate_n``
+    Time series; ``.../release`` marks each at the release. Any :class:`tetherlift.Trajectory`
+    field beyond the core ones (e.g. ``tension_N``) gets ``/series/<field>`` and a view.
+``/events``
+    Text log at the end of deployment and at the release (ticks on the timeline).
+``/run``
+    A markdown document: the run's parameters and outcome.
 
-The time series have one row per trajectory sample. Everything that changes over time is
-sent as columns (:func:`rerun.send_columns`), not one log call per sample. The run's
-outcome is a recording property ``run``.
+Recording properties: ``run`` (run id, study, status, status reason, even when empty),
+``parameters`` (the run config, dotted names) and ``metrics``; the recording name is
+:func:`pipeline.sinks.scene.recording_name` (study and the values that tell the run apart).
+
+Everything is built as :class:`rerun.chunk.Chunk` columns and encoded in one pass with a
+blueprint reused across runs of the same layout (:mod:`.rerun_compat`): no per-sample log
+call, and no recording stream kept open.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import os
+import uuid
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.chunk import Chunk
 
 import tetherlift as tl
 
-from ..files import atomic_path
-from .rerun_compat import close, save_with_blueprint
+from ..files import atomic_write_bytes
+from . import rerun_compat
 from .scene import (
     EARTH,
     EARTH_RADIUS_KM,
+    GUIDE,
     ORBITER,
     PAYLOAD,
+    RELEASE,
     ROLL,
     SCENE_FRAMES,
     SCENE_UNIT_KM,
     TETHER,
     TRACK,
     body_positions,
+    extra_fields,
+    field_label,
+    motion_after_release,
+    playback_speed,
+    recording_name,
     release_of,
+    run_parameters,
     scene_indices,
+    tether_in_local_frame_km,
     trajectory_columns,
 )
 
+APPLICATION_ID = "tetherlift"
 TIMELINE = "sim_time"
 
-EARTH_PATH = "/world/earth"
-TRACK_PATH = "/world/cm_track"
-ORBITER_PATH = "/world/orbiter"
-PAYLOAD_PATH = "/world/payload"
-TETHER_PATH = "/world/tether"
-RELEASE_ORBIT_PATH = "/world/release_orbit"
-ATTITUDE_PATH = "/series/attitude_deg"
-LENGTH_PATH = "/series/length_km"
-PITCH_RATE_PATH = "/series/pitch_rate_n"
+
+#: The series of one run's recording: kind -> the view (entity group) it is drawn in.
+SINGLE_GROUPS = {
+    "pitch": "attitude_deg", "roll": "attitude_deg", "length": "length_km",
+    "pitch_rate": "pitch_rate_n",
+}  # fmt: skip
+#: In a comparison, every kind has a view of its own, holding that series of every run.
+COMPARISON_GROUPS = {
+    "pitch": "pitch_deg",
+    "roll": "roll_deg",
+    "length": "length_km",
+    "pitch_rate": "pitch_rate_n",
+}
 
 
-def blueprint() -> rrb.Blueprint:
-    """The layout: the orbit and a view following the tether, beside the time series."""
-    scene = rrb.Vertical(
-        rrb.Spatial3DView(name="Orbit", origin="/world"),
-        rrb.Spatial3DView(
-            name="Tether (follows the orbiter)",
-            origin="/world",
-            contents=[ORBITER_PATH, PAYLOAD_PATH, TETHER_PATH],
-            eye_controls=rrb.EyeControls3D(tracking_entity=ORBITER_PATH),
-        ),
-        row_shares=[2, 1],
-    )
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name="Pitch and roll (deg)", origin=ATTITUDE_PATH),
-        rrb.TimeSeriesView(name="Tether length (km)", origin=LENGTH_PATH),
-        rrb.TimeSeriesView(name="Pitch rate (n)", origin=PITCH_RATE_PATH),
-    )
-    return rrb.Blueprint(rrb.Horizontal(scene, series, column_shares=[3, 2]))
+@dataclass(frozen=True)
+class EntityPaths:
+    """Where a run's entities go. A comparison puts several runs side by side, each under
+    ``/runs/KEY``, and overlays their series in one view per kind (``key`` set)."""
+
+    world: str = "/world"
+    local: str = "/local"
+    events: str = "/events"
+    document: str = "/run"
+    key: str = ""  #: the run's key in a comparison ("" in a single-run recording)
+    label: str = ""  #: the run's name in series legends (comparison)
+    colour: tuple[int, int, int] | None = None  #: one colour for all its series (comparison)
+
+    @classmethod
+    def for_comparison(cls, key: str, label: str, colour: tuple[int, int, int]) -> EntityPaths:
+        root = f"/runs/{key}"
+        return cls(f"{root}/world", f"{root}/local", f"{root}/events", f"{root}/run", key,
+                   label, colour)  # fmt: skip
+
+    def series(self, kind: str) -> str:
+        """``/series/attitude_deg/pitch`` (one run), ``/series/pitch_deg/KEY`` (comparison);
+        a trajectory field beyond the core ones: ``/series/FIELD/FIELD`` or ``.../KEY``."""
+        if self.key:
+            return f"/series/{COMPARISON_GROUPS.get(kind, kind)}/{self.key}"
+        return f"/series/{SINGLE_GROUPS.get(kind, kind)}/{kind}"
+
+    def marker(self, kind: str) -> str:
+        """The release marker on that series."""
+        return f"{self.series(kind)}_release"
 
 
-def log_run(
-    rec: rr.RecordingStream,
-    trajectory: tl.Trajectory,
-    system: tl.TetherSystem,
-    release: Mapping[str, Any] | None = None,
-    *,
-    properties: Mapping[str, str | float] | None = None,
-    max_scene_frames: int = 1000,
-) -> None:
-    """Log one run into an open recording stream.
+# --- the recording's data --------------------------------------------------------------------
 
-    Parameters
-    ----------
-    rec : rerun.RecordingStream
-        The stream, already connected to its sink (file, viewer, memory).
-    trajectory : tetherlift.Trajectory
-        The sampled run.
-    system : tetherlift.TetherSystem
-        The tether system, for the positions of the orbiter and the payload.
-    release : mapping, optional
-        ``release_time_s``, ``position_km`` and ``velocity_kms`` of the payload at the
-        release; ``None`` if the payload was not released.
-    properties : mapping of str to str or float, optional
-        Sent as the recording property ``run`` (e.g. run id, status, metrics).
-    max_scene_frames : int
-        At most this many samples of the moving 3-D entities.
+
+def _static(path: str, archetype: Any) -> Chunk:
+    """A static chunk of one row holding all of ``archetype``'s instances."""
+    batches = archetype.as_component_batches()
+    return Chunk.from_columns(path, [], [b.partition([len(b.as_arrow_array())]) for b in batches])
+
+
+def _temporal(path: str, t_s: np.ndarray, columns: Any) -> Chunk:
+    return Chunk.from_columns(path, [rr.TimeColumn(TIMELINE, duration=t_s)], columns)
+
+
+@functools.lru_cache(maxsize=512)
+def _style(path: str, kind: str, *args: Any) -> Chunk:
+    """A static chunk that depends on nothing but its arguments, made once per process (the
+    SDK's conversion of an archetype costs far more than the data: up to 6 ms)."""
+    body = rr.Radius.ui_points(5.0)
+    if kind == "view":
+        archetype = getattr(rr.ViewCoordinates, args[0])
+    elif kind == "earth":
+        radius = EARTH_RADIUS_KM / SCENE_UNIT_KM
+        archetype = rr.Ellipsoids3D(
+            half_sizes=[[radius] * 3], colors=[EARTH], fill_mode=rr.components.FillMode.Solid
+        )
+    elif kind == "body":
+        archetype = rr.Points3D.from_fields(colors=[args[0]], radii=body)
+    elif kind == "origin":
+        archetype = rr.Points3D([[0.0, 0.0, 0.0]], colors=[args[0]], radii=body)
+    elif kind == "line":
+        archetype = rr.LineStrips3D.from_fields(
+            colors=[args[0]], radii=rr.Radius.ui_points(args[1])
+        )
+    elif kind == "series":
+        archetype = rr.SeriesLines(names=args[0], colors=[args[1]], widths=1.5)
+    elif kind == "marker":
+        archetype = rr.SeriesPoints(
+            names=args[0], colors=[args[1]], markers="diamond", marker_sizes=7.0
+        )
+    elif kind == "guides":
+        length = args[0]
+        archetype = rr.Arrows3D(
+            origins=[[0.0, 0.0, 0.0]] * 3,
+            vectors=[[0, 0, 1.15 * length], [0.35 * length, 0, 0], [0, 0, -0.35 * length]],
+            colors=[GUIDE, GUIDE, EARTH],
+            labels=["local vertical (up)", "along-track", "to the Earth"],
+            radii=rr.Radius.ui_points(0.75),
+            show_labels=True,
+        )
+    else:
+        raise ValueError(kind)
+    return _static(path, archetype)
+
+
+@dataclass
+class RunStory:
+    """What one run's recording holds, from its trajectory: the inputs of the chunks."""
+
+    trajectory: tl.Trajectory
+    system: tl.TetherSystem
+    run_id: str
+    study: str = ""
+    run_config: Mapping[str, Any] | None = None
+    status: str = ""
+    status_reason: str = ""
+    metrics: Mapping[str, float] = field(default_factory=dict)
+    release: Mapping[str, Any] | None = None
+    max_scene_frames: int = SCENE_FRAMES
+
+    @classmethod
+    def of(
+        cls,
+        result: tl.RunResult,
+        system: tl.TetherSystem,
+        *,
+        run_id: str,
+        study: str = "",
+        run_config: Mapping[str, Any] | None = None,
+        max_scene_frames: int = SCENE_FRAMES,
+    ) -> RunStory:
+        if result.trajectory is None:
+            raise ValueError(f"run {run_id!r} has no trajectory (simulate with sample_dt_s)")
+        return cls(
+            result.trajectory, system, run_id, study, run_config, str(result.status),
+            result.status_reason, result.metrics(), release_of(result), max_scene_frames,
+        )  # fmt: skip
+
+    @property
+    def name(self) -> str:
+        return recording_name(self.study, self.run_config, self.run_id)
+
+
+def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[list[Chunk], dict]:
+    """The chunks of one run, and the facts the blueprint needs (``end_s``, ``extent``,
+    ``extra``: the scene's end time, the largest orbit radius in scene units, extra fields).
 
     Raises
     ------
     ValueError
         If the trajectory's fields are not 1-D arrays of one common, non-zero length.
     """
-    columns = trajectory_columns(trajectory)
-    scene = body_positions(columns, system)
-    frames = scene_indices(columns["t_s"].size, max_scene_frames)
+    columns = trajectory_columns(story.trajectory)
+    t = columns["t_s"]
+    scene = body_positions(columns, story.system)
+    frames = scene_indices(t.size, story.max_scene_frames)
+    after = motion_after_release(columns, story.system, story.release)
+    chunks: list[Chunk] = []
+    world, local = paths.world, paths.local
 
-    if properties:
-        rec.send_property("run", rr.AnyValues(**properties))
-    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_X_UP, static=True)
-    earth = [[EARTH_RADIUS_KM / SCENE_UNIT_KM] * 3]
-    rec.log(
-        EARTH_PATH,
-        rr.Ellipsoids3D(half_sizes=earth, colors=[EARTH], fill_mode=rr.components.FillMode.Solid),
-        static=True,
-    )
-    track = rr.LineStrips3D([scene["cm"][frames]], colors=[TRACK], radii=rr.Radius.ui_points(0.5))
-    rec.log(TRACK_PATH, track, static=True)
-    points = rr.Radius.ui_points(4.0)
-    rec.log(ORBITER_PATH, rr.Points3D.from_fields(colors=[ORBITER], radii=points), static=True)
-    rec.log(PAYLOAD_PATH, rr.Points3D.from_fields(colors=[PAYLOAD], radii=points), static=True)
-    line = rr.Radius.ui_points(1.0)
-    rec.log(TETHER_PATH, rr.LineStrips3D.from_fields(colors=[TETHER], radii=line), static=True)
-
-    frame_time = [rr.TimeColumn(TIMELINE, duration=columns["t_s"][frames])]
+    # The 3-D scene, inertial.
+    chunks.append(_style(world, "view", "RIGHT_HAND_X_UP"))
+    chunks.append(_style(f"{world}/earth", "earth"))
+    track = rr.LineStrips3D([scene["cm"][frames]], colors=[TRACK], radii=rr.Radius.ui_points(0.75))
+    chunks.append(_static(f"{world}/cm_track", track))
+    chunks.append(_style(f"{world}/orbiter", "body", ORBITER))
+    chunks.append(_style(f"{world}/payload", "body", PAYLOAD))
+    chunks.append(_style(f"{world}/tether", "line", TETHER, 1.5))
+    frame_t = t[frames]
     orbiter, payload = scene["orbiter"][frames], scene["payload"][frames]
-    rec.send_columns(ORBITER_PATH, frame_time, rr.Points3D.columns(positions=orbiter))
-    rec.send_columns(PAYLOAD_PATH, frame_time, rr.Points3D.columns(positions=payload))
+    if after is not None:
+        frame_t_all = np.concatenate([frame_t, after.t_s])
+        orbiter_all = np.concatenate([orbiter, after.orbiter])
+        payload_all = np.concatenate([payload, after.payload])
+    else:
+        frame_t_all, orbiter_all, payload_all = frame_t, orbiter, payload
+    chunks.append(
+        _temporal(f"{world}/orbiter", frame_t_all, rr.Points3D.columns(positions=orbiter_all))
+    )
+    chunks.append(
+        _temporal(f"{world}/payload", frame_t_all, rr.Points3D.columns(positions=payload_all))
+    )
     tether = np.stack([orbiter, payload], axis=1)  # (frames, 2, 3): one 2-point strip a row
-    rec.send_columns(TETHER_PATH, frame_time, rr.LineStrips3D.columns(strips=tether))
-
-    if release is not None:
+    chunks.append(_temporal(f"{world}/tether", frame_t, rr.LineStrips3D.columns(strips=tether)))
+    extent = float(np.max(np.linalg.norm(scene["cm"], axis=1)))
+    if story.release is not None:
+        t_release = float(story.release["release_time_s"])
         conic_km = tl.conic_points_km(
-            np.asarray(release["position_km"], dtype=float),
-            np.asarray(release["velocity_kms"], dtype=float),
+            np.asarray(story.release["position_km"], dtype=float),
+            np.asarray(story.release["velocity_kms"], dtype=float),
             tl.MU_EARTH_KM3_S2,
         )
-        rec.log(
-            RELEASE_ORBIT_PATH,
-            rr.LineStrips3D.from_fields(colors=[PAYLOAD], radii=line),
-            static=True,
+        conic = conic_km / SCENE_UNIT_KM
+        extent = max(extent, float(np.max(np.linalg.norm(conic, axis=1))))
+        chunks.append(_style(f"{world}/release_orbit", "line", PAYLOAD, 1.0))
+        chunks.append(
+            _temporal(
+                f"{world}/release_orbit",
+                np.array([t_release]),
+                rr.LineStrips3D.columns(strips=[conic]),
+            )
         )
-        rec.send_columns(
-            RELEASE_ORBIT_PATH,
-            [rr.TimeColumn(TIMELINE, duration=[float(release["release_time_s"])])],
-            rr.LineStrips3D.columns(strips=[conic_km / SCENE_UNIT_KM]),
-        )
+        if after is not None:  # the tether is gone once the payload is let go
+            chunks.append(
+                _temporal(f"{world}/tether", after.t_s[:1], rr.Clear.columns(is_recursive=[False]))
+            )
 
-    time = [rr.TimeColumn(TIMELINE, duration=columns["t_s"])]
-    attitude = np.column_stack([np.degrees(columns["alpha_rad"]), np.degrees(columns["gamma_rad"])])
-    rec.log(
-        ATTITUDE_PATH,
-        rr.SeriesLines(names=["pitch", "roll"], colors=[PAYLOAD, ROLL]),
-        static=True,
+    # The tether in the local frame, km, the orbiter at the origin.
+    length_max = story.system.max_length_km
+    chunks.append(_style(local, "view", "RIGHT_HAND_Z_UP"))
+    chunks.append(_style(f"{local}/guides", "guides", float(length_max)))
+    chunks.append(_style(f"{local}/orbiter", "origin", ORBITER))
+    chunks.append(_style(f"{local}/payload", "body", PAYLOAD))
+    chunks.append(_style(f"{local}/tether", "line", TETHER, 1.5))
+    relative = tether_in_local_frame_km(columns)[frames]
+    chunks.append(_temporal(f"{local}/payload", frame_t, rr.Points3D.columns(positions=relative)))
+    strips = np.stack([np.zeros_like(relative), relative], axis=1)
+    chunks.append(_temporal(f"{local}/tether", frame_t, rr.LineStrips3D.columns(strips=strips)))
+
+    # The time series: every sample; the release marked on each.
+    suffix = f" · {paths.label}" if paths.label else ""
+    colours = {"pitch": PAYLOAD, "roll": ROLL, "length": ORBITER, "pitch_rate": PAYLOAD}
+    series = {
+        "pitch": (np.degrees(columns["alpha_rad"]), "pitch, deg"),
+        "roll": (np.degrees(columns["gamma_rad"]), "roll, deg"),
+        "length": (columns["length_km"], "tether length, km"),
+        "pitch_rate": (columns["alpha_rate"], "pitch rate, n"),
+    }
+    extra = extra_fields(story.trajectory)
+    for name in extra:
+        title, unit = field_label(name)
+        series[name] = (columns[name], f"{title.lower()}, {unit}" if unit else title.lower())
+    for kind, (values, label) in series.items():
+        path = paths.series(kind)
+        colour = paths.colour or colours.get(kind, PAYLOAD)
+        chunks.append(_style(path, "series", f"{label}{suffix}", colour))
+        chunks.append(_temporal(path, t, rr.Scalars.columns(scalars=values)))
+        if story.release is not None:
+            marker = paths.marker(kind)
+            name = "release (delta)" if kind == "pitch_rate" else "release"
+            chunks.append(_style(marker, "marker", f"{name}{suffix}", RELEASE))
+            at = np.array([float(story.release["release_time_s"])])
+            chunks.append(_temporal(marker, at, rr.Scalars.columns(scalars=values[-1:])))
+
+    # Events on the timeline, and what the run was.
+    deployment_end = story.metrics.get("deployment_end_s", math.nan)
+    events_t, events_text = [], []
+    if math.isfinite(deployment_end) and deployment_end <= t[-1]:
+        events_t.append(deployment_end)
+        events_text.append(f"deployment complete: {length_max:g} km at t = {deployment_end:,.0f} s")
+    if story.release is not None:
+        events_t.append(float(story.release["release_time_s"]))
+        events_text.append(_release_text(story.metrics))
+    else:
+        events_t.append(float(t[-1]))
+        events_text.append(f"no release: {story.status_reason or story.status}")
+    chunks.append(
+        _temporal(
+            paths.events,
+            np.array(events_t),
+            rr.TextLog.columns(text=events_text, level=["INFO"] * len(events_t)),
+        )
     )
-    rec.send_columns(
-        ATTITUDE_PATH,
-        time,
-        rr.Scalars.columns(scalars=attitude.ravel()).partition(np.full(attitude.shape[0], 2)),
+    chunks.append(
+        _static(
+            paths.document, rr.TextDocument(_summary_markdown(story), media_type="text/markdown")
+        )
     )
-    rec.log(LENGTH_PATH, rr.SeriesLines(names="tether length", colors=[ORBITER]), static=True)
-    rec.send_columns(LENGTH_PATH, time, rr.Scalars.columns(scalars=columns["length_km"]))
-    rec.log(PITCH_RATE_PATH, rr.SeriesLines(names="pitch rate", colors=[PAYLOAD]), static=True)
-    rec.send_columns(PITCH_RATE_PATH, time, rr.Scalars.columns(scalars=columns["alpha_rate"]))
+    end_s = float(frame_t_all[-1])
+    return chunks, {"end_s": end_s, "extent": extent, "extra": tuple(extra)}
+
+
+def _release_text(metrics: Mapping[str, float]) -> str:
+    return (
+        f"release at t = {metrics.get('release_time_s', math.nan):,.0f} s: "
+        f"pitch rate delta = {metrics.get('delta', math.nan):.4g} n, "
+        f"apogee gain {metrics.get('apogee_gain_km', math.nan):,.1f} km"
+    )
+
+
+def _summary_markdown(story: RunStory) -> str:
+    """The run at a glance: outcome, key metrics, every parameter."""
+    m = story.metrics
+    lines = [f"## {story.name}", "", f"run `{story.run_id}` · study `{story.study or '-'}`", ""]
+    outcome = story.status + (f" ({story.status_reason})" if story.status_reason else "")
+    lines.append(f"**{outcome}**")
+    if story.release is not None:
+        lines += [
+            "",
+            "| metric | value |",
+            "|---|---|",
+            f"| release time | {m.get('release_time_s', math.nan):,.1f} s |",
+            f"| pitch rate at release, delta | {m.get('delta', math.nan):.4f} n |",
+            f"| apogee gain | {m.get('apogee_gain_km', math.nan):,.1f} km |",
+            f"| inclination change | {m.get('inclination_change_deg', math.nan):.4f} deg |",
+            f"| eccentricity after | {m.get('eccentricity_after', math.nan):.5f} |",
+        ]
+    params = run_parameters(story.run_config)
+    if params:
+        lines += ["", "| parameter | value |", "|---|---|"]
+        lines += [f"| `{k}` | {v} |" for k, v in params.items()]
+    lines += [
+        "",
+        "Scene: 1 unit = 1000 km (the Earth's radius is 6.378). Local frame: km, x along-track, "
+        "y orbit normal, z up. Rates in units of n, the mean motion of the initial orbit.",
+    ]
+    return "\n".join(lines)
+
+
+def property_chunks(story: RunStory) -> list[Chunk]:
+    """The recording properties ``run``, ``parameters``, ``metrics`` and the recording name."""
+    run = {"run_id": story.run_id, "study": story.study, "status": story.status,
+           "status_reason": story.status_reason}  # fmt: skip
+    params = {k: (v if isinstance(v, int | float | str) else str(v))
+              for k, v in run_parameters(story.run_config).items()}  # fmt: skip
+    # Typed arrays: an empty string (no status reason) is kept, not dropped as "untyped".
+    run_values = {k: pa.array([v], type=pa.utf8()) for k, v in run.items()}
+    chunks = [Chunk.from_property("run", rr.AnyValues(**run_values))]
+    if params:
+        chunks.append(Chunk.from_property("parameters", rr.AnyValues(**params)))
+    if story.metrics:
+        metrics = {k: float(v) for k, v in story.metrics.items()}
+        chunks.append(Chunk.from_property("metrics", rr.AnyValues(**metrics)))
+    chunks.append(name_chunk(story.name))
+    return chunks
+
+
+def name_chunk(name: str) -> Chunk:
+    """The recording's name (what the viewer lists it as)."""
+    return _static("/__properties", rr.archetypes.RecordingInfo(name=name))
+
+
+def comparison_property_chunk(study: str, rows: Sequence[Any], labels: Sequence[str]) -> Chunk:
+    """Property ``compared``: the study, and each run's id and label."""
+    values = {"study": pa.array([study], type=pa.utf8())}
+    for i, (row, label) in enumerate(zip(rows, labels, strict=True)):
+        values[f"run{i}"] = pa.array([f"{row['run_id']}: {label}"], type=pa.utf8())
+    return Chunk.from_property("compared", rr.AnyValues(**values))
+
+
+# --- the blueprint ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What a run's blueprint depends on, rounded so that runs of a sweep share a few."""
+
+    playback_speed: float
+    orbit_extent: float  #: largest orbit radius to frame, scene units (2 significant digits)
+    tether_km: float  #: the fully deployed length, km
+    extra: tuple[str, ...] = ()
+
+    @classmethod
+    def for_run(cls, facts: Mapping[str, Any], tether_km: float) -> Layout:
+        extent = float(f"{facts['extent'] * 1.05:.2g}")
+        return cls(playback_speed(facts["end_s"]), extent, float(tether_km), facts["extra"])
+
+
+_NAMESPACE = uuid.UUID("6f1d1c2e-8d7a-4b8e-9f35-5a3b1f0e2c11")
+
+
+def _fixed_ids(part: Any, name: str) -> Any:
+    """Give a view or container an id derived from its place in the layout, so that the same
+    layout always encodes to the same blueprint."""
+    part.id = uuid.uuid5(_NAMESPACE, name)
+    return part
+
+
+def _whole_run() -> rrb.VisibleTimeRange:
+    return rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+
+
+def _series_view(name: str, origin: str, key: str) -> rrb.TimeSeriesView:
+    # The whole run on the x axis (the default is the cursor +- 30 s) and in the query.
+    whole = rr.TimeRange(
+        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    view = rrb.TimeSeriesView(
+        name=name,
+        origin=origin,
+        time_ranges=[_whole_run()],
+        axis_x=rrb.TimeAxis(view_range=whole),
+        plot_legend=rrb.PlotLegend(corner="RightBottom", visible=True),
+    )
+    return _fixed_ids(view, key)
+
+
+def orbit_view(origin: str, extent: float, name: str, key: str) -> rrb.Spatial3DView:
+    """The orbit from above its plane and in front of the start, the Earth and the whole
+    (new) orbit in frame; no grid (it would cut the Earth)."""
+    d = 3.2 * extent
+    eye = rrb.EyeControls3D(
+        kind="Orbital",
+        position=[0.75 * d, 0.6 * d, -0.3 * d],
+        look_target=[0.0, 0.0, 0.0],
+        eye_up=[1.0, 0.0, 0.0],
+    )
+    view = rrb.Spatial3DView(
+        name=name, origin=origin, eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False),
+        background=[10, 12, 20],
+    )  # fmt: skip
+    return _fixed_ids(view, key)
+
+
+def local_views(origin: str, tether_km: float, key: str) -> list[rrb.Spatial3DView]:
+    """The tether in the local frame from the side (looking along the orbit normal: pitch is
+    the angle from the vertical) and along the track (roll)."""
+    h = 0.5 * tether_km
+    d = 3.2 * tether_km
+    sides = (
+        ("pitch", [0.0, -d, h], "Tether, local frame, side view: pitch (km)"),
+        ("roll", [d, 0.0, h], "Tether, local frame, along-track view: roll (km)"),
+    )
+    views = []
+    for which, position, name in sides:
+        eye = rrb.EyeControls3D(
+            kind="Orbital", position=position, look_target=[0.0, 0.0, h], eye_up=[0.0, 0.0, 1.0]
+        )
+        grid = rrb.LineGrid3D(visible=True, spacing=tether_km / 4, plane=rr.components.Plane3D.XY)
+        view = rrb.Spatial3DView(name=name, origin=origin, eye_controls=eye, line_grid=grid)
+        views.append(_fixed_ids(view, f"{key}/{which}"))
+    return views
+
+
+def blueprint(layout: Layout) -> rrb.Blueprint:
+    """The layout of one run's recording: scene on the left, what the run was and its series
+    on the right, playing the whole run in about a minute."""
+    series = [
+        _series_view("Pitch and roll (deg)", "/series/attitude_deg", "series/attitude"),
+        _series_view("Tether length (km)", "/series/length_km", "series/length"),
+        _series_view(
+            "Pitch rate (units of n, the initial orbit's mean motion)",
+            "/series/pitch_rate_n",
+            "series/pitch_rate",
+        ),
+    ]
+    for name in layout.extra:
+        title, unit = field_label(name)
+        series.append(
+            _series_view(
+                f"{title} ({unit})" if unit else title, f"/series/{name}", f"series/{name}"
+            )
+        )
+    document = _fixed_ids(rrb.TextDocumentView(name="The run", origin="/run"), "run")
+    scene = _fixed_ids(
+        rrb.Vertical(
+            orbit_view("/world", layout.orbit_extent, "Orbit (1 unit = 1000 km)", "orbit"),
+            _fixed_ids(rrb.Horizontal(*local_views("/local", layout.tether_km, "local")), "locals"),
+            row_shares=[3, 2],
+        ),
+        "scene",
+    )
+    right = _fixed_ids(
+        rrb.Vertical(document, *series, row_shares=[2.2, 2, 1, 1] + [1] * len(layout.extra)),
+        "right",
+    )
+    root = _fixed_ids(rrb.Horizontal(scene, right, column_shares=[3, 2]), "root")
+    return rrb.Blueprint(
+        root,
+        rrb.TimePanel(
+            timeline=TIMELINE, playback_speed=layout.playback_speed, play_state="playing"
+        ),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )
+
+
+def comparison_blueprint(
+    runs: Sequence[tuple[str, str, Mapping[str, Any], float]],
+) -> rrb.Blueprint:
+    """Runs side by side (``(key, label, facts, tether_km)`` each): their orbits and tethers
+    in a row, and below one view per series kind holding every run's series."""
+    columns = []
+    for key, label, facts, tether_km in runs:
+        extent = float(f"{facts['extent'] * 1.05:.2g}")
+        orbit = orbit_view(f"/runs/{key}/world", extent, f"{label}: orbit (1 unit = 1000 km)",
+                           f"cmp/{key}/orbit")  # fmt: skip
+        pitch_view = local_views(f"/runs/{key}/local", tether_km, f"cmp/{key}/local")[0]
+        pitch_view.name = f"{label}: tether, side view (km)"
+        columns.append(_fixed_ids(rrb.Vertical(orbit, pitch_view, row_shares=[3, 2]), f"cmp/{key}"))
+    series = [
+        _series_view("Pitch (deg)", "/series/pitch_deg", "cmp/pitch"),
+        _series_view("Roll (deg)", "/series/roll_deg", "cmp/roll"),
+        _series_view("Tether length (km)", "/series/length_km", "cmp/length"),
+        _series_view("Pitch rate (units of n)", "/series/pitch_rate_n", "cmp/pitch_rate"),
+    ]
+    for name in runs[0][2]["extra"] if runs else ():
+        title, unit = field_label(name)
+        series.append(_series_view(f"{title} ({unit})", f"/series/{name}", f"cmp/{name}"))
+    top = _fixed_ids(rrb.Horizontal(*columns), "cmp/scenes")
+    bottom = _fixed_ids(rrb.Horizontal(*series), "cmp/series")
+    end_s = max(facts["end_s"] for _, _, facts, _ in runs)
+    return rrb.Blueprint(
+        _fixed_ids(rrb.Vertical(top, bottom, row_shares=[3, 2]), "cmp/root"),
+        rrb.TimePanel(
+            timeline=TIMELINE, playback_speed=playback_speed(end_s), play_state="playing"
+        ),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _layout_blueprint(layout: Layout) -> Any:
+    """The encoded blueprint of a layout, made once per process and reused."""
+    return rerun_compat.blueprint_storage(APPLICATION_ID, blueprint(layout))
+
+
+# --- files -----------------------------------------------------------------------------------
+
+
+def encode_run(story: RunStory) -> bytes:
+    """One run's ``.rrd`` bytes: its data, its properties and its blueprint."""
+    chunks, facts = run_chunks(story)
+    chunks += property_chunks(story)
+    layout = Layout.for_run(facts, story.system.max_length_km)
+    return rerun_compat.encode(APPLICATION_ID, story.run_id, chunks, _layout_blueprint(layout))
 
 
 def write_rrd_file(
@@ -194,9 +614,11 @@ def write_rrd_file(
     system: tl.TetherSystem,
     *,
     run_id: str,
+    study: str = "",
+    run_config: Mapping[str, Any] | None = None,
     max_scene_frames: int = 1000,
 ) -> Path:
-    """Write one run to a Rerun ``.rrd`` file with the default :func:`blueprint`, atomically.
+    """Write one run to a Rerun ``.rrd`` file with its blueprint, atomically.
 
     The recording has application id ``tetherlift`` and recording id ``run_id``. The file is
     written to a temporary name in the same directory and renamed to ``path`` when complete;
@@ -210,10 +632,12 @@ def write_rrd_file(
         The run, simulated with ``sample_dt_s`` so that it has a trajectory.
     system : tetherlift.TetherSystem
         Its tether system.
-    run_id : str
-        Identifier of the run.
+    run_id, study : str
+        Identify the run.
+    run_config : mapping, optional
+        The canonical run config (nested), shown as parameters and in the recording name.
     max_scene_frames : int
-        As for :func:`log_run`.
+        At most this many samples of the moving 3-D entities before the release.
 
     Returns
     -------
@@ -223,30 +647,13 @@ def write_rrd_file(
     Raises
     ------
     ValueError
-        If ``result`` has no trajectory.
+        If ``result`` has no trajectory, or its fields are not 1-D arrays of one length.
     """
-    if result.trajectory is None:
-        raise ValueError(f"run {run_id!r} has no trajectory (simulate with sample_dt_s)")
-    path = Path(path)
-    properties = {"run_id": run_id, "status": result.status, "status_reason": result.status_reason}
-    properties.update(result.metrics())
-    with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(application_id="tetherlift", recording_id=run_id)
-        try:
-            save_with_blueprint(rec, tmp, blueprint())
-            rec.send_recording_name(run_id)
-            log_run(
-                rec,
-                result.trajectory,
-                system,
-                release_of(result),
-                properties=properties,
-                max_scene_frames=max_scene_frames,
-            )
-            rec.flush()
-        finally:
-            close(rec)  # closes the file
-    return path
+    story = RunStory.of(
+        result, system, run_id=run_id, study=study, run_config=run_config,
+        max_scene_frames=max_scene_frames,
+    )  # fmt: skip
+    return atomic_write_bytes(path, encode_run(story))
 
 
 class RerunSink:
@@ -261,6 +668,8 @@ class RerunSink:
             record.result,
             record.system,
             run_id=record.run_id,
+            study=record.study,
+            run_config=record.run_config,
             max_scene_frames=SCENE_FRAMES,
         )
 

@@ -1,14 +1,26 @@
-"""The 3-D scene both trajectory sinks draw: its scale, the Earth, colours, the sampled frames.
+"""What both trajectory sinks show of a run: the scene, the tether's local frame, the release.
 
 Both sinks draw the run in the paper's inertial ``X-Y-Z`` frame (``X`` the normal of the
 original orbit) in scene units of :data:`SCENE_UNIT_KM` (1 unit = 1000 km, so the Earth has
 radius 6.378), with the same colours; the moving bodies on a coarser grid of at most
 ``max_frames`` samples (:func:`scene_indices`).
+
+The tether is also drawn in the *orbiting local-vertical frame* of the centre of mass
+(:func:`tether_in_local_frame_km`): ``x`` along-track (the direction of orbital motion),
+``y`` the orbit normal, ``z`` the local vertical (up, away from the Earth), in km, the
+orbiter at the origin. Pitch is the tether's angle from ``z`` towards ``x``, roll its angle
+out of the ``x-z`` plane, as in the paper.
+
+After a release, the payload and the orbiter are shown leaving on their two-body orbits for
+:data:`AFTER_RELEASE_FRACTION` of the payload's new period (:func:`motion_after_release`):
+half a period takes the payload from its release point to the apogee of its new orbit.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,6 +33,12 @@ SCENE_UNIT_KM = 1000.0
 EARTH_RADIUS_KM = 6378.137
 #: Frames of the moving bodies per recording: plenty for viewing; series keep every sample.
 SCENE_FRAMES = 200
+#: Frames of the bodies' motion after the release.
+AFTER_RELEASE_FRAMES = 60
+#: How long the bodies are shown after the release, in periods of the payload's new orbit.
+AFTER_RELEASE_FRACTION = 0.5
+#: Wall-clock seconds a run takes to play in a viewer at the recorded playback speed (about).
+PLAYBACK_S = 60.0
 
 # Colours, RGB 0-255.
 EARTH = (40, 95, 200)
@@ -29,6 +47,36 @@ ORBITER = (240, 190, 25)
 PAYLOAD = (230, 50, 50)
 TETHER = (255, 255, 255)
 ROLL = (60, 160, 230)
+GUIDE = (120, 120, 120)
+RELEASE = (80, 220, 120)
+
+#: The fields of :class:`tetherlift.Trajectory` that the viewers show in views of their own;
+#: any other field (e.g. ``tension_N``) gets a time series of its own (:func:`field_label`).
+CORE_FIELDS = (
+    "t_s", "R_km", "R_rate_kms", "theta_rad", "theta_rate", "alpha_rad", "alpha_rate",
+    "gamma_rad", "gamma_rate", "length_km",
+)  # fmt: skip
+
+_UNIT_SUFFIXES = {
+    "N": "N", "km": "km", "kms": "km/s", "m": "m", "mps": "m/s", "s": "s", "deg": "deg",
+    "rad": "rad", "kg": "kg", "rate": "n",
+}  # fmt: skip
+_FIELD_TITLES = {"tension_N": "Tether tension"}
+
+
+def field_label(name: str) -> tuple[str, str]:
+    """``(title, unit)`` of a trajectory field from its name: ``tension_N -> ("Tether tension",
+    "N")``; the unit is the name's suffix (``_N``, ``_km``, ``_deg``, ...), ``""`` if none."""
+    stem, _, suffix = name.rpartition("_")
+    unit = _UNIT_SUFFIXES.get(suffix, "") if stem else ""
+    words = name if suffix == "rate" or not unit else stem
+    title = _FIELD_TITLES.get(name) or words.replace("_", " ").capitalize()
+    return title, unit
+
+
+def extra_fields(trajectory: tl.Trajectory) -> list[str]:
+    """The trajectory's fields beyond :data:`CORE_FIELDS`, in declaration order."""
+    return [name for name in trajectory.__dataclass_fields__ if name not in CORE_FIELDS]
 
 
 def release_of(result: tl.RunResult) -> dict[str, Any] | None:
@@ -44,7 +92,7 @@ def release_of(result: tl.RunResult) -> dict[str, Any] | None:
 
 def trajectory_columns(trajectory: tl.Trajectory) -> dict[str, np.ndarray]:
     """The trajectory's fields as float arrays, checked to be 1-D of one non-zero length."""
-    names = tl.Trajectory.__dataclass_fields__
+    names = trajectory.__dataclass_fields__
     columns = {name: np.asarray(getattr(trajectory, name), dtype=float) for name in names}
     shapes = {name: c.shape for name, c in columns.items()}
     if len(set(shapes.values())) != 1 or columns["t_s"].ndim != 1 or columns["t_s"].size == 0:
@@ -69,3 +117,233 @@ def scene_indices(n: int, max_frames: int) -> np.ndarray:
     """Every ``k``-th of ``n`` samples and the last, ``k`` the least giving ``<= max_frames``."""
     step = max(1, math.ceil(n / max(1, max_frames - 1)))
     return np.unique(np.append(np.arange(0, n, step), n - 1))
+
+
+def tether_in_local_frame_km(columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The payload's position relative to the orbiter (N, 3), km, in the local frame.
+
+    ``l (cos(gamma) sin(alpha), -sin(gamma), cos(gamma) cos(alpha))`` in (along-track, orbit
+    normal, local vertical): the tether direction of Eq. (5) projected on the frame's axes.
+    """
+    alpha, gamma, length = columns["alpha_rad"], columns["gamma_rad"], columns["length_km"]
+    cos_g = np.cos(gamma)
+    return length[:, None] * np.column_stack(
+        [cos_g * np.sin(alpha), -np.sin(gamma), cos_g * np.cos(alpha)]
+    )
+
+
+def local_frame_quaternions(theta_rad: np.ndarray) -> np.ndarray:
+    """Orientation (N, 4; x, y, z, w) of the local frame in the inertial ``X-Y-Z`` frame.
+
+    Its axes are along-track ``(0, -sin(theta), cos(theta))``, the orbit normal ``X`` and the
+    local vertical ``(0, cos(theta), sin(theta))``: a rotation by ``theta`` about ``X`` after
+    the fixed rotation that takes ``(x, y, z)`` to ``(Z, X, Y)`` (-120 deg about (1, 1, 1)).
+    """
+    half = 0.5 * np.asarray(theta_rad, dtype=float)
+    s, c = np.sin(half), np.cos(half)
+    # (s, 0, 0, c) * (-1/2, -1/2, -1/2, 1/2), Hamilton product, (x, y, z, w).
+    return 0.5 * np.column_stack([s - c, s - c, -c - s, c + s])
+
+
+def mean_motion_rad_s(columns: Mapping[str, np.ndarray]) -> float:
+    """The mean motion ``n`` the rates are scaled with, from the trajectory itself:
+    ``theta(t) - theta(0) = n * integral of theta_rate dt``."""
+    t, theta, rate = columns["t_s"], columns["theta_rad"], columns["theta_rate"]
+    integral = float(np.trapezoid(rate, t)) if t.size > 1 else 0.0
+    return float(theta[-1] - theta[0]) / integral if integral > 0 else math.nan
+
+
+def body_velocities_kms(
+    columns: Mapping[str, np.ndarray], system: tl.TetherSystem, index: int = -1
+) -> dict[str, np.ndarray]:
+    """Inertial velocities (3,) of the c.m., orbiter and payload at sample ``index``, km/s.
+
+    The c.m. moves with ``R' r_hat + R theta' theta_hat``; the ends add the tether's rotation,
+    ``d/dt`` of Eq. (5)'s unit vector times their distances from the c.m. (the length is fixed
+    once deployed; during deployment its rate is added too).
+    """
+    n = mean_motion_rad_s(columns)
+    R, dR = columns["R_km"][index], columns["R_rate_kms"][index]
+    th, dth = columns["theta_rad"][index], columns["theta_rate"][index] * n
+    a, da = columns["alpha_rad"][index], columns["alpha_rate"][index] * n
+    g, dg = columns["gamma_rad"][index], columns["gamma_rate"][index] * n
+    r_hat = np.array([0.0, math.cos(th), math.sin(th)])
+    t_hat = np.array([0.0, -math.sin(th), math.cos(th)])
+    cm = dR * r_hat + R * dth * t_hat
+    phi, dphi = th + a, dth + da
+    along = np.array([-math.sin(g), math.cos(g) * math.cos(phi), math.cos(g) * math.sin(phi)])
+    d_along = np.array(
+        [
+            -math.cos(g) * dg,
+            -math.sin(g) * dg * math.cos(phi) - math.cos(g) * math.sin(phi) * dphi,
+            -math.sin(g) * dg * math.sin(phi) + math.cos(g) * math.cos(phi) * dphi,
+        ]
+    )
+    length = columns["length_km"]
+    i = index % length.size
+    j = i - 1 if i > 0 else min(i + 1, length.size - 1)
+    dt = float(columns["t_s"][i] - columns["t_s"][j])
+    dl = float(length[i] - length[j]) / dt if dt else 0.0  # deployment rate, km/s (0 once deployed)
+    orbiter_off, payload_off = (float(x) for x in tl.end_offsets_km(length[i], system))
+    # d = (m2 l + rho l^2 / 2) / m from the c.m. to the orbiter: dd/dl = (m2 + rho l) / m.
+    rho_kg_km = system.tether_mass_kg / system.max_length_km
+    dd_dl = (system.payload_mass_kg + rho_kg_km * length[i]) / system.total_mass_kg
+    return {
+        "cm": cm,
+        "orbiter": cm + orbiter_off * d_along - dd_dl * dl * along,
+        "payload": cm + payload_off * d_along + (1.0 - dd_dl) * dl * along,
+    }
+
+
+def kepler_positions_km(
+    position_km: np.ndarray, velocity_kms: np.ndarray, dt_s: np.ndarray, mu_km3_s2: float
+) -> np.ndarray | None:
+    """Two-body positions (N, 3) at times ``dt_s`` after the state; ``None`` unless bound.
+
+    Kepler's equation ``M = E - e sin(E)`` solved by Newton's method on all times at once.
+    """
+    r0, v0 = np.asarray(position_km, dtype=float), np.asarray(velocity_kms, dtype=float)
+    r, v2 = float(np.linalg.norm(r0)), float(v0 @ v0)
+    energy = 0.5 * v2 - mu_km3_s2 / r
+    if not energy < 0:
+        return None
+    a = -mu_km3_s2 / (2.0 * energy)
+    h = np.cross(r0, v0)
+    e_vec = np.cross(v0, h) / mu_km3_s2 - r0 / r
+    e = float(np.linalg.norm(e_vec))
+    p_hat = e_vec / e if e > 1e-12 else r0 / r
+    q_hat = np.cross(h / np.linalg.norm(h), p_hat)
+    # The anomalies of the initial state.
+    nu0 = math.atan2(float(r0 @ q_hat), float(r0 @ p_hat))
+    E0 = 2.0 * math.atan2(
+        math.sqrt(1 - e) * math.sin(nu0 / 2), math.sqrt(1 + e) * math.cos(nu0 / 2)
+    )
+    M = E0 - e * math.sin(E0) + math.sqrt(mu_km3_s2 / a**3) * np.asarray(dt_s, dtype=float)
+    E = M.copy()
+    for _ in range(30):
+        step = (E - e * np.sin(E) - M) / (1.0 - e * np.cos(E))
+        E -= step
+        if np.max(np.abs(step)) < 1e-14:
+            break
+    x = a * (np.cos(E) - e)
+    y = a * math.sqrt(1.0 - e * e) * np.sin(E)
+    return x[:, None] * p_hat + y[:, None] * q_hat
+
+
+@dataclass(frozen=True)
+class AfterRelease:
+    """The two bodies on their own orbits after the release (scene units), and their times."""
+
+    t_s: np.ndarray  #: simulation time, from just after the release
+    orbiter: np.ndarray  #: (N, 3)
+    payload: np.ndarray  #: (N, 3)
+
+
+def motion_after_release(
+    columns: Mapping[str, np.ndarray],
+    system: tl.TetherSystem,
+    release: Mapping[str, Any] | None,
+    frames: int = AFTER_RELEASE_FRAMES,
+    fraction: float = AFTER_RELEASE_FRACTION,
+) -> AfterRelease | None:
+    """Payload and orbiter on their two-body orbits for ``fraction`` of the payload's new
+    period after the release; ``None`` if there is no release or the payload escapes."""
+    if release is None:
+        return None
+    position = np.asarray(release["position_km"], dtype=float)
+    velocity = np.asarray(release["velocity_kms"], dtype=float)
+    mu = tl.MU_EARTH_KM3_S2
+    energy = 0.5 * float(velocity @ velocity) - mu / float(np.linalg.norm(position))
+    if not energy < 0 or not np.all(np.isfinite(velocity)):
+        return None
+    period_s = 2.0 * math.pi * math.sqrt((-mu / (2.0 * energy)) ** 3 / mu)
+    dt = np.linspace(0.0, fraction * period_s, frames + 1)[1:]
+    bodies = body_positions(columns, system)
+    velocities = body_velocities_kms(columns, system)
+    orbiter_km = bodies["orbiter"][-1] * SCENE_UNIT_KM
+    payload = kepler_positions_km(position, velocity, dt, mu)
+    orbiter = kepler_positions_km(orbiter_km, velocities["orbiter"], dt, mu)
+    if payload is None or orbiter is None:
+        return None
+    t0 = float(release["release_time_s"])
+    return AfterRelease(t0 + dt, orbiter / SCENE_UNIT_KM, payload / SCENE_UNIT_KM)
+
+
+def playback_speed(duration_s: float, target_s: float = PLAYBACK_S) -> float:
+    """A round playback speed (1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k) at which
+    ``duration_s`` of simulation plays in about ``target_s`` (within 12 %)."""
+    if not duration_s > 0:
+        return 1.0
+    wanted = duration_s / target_s
+    exponent = math.floor(math.log10(wanted))
+    steps = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+    mantissa = wanted / 10**exponent
+    best = min(steps, key=lambda s: abs(math.log(s / mantissa)))
+    return float(f"{best * 10**exponent:.6g}")
+
+
+# --- what the run was ------------------------------------------------------------------------
+
+
+def run_parameters(run_config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The run config as dotted names (``deployment.rate_mps``) -> values."""
+    out: dict[str, Any] = {}
+
+    def walk(node: Mapping[str, Any], prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, Mapping):
+                walk(value, f"{prefix}{key}.")
+            else:
+                out[f"{prefix}{key}"] = value
+
+    walk(run_config or {}, "")
+    return out
+
+
+def _number(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _with_unit(key: str, value: Any) -> tuple[str, str]:
+    """``("roll", "30°")`` for ``initial.roll_deg = 30.0``."""
+    title, unit = field_label(key.rpartition(".")[2])
+    shown = {"deg": "°", "n": " n", "": ""}.get(unit, f" {unit}")
+    return title.lower(), f"{_number(value)}{shown}"
+
+
+#: Sections whose non-default values name a run (the system's fields have no defaults: a
+#: study of masses is told apart by its data directory, and the properties list them).
+_NAMED_SECTIONS = {"initial": tl.InitialAttitude, "orbit": tl.InitialOrbit}
+
+
+def headline(run_config: Mapping[str, Any] | None) -> list[str]:
+    """What tells a run from another: the deployment scheme with its fields, then the initial
+    attitude and orbit values that are not their defaults, and a prescribed release."""
+    from tetherlift.validation import field_specs
+
+    params = run_parameters(run_config)
+    parts: list[str] = []
+    if "deployment.scheme" in params:
+        fields = [
+            _with_unit(k, v)[1]
+            for k, v in params.items()
+            if k.startswith("deployment.") and k != "deployment.scheme"
+        ]
+        parts.append(" ".join([str(params["deployment.scheme"]), *fields]))
+    for section, cls in _NAMED_SECTIONS.items():
+        for name, spec in field_specs(cls).items():
+            key = f"{section}.{name}"
+            if key in params and (spec.required or params[key] != spec.default):
+                if not spec.required:
+                    parts.append(" ".join(_with_unit(key, params[key])))
+    if params.get("release.mode") == "prescribed":
+        parts.append(
+            f"prescribed release, pitch rate {_number(params.get('release.pitch_rate'))} n"
+        )
+    return parts
+
+
+def recording_name(study: str, run_config: Mapping[str, Any] | None, run_id: str) -> str:
+    """``fig3 · uniform 15 m/s · roll 30°`` (the run id when there is nothing else)."""
+    parts = [p for p in (study, *headline(run_config)) if p]
+    return " · ".join(parts) if parts else run_id

@@ -1,12 +1,14 @@
 """MCAP sink: one run's trajectory, its release and a Foxglove 3-D scene (``trajectory.mcap``).
 
-:mod:`.schema` (the channels' JSON schemas), :mod:`.scene` (Foxglove scene messages),
-:mod:`.writer` (one run into an MCAP file) and :mod:`.reader` (reading it back, with the
-``mcap`` reader).
+:mod:`.schema` (the channels' JSON schemas), :mod:`.scene` (Foxglove messages),
+:mod:`.writer` (one run's content), :mod:`.pack` (the file, packed in bulk) and
+:mod:`.reader` (reading it back, with the ``mcap`` reader). ``foxglove_layout.json`` is a
+Foxglove layout for these files (``docs/replay.md``).
 """
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 from .reader import read_release, read_state_series
@@ -28,6 +30,7 @@ class McapSink:
             record.result,
             record.system,
             run_id=record.run_id,
+            study=record.study,
             run_config=record.run_config,
             max_scene_frames=SCENE_FRAMES,
         )
@@ -38,7 +41,11 @@ class McapSink:
         return is_complete(path)
 
 
+#: The Foxglove layout shipped with the package (Import layout from file... in Foxglove).
+FOXGLOVE_LAYOUT = files(__package__) / "foxglove_layout.json"
+
 __all__ = [
+    "FOXGLOVE_LAYOUT",
     "STATE_FIELDS",
     "McapSink",
     "read_release",

@@ -1,7 +1,11 @@
-"""Foxglove ``SceneUpdate`` messages: the Earth, the track, the bodies, the released orbit.
+"""Foxglove messages: ``SceneUpdate`` (the Earth, the track, the bodies, the released orbit)
+and ``FrameTransform`` (the orbiter's frame, for a 3-D panel that follows it).
 
-Frame ``inertial`` (the paper's X-Y-Z), in scene units (:mod:`pipeline.sinks.scene`). Every
-message is complete on its own, so seeking shows the latest state of each topic.
+Frame ``inertial`` (the paper's X-Y-Z), in scene units (:mod:`pipeline.sinks.scene`); frame
+``orbiter`` at the orbiter, its axes those of the local frame (``x`` along-track, ``y`` the
+orbit normal, ``z`` up). Every message is complete on its own, so seeking shows the latest
+state of each topic. The per-frame messages are formatted in bulk from templates built from
+the same dicts as the others (:func:`bulk_format`), so their structure cannot drift.
 """
 
 from __future__ import annotations
@@ -10,14 +14,34 @@ import json
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from ..scene import ORBITER, PAYLOAD, TETHER
 
 FRAME_ID = "inertial"
+ORBITER_FRAME_ID = "orbiter"
 
 
 def rgba(rgb: Sequence[int], alpha: float = 1.0) -> tuple[float, float, float, float]:
     """An RGB 0-255 colour as Foxglove's (r, g, b, a) in 0-1."""
     return (*(round(c / 255.0, 4) for c in rgb), alpha)
+
+
+def points_json(points: Any) -> str:
+    """The JSON array of many points, as :func:`vector` writes each (one ``%`` call)."""
+    xyz = np.asarray(points, dtype=float).reshape(-1, 3)
+    item = '{"x":%.6f,"y":%.6f,"z":%.6f}'
+    return "[" + ",".join([item] * len(xyz)) % tuple(xyz.ravel().tolist()) + "]"
+
+
+def dumps_with_points(message: dict[str, Any], points: Any) -> bytes:
+    """JSON of a message whose one line primitive has empty ``points``, filled with
+    ``points`` (bulk-formatted: a track or an orbit has hundreds)."""
+    text = json.dumps(message, allow_nan=False, separators=(",", ":"))
+    head, marker, tail = text.partition('"points":[]')
+    if not marker:
+        raise ValueError("no empty points list in the message")
+    return (head + '"points":' + points_json(points) + tail).encode()
 
 
 def vector(p: Sequence[float]) -> dict[str, float]:
@@ -74,30 +98,70 @@ def scene_update(*entities: dict[str, Any]) -> dict[str, Any]:
     return {"deletions": [], "entities": list(entities)}
 
 
-def bodies_template(body: float) -> str:
-    """The JSON of a ``/scene/bodies`` message with %-slots for its time and coordinates.
+def stamp(time_ns: int) -> dict[str, int]:
+    return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
 
-    Built once per run from the same dicts as the other scene messages (so the structure
-    cannot drift), then filled per frame: ``json.dumps`` of ~200 nested dicts per run was most
-    of the sink's time.
-    """
-    zero = (0.0, 0.0, 0.0)
-    message = scene_update(
-        entity(0, "orbiter", spheres=[sphere(zero, body, rgba(ORBITER))]),
-        entity(0, "payload", spheres=[sphere(zero, body, rgba(PAYLOAD))]),
-        entity(0, "tether", lines=[line([zero, zero], rgba(TETHER), 2.0)]),
+
+def frame_transform(
+    time_ns: int, translation: Sequence[float], rotation_xyzw: Sequence[float]
+) -> dict[str, Any]:
+    """``foxglove.FrameTransform`` of the orbiter's frame in the inertial frame."""
+    return {
+        "timestamp": stamp(time_ns),
+        "parent_frame_id": FRAME_ID,
+        "child_frame_id": ORBITER_FRAME_ID,
+        "translation": vector(translation),
+        "rotation": dict(zip("xyzw", (round(float(q), 9) for q in rotation_xyzw), strict=True)),
+    }
+
+
+def bodies_message(time_ns: int, orbiter: Any, payload: Any, body: float) -> dict[str, Any]:
+    """One ``/scene/bodies`` message: orbiter and payload (spheres) and the tether (a line)."""
+    return scene_update(
+        entity(time_ns, "orbiter", spheres=[sphere(orbiter, body, rgba(ORBITER))]),
+        entity(time_ns, "payload", spheres=[sphere(payload, body, rgba(PAYLOAD))]),
+        entity(time_ns, "tether", lines=[line([orbiter, payload], rgba(TETHER), 2.0)]),
     )
 
-    def slot(k: int) -> dict[str, str]:
-        return {axis: f"@c{3 * k + j}@" for j, axis in enumerate("xyz")}
 
-    entities = message["entities"]
-    for item in entities:
-        item["timestamp"] = {"sec": "@sec@", "nsec": "@nsec@"}
-    entities[0]["spheres"][0]["pose"]["position"] = slot(0)
-    entities[1]["spheres"][0]["pose"]["position"] = slot(1)
-    entities[2]["lines"][0]["points"] = [slot(0), slot(1)]
-    text = json.dumps(message, allow_nan=False, separators=(",", ":")).replace("%", "%%")
-    for name in ("sec", "nsec", *(f"c{k}" for k in range(6))):
-        text = text.replace(f'"@{name}@"', f"%({name})s")
-    return text
+#: A marker that no value formats to: where a template's slots go.
+_SLOT = -1234567.25
+
+
+def template_of(message: dict[str, Any], slots: Sequence[tuple[str, str]]) -> tuple[str, list]:
+    """A message's JSON with ``%`` slots in place of the numbers at ``slots``.
+
+    ``slots`` are ``(path, format)``: a dotted path into ``message`` (list items by index),
+    ``"d"`` (integer) or ``"f"`` (6 decimals) or ``"q"`` (9 decimals). Returns the template and
+    the slots in the order they appear in it.
+    """
+    marked = json.loads(json.dumps(message))
+    for k, (path, _) in enumerate(slots):
+        node: Any = marked
+        *parents, leaf = path.split(".")
+        for part in parents:
+            node = node[int(part)] if isinstance(node, list) else node[part]
+        key: Any = int(leaf) if isinstance(node, list) else leaf
+        node[key] = _SLOT - k
+    text = json.dumps(marked, allow_nan=False, separators=(",", ":")).replace("%", "%%")
+    order = []
+    for k, (_, fmt) in enumerate(slots):
+        marker = repr(_SLOT - k)
+        position = text.index(marker)
+        order.append((position, k))
+        text = text.replace(marker, {"d": "%d", "f": "%.6f", "q": "%.9f"}[fmt], 1)
+    # Slots are filled in the order they appear in the text.
+    return text, [k for _, k in sorted(order)]
+
+
+def bulk_format(template: str, order: list[int], columns: Sequence[np.ndarray]) -> list[bytes]:
+    """One message per row: ``template`` filled with row ``i`` of each column (one ``%`` call
+    for all rows)."""
+    n = len(columns[0])
+    if n == 0:
+        return []
+    table = np.empty((n, len(order)), dtype=object)
+    for j, k in enumerate(order):
+        table[:, j] = columns[k].tolist()
+    text = "\n".join([template] * n) % tuple(table.ravel().tolist())
+    return [m.encode() for m in text.split("\n")]
