@@ -13,10 +13,18 @@ from mcap.writer import Writer
 
 import tetherlift as tl
 from pipeline.sinks import SINKS, scene
-from pipeline.sinks.mcap import read_release, read_state_series, schema, write_mcap_file, write_run
+from pipeline.sinks.mcap import (
+    pack,
+    read_release,
+    read_state_series,
+    schema,
+    write_mcap_file,
+    write_run,
+)
 from pipeline.sinks.mcap import scene as fox
 
 SCENE_TOPICS = {"/scene/static", "/scene/bodies", "/scene/release_orbit"}
+TRANSFORM_TOPIC = "/tf"
 RUN_CONFIG = {"deployment": {"scheme": "uniform", "rate_mps": 15.0}, "seed": 3, "name": "x"}
 EXOTIC_CONFIG = {"rate": np.float32(1.5), "n": np.int64(3), "roll": (0, 30), "set": {2}}
 
@@ -57,7 +65,7 @@ def _summary(path):
 def test_channels_schemas_and_encodings(mcap_path):
     summary = _summary(mcap_path)
     channels = {c.topic: c for c in summary.channels.values()}
-    assert set(channels) == {"/tether/state", "/tether/release", *SCENE_TOPICS}
+    assert set(channels) == {"/tether/state", "/tether/release", TRANSFORM_TOPIC, *SCENE_TOPICS}
     for topic, channel in channels.items():
         schema = summary.schemas[channel.schema_id]
         assert channel.message_encoding == "json"
@@ -65,6 +73,15 @@ def test_channels_schemas_and_encodings(mcap_path):
         content = json.loads(schema.data)
         assert content["title"] == schema.name
         expected = "foxglove.SceneUpdate" if topic in SCENE_TOPICS else None
+        if topic == TRANSFORM_TOPIC:
+            assert schema.name == "foxglove.FrameTransform"
+            assert set(content["properties"]) == {
+                "timestamp",
+                "parent_frame_id",
+                "child_frame_id",
+                "translation",
+                "rotation",
+            }
         if expected:
             assert schema.name == expected
             entity = content["properties"]["entities"]["items"]
@@ -240,16 +257,11 @@ def test_failure_midway_leaves_nothing_and_keeps_an_old_file(
 ):
     path = tmp_path / "trajectory.mcap"
     path.write_bytes(b"old")
-    calls = []
 
-    def failing_add_message(self, *args, **kwargs):
-        calls.append(1)
-        if len(calls) > 100:
-            raise RuntimeError("disk on fire")
-        return original(self, *args, **kwargs)
+    def failing_compress(data):
+        raise RuntimeError("disk on fire")
 
-    original = Writer.add_message
-    monkeypatch.setattr(Writer, "add_message", failing_add_message)
+    monkeypatch.setattr(pack, "_ZSTD", type("Z", (), {"compress": staticmethod(failing_compress)}))
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_mcap_file(path, run, circular_system, run_id="r")
     assert _leftovers(tmp_path) == ["trajectory.mcap"]
@@ -263,24 +275,107 @@ def test_no_trajectory_is_an_error(run, circular_system, tmp_path):
     assert _leftovers(tmp_path) == []
 
 
-def test_bodies_template_is_the_dict_built_message():
-    """The fast per-frame template gives exactly the message the dict helpers build."""
-    orbiter, payload, body, t_ns = (
-        (7.1234567, -0.25, 3.3),
-        (7.2, 0.0001234, -1e-7),
-        0.05,
-        12_345_678_901,
+def test_bulk_messages_are_the_dict_built_ones(mcap_path, run, circular_system):
+    """The per-frame messages formatted in bulk are exactly those the dict helpers build."""
+    tr = run.trajectory
+    body = max(0.05 * circular_system.max_length_km, 1.0) / scene.SCENE_UNIT_KM
+    bodies = _messages(mcap_path, "/scene/bodies")
+    transforms = _messages(mcap_path, TRANSFORM_TOPIC)
+    positions = tl.body_positions_km(
+        tr.R_km, tr.theta_rad, tr.alpha_rad, tr.gamma_rad, tr.length_km, circular_system
     )
-    expected = fox.scene_update(
-        fox.entity(t_ns, "orbiter", spheres=[fox.sphere(orbiter, body, fox.rgba(scene.ORBITER))]),
-        fox.entity(t_ns, "payload", spheres=[fox.sphere(payload, body, fox.rgba(scene.PAYLOAD))]),
-        fox.entity(
-            t_ns, "tether", lines=[fox.line([orbiter, payload], fox.rgba(scene.TETHER), 2.0)]
-        ),
+    index = {round(t * 1e9): i for i, t in enumerate(tr.t_s)}
+    for (_, bodies_msg), (_, transform_msg) in zip(bodies[::37], transforms[::37], strict=True):
+        i = index[bodies_msg.log_time]
+        orbiter = positions["orbiter"][i] / scene.SCENE_UNIT_KM
+        payload = positions["payload"][i] / scene.SCENE_UNIT_KM
+        t_ns = bodies_msg.log_time
+        assert json.loads(bodies_msg.data) == fox.bodies_message(t_ns, orbiter, payload, body)
+        q = scene.local_frame_quaternions(np.array([tr.theta_rad[i]]))[0]
+        assert json.loads(transform_msg.data) == fox.frame_transform(t_ns, orbiter, q)
+
+
+def _rotate(q, v):
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    return v + 2 * w * np.cross(u, v) + 2 * np.cross(u, np.cross(u, v))
+
+
+def test_frame_transforms_follow_the_orbiter_with_the_local_vertical_up(
+    mcap_path, run, circular_system
+):
+    """``/tf``: frame ``orbiter`` at the orbiter's position (Eq. 5 geometry), its ``z`` the local
+    vertical, ``x`` along-track, ``y`` the orbit normal, at every ``/scene/bodies`` instant."""
+    tr = run.trajectory
+    transforms = _messages(mcap_path, TRANSFORM_TOPIC)
+    bodies = _messages(mcap_path, "/scene/bodies")
+    assert [m.log_time for _, m in transforms] == [m.log_time for _, m in bodies]
+    positions = tl.body_positions_km(
+        tr.R_km, tr.theta_rad, tr.alpha_rad, tr.gamma_rad, tr.length_km, circular_system
     )
-    slots = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
-    slots.update((f"c{k}", repr(round(c, 6))) for k, c in enumerate((*orbiter, *payload)))
-    assert json.loads(fox.bodies_template(body) % slots) == expected
+    index = {round(t * 1e9): i for i, t in enumerate(tr.t_s)}
+    for _, message in transforms[::11]:
+        tf = json.loads(message.data)
+        i = index[message.log_time]
+        assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("inertial", "orbiter")
+        position = np.array([tf["translation"][a] for a in "xyz"]) * scene.SCENE_UNIT_KM
+        np.testing.assert_allclose(position, positions["orbiter"][i], atol=1e-3)  # 1 m
+        q = np.array([tf["rotation"][a] for a in "xyzw"])
+        assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-8)
+        theta = tr.theta_rad[i]
+        up = np.array([0.0, np.cos(theta), np.sin(theta)])
+        along = np.array([0.0, -np.sin(theta), np.cos(theta)])
+        np.testing.assert_allclose(_rotate(q, np.array([0.0, 0, 1])), up, atol=1e-8)
+        np.testing.assert_allclose(_rotate(q, np.array([1.0, 0, 0])), along, atol=1e-8)
+        np.testing.assert_allclose(_rotate(q, np.array([0.0, 1, 0])), [1.0, 0, 0], atol=1e-8)
+
+
+def test_any_extra_trajectory_field_is_a_state_field(run, circular_system, tmp_path):
+    """A field added to the trajectory (here ``tension_N``) is in the schema and every message."""
+    extended = _with_tension(run)
+    path = write_mcap_file(tmp_path / "t.mcap", extended, circular_system, run_id="t")
+    summary = _summary(path)
+    state = next(c for c in summary.channels.values() if c.topic == "/tether/state")
+    properties = json.loads(summary.schemas[state.schema_id].data)["properties"]
+    assert properties["tension_N"]["description"] == "Tether tension, N"
+    series = read_state_series(path)
+    np.testing.assert_allclose(series["tension_N"], extended.trajectory.tension_N, rtol=1e-9)
+
+
+def test_non_finite_values_are_null(run, circular_system, tmp_path):
+    tr = run.trajectory
+    gamma = tr.gamma_rad.copy()
+    gamma[3] = math.nan
+    damaged = dataclasses.replace(run, trajectory=dataclasses.replace(tr, gamma_rad=gamma))
+    path = write_mcap_file(tmp_path / "nan.mcap", damaged, circular_system, run_id="nan")
+    (_, message) = _messages(path, "/tether/state")[3]
+    assert json.loads(message.data)["gamma_rad"] is None
+    series = read_state_series(path)
+    assert math.isnan(series["gamma_rad"][3]) and np.isfinite(series["gamma_rad"][4])
+
+
+def _with_tension(run):
+    """The run with a trajectory that also has ``tension_N`` (as another branch adds)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class WithTension(tl.Trajectory):
+        tension_N: np.ndarray = None
+
+    tr = run.trajectory
+    tension = 50.0 + tr.length_km * 0.3
+    return dataclasses.replace(run, trajectory=WithTension(**tr.as_dict(), tension_N=tension))
+
+
+def test_foxglove_layout_follows_the_orbiter_and_plots_the_state():
+    from pipeline.sinks.mcap import FOXGLOVE_LAYOUT
+
+    layout = json.loads(FOXGLOVE_LAYOUT.read_text())
+    configs = layout["configById"]
+    panels3d = [c for k, c in configs.items() if k.startswith("3D!")]
+    assert any(c.get("followTf") == "orbiter" for c in panels3d)
+    plotted = {p["value"] for k, c in configs.items() if k.startswith("Plot!") for p in c["paths"]}
+    assert any(path.startswith("/tether/state.alpha_rad") for path in plotted)
+    assert any(path.startswith("/tether/state.length_km") for path in plotted)
 
 
 def test_a_damaged_file_is_told_from_a_whole_one(mcap_path, tmp_path):

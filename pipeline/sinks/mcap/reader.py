@@ -25,13 +25,15 @@ def read_state_series(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     Returns
     -------
     dict of str to numpy.ndarray
-        By :data:`STATE_FIELDS`, in sample order.
+        By :data:`STATE_FIELDS` and any other field the file has, in sample order.
     """
     values: dict[str, list[float]] = {name: [] for name in STATE_FIELDS}
     for sample in _json_messages(path, STATE_TOPIC):
-        for name in STATE_FIELDS:
+        for name in sample:  # a file may have fields this version's trajectory has not
+            values.setdefault(name, [])
+        for name, column in values.items():
             value = sample.get(name)
-            values[name].append(math.nan if value is None else value)
+            column.append(math.nan if value is None else value)
     return {name: np.asarray(v, dtype=float) for name, v in values.items()}
 
 

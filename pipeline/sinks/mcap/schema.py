@@ -37,16 +37,22 @@ _STATE_DESCRIPTIONS = {
 _NUMBER_OR_NULL = {"type": ["number", "null"]}
 _VECTOR = {"type": "array", "items": _NUMBER_OR_NULL, "minItems": 3, "maxItems": 3}
 
-STATE_SCHEMA: dict[str, Any] = {
-    "title": "tetherlift.TetherState",
-    "description": "One sample of a tethered-payload run (null: not finite)",
-    "type": "object",
-    "properties": {
-        name: {**_NUMBER_OR_NULL, "description": _STATE_DESCRIPTIONS.get(name, name)}
-        for name in STATE_FIELDS
-    },
-    "required": list(STATE_FIELDS),
-}
+
+def state_schema(fields: tuple[str, ...] = STATE_FIELDS) -> dict[str, Any]:
+    """``tetherlift.TetherState`` with these fields (those of the trajectory written)."""
+    return {
+        "title": "tetherlift.TetherState",
+        "description": "One sample of a tethered-payload run (null: not finite)",
+        "type": "object",
+        "properties": {
+            name: {**_NUMBER_OR_NULL, "description": _STATE_DESCRIPTIONS.get(name, name)}
+            for name in fields
+        },
+        "required": list(fields),
+    }
+
+
+STATE_SCHEMA: dict[str, Any] = state_schema()
 
 RELEASE_SCHEMA: dict[str, Any] = {
     "title": "tetherlift.Release",

@@ -77,11 +77,11 @@ from .schema import (
     SCENE_RELEASE_ORBIT_TOPIC,
     SCENE_STATIC_TOPIC,
     STATE_FIELDS,
-    STATE_SCHEMA,
     STATE_TOPIC,
     TRANSFORM_TOPIC,
     foxglove_frame_transform_schema,
     foxglove_scene_update_schema,
+    state_schema,
 )
 
 
@@ -89,8 +89,8 @@ from .schema import (
 class McapContent:
     """A run's channels and messages, before they are packed into a file."""
 
-    #: ``topic -> (schema)``, in channel order.
-    schemas: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: ``topic -> (schema name, schema JSON)``, in channel order.
+    schemas: dict[str, tuple[str, bytes]] = field(default_factory=dict)
     #: ``topic -> (log times in ns, JSON payloads)``.
     messages: dict[str, tuple[list[int], list[bytes]]] = field(default_factory=dict)
     #: ``(name, {key: value})`` metadata records.
@@ -102,22 +102,22 @@ class McapContent:
         known.extend(payloads)
 
 
-def _channels() -> dict[str, dict[str, Any]]:
+@functools.lru_cache(maxsize=16)
+def _channels(state_fields: tuple[str, ...] = STATE_FIELDS) -> dict[str, tuple[str, bytes]]:
+    """``topic -> (schema name, schema JSON)`` of every channel, made once per field set."""
     scene = foxglove_scene_update_schema()
-    return {
-        STATE_TOPIC: STATE_SCHEMA,
+    schemas = {
+        STATE_TOPIC: state_schema(state_fields),
         RELEASE_TOPIC: RELEASE_SCHEMA,
         SCENE_STATIC_TOPIC: scene,
         SCENE_BODIES_TOPIC: scene,
         SCENE_RELEASE_ORBIT_TOPIC: scene,
         TRANSFORM_TOPIC: foxglove_frame_transform_schema(),
     }
-
-
-@functools.cache
-def _schema_bytes(title: str) -> bytes:
-    schema = next(s for s in _channels().values() if s["title"] == title)
-    return json.dumps(schema, separators=(",", ":")).encode()
+    return {
+        topic: (schema["title"], json.dumps(schema, separators=(",", ":")).encode())
+        for topic, schema in schemas.items()
+    }
 
 
 @functools.cache
@@ -150,7 +150,7 @@ _NON_FINITE = re.compile(r":-?(?:nan|inf)(?=[,}])")
 def _state_messages(columns: dict[str, np.ndarray], significant_digits: int | None) -> list[bytes]:
     """One JSON object per sample, every :data:`STATE_FIELDS` (one ``%`` call for all)."""
     number = "%r" if significant_digits is None else f"%.{significant_digits}g"
-    fields = [name for name in STATE_FIELDS if name in columns]
+    fields = list(columns)  # every field of the trajectory, in declaration order
     template = "{" + ",".join(f'"{k}":{"%r" if k == "t_s" else number}' for k in fields) + "}"
     table = np.column_stack([columns[name] for name in fields])
     n = table.shape[0]
@@ -191,7 +191,7 @@ def run_content(
     xyz = body_positions(columns, system)  # scene units
     frames = scene_indices(t_s.size, max_scene_frames)
     body = max(0.05 * system.max_length_km, 1.0) / SCENE_UNIT_KM  # orbiter, payload diameter
-    content = McapContent(schemas=_channels())
+    content = McapContent(schemas=dict(_channels(tuple(columns))))
 
     def emit(topic: str, time_ns: int, message: Mapping[str, Any]) -> None:
         data = json.dumps(message, allow_nan=False, separators=(",", ":")).encode()
@@ -251,10 +251,9 @@ def pack(content: McapContent) -> bytes:
     builder = McapBuilder(profile="", library=f"tetherlift {tl.__version__}")
     schema_ids: dict[str, int] = {}
     channel_ids = {}
-    for topic, schema in content.schemas.items():
-        title = schema["title"]
+    for topic, (title, schema) in content.schemas.items():
         if title not in schema_ids:
-            schema_ids[title] = builder.add_schema(title, "jsonschema", _schema_bytes(title))
+            schema_ids[title] = builder.add_schema(title, "jsonschema", schema)
         channel_ids[topic] = builder.add_channel(topic, schema_ids[title], "json")
     for topic, (times, payloads) in content.messages.items():
         builder.add_messages(channel_ids[topic], times, payloads)
@@ -271,11 +270,10 @@ def write_run(writer: Any, trajectory: tl.Trajectory, system: tl.TetherSystem, *
     """
     content = run_content(trajectory, system, **kwargs)
     schema_ids: dict[str, int] = {}
-    for topic, schema in content.schemas.items():
-        title = schema["title"]
+    for topic, (title, schema) in content.schemas.items():
         if title not in schema_ids:
             schema_ids[title] = writer.register_schema(
-                name=title, encoding="jsonschema", data=_schema_bytes(title)
+                name=title, encoding="jsonschema", data=schema
             )
         channel = writer.register_channel(
             topic=topic, message_encoding="json", schema_id=schema_ids[title]
