@@ -133,18 +133,12 @@ def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
     assert [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")] == []
 
 
-def test_replay_prints_the_command_without_a_display(tmp_path):
+def test_replay_finds_a_studys_recording(tmp_path):
     out = cli("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     rid = pd.read_parquet(tmp_path / "d/fig3/metrics.parquet")["run_id"].iloc[0]
-    env_no_display = {
-        k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")
-    }
-    shown = subprocess.run(
-        [sys.executable, "-m", "pipeline", "replay", rid, "paths.data=d"],
-        cwd=tmp_path, capture_output=True, text=True, env=env_no_display, timeout=60,
-    )  # fmt: skip
+    shown = cli("replay", rid, "paths.data=d", "--print", cwd=tmp_path, timeout=60)
     assert shown.returncode == 0, shown.stderr
-    assert "recording.rrd" in shown.stdout and "rerun " in shown.stdout
+    assert shown.stdout.strip() == f"d/fig3/runs/{rid}/recording.rrd"
     missing = cli("replay", "0123456789abcdef", "paths.data=d", cwd=tmp_path)
     assert missing.returncode == 2

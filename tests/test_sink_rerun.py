@@ -1,10 +1,11 @@
-"""The Rerun sink, read back with the Rerun SDK, and ``pipeline.replay``."""
+"""The Rerun sink: recordings read back with the Rerun SDK (data, properties, blueprint)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import os
+import subprocess
 import sys
 
 import numpy as np
@@ -12,14 +13,20 @@ import pytest
 import rerun as rr
 
 import tetherlift as tl
-from pipeline import replay as replay_module
-from pipeline.replay import replay
-from pipeline.sinks import SINKS, rerun_compat, rerun_sink
+from pipeline.sinks import SINKS, rerun_sink, scene
 from pipeline.sinks.mcap import write_mcap_file
 from pipeline.sinks.rerun_sink import write_rrd_file
 
-SERIES = [rerun_sink.ATTITUDE_PATH, rerun_sink.LENGTH_PATH, rerun_sink.PITCH_RATE_PATH]
-MOVING = [rerun_sink.ORBITER_PATH, rerun_sink.PAYLOAD_PATH, rerun_sink.TETHER_PATH]
+PITCH = "/series/attitude_deg/pitch"
+ROLL = "/series/attitude_deg/roll"
+LENGTH = "/series/length_km/length"
+RATE = "/series/pitch_rate_n/pitch_rate"
+SERIES = [PITCH, ROLL, LENGTH, RATE]
+MOVING = ["/world/orbiter", "/world/payload", "/world/tether"]
+RUN_CONFIG = {
+    "deployment": {"scheme": "uniform", "rate_mps": 15.0},
+    "initial": {"pitch_deg": 0.0, "roll_deg": 30.0, "pitch_rate": 0.0, "roll_rate": 0.0},
+}
 
 
 def _simulate(system, orbit, rate_mps):
@@ -38,7 +45,8 @@ def run(circular_system, circular_orbit) -> tl.RunResult:
 @pytest.fixture(scope="module")
 def rrd_path(run, circular_system, tmp_path_factory):
     path = tmp_path_factory.mktemp("rrd") / "recording.rrd"
-    write_rrd_file(path, run, circular_system, run_id="run-15", max_scene_frames=200)
+    write_rrd_file(path, run, circular_system, run_id="run-15", study="fig3",
+                   run_config=RUN_CONFIG, max_scene_frames=200)  # fmt: skip
     return path
 
 
@@ -47,109 +55,216 @@ def chunks(rrd_path):
     return rr.chunk.RrdReader(rrd_path).stream().to_chunks()
 
 
-def _temporal(chunks, entity):
-    """Rows of ``entity`` on ``sim_time``, sorted by time, as one pydict."""
-    batches = [
-        c.to_record_batch()
-        for c in chunks
-        if c.entity_path == entity and not c.is_static and "sim_time" in c.timeline_names
-    ]
-    rows = [row for b in batches for row in b.to_pylist()]
-    return sorted(rows, key=lambda row: row["sim_time"])
+def _blueprint_chunks(path):
+    reader = rr.chunk.RrdReader(path)
+    (blueprint,) = reader.blueprints()
+    return reader.stream(store=blueprint).to_chunks()
+
+
+def _rows(chunks, entity, static=False):
+    rows = []
+    for c in chunks:
+        if c.entity_path != entity or c.is_static != static:
+            continue
+        rows += c.to_record_batch().to_pylist()
+    return sorted(rows, key=lambda row: row["sim_time"]) if not static else rows
 
 
 def _seconds(rows):
     return np.array([row["sim_time"].total_seconds() for row in rows])
 
 
-def test_recording_identity_and_blueprint(rrd_path):
+def _component(rows, name):
+    return [row[name] for row in rows if row.get(name) is not None]
+
+
+def test_recording_identity(rrd_path):
     reader = rr.chunk.RrdReader(rrd_path)
     (recording,) = reader.recordings()
     assert recording.application_id == "tetherlift"
     assert recording.recording_id == "run-15"
     assert len(reader.blueprints()) == 1
-    summary = reader.store(store=reader.blueprints()[0]).summary()
-    assert "ViewBlueprint:class_identifier" in summary
-    assert "EyeControls3D:tracking_entity" in summary
 
 
-def test_entities(chunks):
-    entities = {c.entity_path for c in chunks}
-    expected = {
-        rerun_sink.EARTH_PATH,
-        rerun_sink.TRACK_PATH,
-        rerun_sink.RELEASE_ORBIT_PATH,
-        *SERIES,
-        *MOVING,
+def test_properties_say_what_the_run_was(chunks, run):
+    (name,) = _component(_rows(chunks, "/__properties", static=True), "RecordingInfo:name")
+    assert name == ["fig3 · uniform 15 m/s · roll 30°"]
+    (props,) = _rows(chunks, "/__properties/run", static=True)
+    assert props["run_id"] == ["run-15"] and props["study"] == ["fig3"]
+    assert props["status"] == ["released"]
+    assert props["status_reason"] == [""]  # kept, even empty
+    (params,) = _rows(chunks, "/__properties/parameters", static=True)
+    assert params["deployment.rate_mps"] == [15.0]
+    assert params["deployment.scheme"] == ["uniform"]
+    assert params["initial.roll_deg"] == [30.0]
+    (metrics,) = _rows(chunks, "/__properties/metrics", static=True)
+    for key, value in run.metrics().items():
+        assert metrics[key] == [pytest.approx(value, rel=1e-15)], key
+
+
+def _view_names(blueprint_chunks):
+    return {
+        v[0]
+        for c in blueprint_chunks
+        for row in c.to_record_batch().to_pylist()
+        for v in [row.get("ViewBlueprint:display_name")]
+        if v
     }
-    assert expected <= entities
-    static = {c.entity_path for c in chunks if c.is_static}
-    assert {rerun_sink.EARTH_PATH, rerun_sink.TRACK_PATH} <= static
+
+
+def test_blueprint_shows_the_run_at_a_glance(rrd_path, run):
+    bp = _blueprint_chunks(rrd_path)
+    rows = [row for c in bp for row in c.to_record_batch().to_pylist()]
+    names = _view_names(bp)
+    assert {"Orbit (1 unit = 1000 km)", "Pitch and roll (deg)", "Tether length (km)",
+            "The run"} <= names  # fmt: skip
+    assert any("side view: pitch" in n for n in names) and any("roll" in n for n in names)
+    (speed,) = [r["TimePanelBlueprint:playback_speed"] for r in rows
+                if r.get("TimePanelBlueprint:playback_speed")]  # fmt: skip
+    duration = _seconds(_rows(chunks_of(rrd_path), "/world/payload"))[-1]
+    assert 45 <= duration / speed[0] <= 80  # plays in about a minute
+    ranges = [r["TimeAxis:view_range"] for r in rows if r.get("TimeAxis:view_range")]
+    assert len(ranges) >= 3  # every series view: an explicit x range (the whole run)
+    eyes = [r for r in rows if r.get("EyeControls3D:position")]
+    assert len(eyes) == 3  # the orbit and two views of the tether
+    grids = [r["LineGrid3D:visible"] for r in rows if r.get("LineGrid3D:visible") is not None]
+    assert [False] in grids  # no grid through the Earth
+
+
+def chunks_of(path):
+    return rr.chunk.RrdReader(path).stream().to_chunks()
+
+
+def test_rrd_print_lists_blueprint_and_properties(rrd_path):
+    """The CLI a user has: ``rerun rrd print -v``."""
+    rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
+    out = subprocess.run(
+        [rerun, "rrd", "print", "-v", str(rrd_path)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    for needle in ("TimePanelBlueprint:playback_speed", "ViewBlueprint:display_name",
+                   "status_reason", "deployment.rate_mps", "RecordingInfo:name"):  # fmt: skip
+        assert needle in out.stdout, needle
 
 
 def test_series_have_one_row_per_sample(chunks, run):
     t = run.trajectory.t_s
     for entity in SERIES:
-        rows = _temporal(chunks, entity)
+        rows = _rows(chunks, entity)
         assert len(rows) == t.size, entity
         np.testing.assert_allclose(_seconds(rows), t, atol=1e-9)
 
 
 def test_scalars_round_trip(chunks, run):
     tr = run.trajectory
-    length = [row["Scalars:scalars"] for row in _temporal(chunks, rerun_sink.LENGTH_PATH)]
-    np.testing.assert_array_equal(np.ravel(length), tr.length_km)
-    rate = [row["Scalars:scalars"] for row in _temporal(chunks, rerun_sink.PITCH_RATE_PATH)]
-    np.testing.assert_array_equal(np.ravel(rate), tr.alpha_rate)
-    attitude = np.array([row["Scalars:scalars"] for row in _temporal(chunks, SERIES[0])])
-    np.testing.assert_allclose(attitude[:, 0], np.degrees(tr.alpha_rad), rtol=1e-15)
-    np.testing.assert_allclose(attitude[:, 1], np.degrees(tr.gamma_rad), rtol=1e-15)
+    values = {e: np.ravel(_component(_rows(chunks, e), "Scalars:scalars")) for e in SERIES}
+    np.testing.assert_array_equal(values[LENGTH], tr.length_km)
+    np.testing.assert_array_equal(values[RATE], tr.alpha_rate)
+    np.testing.assert_allclose(values[PITCH], np.degrees(tr.alpha_rad), rtol=1e-15)
+    np.testing.assert_allclose(values[ROLL], np.degrees(tr.gamma_rad), rtol=1e-15)
+
+
+def test_release_is_marked_on_every_series_and_the_timeline(chunks, run):
+    for entity in SERIES:
+        (marker,) = _rows(chunks, f"{entity}_release")
+        assert marker["sim_time"].total_seconds() == pytest.approx(run.release_time_s, abs=1e-6)
+    (rate,) = _rows(chunks, f"{RATE}_release")
+    assert rate["Scalars:scalars"] == [pytest.approx(run.delta, rel=1e-12)]  # delta
+    events = _rows(chunks, "/events")
+    assert [e["sim_time"].total_seconds() for e in events] == [
+        pytest.approx(run.deployment_end_s),
+        pytest.approx(run.release_time_s),
+    ]
+    assert "release" in events[1]["TextLog:text"][0]
 
 
 def test_moving_bodies_on_a_coarser_grid(chunks, run, circular_system):
     tr = run.trajectory
-    for entity in MOVING:
-        rows = _temporal(chunks, entity)
-        assert 150 <= len(rows) <= 200, entity
-        assert _seconds(rows)[-1] == pytest.approx(tr.t_s[-1])
-    payload = _temporal(chunks, rerun_sink.PAYLOAD_PATH)[-1]["Points3D:positions"][0]
+    rows = _rows(chunks, "/world/tether")
+    strips = [r for r in rows if r.get("LineStrips3D:strips")]
+    assert 150 <= len(strips) <= 200
+    assert _seconds(strips)[-1] == pytest.approx(tr.t_s[-1])
+    (tether,) = strips[-1]["LineStrips3D:strips"]
+    length_km = math.dist(*tether) * scene.SCENE_UNIT_KM
+    assert length_km == pytest.approx(tr.length_km[-1], rel=1e-5)
+    payload = [r for r in _rows(chunks, "/world/payload") if r["sim_time"].total_seconds()
+               <= tr.t_s[-1]][-1]["Points3D:positions"][0]  # fmt: skip
     expected = tl.body_positions_km(
         tr.R_km, tr.theta_rad, tr.alpha_rad, tr.gamma_rad, tr.length_km, circular_system
     )["payload"][-1]
-    np.testing.assert_allclose(np.array(payload) * rerun_sink.SCENE_UNIT_KM, expected, atol=1e-3)
-    (tether,) = _temporal(chunks, rerun_sink.TETHER_PATH)[-1]["LineStrips3D:strips"]
-    length_km = math.dist(*tether) * rerun_sink.SCENE_UNIT_KM
-    assert length_km == pytest.approx(tr.length_km[-1], rel=1e-5)
+    np.testing.assert_allclose(np.array(payload) * scene.SCENE_UNIT_KM, expected, atol=1e-3)
 
 
-def test_release_orbit_appears_at_the_release(chunks, run):
-    (row,) = _temporal(chunks, rerun_sink.RELEASE_ORBIT_PATH)
-    assert row["sim_time"].total_seconds() == pytest.approx(run.release_time_s, abs=1e-6)
-    (strip,) = row["LineStrips3D:strips"]
-    assert len(strip) == 361
-    radii = np.linalg.norm(np.array(strip), axis=1) * rerun_sink.SCENE_UNIT_KM
+def test_payload_leaves_on_its_new_orbit(chunks, run):
+    """After the release the payload flies the two-body orbit of its release state: half a
+    period later it is at that orbit's apogee (Eq. 12's radius), and the tether is cleared."""
+    rows = _rows(chunks, "/world/payload")
+    after = [r for r in rows if r["sim_time"].total_seconds() > run.release_time_s + 1e-6]
+    assert len(after) == scene.AFTER_RELEASE_FRAMES
+    radii = [np.linalg.norm(r["Points3D:positions"][0]) * scene.SCENE_UNIT_KM for r in after]
+    assert max(radii) == pytest.approx(run.apogee_radius_after_km, rel=1e-5)
+    assert radii[0] < radii[-1]
+    clears = [r for r in _rows(chunks, "/world/tether") if r.get("Clear:is_recursive")]
+    assert len(clears) == 1 and clears[0]["sim_time"].total_seconds() > run.release_time_s
+    (orbit,) = [r for r in _rows(chunks, "/world/release_orbit")]
+    assert orbit["sim_time"].total_seconds() == pytest.approx(run.release_time_s, abs=1e-6)
+    (strip,) = orbit["LineStrips3D:strips"]
+    radii = np.linalg.norm(np.array(strip), axis=1) * scene.SCENE_UNIT_KM
     assert radii.max() == pytest.approx(run.apogee_radius_after_km, rel=1e-4)
+
+
+def test_velocity_at_release_is_the_models(run, circular_system):
+    """The ends' velocities the viewers use, from the sampled state, agree with the payload
+    velocity of Eq. (7) that the model computes at the release."""
+    columns = scene.trajectory_columns(run.trajectory)
+    velocity = scene.body_velocities_kms(columns, circular_system)["payload"]
+    np.testing.assert_allclose(velocity, run.release_velocity_kms, rtol=1e-7)
+
+
+def test_tether_in_the_local_frame(chunks, run):
+    """Orbiter at the origin; the payload at ``l`` from it, at the pitch angle from the local
+    vertical in the x-z plane and the roll angle out of it."""
+    tr = run.trajectory
+    rows = [r for r in _rows(chunks, "/local/payload") if r.get("Points3D:positions")]
+    index = {round(t, 6): i for i, t in enumerate(tr.t_s)}
+    for row in rows[::17]:
+        i = index[round(row["sim_time"].total_seconds(), 6)]
+        x, y, z = row["Points3D:positions"][0]
+        assert math.hypot(x, y, z) == pytest.approx(tr.length_km[i], rel=1e-6)
+        assert math.atan2(x, z) == pytest.approx(math.remainder(tr.alpha_rad[i], 2 * math.pi),
+                                                 abs=1e-6)  # fmt: skip
+        assert math.asin(-y / math.hypot(x, y, z)) == pytest.approx(tr.gamma_rad[i], abs=1e-6)
+
+
+def test_an_extra_trajectory_field_gets_a_series_and_a_view(run, circular_system, tmp_path):
+    """A field added to the trajectory (``tension_N``, from another branch) appears without
+    an edit here: its own series and view."""
+
+    @dataclasses.dataclass(frozen=True)
+    class WithTension(tl.Trajectory):
+        tension_N: np.ndarray = None
+
+    tr = run.trajectory
+    extended = dataclasses.replace(
+        run, trajectory=WithTension(**tr.as_dict(), tension_N=10.0 + tr.length_km)
+    )
+    path = write_rrd_file(tmp_path / "t.rrd", extended, circular_system, run_id="t")
+    values = _component(_rows(chunks_of(path), "/series/tension_N/tension_N"), "Scalars:scalars")
+    np.testing.assert_array_equal(np.ravel(values), 10.0 + tr.length_km)
+    assert "Tether tension (N)" in _view_names(_blueprint_chunks(path))
 
 
 def test_not_released_run_has_no_release_orbit(run, circular_system, tmp_path):
     not_released = dataclasses.replace(
-        run, status=tl.NO_RELEASE, release_position_km=None, release_velocity_kms=None
-    )
+        run, status=tl.NO_RELEASE, status_reason="timeout",
+        release_position_km=None, release_velocity_kms=None,
+    )  # fmt: skip
     path = write_rrd_file(tmp_path / "n.rrd", not_released, circular_system, run_id="n")
-    entities = {c.entity_path for c in rr.chunk.RrdReader(path).stream().to_chunks()}
-    assert rerun_sink.RELEASE_ORBIT_PATH not in entities
-    assert rerun_sink.LENGTH_PATH in entities
-
-
-def test_log_run_into_an_open_stream(run, circular_system, tmp_path):
-    path = tmp_path / "open.rrd"
-    rec = rr.RecordingStream(application_id="tetherlift", recording_id="open")
-    rec.save(path)
-    rerun_sink.log_run(rec, run.trajectory, circular_system, None, properties={"status": "x"})
-    rec.flush()
-    rec.disconnect()
-    rows = _temporal(rr.chunk.RrdReader(path).stream().to_chunks(), rerun_sink.LENGTH_PATH)
-    assert len(rows) == run.trajectory.t_s.size
+    entities = {c.entity_path for c in chunks_of(path)}
+    assert "/world/release_orbit" not in entities and f"{PITCH}_release" not in entities
+    assert LENGTH in entities
+    (props,) = _rows(chunks_of(path), "/__properties/run", static=True)
+    assert props["status_reason"] == ["timeout"]
 
 
 def _leftovers(directory):
@@ -165,16 +280,10 @@ def test_bad_trajectory_leaves_nothing(run, circular_system, tmp_path):
 
 
 def test_failure_midway_leaves_nothing(run, circular_system, tmp_path, monkeypatch):
-    calls = []
-    original = rr.RecordingStream.send_columns
+    def failing_encode(*args, **kwargs):
+        raise RuntimeError("disk on fire")
 
-    def failing_send_columns(self, *args, **kwargs):
-        calls.append(1)
-        if len(calls) > 2:
-            raise RuntimeError("disk on fire")
-        return original(self, *args, **kwargs)
-
-    monkeypatch.setattr(rr.RecordingStream, "send_columns", failing_send_columns)
+    monkeypatch.setattr(rerun_sink.rerun_compat, "encode", failing_encode)
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_rrd_file(tmp_path / "recording.rrd", run, circular_system, run_id="r")
     assert _leftovers(tmp_path) == []
@@ -194,38 +303,27 @@ def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
     assert threads() - before <= 2
 
 
-PUBLIC_SAVE = """
-import os, sys
-import rerun as rr, rerun.blueprint as rrb
-def threads():
-    return len(os.listdir("/proc/self/task"))
-counts = []
-for i in range(30):
-    rec = rr.RecordingStream("leak", recording_id=str(i))
-    rec.save(sys.argv[1], default_blueprint=rrb.Blueprint(rrb.TimeSeriesView(origin="/x")))
-    rec.log("/x", rr.Scalars([float(i)]))
-    rec.disconnect()
-    counts.append(threads())
-print(counts[4], counts[-1])
+QUIET = """
+import sys
+import tetherlift as tl
+from pipeline.sinks.rerun_sink import write_rrd_file
+system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
+result = tl.simulate(system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), tl.Uniform(30.0),
+                     sample_dt_s=60.0)
+for i in range(3):
+    write_rrd_file(sys.argv[1], result, system, run_id=f"q{i}")
 """
 
 
-@pytest.mark.skipif(not rerun_compat.WORKAROUND, reason="no workaround on this rerun version")
-@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc (Linux)")
-def test_the_public_save_still_leaks(tmp_path):
-    """Why rerun_compat exists: on this version the public ``save(default_blueprint=...)``
-    leaks threads. When this fails, the SDK is fixed: delete the workaround."""
-    import subprocess
-
+def test_writing_recordings_prints_nothing(tmp_path):
+    """The SDK warns ("Dropping data in ...Sink") when a stream goes with data it could not
+    send; the sink leaves it none, so a sweep's log stays clean."""
     out = subprocess.run(
-        [sys.executable, "-c", PUBLIC_SAVE, str(tmp_path / "x.rrd")],
-        capture_output=True, text=True, timeout=120, check=True,
+        [sys.executable, "-c", QUIET, str(tmp_path / "q.rrd")],
+        capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    after_5, after_30 = map(int, out.stdout.split())
-    assert after_30 - after_5 >= 20, (
-        f"rerun {rr.__version__} no longer leaks ({after_5} -> {after_30} threads): "
-        "remove the workaround in pipeline/sinks/rerun_compat.py"
-    )
+    assert out.returncode == 0, out.stderr
+    assert out.stderr == "" and out.stdout == ""
 
 
 def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
@@ -252,76 +350,13 @@ def test_file_sizes(run, circular_system, circular_orbit, tmp_path):
             f"MCAP {sizes[0] / 1e6:.3f} MB + RRD {sizes[1] / 1e6:.3f} MB "
             f"= {totals[rate] / 1e6:.3f} MB"
         )
-    assert totals[15.0] < 1e6
+    assert totals[15.0] < 1.5e6
     assert totals[1.0] < 3e6
 
 
-# --- replay ---------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def data_dir(tmp_path, rrd_path):
-    run_dir = tmp_path / "data" / "study_a" / "runs" / "run-15"
-    run_dir.mkdir(parents=True)
-    (run_dir / "recording.rrd").write_bytes(rrd_path.read_bytes())
-    return tmp_path / "data"
-
-
-@pytest.fixture
-def no_display(monkeypatch):
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(sys, "platform", "linux")
-
-
-@pytest.mark.usefixtures("no_display")
-@pytest.mark.parametrize("form", ["run_id", "file", "run_dir"])
-def test_replay_without_display_prints_path_and_command(form, data_dir, capsys):
-    expected = data_dir / "study_a" / "runs" / "run-15" / "recording.rrd"
-    target = {"run_id": "run-15", "file": str(expected), "run_dir": str(expected.parent)}[form]
-    assert replay(target, data_dir) == 0
-    out = capsys.readouterr().out.splitlines()
-    assert out[0] == str(expected)
-    assert out[1].startswith("no display; open it with: ")
-    command = out[1].removeprefix("no display; open it with: ")
-    assert command.split()[-1] == str(expected)
-    assert "rerun" in command
-
-
-@pytest.mark.usefixtures("no_display")
-def test_replay_unknown_target(data_dir, capsys):
-    assert replay("no-such-run", data_dir) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    assert len(captured.err.strip().splitlines()) == 1
-    assert "no-such-run" in captured.err
-
-
-@pytest.mark.usefixtures("no_display")
-def test_replay_ambiguous_run_id(data_dir, capsys):
-    other = data_dir / "study_b" / "runs" / "run-15"
-    other.mkdir(parents=True)
-    (other / "recording.rrd").write_bytes(b"")
-    assert replay("run-15", data_dir) == 2
-    assert "several" in capsys.readouterr().err
-
-
-def test_replay_with_display_spawns_the_viewer(data_dir, monkeypatch, capsys):
-    monkeypatch.setenv("DISPLAY", ":0")
-    monkeypatch.setattr(sys, "platform", "linux")
-    spawned = []
-    monkeypatch.setattr(
-        replay_module.subprocess, "Popen", lambda cmd, **kw: spawned.append((cmd, kw))
-    )
-    assert replay("run-15", data_dir) == 0
-    ((command, options),) = spawned
-    assert command[-1] == str(data_dir / "study_a" / "runs" / "run-15" / "recording.rrd")
-    assert "rerun" in " ".join(command)
-    assert options.get("start_new_session") is True
-
-
-def test_has_display():
-    assert replay_module.has_display({}, "darwin")
-    assert replay_module.has_display({}, "win32")
-    assert replay_module.has_display({"WAYLAND_DISPLAY": "wayland-0"}, "linux")
-    assert not replay_module.has_display({"DISPLAY": ""}, "linux")
+def test_playback_speed_is_round_and_plays_in_about_a_minute():
+    for duration in (900.0, 6_666.0, 9_346.0, 13_000.0, 100_000.0):
+        speed = scene.playback_speed(duration)
+        assert 60 / 1.13 <= duration / speed <= 60 * 1.13
+        mantissa = speed / 10 ** math.floor(math.log10(speed))
+        assert round(mantissa, 6) in (1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 10)

@@ -1,0 +1,245 @@
+"""``python -m pipeline replay``: finding runs, recomputing them, comparisons, the viewers."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import pandas as pd
+import pytest
+import rerun as rr
+
+from pipeline import replay as replay_module
+from pipeline.__main__ import compose_plain
+from pipeline.study import plan_study, run_plan
+
+RATES = [13.3, 17.8]
+
+
+def _study(data_dir, trajectories: bool):
+    cfg = compose_plain(
+        "+study=fig5",
+        f"study.sweep.deployment.rate_mps={RATES}",
+        "study.sweep.initial.roll_deg=[0.0]",
+        f"outputs.trajectories={'true' if trajectories else 'false'}",
+        "runner=process",
+        "runner.backend=serial",
+        f"paths.data={data_dir}",
+        f"paths.reports={data_dir}/reports",
+    )
+    plan = plan_study(cfg)
+    run_plan(plan)
+    return plan
+
+
+@pytest.fixture(scope="module")
+def kept(tmp_path_factory):
+    """fig5's peak and valley, recordings kept (written by the sweep)."""
+    data = tmp_path_factory.mktemp("kept")
+    return data, _study(data, trajectories=True)
+
+
+@pytest.fixture(scope="module")
+def not_kept(tmp_path_factory):
+    """The same runs, with outputs.trajectories=false."""
+    data = tmp_path_factory.mktemp("not_kept")
+    return data, _study(data, trajectories=False)
+
+
+def _canonical(path):
+    """A recording's content without what differs between two encodings of the same data
+    (row and chunk ids, the blueprint store's random id, the blueprint's log times)."""
+    reader = rr.chunk.RrdReader(path)
+    out = {}
+    for kind, stores in (("recording", reader.recordings()), ("blueprint", reader.blueprints())):
+        rows = []
+        for chunk in reader.stream(store=stores[0]).to_chunks():
+            for row in chunk.to_record_batch().to_pylist():
+                row = {k: v for k, v in row.items() if "RowId" not in k and k != "log_time"}
+                rows.append((chunk.entity_path, chunk.is_static, repr(sorted(row.items()))))
+        out[kind] = sorted(rows)
+    out["recording_id"] = reader.recordings()[0].recording_id
+    return out
+
+
+def test_the_recomputed_recording_equals_the_sweeps(kept, not_kept):
+    (data_a, plan_a), (data_b, plan_b) = kept, not_kept
+    run_id = plan_a.specs[0].run_id
+    assert run_id == plan_b.specs[0].run_id
+    written = data_a / "fig5" / "runs" / run_id / "recording.rrd"
+    assert written.is_file()
+    assert not (data_b / "fig5" / "runs").exists()
+    recomputed = replay_module.recording_for(run_id, data_b)
+    assert recomputed == data_b / "fig5" / "runs" / run_id / "recording.rrd"
+    assert recomputed.is_file()
+    assert _canonical(recomputed) == _canonical(written)
+    assert replay_module.recording_for(run_id, data_b) == recomputed  # now kept: found
+
+
+def test_run_config_of_a_row_is_the_canonical_config(not_kept):
+    data, plan = not_kept
+    frame = pd.read_parquet(data / "fig5" / "metrics.parquet")
+    for spec in plan.specs:
+        row = frame[frame["run_id"] == spec.run_id].iloc[0].to_dict()
+        assert replay_module.run_config_of(row) == spec.run
+
+
+@pytest.fixture
+def two_studies(kept, tmp_path):
+    """The same run id in two studies."""
+    data, plan = kept
+    copy = tmp_path / "data"
+    shutil.copytree(data / "fig5", copy / "fig5")
+    shutil.copytree(data / "fig5", copy / "again")
+    return copy, plan.specs[0].run_id
+
+
+def test_an_id_in_several_studies_is_resolved_by_study(two_studies):
+    data, run_id = two_studies
+    with pytest.raises(replay_module.ReplayError, match=r"several studies.*again.*fig5"):
+        replay_module.recording_for(run_id, data)
+    by_path = replay_module.recording_for(f"again/{run_id}", data)
+    assert by_path == data / "again" / "runs" / run_id / "recording.rrd"
+    by_flag = replay_module.recording_for(run_id, data, study="fig5")
+    assert by_flag == data / "fig5" / "runs" / run_id / "recording.rrd"
+
+
+def test_cli_prints_paths_and_names_bad_targets(two_studies, capsys):
+    data, run_id = two_studies
+    assert replay_module.main([f"fig5/{run_id}", "--print", "--data-dir", str(data)]) == 0
+    assert capsys.readouterr().out.strip() == str(data / "fig5" / "runs" / run_id / "recording.rrd")
+    assert replay_module.main([run_id, "--print", f"paths.data={data}"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "--study" in err
+    assert replay_module.main(["nope", "--print", "--data-dir", str(data)]) == 2
+    assert "no run 'nope'" in capsys.readouterr().err
+
+
+def test_comparison_overlays_every_runs_series(not_kept):
+    data, _ = not_kept
+    code = replay_module.main(["fig5", "--where", "deployment.rate_mps=13.3,17.8", "--print",
+                               "--data-dir", str(data)])  # fmt: skip
+    assert code == 0
+    (path,) = (data / "fig5" / "comparisons").glob("*.rrd")
+    chunks = rr.chunk.RrdReader(path).stream().to_chunks()
+    entities = {c.entity_path for c in chunks}
+    for kind in ("pitch_deg", "roll_deg", "length_km", "pitch_rate_n"):
+        assert {f"/series/{kind}/run0", f"/series/{kind}/run1"} <= entities, kind
+    assert {"/runs/run0/world/payload", "/runs/run1/world/payload"} <= entities
+    names = {
+        row["SeriesLines:names"][0]
+        for c in chunks
+        if c.entity_path == "/series/pitch_deg/run0" and c.is_static
+        for row in c.to_record_batch().to_pylist()
+    }
+    assert names == {"pitch, deg · rate 13.3 m/s"}
+    # Each run's series is its own run's: the pitch rates end at each run's delta.
+    frame = pd.read_parquet(data / "fig5" / "metrics.parquet").set_index("deployment.rate_mps")
+    for key, rate in (("run0", 13.3), ("run1", 17.8)):
+        rows = [r for c in chunks if c.entity_path == f"/series/pitch_rate_n/{key}"
+                and not c.is_static for r in c.to_record_batch().to_pylist()]  # fmt: skip
+        last = max(rows, key=lambda r: r["sim_time"])["Scalars:scalars"][0]
+        assert last == pytest.approx(frame.loc[rate, "delta"], rel=1e-9)
+
+
+def test_comparison_by_run_ids_and_a_filter_that_matches_nothing(not_kept, capsys):
+    data, plan = not_kept
+    ids = [s.run_id for s in plan.specs]
+    assert replay_module.main(["fig5", "--runs", *ids, "--print", "--data-dir", str(data)]) == 0
+    assert capsys.readouterr().out.strip().endswith(".rrd")
+    assert replay_module.main(["fig5", "--where", "deployment.rate_mps=99", "--print",
+                               "--data-dir", str(data)]) == 2  # fmt: skip
+    assert "no run matches" in capsys.readouterr().err
+    assert replay_module.main(["fig5", "--where", "deployment.rat=1", "--print",
+                               "--data-dir", str(data)]) == 2  # fmt: skip
+    assert "did you mean deployment.rate_mps" in capsys.readouterr().err
+
+
+def test_with_a_display_a_new_native_viewer_is_started(kept, monkeypatch, capsys):
+    data, plan = kept
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setenv("FORCE_RERUN_ANALYTICS", "1")
+    monkeypatch.setattr(sys, "platform", "linux")
+    spawned = []
+    monkeypatch.setattr(
+        replay_module.subprocess, "Popen", lambda cmd, **kw: spawned.append((cmd, kw))
+    )
+    assert replay_module.main([plan.specs[0].run_id, "--data-dir", str(data)]) == 0
+    ((command, options),) = spawned
+    assert "--new" in command  # never pushed into a viewer that is already listening
+    assert command[-1].endswith("recording.rrd")
+    assert options["start_new_session"] is True
+    assert "FORCE_RERUN_ANALYTICS" not in options["env"]
+
+
+def test_without_a_display_the_web_viewer_is_served(kept, monkeypatch):
+    data, plan = kept
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    served = []
+    monkeypatch.setattr(replay_module, "serve_web", lambda path, port: served.append(port) or 0)
+    assert replay_module.main([plan.specs[0].run_id, "--port", "9123", "--data-dir",
+                               str(data)]) == 0  # fmt: skip
+    assert served == [9123]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_web_viewer_answers(kept):
+    """The real web viewer on a free port: its page is served, then it stops."""
+    data, plan = kept
+    path = data / "fig5" / "runs" / plan.specs[0].run_id / "recording.rrd"
+    port = _free_port()
+    proc = subprocess.Popen(
+        replay_module.web_command(path, port), env=replay_module.viewer_environment(),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline, page = time.monotonic() + 60, None
+        while time.monotonic() < deadline and page is None:
+            try:
+                with urllib.request.urlopen(replay_module.web_url(port, path), timeout=2) as r:
+                    page = r.read().decode(errors="replace")
+            except OSError:
+                time.sleep(0.3)
+        assert page is not None, "the web viewer did not answer"
+        assert "<html" in page.lower() and "rerun" in page.lower()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def test_help_explains_every_situation():
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", "replay", "--help"],
+        capture_output=True, text=True, timeout=60, env={**os.environ},
+    )  # fmt: skip
+    assert out.returncode == 0
+    for needle in ("--web", "--port", "--study", "STUDY/RUN_ID", "--runs", "--where",
+                   "recomputed", "--new", "analytics"):  # fmt: skip
+        assert needle in out.stdout, needle
+
+
+def test_has_display():
+    assert replay_module.has_display({}, "darwin")
+    assert replay_module.has_display({}, "win32")
+    assert replay_module.has_display({"WAYLAND_DISPLAY": "wayland-0"}, "linux")
+    assert not replay_module.has_display({"DISPLAY": ""}, "linux")
+
+
+def test_parse_where():
+    assert replay_module.parse_where(["a.b=1,2.5", "c=x"]) == {"a.b": [1.0, 2.5], "c": ["x"]}
+    with pytest.raises(replay_module.ReplayError):
+        replay_module.parse_where(["nothing"])
+    assert np.isclose(13.3, 13.3 + 1e-12)
