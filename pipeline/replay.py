@@ -315,7 +315,15 @@ def has_display(environ: Mapping[str, str] | None = None, platform: str | None =
 
 
 def rerun_executable() -> list[str]:
-    """``rerun`` next to this Python (the SDK's own), else on ``PATH``, else ``python -m rerun``."""
+    """The viewer binary that the SDK ships (``rerun_cli``), so that stopping the process
+    stops the viewer (the ``rerun`` script runs it as a child); else ``rerun`` on ``PATH``."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).with_name("rerun" + (".exe" if os.name == "nt" else ""))
+        if binary.is_file():
+            return [str(binary)]
     beside = Path(sys.executable).with_name("rerun")
     if beside.is_file():
         return [str(beside)]
@@ -324,15 +332,25 @@ def rerun_executable() -> list[str]:
     return [sys.executable, "-m", "rerun"]
 
 
+def free_port() -> int:
+    """A TCP port free on this machine now."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def native_command(path: Path) -> list[str]:
     """A new native viewer on ``path`` (``--new``: never into a viewer already listening)."""
     return [*rerun_executable(), "--new", str(path)]
 
 
 def web_command(path: Path, port: int) -> list[str]:
-    """The web viewer serving ``path`` on ``port`` (HTTP); its gRPC proxy on a free port."""
+    """The web viewer serving ``path`` on ``port`` (HTTP); its gRPC server on a free port (not
+    Rerun's default 9876, where other programs' SDKs would send their data)."""
     return [*rerun_executable(), "--web-viewer", "--web-viewer-port", str(port), "--port",
-            "auto", str(path)]  # fmt: skip
+            str(free_port()), str(path)]  # fmt: skip
 
 
 def viewer_environment() -> dict[str, str]:

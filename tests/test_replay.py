@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
+import signal
 import subprocess
 import sys
 import time
@@ -190,20 +190,15 @@ def test_without_a_display_the_web_viewer_is_served(kept, monkeypatch):
     assert served == [9123]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_the_web_viewer_answers(kept):
     """The real web viewer on a free port: its page is served, then it stops."""
     data, plan = kept
     path = data / "fig5" / "runs" / plan.specs[0].run_id / "recording.rrd"
-    port = _free_port()
+    port = replay_module.free_port()
     proc = subprocess.Popen(
         replay_module.web_command(path, port), env=replay_module.viewer_environment(),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+        start_new_session=True,
     )  # fmt: skip
     try:
         deadline, page = time.monotonic() + 60, None
@@ -216,8 +211,9 @@ def test_the_web_viewer_answers(kept):
         assert page is not None, "the web viewer did not answer"
         assert "<html" in page.lower() and "rerun" in page.lower()
     finally:
-        proc.terminate()
+        os.killpg(proc.pid, signal.SIGTERM)  # the viewer and anything it started
         proc.wait(timeout=20)
+    assert proc.poll() is not None
 
 
 def test_help_explains_every_situation():

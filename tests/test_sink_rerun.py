@@ -13,7 +13,7 @@ import pytest
 import rerun as rr
 
 import tetherlift as tl
-from pipeline.sinks import SINKS, rerun_sink, scene
+from pipeline.sinks import SINKS, rerun_compat, rerun_sink, scene
 from pipeline.sinks.mcap import write_mcap_file
 from pipeline.sinks.rerun_sink import write_rrd_file
 
@@ -298,9 +298,13 @@ def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
 
     write_rrd_file(tmp_path / "warm.rrd", run, circular_system, run_id="warm")
     before = threads()
-    for i in range(10):
+    counts = []
+    for i in range(5 * rerun_compat.RELEASE_EVERY):
         write_rrd_file(tmp_path / "r.rrd", run, circular_system, run_id=f"r{i}")
-    assert threads() - before <= 2
+        counts.append(threads())
+    # Bounded: at most two threads per stream awaiting the next clean-up, not growing.
+    assert max(counts) - before <= 2 * rerun_compat.RELEASE_EVERY + 2
+    assert counts[-1] - before <= 2 * rerun_compat.RELEASE_EVERY + 2
 
 
 QUIET = """

@@ -12,8 +12,8 @@ about 1 MB a file: 1,206 threads after 300 files, measured). Instead:
   (``concat_as_bytes``, what the SDK itself does for notebooks) (:func:`encode`).
 
 The stream's sinks are then removed (so that it has nothing left to drop, with a warning, when
-it goes) and the SDK's orphaned streams are released, so that a worker writing
-thousands of recordings keeps a flat thread count
+it goes) and the SDK's orphaned streams are released every few files, so that a worker
+writing thousands of recordings keeps a bounded thread count
 (``tests/test_sink_rerun.py::test_many_files_do_not_leak_threads``).
 """
 
@@ -68,8 +68,20 @@ def encode(
         _release_orphans()
 
 
+#: Streams left to the SDK between two clean-ups (each holds two threads until then; a
+#: clean-up costs about as much as encoding a run, so it is done once for several files).
+RELEASE_EVERY = 8
+_pending = 0
+
+
 def _release_orphans() -> None:
-    """Free the threads of streams no longer referenced (the SDK keeps them otherwise)."""
+    """Free the threads of streams no longer referenced (the SDK keeps them otherwise), once
+    every :data:`RELEASE_EVERY` files: a worker's thread count stays bounded."""
+    global _pending
+    _pending += 1
+    if _pending < RELEASE_EVERY:
+        return
+    _pending = 0
     import rerun_bindings
 
     cleanup = getattr(rerun_bindings, "flush_and_cleanup_orphaned_recordings", None)

@@ -481,8 +481,7 @@ def orbit_view(origin: str, extent: float, name: str, key: str) -> rrb.Spatial3D
     (new) orbit in frame; no grid (it would cut the Earth)."""
     d = 3.2 * extent
     eye = rrb.EyeControls3D(
-        kind="Orbital",
-        position=[0.75 * d, 0.6 * d, -0.3 * d],
+        position=[0.75 * d, 0.6 * d, 0.3 * d],
         look_target=[0.0, 0.0, 0.0],
         eye_up=[1.0, 0.0, 0.0],
     )
@@ -505,7 +504,7 @@ def local_views(origin: str, tether_km: float, key: str) -> list[rrb.Spatial3DVi
     views = []
     for which, position, name in sides:
         eye = rrb.EyeControls3D(
-            kind="Orbital", position=position, look_target=[0.0, 0.0, h], eye_up=[0.0, 0.0, 1.0]
+            position=position, look_target=[0.0, 0.0, h], eye_up=[0.0, 0.0, 1.0]
         )
         grid = rrb.LineGrid3D(visible=True, spacing=tether_km / 4, plane=rr.components.Plane3D.XY)
         view = rrb.Spatial3DView(name=name, origin=origin, eye_controls=eye, line_grid=grid)
