@@ -17,7 +17,7 @@ import rerun as rr
 
 from pipeline import replay as replay_module
 from pipeline.__main__ import compose_plain
-from pipeline.study import plan_study, run_plan
+from pipeline.study import plan_study, plan_tasks, run_ids, run_plan
 
 RATES = [13.3, 17.8]
 
@@ -70,8 +70,8 @@ def _canonical(path):
 
 def test_the_recomputed_recording_equals_the_sweeps(kept, not_kept):
     (data_a, plan_a), (data_b, plan_b) = kept, not_kept
-    run_id = plan_a.specs[0].run_id
-    assert run_id == plan_b.specs[0].run_id
+    run_id = run_ids(plan_a)[0]
+    assert run_id == run_ids(plan_b)[0]
     written = data_a / "fig5" / "runs" / run_id / "recording.rrd"
     assert written.is_file()
     assert not (data_b / "fig5" / "runs").exists()
@@ -85,9 +85,10 @@ def test_the_recomputed_recording_equals_the_sweeps(kept, not_kept):
 def test_run_config_of_a_row_is_the_canonical_config(not_kept):
     data, plan = not_kept
     frame = pd.read_parquet(data / "fig5" / "metrics.parquet")
-    for spec in plan.specs:
-        row = frame[frame["run_id"] == spec.run_id].iloc[0].to_dict()
-        assert replay_module.run_config_of(row) == spec.run
+    for task in plan_tasks(plan):
+        for run_id, case in zip(task.run_ids, task.cases, strict=True):
+            row = frame[frame["run_id"] == run_id].iloc[0].to_dict()
+            assert replay_module.run_config_of(row) == case.run_config()
 
 
 @pytest.fixture
@@ -97,7 +98,7 @@ def two_studies(kept, tmp_path):
     copy = tmp_path / "data"
     shutil.copytree(data / "fig5", copy / "fig5")
     shutil.copytree(data / "fig5", copy / "again")
-    return copy, plan.specs[0].run_id
+    return copy, run_ids(plan)[0]
 
 
 def test_an_id_in_several_studies_is_resolved_by_study(two_studies):
@@ -150,7 +151,7 @@ def test_comparison_overlays_every_runs_series(not_kept):
 
 def test_comparison_by_run_ids_and_a_filter_that_matches_nothing(not_kept, capsys):
     data, plan = not_kept
-    ids = [s.run_id for s in plan.specs]
+    ids = run_ids(plan)
     assert replay_module.main(["fig5", "--runs", *ids, "--print", "--data-dir", str(data)]) == 0
     assert capsys.readouterr().out.strip().endswith(".rrd")
     assert replay_module.main(["fig5", "--where", "deployment.rate_mps=99", "--print",
@@ -170,7 +171,7 @@ def test_with_a_display_a_new_native_viewer_is_started(kept, monkeypatch, capsys
     monkeypatch.setattr(
         replay_module.subprocess, "Popen", lambda cmd, **kw: spawned.append((cmd, kw))
     )
-    assert replay_module.main([plan.specs[0].run_id, "--data-dir", str(data)]) == 0
+    assert replay_module.main([run_ids(plan)[0], "--data-dir", str(data)]) == 0
     ((command, options),) = spawned
     assert "--new" in command  # never pushed into a viewer that is already listening
     assert command[-1].endswith("recording.rrd")
@@ -185,7 +186,7 @@ def test_without_a_display_the_web_viewer_is_served(kept, monkeypatch):
     monkeypatch.setattr(sys, "platform", "linux")
     served = []
     monkeypatch.setattr(replay_module, "serve_web", lambda path, port: served.append(port) or 0)
-    assert replay_module.main([plan.specs[0].run_id, "--port", "9123", "--data-dir",
+    assert replay_module.main([run_ids(plan)[0], "--port", "9123", "--data-dir",
                                str(data)]) == 0  # fmt: skip
     assert served == [9123]
 
@@ -193,7 +194,7 @@ def test_without_a_display_the_web_viewer_is_served(kept, monkeypatch):
 def test_the_web_viewer_answers(kept):
     """The real web viewer on a free port: its page is served, then it stops."""
     data, plan = kept
-    path = data / "fig5" / "runs" / plan.specs[0].run_id / "recording.rrd"
+    path = data / "fig5" / "runs" / run_ids(plan)[0] / "recording.rrd"
     port = replay_module.free_port()
     proc = subprocess.Popen(
         replay_module.web_command(path, port), env=replay_module.viewer_environment(),
