@@ -1,71 +1,137 @@
-"""Benchmark: the SciPy reference engine and the fast engine side by side.
+"""Benchmark: the engines side by side, and what the pipeline costs around them.
 
-    python -m pipeline.bench [--repeats 3] [--big N]
+    python -m pipeline.bench [--quick] [--repeats 3] [--big N]
 
-Prints (medians over ``--repeats``; the machine is shared and noisy):
+Every figure is measured in this run, as a median over ``--repeats`` (the machine is shared
+and noisy); ratios are against baselines measured in the same run. It prints:
 
-- per-run time of each engine on the same runs, single process, and their ratio;
-- the marginal cost per run of a pipeline sweep (2 workers), the slope of wall time between
-  sweeps of 20 and 420 runs, without trajectories for both engines and with trajectories
-  (MCAP + Rerun) for the fast one;
-- the wall time of ``+study=all`` from a clean data directory, and again with all runs cached;
-- peak memory, the core count; with ``--big N``, an N-run sweep without trajectories.
+1. the raw integrator cost per run in one process: the reference engine (SciPy), the fast
+   engine one run at a time (heyoka, scalar) and many at once (heyoka, SIMD lanes);
+2. the pipeline's marginal cost per run (2 workers): the slope of a whole command's wall time
+   between a small and a large sweep, without and with trajectory recordings (MCAP + Rerun),
+   and its ratio to the raw batched cost;
+3. ``+study=all`` from a clean data directory, and again with every run cached;
+4. with ``--big N``: an N-run sweep without trajectories end to end (report included), its
+   peak memory (all processes of the command together) and its memory sampled over time.
 
-Every time is measured in this run; nothing is compared against numbers from elsewhere.
+It says up front how long it will take; ``--quick`` (one repeat, smaller sweeps) runs in under
+a minute here.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+PAGE = os.sysconf("SC_PAGE_SIZE")
 
-def _per_run_seconds(engine: str, rates: np.ndarray) -> list[float]:
+
+class TreeMemory:
+    """Samples the resident memory of a process and all its descendants (Linux ``/proc``)."""
+
+    def __init__(self, pid: int, every_s: float = 0.25) -> None:
+        self.pid, self.every_s = pid, every_s
+        self.samples: list[tuple[float, float]] = []  # (s since start, MB)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._start = time.monotonic()
+        self._thread.start()
+
+    def _tree_mb(self) -> float:
+        children: dict[int, list[int]] = {}
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+        total, todo = 0, [self.pid]
+        while todo:
+            pid = todo.pop()
+            try:
+                with open(f"/proc/{pid}/statm") as fh:
+                    total += int(fh.read().split()[1]) * PAGE
+            except OSError:
+                pass
+            todo += children.get(pid, [])
+        return total / 2**20
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append((time.monotonic() - self._start, self._tree_mb()))
+            self._stop.wait(self.every_s)
+
+    def stop(self) -> float:
+        """Stop sampling; the peak, MB."""
+        self._stop.set()
+        self._thread.join()
+        return max((mb for _, mb in self.samples), default=0.0)
+
+
+def command(args: list[str], cwd: Path, memory: bool = False):
+    """Wall time of ``python -m pipeline ARGS`` (and its process tree's memory samples)."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *args],
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    tree = TreeMemory(proc.pid) if memory else None
+    _, err = proc.communicate()
+    elapsed = time.perf_counter() - start
+    peak = tree.stop() if tree else 0.0
+    if proc.returncode != 0:
+        raise RuntimeError(f"pipeline {' '.join(args)} failed:\n{err}")
+    return elapsed, peak, (tree.samples if tree else [])
+
+
+def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
+    """Median seconds per run of each engine in this process, on the same runs."""
     import tetherlift as tl
 
-    system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
-    orbit = tl.InitialOrbit(7516.0)
-    options = tl.ENGINES[engine].options_type()
-    tl.simulate(system, orbit, tl.InitialAttitude(), tl.Uniform(10.0), options)  # warm-up
-    times = []
-    for rate in rates:
-        start = time.perf_counter()
-        attitude, scheme = tl.InitialAttitude(roll_deg=10.0), tl.Uniform(float(rate))
-        tl.simulate(system, orbit, attitude, scheme, options)
-        times.append(time.perf_counter() - start)
-    return times
+    system, orbit = tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.0)
+    rates = np.linspace(5.0, 40.0, count)
+    runs = [(system, orbit, tl.InitialAttitude(roll_deg=10.0), tl.Uniform(float(b)),
+             tl.SimulatedRelease()) for b in rates]  # fmt: skip
+    out: dict[str, list[float]] = {"scipy": [], "heyoka": [], "heyoka_batch": []}
+    for name in out:  # warm-up: compiled code, imports
+        tl.ENGINES[name].simulate(*runs[0], tl.ENGINES[name].options_type())
+    for _ in range(repeats):
+        for name in out:
+            engine, options = tl.ENGINES[name], tl.ENGINES[name].options_type()
+            subset = runs[::8] if name == "scipy" else runs  # the reference is slow
+            start = time.perf_counter()
+            if hasattr(engine, "simulate_batch"):
+                engine.simulate_batch(subset, options)
+            else:
+                for run in subset:
+                    engine.simulate(*run, options)
+            out[name].append((time.perf_counter() - start) / len(subset))
+    return {name: statistics.median(v) for name, v in out.items()}
 
 
-def _cli(args: list[str], cwd: Path) -> float:
-    start = time.perf_counter()
-    out = subprocess.run(
-        [sys.executable, "-m", "pipeline", *args], cwd=cwd, capture_output=True, text=True
-    )
-    elapsed = time.perf_counter() - start
-    if out.returncode != 0:
-        raise RuntimeError(f"pipeline {' '.join(args)} failed:\n{out.stderr}")
-    return elapsed
-
-
-def _sweep_args(n_runs: int, engine: str, trajectories: bool, data: Path) -> list[str]:
-    rolls = [0.0] if n_runs <= 140 else [0.0, 10.0, 30.0]
-    n_rates = n_runs // len(rolls)
-    step = 59.0 / max(n_rates - 1, 1)  # rates spread over 1-60 m/s, as in Fig. 5
-    stop = 1.0 + step * (n_rates - 1)
+def sweep_args(n_runs: int, trajectories: bool, data: Path) -> list[str]:
+    rolls = [0.0, 10.0, 30.0, 5.0, 20.0] if n_runs >= 1000 else [0.0]
+    n_rates = max(n_runs // len(rolls), 2)
+    step = 59.0 / (n_rates - 1)  # rates spread over 1-60 m/s, as in Fig. 5
     return [
         "+study=fig5",
-        f"study.sweep.deployment.rate_mps={{start: 1.0, stop: {stop!r}, step: {step!r}}}",
+        f"study.sweep.deployment.rate_mps={{start: 1.0, stop: 60.0, step: {step!r}}}",
         f"study.sweep.initial.roll_deg={rolls}",
-        f"integrator={'fast' if engine == 'heyoka' else 'reference'}",
         f"outputs.trajectories={'true' if trajectories else 'false'}",
         "runner.workers=2",
         f"paths.data={data}",
@@ -73,16 +139,14 @@ def _sweep_args(n_runs: int, engine: str, trajectories: bool, data: Path) -> lis
     ]
 
 
-def marginal_cost_s(
-    engine: str, trajectories: bool, repeats: int, small: int = 20, large: int = 420
-) -> float:
-    """Median slope of wall time between ``small``- and ``large``-run sweeps, s per run."""
+def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> float:
+    """Median slope of a command's wall time between a ``small`` and a ``large`` sweep."""
     slopes = []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            t_small = _cli(_sweep_args(small, engine, trajectories, tmp / "a"), tmp)
-            t_large = _cli(_sweep_args(large, engine, trajectories, tmp / "b"), tmp)
+            t_small = command(sweep_args(small, trajectories, tmp / "a"), tmp)[0]
+            t_large = command(sweep_args(large, trajectories, tmp / "b"), tmp)[0]
         slopes.append((t_large - t_small) / (large - small))
     return statistics.median(slopes)
 
@@ -93,61 +157,61 @@ def study_all_s(repeats: int) -> tuple[float, float]:
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            args = ["+study=all", f"paths.data={tmp / 'data'}", f"paths.reports={tmp / 'reports'}"]
-            first.append(_cli(args, tmp))
-            second.append(_cli(args, tmp))
+            args = ["+study=all", f"paths.data={tmp / 'data'}", f"paths.reports={tmp / 'r'}"]
+            first.append(command(args, tmp)[0])
+            second.append(command(args, tmp)[0])
     return statistics.median(first), statistics.median(second)
 
 
-def big_sweep_s(n_runs: int) -> float:
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        step = 59.0 / (n_runs - 1)
-        args = [
-            "+study=fig5",
-            f"study.sweep.deployment.rate_mps={{start: 1.0, stop: 60.0, step: {step!r}}}",
-            "study.sweep.initial.roll_deg=[0.0]",
-            "outputs.trajectories=false",
-            f"paths.data={tmp / 'data'}",
-            f"paths.reports={tmp / 'reports'}",
-        ]
-        return _cli(args, tmp)
-
-
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m pipeline.bench", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("--quick", action="store_true", help="one repeat, small sweeps (< 1 min)")
     parser.add_argument("--repeats", type=int, default=3, help="repetitions; medians are shown")
-    parser.add_argument("--big", type=int, default=0, help="also time an N-run sweep")
+    parser.add_argument("--big", type=int, default=0, help="also run an N-run sweep end to end")
     args = parser.parse_args(argv)
-    print(f"cores: {os.cpu_count()}   repeats: {args.repeats} (medians)")
+    repeats = 1 if args.quick else args.repeats
+    small, large = (20, 2020) if args.quick else (20, 20020)
+    small_t, large_t = (10, 110) if args.quick else (20, 220)
+    estimate = (40 if args.quick else 60 + 130 * repeats) + args.big * 1.6e-4
+    print(f"cores: {os.cpu_count()}   repeats: {repeats} (medians)   "
+          f"this takes about {estimate / 60:.0f} min here")  # fmt: skip
+    sys.stdout.flush()
 
-    rates = np.linspace(5.0, 40.0, 21)
-    ref = statistics.median(_per_run_seconds("scipy", rates))
-    fast = statistics.median(_per_run_seconds("heyoka", rates))
-    print("\nper run, one process, uniform deployment, circular case, 21 rates 5-40 m/s:")
-    print(f"  scipy (DOP853, rtol 1e-10)  {ref * 1e3:9.3f} ms")
-    print(f"  heyoka (Taylor, tol 1e-12)  {fast * 1e3:9.3f} ms   ratio {ref / fast:7.1f}x")
+    raw = raw_per_run_s(repeats, 64 if args.quick else 256)
+    print("\n1. raw integrator cost per run, one process (uniform deployment, circular case):")
+    print(f"   scipy  (DOP853, rtol 1e-10)        {raw['scipy'] * 1e3:8.3f} ms")
+    print(f"   heyoka (Taylor, tol 1e-12), scalar {raw['heyoka'] * 1e3:8.3f} ms   "
+          f"{raw['scipy'] / raw['heyoka']:6.1f}x scipy")  # fmt: skip
+    print(f"   heyoka, batched (SIMD lanes)       {raw['heyoka_batch'] * 1e3:8.3f} ms   "
+          f"{raw['heyoka'] / raw['heyoka_batch']:6.1f}x scalar")  # fmt: skip
+    sys.stdout.flush()
 
-    print("\nmarginal cost per run of a pipeline sweep, 2 workers (slope of wall time):")
-    m_ref = marginal_cost_s("scipy", False, args.repeats)
-    m_fast_420 = marginal_cost_s("heyoka", False, args.repeats)
-    # At < 1 ms a run, 400 runs are within the noise of process start-up: a longer sweep.
-    m_fast = marginal_cost_s("heyoka", False, args.repeats, large=4020)
-    m_traj = marginal_cost_s("heyoka", True, args.repeats)
-    print(f"  scipy,  no trajectories (20 -> 420)    {m_ref * 1e3:9.3f} ms")
-    print(f"  heyoka, no trajectories (20 -> 420)    {m_fast_420 * 1e3:9.3f} ms")
-    ratio = m_ref / m_fast
-    print(f"  heyoka, no trajectories (20 -> 4020)   {m_fast * 1e3:9.3f} ms   ratio {ratio:6.1f}x")
-    print(f"  heyoka, MCAP + Rerun    (20 -> 420)    {m_traj * 1e3:9.3f} ms")
+    print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time):")
+    plain = marginal_s(small, large, False, repeats)
+    print(f"   no trajectories ({small} -> {large})      {plain * 1e3:8.3f} ms   "
+          f"{plain / raw['heyoka_batch']:5.2f}x the batched raw cost")  # fmt: skip
+    sys.stdout.flush()
+    recorded = marginal_s(small_t, large_t, True, repeats)
+    print(f"   MCAP + Rerun     ({small_t} -> {large_t})        {recorded * 1e3:8.3f} ms   "
+          f"{recorded / raw['heyoka_batch']:5.1f}x the batched raw cost")  # fmt: skip
+    sys.stdout.flush()
 
-    first, cached = study_all_s(args.repeats)
-    print(f"\n+study=all from a clean data dir: {first:6.1f} s;  again, cached: {cached:5.1f} s")
+    if not args.quick:
+        cold, cached = study_all_s(repeats)
+        print(
+            f"\n3. +study=all from a clean data dir: {cold:6.1f} s;  again, cached: {cached:5.2f} s"
+        )
     if args.big:
-        wall = big_sweep_s(args.big)
-        print(f"\n{args.big}-run sweep, no trajectories: {wall:6.1f} s")
-    peak_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    peak_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\npeak memory: pipeline processes {peak_children:.0f} MB, bench {peak_self:.0f} MB")
+        with tempfile.TemporaryDirectory() as tmp:
+            wall, peak, samples = command(sweep_args(args.big, False, Path(tmp)), Path(tmp), True)
+        print(f"\n4. {args.big:,}-run sweep, no trajectories, report included: {wall:6.1f} s, "
+              f"{wall / args.big * 1e3:.3f} ms a run; peak memory of all its processes "
+              f"{peak:.0f} MB")  # fmt: skip
+        step = max(1, len(samples) // 20)
+        print("   memory over time (s: MB): " + ", ".join(
+            f"{t:.0f}: {mb:.0f}" for t, mb in samples[::step]))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -315,36 +315,27 @@ class CaseBuilder:
         else:
             case = Case(parts["system"][0], parts["orbit"][0], release)
             used = sorted(n for n in SECTIONS if n not in SIMULATION_ONLY)
-        fp_key = (case.options.engine if simulated else None, type(case.scheme))
-        fp = self._fingerprints.get(fp_key)
-        if fp is None:
-            fp = self._fingerprints[fp_key] = fingerprint_of(case).encode()
+        fp = self.fingerprint(case)
         text = b'{"model":"' + fp + b'","run":{' + b",".join(parts[n][1] for n in used) + b"}}"
         return case, hashlib.sha256(text).hexdigest()[:16]
 
-    def columns(self, cases: list[Case]) -> dict[str, list[Any]]:
-        """The dotted parameter columns and the derived ones of ``cases`` (None where a
-        column does not apply to a run)."""
-        names: dict[str, None] = {}
-        rows = []
-        for case in cases:
-            row = {}
-            for name, obj in case.sections().items():
-                section = SECTIONS[name]
-                if section.key:
-                    row[f"{name}.{section.key}"] = section.choice_of(obj)
-                for f in field_specs(type(obj)):
-                    row[f"{name}.{f}"] = getattr(obj, f)
-            key = (id(case.scheme), id(case.system), id(case.orbit))
-            derived = self._derived.get(key)
-            if derived is None:
-                if len(self._derived) >= self.LIMIT:
-                    self._derived.clear()
-                derived = self._derived[key] = case.derived()
-            row.update(derived)
-            names.update(dict.fromkeys(row))
-            rows.append(row)
-        return {name: [row.get(name) for row in rows] for name in names}
+    def fingerprint(self, case: Case) -> bytes:
+        """The model fingerprint of ``case``, cached by engine and scheme type."""
+        key = (case.options.engine if case.simulated else None, type(case.scheme))
+        fp = self._fingerprints.get(key)
+        if fp is None:
+            fp = self._fingerprints[key] = fingerprint_of(case).encode()
+        return fp
+
+    def derived(self, case: Case) -> dict[str, float]:
+        """:meth:`Case.derived`, cached by the scheme, system and orbit objects."""
+        key = (id(case.scheme), id(case.system), id(case.orbit))
+        hit = self._derived.get(key)
+        if hit is None:
+            if len(self._derived) >= self.LIMIT:
+                self._derived.clear()
+            hit = self._derived[key] = case.derived()
+        return hit
 
 
 def check_key(where: str, dotted: str) -> Spec:

@@ -1,16 +1,18 @@
 """The runs of a study as a lazy product: counted before they exist, built chunk by chunk.
 
-A study's runs are ``cases x product(sweep axes)`` (:mod:`pipeline.sweep`). A
-:class:`RunTable` never holds them all: it counts them arithmetically and yields them in plan
-order in :class:`Chunk` s of a few thousand, each with its cases, run ids (computed in bulk)
-and parameter columns. Each section of a run (``system``, ``deployment``, ...) is validated
-once per distinct value (:class:`pipeline.config.CaseBuilder`): a million rates share one
-validated tether system.
+A study's runs are ``cases x product(sweep axes)`` (:mod:`pipeline.sweep`), the last axis
+varying fastest. A :class:`RunTable` never holds them all: it counts them arithmetically and
+yields them in plan order in :class:`Chunk` s of a few thousand. Run ``i`` is found by index
+arithmetic (its case and the index on each axis), so each section of a run (``system``,
+``deployment``, ...) depends only on the case and the axes in that section: the chunk builds
+each *distinct* section value once (:meth:`pipeline.config.CaseBuilder.section` validates it
+and caches its JSON), and the runs' columns are gathered from those by index. A million rates
+share one validated tether system; a run id is one hash of cached fragments.
 """
 
 from __future__ import annotations
 
-import itertools
+import hashlib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -18,10 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from .config import SECTIONS, Case, CaseBuilder, ConfigError
+import tetherlift as tl
+
+from .config import SECTIONS, SIMULATION_ONLY, Case, CaseBuilder, ConfigError
 
 #: Runs per chunk of the plan: enough to amortise the per-chunk work, small in memory.
-CHUNK_RUNS = 4096
+CHUNK_RUNS = 8192
 
 
 @dataclass
@@ -50,57 +54,134 @@ class RunTable:
 
     base: dict[str, dict[str, Any]]
     cases: list[dict[str, Any]]
-    axes: dict[str, list[Any]]
+    axes: dict[str, Any]
     swept: list[str]
     builder: CaseBuilder = field(default_factory=CaseBuilder)
+    #: Plan positions of runs that repeat an earlier one (found by the planner; skipped).
+    duplicates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def __post_init__(self) -> None:
+        self._shape = tuple(len(v) for v in self.axes.values())
+        self._names = list(self.axes)
+        sections = [n for n in SECTIONS if n in self.base or self._axes_of(n) or self._cased(n)]
+        self._sections = sections
 
     def __len__(self) -> int:
-        return len(self.cases) * math.prod(len(v) for v in self.axes.values())
+        return len(self.cases) * math.prod(self._shape)
 
-    def chunks(self, size: int = CHUNK_RUNS) -> Iterator[Chunk]:
-        """The runs in plan order, ``size`` at a time; a run met twice is yielded once."""
-        seen: set[int] = set()
-        combos = ((c, combo) for c in range(len(self.cases)) for combo in self._product())
-        position = 0
-        while True:
-            batch = list(itertools.islice(combos, size))
-            if not batch:
-                return
-            chunk = self._chunk(batch, position, seen)
-            position += len(batch)
-            yield chunk
+    def _axes_of(self, section: str) -> list[int]:
+        return [i for i, k in enumerate(self._names) if k.partition(".")[0] == section]
 
-    def _product(self) -> Iterator[tuple]:
-        return itertools.product(*self.axes.values())
+    def _cased(self, section: str) -> bool:
+        return any(k.partition(".")[0] == section for c in self.cases for k in c)
 
-    def _chunk(self, batch, first: int, seen: set[int]) -> Chunk:
-        axes = list(self.axes)
-        cases, ids, keys, positions = [], [], [], []
-        for offset, (c, combo) in enumerate(batch):
-            overrides = {**self.cases[c], **dict(zip(axes, combo, strict=True))}
-            try:
-                case, rid = self.builder.build(self.base, overrides)
-            except ConfigError as exc:
-                where = ", ".join(f"{k}={overrides[k]!r}" for k in self.swept if k in overrides)
-                raise ConfigError(
-                    f"{exc}" + (f" (in the run with {where})" if where else "")
-                ) from None
-            key = run_key(rid)
-            if key in seen:  # the same run twice in a sweep: computed once
-                continue
-            seen.add(key)
+    def chunks(self, size: int = CHUNK_RUNS, columns: bool = True) -> Iterator[Chunk]:
+        """The runs in plan order, ``size`` at a time (repeated runs skipped); without the
+        parameter columns if ``columns`` is false (planning needs only the ids)."""
+        total = len(self)
+        for start in range(0, total, size):
+            positions = np.arange(start, min(start + size, total), dtype=np.int64)
+            if len(self.duplicates):
+                positions = positions[~np.isin(positions, self.duplicates)]
+            if len(positions):
+                yield self._chunk(positions, columns)
+
+    def _chunk(self, positions: np.ndarray, columns: bool = True) -> Chunk:
+        per_case = math.prod(self._shape)
+        case_of = positions // per_case
+        index = np.unravel_index(positions % per_case, self._shape) if self._shape else ()
+        parts: dict[str, tuple[list, np.ndarray]] = {}
+        for name in self._sections:
+            parts[name] = self._section(name, case_of, index, positions)
+        order = sorted(parts)
+        simulated_order = order
+        prescribed_order = [name for name in order if name not in SIMULATION_ONLY]
+        columns_of = {name: [parts[name][0][j] for j in parts[name][1].tolist()] for name in order}
+        cases, ids = [], []
+        sha256 = hashlib.sha256
+        for row in zip(*(columns_of[name] for name in order), strict=True):
+            by = dict(zip(order, row, strict=True))
+            release = by["release"][0]
+            if isinstance(release, tl.SimulatedRelease):
+                case = Case(
+                    by["system"][0],
+                    by["orbit"][0],
+                    release,
+                    attitude=by["initial"][0],
+                    scheme=by["deployment"][0],
+                    options=by["integrator"][0],
+                )
+                used = simulated_order
+            else:
+                case = Case(by["system"][0], by["orbit"][0], release)
+                used = prescribed_order
+            fragments = b",".join(by[name][1] for name in used)
+            text = b'{"model":"' + self.builder.fingerprint(case) + b'","run":{' + fragments + b"}}"
             cases.append(case)
-            ids.append(rid)
-            keys.append(key)
-            positions.append(first + offset)
-        columns = self.builder.columns(cases)
-        return Chunk(
-            np.array(positions, dtype=np.int64),
-            cases,
-            ids,
-            np.array(keys, dtype=np.uint64),
-            columns,
-        )
+            ids.append(sha256(text).hexdigest()[:16])
+        keys = np.array([int(r, 16) for r in ids], dtype=np.uint64)
+        return Chunk(positions, cases, ids, keys, self._columns(parts, cases) if columns else {})
+
+    def _section(self, name: str, case_of, index, positions) -> tuple[list, np.ndarray]:
+        """The distinct values of section ``name`` in the chunk, and each run's one."""
+        axes = self._axes_of(name)
+        cased = self._cased(name)
+        sub_shape = [self._shape[i] for i in axes]
+        code = np.zeros(len(positions), dtype=np.int64)
+        if axes:
+            code = np.ravel_multi_index([index[i] for i in axes], sub_shape)
+        if cased:
+            code = code + case_of * math.prod(sub_shape)
+        distinct, inverse = np.unique(code, return_inverse=True)
+        values = []
+        for value in distinct.tolist():
+            c, rest = divmod(value, math.prod(sub_shape)) if cased else (0, value)
+            at = np.unravel_index(rest, sub_shape) if axes else ()
+            overrides = []
+            if cased:
+                overrides += [
+                    (k.partition(".")[2], v)
+                    for k, v in self.cases[c].items()
+                    if k.partition(".")[0] == name
+                ]
+            for i, j in zip(axes, at, strict=True):
+                overrides.append((self._names[i].partition(".")[2], self.axes[self._names[i]][j]))
+            try:
+                values.append(self.builder.section(name, self.base.get(name, {}),
+                                                   tuple(sorted(overrides))))  # fmt: skip
+            except ConfigError as exc:
+                where = {self._names[i]: self.axes[self._names[i]][j]
+                         for i, j in zip(axes, at, strict=True)}  # fmt: skip
+                if cased:
+                    where.update({k: v for k, v in self.cases[c].items() if k in self.swept})
+                text = ", ".join(f"{k}={v!r}" for k, v in where.items())
+                raise ConfigError(
+                    f"{exc}" + (f" (in the run with {text})" if text else "")
+                ) from None
+        return values, inverse.reshape(-1)
+
+    def _columns(self, parts, cases: list[Case]) -> dict[str, list[Any]]:
+        """Dotted parameter columns (a section a run does not use: None) and derived ones."""
+        columns: dict[str, list[Any]] = {}
+        n = len(cases)
+        simulated = np.array([c.simulated for c in cases], dtype=bool)
+        for name, (values, inverse) in parts.items():
+            if name in SIMULATION_ONLY and not simulated.any():
+                continue  # a section no run of the chunk uses: no column
+            flats = [v[2] for v in values]
+            keys = list(dict.fromkeys(k for flat in flats for k in flat))
+            for key in keys:
+                table = np.empty(len(flats), dtype=object)
+                table[:] = [flat.get(key) for flat in flats]
+                column = table[inverse]
+                if name in SIMULATION_ONLY and not simulated.all():
+                    column[~simulated] = None
+                columns[key] = column.tolist()
+        derived = [self.builder.derived(case) for case in cases]
+        for key in ("c_over_n", "effective_rate_mps"):
+            columns[key] = [d[key] for d in derived]
+        assert all(len(v) == n for v in columns.values())
+        return columns
 
 
-__all__ = ["CHUNK_RUNS", "SECTIONS", "Chunk", "RunTable", "run_key"]
+__all__ = ["CHUNK_RUNS", "Chunk", "RunTable", "run_key"]

@@ -144,13 +144,16 @@ def _count(where: str, value: Any) -> int:
     return value
 
 
-def check_path(key: str, value: Any) -> Path:
+def check_path(key: str, value: Any, inside: Path | None = None) -> Path:
     """``paths.KEY``: ``~`` expanded; an existing writable directory, or a new one whose parent
-    exists and is writable. Found before any run (one line, exit 2)."""
+    exists and is writable (or is ``inside``, itself checked). Found before any run (one line,
+    exit 2)."""
     if not isinstance(value, str) or not value:
         raise ConfigError(f"paths.{key} must be a path, got {value!r}")
     path = Path(value).expanduser()
     probe = path if path.exists() else path.parent
+    if inside is not None and not probe.exists() and probe == inside:
+        probe = inside.parent  # reports inside a data directory that is yet to be made
     if path.exists() and not path.is_dir():
         raise ConfigError(f"paths.{key}={value}: {path} is a file, not a directory")
     if not probe.is_dir():
@@ -193,7 +196,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
 
         check_options(runner)
     data_dir = check_path("data", paths.get("data"))
-    reports_dir = check_path("reports", paths.get("reports"))
+    reports_dir = check_path("reports", paths.get("reports"), inside=data_dir)
     max_runs = _count("study.max_runs", study.get("max_runs", MAX_RUNS))
     plan = StudyPlan(
         name=name,
@@ -213,11 +216,17 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     )
     plan.swept = plan.runs.swept
     keys = []
-    for chunk in plan.runs.chunks():  # every run is validated before any starts
+    for chunk in plan.runs.chunks(columns=plan.trajectories):  # every run validated first
         keys.append(chunk.keys)
         if plan.trajectories:
             _check_samples(chunk, plan, max_samples)
-    plan.keys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.uint64)
+    keys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.uint64)
+    _, first = np.unique(keys, return_index=True)  # the same run twice: computed once
+    if len(first) < len(keys):
+        first.sort()
+        plan.runs.duplicates = np.setdiff1d(np.arange(len(keys)), first)
+        keys = keys[first]
+    plan.keys = keys
     return plan
 
 

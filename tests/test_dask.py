@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -211,3 +212,65 @@ def test_bad_dask_options_are_refused(runner, message):
         check_options(runner)
     with pytest.raises(ConfigError, match=message):
         make_executor("dask", 1, runner={"backend": "dask", **runner})  # before any cluster
+
+
+def _certificates(directory: Path) -> dict[str, str]:
+    """A CA and a certificate it signs for 127.0.0.1 (openssl), for scheduler, workers and the
+    client alike."""
+
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=directory, check=True, capture_output=True)
+
+    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=test-ca",
+            "-keyout", "ca.key", "-out", "ca.pem")  # fmt: skip
+    openssl("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=127.0.0.1",
+            "-keyout", "node.key", "-out", "node.csr")  # fmt: skip
+    (directory / "san.ext").write_text("subjectAltName=IP:127.0.0.1\n")
+    openssl("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+            "-CAcreateserial", "-days", "1", "-extfile", "san.ext", "-out", "node.pem")  # fmt: skip
+    names = {"ca_file": "ca.pem", "cert_file": "node.pem", "key_file": "node.key"}
+    return {key: str(directory / name) for key, name in names.items()}
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make certificates")
+def test_a_tls_scheduler_runs_a_study_and_refuses_plain_tcp(process_reference, tmp_path):
+    """``runner.security`` with a CA, certificate and key: the study runs on a scheduler and
+    workers that speak only TLS; a client without the certificates gets nothing."""
+    certs = _certificates(tmp_path)
+    tls = ["--tls-ca-file", certs["ca_file"], "--tls-cert", certs["cert_file"],
+           "--tls-key", certs["key_file"]]  # fmt: skip
+    scheduler_file = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(_dask(
+            "scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port", "0",
+            "--no-dashboard", "--dashboard-address", ":0", "--scheduler-file",
+            str(scheduler_file), *tls, cwd=tmp_path,
+        ))  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            assert procs[0].poll() is None, "dask scheduler exited"
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tls://127.0.0.1:")
+        procs.append(_dask("worker", address, "--nworkers", "2", "--nthreads", "1",
+                           "--no-dashboard", *tls, cwd=tmp_path))  # fmt: skip
+        security = "{" + ", ".join(f"{k}: {v}" for k, v in certs.items()) + "}"
+        out = subprocess.run(
+            [sys.executable, "-m", "pipeline", *SWEEP, "runner=dask", f"runner.address={address}",
+             f"runner.security={security}", "runner.workers=2", "paths.data=d",
+             "paths.reports=r"],
+            cwd=tmp_path, capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        pd.testing.assert_frame_equal(metrics(tmp_path / "d"), process_reference, check_exact=True)
+        plain = subprocess.run(
+            [sys.executable, "-m", "pipeline", *SWEEP, "runner=dask",
+             f"runner.address={address.replace('tls://', 'tcp://')}", "paths.data=e",
+             "paths.reports=r"],
+            cwd=tmp_path, capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert plain.returncode == 2 and "no Dask scheduler answered" in plain.stderr
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
