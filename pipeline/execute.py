@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import tetherlift as tl
+from tetherlift.engines.base import wall_budget
 
 from .config import Case, flatten
 from .sinks import DEFAULT_SINKS, SINKS, RunRecord
@@ -42,6 +43,7 @@ class Task:
     sample_dt_s: float
     sinks: tuple[str, ...] = DEFAULT_SINKS
     number: int = 0  #: the task's number in its study (results are matched by it)
+    max_run_s: float | None = None  #: wall-clock budget of a run (``runner.max_run_s``)
 
     def __len__(self) -> int:
         return len(self.cases)
@@ -140,7 +142,9 @@ def _one(case: Case, sample_dt_s: float | None) -> tuple[tl.RunResult | None, st
 def execute_task(task: Task) -> tuple[int, dict[str, list]]:
     """Run a task; ``(task number, result columns)``, one entry per run in task order."""
     columns: dict[str, list] = {name: [] for name in (*RESULT_COLUMNS, *tl.METRIC_NAMES)}
-    for i, (result, error, compute_s) in enumerate(_simulate_all(task)):
+    with wall_budget(task.max_run_s):
+        outcomes = _simulate_all(task)
+    for i, (result, error, compute_s) in enumerate(outcomes):
         transient, files = False, None
         if result is None:
             status, reason = tl.FAILED, error

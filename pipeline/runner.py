@@ -156,7 +156,7 @@ BACKENDS.register("serial", SerialExecutor)
 BACKENDS.register_lazy("dask", "pipeline.dask_backend:DaskExecutor")
 
 #: ``runner.*`` keys read by the study itself; any other key is an option of the backend.
-RUNNER_KEYS = ("backend", "workers", "batch_size")
+RUNNER_KEYS = ("backend", "workers", "batch_size", "max_run_s")
 
 
 def backend_options(runner: Mapping[str, Any]) -> dict[str, Any]:

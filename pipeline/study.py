@@ -110,6 +110,7 @@ class StudyPlan:
     backend: str
     batch_size: int | None
     reports_dir: Path
+    max_run_s: float | None = None  #: a run's wall-clock budget (``runner.max_run_s``)
     retry_failed: bool = False
     accumulate: bool = False  #: the table holds every run ever journaled here (``single``)
     keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint64))
@@ -191,6 +192,11 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     if backend not in BACKENDS:
         raise ConfigError(f"runner.backend: {BACKENDS.unknown(backend)}")
     backend_options(runner)
+    max_run_s = runner.get("max_run_s")
+    if max_run_s is not None and (
+        isinstance(max_run_s, bool) or not isinstance(max_run_s, int | float) or max_run_s <= 0
+    ):
+        raise ConfigError(f"runner.max_run_s must be > 0 or null, got {max_run_s!r}")
     if backend == "dask":
         from .dask_backend import check_options
 
@@ -211,6 +217,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         backend=backend,
         batch_size=batch,
         reports_dir=reports_dir,
+        max_run_s=None if max_run_s is None else float(max_run_s),
         retry_failed=_flag("study.retry_failed", study.get("retry_failed", False)),
         accumulate=_flag("study.accumulate", study.get("accumulate", False)),
     )
@@ -316,6 +323,7 @@ def _tasks(
                 sample_dt_s=plan.sample_dt_s,
                 sinks=plan.sinks,
                 number=number,
+                max_run_s=plan.max_run_s,
             )
 
 

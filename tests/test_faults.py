@@ -349,3 +349,16 @@ def test_a_trajectory_too_long_to_keep_is_refused(tmp_path, cli):
               cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr
     assert "more than outputs.max_samples=200,000" in out.stderr
+
+
+@pytest.mark.parametrize(("integrator", "rate"), [("fast", "0.002"), ("reference", "0.02")])
+def test_a_runaway_run_fails_on_its_wall_clock_budget(tmp_path, cli, integrator, rate):
+    """Deploying at millimetres per second takes 10^5 orbits of steps: with a budget of
+    0.05 s a run, it ends failed with the reason, not in a hang."""
+    out = cli("+study=single", f"deployment.rate_mps={rate}", f"integrator={integrator}",
+              "outputs.trajectories=false", "runner.max_run_s=0.05", "paths.data=d",
+              "paths.reports=r", cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 3, out.stderr
+    row = table(tmp_path, "single").iloc[-1]
+    assert row["status"] == "failed"
+    assert "over the wall-clock budget of 0.05 s per run (runner.max_run_s)" in row["status_reason"]

@@ -9,7 +9,10 @@ scheme) and the wait at full length until the release, and returns a
 
 from __future__ import annotations
 
+import contextlib
 import math
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -99,3 +102,30 @@ def non_finite(phase: str, tau: float, n: float) -> str:
         f"{phase}: the state became non-finite{when} "
         "(overflow: check the masses, lengths and initial rates)"
     )
+
+
+#: Wall-clock seconds one run may take (None: no limit); set by :func:`wall_budget`.
+_WALL_BUDGET_S: float | None = None
+#: Steps an engine takes between two looks at the clock.
+STEPS_BETWEEN_CHECKS = 20_000
+
+
+@contextlib.contextmanager
+def wall_budget(seconds: float | None) -> Iterator[None]:
+    """Within, a run that takes longer than ``seconds`` of wall time ends ``failed`` (a
+    runaway, e.g. a deployment at 1 mm/s, instead of a hang). Engines look at the clock every
+    :data:`STEPS_BETWEEN_CHECKS` steps, so the check costs nothing on a normal run."""
+    global _WALL_BUDGET_S
+    previous, _WALL_BUDGET_S = _WALL_BUDGET_S, seconds
+    try:
+        yield
+    finally:
+        _WALL_BUDGET_S = previous
+
+
+def out_of_time(started: float) -> str | None:
+    """The failure message of a run started at ``started`` (``time.monotonic()``) that is
+    over its wall-clock budget, or None."""
+    if _WALL_BUDGET_S is not None and time.monotonic() - started > _WALL_BUDGET_S:
+        return f"over the wall-clock budget of {_WALL_BUDGET_S:g} s per run (runner.max_run_s)"
+    return None

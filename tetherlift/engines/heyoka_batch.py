@@ -29,6 +29,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from time import monotonic
 from typing import ClassVar
 
 import numpy as np
@@ -42,7 +43,7 @@ from ..release import (
 )
 from ..result import FAILED, METRIC_NAMES, NO_RELEASE, RELEASED, RunResult, sample_times_s
 from ..result import trajectory_from_states as _trajectory
-from .base import Setup, non_finite, prepare
+from .base import STEPS_BETWEEN_CHECKS, Setup, non_finite, out_of_time, prepare
 from .heyoka_engine import (
     Crossings,
     HeyokaOptions,
@@ -114,12 +115,13 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
 class _Run:
     """One run's bookkeeping on its way through the lanes."""
 
-    __slots__ = ("failed", "grid", "index", "orbit", "samples", "setup", "steps", "system",
-                 "wait", "y_dep")  # fmt: skip
+    __slots__ = ("failed", "grid", "index", "orbit", "samples", "setup", "started", "steps",
+                 "system", "wait", "y_dep")  # fmt: skip
 
     def __init__(self, index: int, system: TetherSystem, orbit: InitialOrbit, setup: Setup):
         self.index, self.system, self.orbit, self.setup = index, system, orbit, setup
         self.steps = 0
+        self.started = monotonic()  # reset when the run enters its lanes
         self.failed: str | None = None
         self.y_dep: np.ndarray = setup.y0
         self.wait = Wait()  # the crossings and the release
@@ -216,6 +218,9 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
     import heyoka as hy
 
     pad = block + [block[-1]] * (width - len(block))  # empty lanes repeat the last run
+    started = monotonic()
+    for run in block:
+        run.started = started
     ta.set_time(np.zeros(width))
     ta.state[:] = np.array([run.setup.y0 for run in pad]).T
     sampling = block[0].grid is not None
@@ -240,9 +245,8 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
                 if not run.active:
                     targets[lane] = start[lane]
             used = max((r.steps for r in block if r.active), default=0)
-            c_out = ta.propagate_until(
-                targets, max_steps=max(options.max_steps - used, 1), c_output=sampling
-            )[0]
+            chunk = min(max(options.max_steps - used, 1), STEPS_BETWEEN_CHECKS)
+            c_out = ta.propagate_until(targets, max_steps=chunk, c_output=sampling)[0]
             time = np.array(ta.time)
             again = False
             for lane, run in enumerate(block):
@@ -254,8 +258,10 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
                     run.failed = non_finite("deployment", time[lane], run.setup.n)
                 elif outcome == hy.taylor_outcome.step_limit and run.steps >= options.max_steps:
                     run.failed = f"deployment: more than {options.max_steps} steps"
+                elif outcome == hy.taylor_outcome.step_limit and out_of_time(run.started):
+                    run.failed = f"deployment: {out_of_time(run.started)}"
                 elif outcome == hy.taylor_outcome.step_limit:
-                    again = True  # the batch's budget ran out, not this run's
+                    again = True  # the call's share of steps ran out, not this run's budget
                 elif outcome != hy.taylor_outcome.time_limit:
                     run.failed = f"deployment: heyoka stopped with {outcome!r}"
                 if not run.active:  # park the lane: finite, going nowhere
@@ -299,7 +305,13 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
     busy = np.zeros(width, dtype=bool)
     sampling = queue[0].grid is not None
     success = (hy.taylor_outcome.success, hy.taylor_outcome.time_limit)
+    steps_taken = 0
     while True:
+        steps_taken += 1
+        late = np.zeros(width, dtype=bool)
+        if steps_taken % STEPS_BETWEEN_CHECKS == 0:  # now and then: the wall clock
+            late = np.array([busy[i] and bool(out_of_time(lane_run[i].started))
+                             for i in range(width)])  # fmt: skip
         for lane in np.flatnonzero(~busy):
             if not pending:
                 break
@@ -315,6 +327,7 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
             ]
             time[lane], stop[lane] = s.tau_dep, s.tau_stop
             budget[lane] = options.max_steps - run.steps
+            run.started = monotonic()
             busy[lane] = True
             _set_lane_time(ta, lane, s.tau_dep)
             ta.reset_cooldowns(lane)
@@ -330,7 +343,7 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
         for lane, tau, direction in crossings:
             found.setdefault(lane, []).append((tau, direction))
         finite = np.isfinite(ta.state).all(axis=0) & np.isfinite(time)
-        look = busy & ((time >= stop) | ~finite | (budget <= 0))
+        look = busy & ((time >= stop) | ~finite | (budget <= 0) | late)
         look[list(found)] = True
         if sampling:
             look |= busy
@@ -347,6 +360,8 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
                     run.failed = non_finite("post-deployment", end, run.setup.n)
                 elif budget[lane] <= 0:
                     run.failed = f"post-deployment: more than {options.max_steps} steps"
+                elif late[lane]:
+                    run.failed = f"post-deployment: {out_of_time(run.started)}"
                 elif outcome not in success:
                     run.failed = f"post-deployment: heyoka stopped with {outcome!r}"
                 elif time[lane] < stop[lane]:

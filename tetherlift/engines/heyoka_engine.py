@@ -27,6 +27,7 @@ import stat
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from time import monotonic
 from types import SimpleNamespace
 from typing import ClassVar
 
@@ -48,7 +49,7 @@ from ..release import (
 from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s
 from ..result import trajectory_from_states as _trajectory
 from ..validation import check_fields, param
-from .base import non_finite, prepare
+from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,14 @@ class Wait:
 
     def reason(self, alpha_dep_rad: float) -> str:
         return no_release_reason(self.inverted_backward, self.upright_backward, alpha_dep_rad)
+
+
+class _OutOfTime(RuntimeError):
+    """The run is over its wall-clock budget (message, steps taken in the last call)."""
+
+    def __init__(self, message: str, steps: int) -> None:
+        super().__init__(message)
+        self.steps = steps
 
 
 def _dense(ta, tau: float) -> np.ndarray:
@@ -285,13 +294,22 @@ class HeyokaEngine:
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
         steps = 0
 
+        started = monotonic()
+
         def propagate(ta, tau_from: float, tau_to: float, after_step=None, wait=None):
             """Step to ``tau_to`` (or until ``after_step`` stops at the release), sampling the
-            grid on the way."""
+            grid on the way; a look at the wall clock every ``STEPS_BETWEEN_CHECKS`` steps."""
             budget = max(options.max_steps - steps, 1)
             if not dense:
-                out = ta.propagate_until(tau_to, max_steps=budget, callback=after_step)
-                return out[0], out[3]
+                taken = 0
+                while True:
+                    chunk = min(budget - taken, STEPS_BETWEEN_CHECKS)
+                    out = ta.propagate_until(tau_to, max_steps=chunk, callback=after_step)
+                    taken += out[3]
+                    if out[0] != hy.taylor_outcome.step_limit or taken >= budget:
+                        return out[0], taken
+                    if out_of_time(started):
+                        raise _OutOfTime(out_of_time(started), taken)
             inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
             grid = np.concatenate([[tau_from], inside, [tau_to]])
             out = ta.propagate_grid(grid, max_steps=budget, callback=after_step)
@@ -326,7 +344,11 @@ class HeyokaEngine:
             tail = [1.0 / s.n, 1.0 / a_m, rho_over_m, mu2]
             for tau_end, parameters in s.segments:
                 ta.pars[:] = [*parameters, *tail]
-                outcome, nsteps = propagate(ta, tau0, tau_end)
+                try:
+                    outcome, nsteps = propagate(ta, tau0, tau_end)
+                except _OutOfTime as late:
+                    steps += late.steps
+                    return finish(FAILED, f"deployment: {late}")
                 steps += nsteps
                 if not np.all(np.isfinite(ta.state)):
                     return finish(FAILED, non_finite("deployment", float(ta.time), s.n))
@@ -357,7 +379,11 @@ class HeyokaEngine:
         tb.state[:] = y
         tb.pars[:] = [system.max_length_m / a_m, rho_over_m * system.max_length_m, mu2]
         tb.reset_cooldowns()
-        outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, after_step, wait)
+        try:
+            outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, after_step, wait)
+        except _OutOfTime as late:
+            steps += late.steps
+            return finish(FAILED, f"post-deployment: {late}")
         steps += nsteps
         if wait.release_tau is not None:
             values = release_metrics(wait.release_state, wait.release_tau / s.n, system, orbit)

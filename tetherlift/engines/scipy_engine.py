@@ -10,6 +10,7 @@ tests hold the two together.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
@@ -30,7 +31,7 @@ from ..release import (
 from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s
 from ..result import trajectory_from_states as _trajectory
 from ..validation import check_fields, param
-from .base import Setup, non_finite, prepare
+from .base import STEPS_BETWEEN_CHECKS, Setup, non_finite, out_of_time, prepare
 
 METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
@@ -73,10 +74,11 @@ class NonFiniteState(ArithmeticError):
 
 
 class _Counter:
-    """Right-hand-side calls, against a budget."""
+    """Right-hand-side calls, against a budget (and, now and then, the wall clock)."""
 
     def __init__(self, budget: int) -> None:
         self.budget, self.calls = budget, 0
+        self.started = time.monotonic()
 
     def spend(self) -> None:
         self.calls += 1
@@ -85,6 +87,10 @@ class _Counter:
                 f"more than integrator.max_rhs_evaluations={self.budget} "
                 "right-hand-side evaluations"
             )
+        if self.calls % STEPS_BETWEEN_CHECKS == 0:
+            late = out_of_time(self.started)
+            if late:
+                raise EvaluationBudgetExceeded(late)
 
 
 def deployment_rhs(system: TetherSystem, orbit: InitialOrbit, law: LengthLaw, parameters):
