@@ -64,9 +64,13 @@ def test_engines_agree(circular_system, name, engine):
     fast = tl.simulate(circular_system, orbit, attitude, scheme, options(engine))
     assert ref.engine == "scipy" and fast.engine == engine
     assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
+    assert fast.taut == ref.taut is not None
+    for metric in ("tension_min_N", "tension_max_N"):  # computed for every simulated run
+        assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
     if ref.released:
         metrics = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km",
-                   "semimajor_axis_gain_km", "release_time_s", "eccentricity_after")  # fmt: skip
+                   "semimajor_axis_gain_km", "release_time_s", "eccentricity_after",
+                   "tension_at_release_N")  # fmt: skip
         for metric in metrics:
             assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
         assert fast.inclination_change_deg == pytest.approx(
@@ -84,7 +88,7 @@ def test_fast_trajectory_matches_the_reference(circular_system, engine):
         circular_system, CIRCULAR, attitude, scheme, options(engine), sample_dt_s=30.0
     ).trajectory
     np.testing.assert_allclose(fast.t_s, ref.t_s, rtol=1e-9)
-    for name in ("alpha_rad", "gamma_rad", "R_km", "length_km"):
+    for name in ("alpha_rad", "gamma_rad", "R_km", "length_km", "tension_N"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-7, atol=1e-9)
 
 

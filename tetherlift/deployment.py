@@ -62,6 +62,14 @@ class LengthLaw:
     length: Callable[[Any, Sequence[Any], Any], Any]
     speed: Callable[[Any, Sequence[Any], Any], Any]
 
+    def acceleration(self, t_s, p) -> np.ndarray:
+        """``d^2 l/dt^2`` in m/s^2 at ``t_s`` (NumPy), by the complex step
+        ``Im speed(t + ih) / h``: exact to rounding for the analytic formulas a law is made
+        of, so a law states only its length and speed."""
+        h = 1e-20
+        t = np.asarray(t_s, dtype=float) + 1j * h
+        return np.imag(np.asarray(self.speed(t, p, NUMPY_OPS))) / h + 0.0 * t.real
+
 
 def _linear_length(t_s, p, ops):
     return p[0] + p[1] * t_s
@@ -128,6 +136,11 @@ class DeploymentScheme:
     def speed_mps(self, t_s, span: Span):
         """Deployment speed ``dl/dt`` at ``t_s``, m/s (0 after deployment)."""
         return self._evaluate(t_s, span, self.law.speed, 0.0)
+
+    def acceleration_mps2(self, t_s, span: Span):
+        """``d^2 l/dt^2`` at ``t_s``, m/s^2 (0 after deployment; at a switch, the earlier
+        segment's value)."""
+        return self._evaluate(t_s, span, lambda t, p, ops: self.law.acceleration(t, p), 0.0)
 
     def derived(self, span: Span) -> dict[str, float]:
         """Scheme-specific numbers worth a column of the metrics table (e.g. ``c/n``)."""

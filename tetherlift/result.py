@@ -10,6 +10,8 @@ import numpy as np
 
 from .deployment import DeploymentScheme, Span
 from .orbit import OrbitElements
+from .params import InitialOrbit, TetherSystem
+from .tension import RunTension, tension_N
 
 
 class Status(enum.StrEnum):
@@ -26,6 +28,9 @@ RELEASED, NO_RELEASE, FAILED = Status.RELEASED, Status.NO_RELEASE, Status.FAILED
 TUMBLING = "tumbling"  #: the tether rotates backwards through both verticals
 FLIPPED = "flipped"  #: the payload stays below the orbiter
 TIMEOUT = "timeout"  #: neither, within the wait
+#: Noted in ``status_reason`` (whatever the status) when the tension went negative while the
+#: tether was deployed or librating: the rigid-tether model no longer holds for that run.
+SLACK = "slack"
 
 #: Names of the scalar metrics of a run, in the order of the Parquet columns.
 METRIC_NAMES = (
@@ -42,6 +47,10 @@ METRIC_NAMES = (
     "r2_km",
     "rule_7_4delta_km",
     "eq26_apogee_gain_km",
+    "tension_min_N",
+    "tension_max_N",
+    "tension_at_release_N",
+    "taut",
 )
 
 
@@ -49,7 +58,9 @@ METRIC_NAMES = (
 class Trajectory:
     """The run sampled on a time grid (plus the end of deployment and the release instant).
 
-    Angles in rad; ``*_rate`` in units of the mean motion ``n``; ``R_rate_kms`` in km/s.
+    Angles in rad; ``*_rate`` in units of the mean motion ``n``; ``R_rate_kms`` in km/s;
+    ``tension_N`` is the tether's tension where it leaves the deployer, N
+    (:func:`tetherlift.tension.tension_N`).
     """
 
     t_s: np.ndarray
@@ -62,6 +73,7 @@ class Trajectory:
     gamma_rad: np.ndarray
     gamma_rate: np.ndarray
     length_km: np.ndarray
+    tension_N: np.ndarray
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -69,7 +81,11 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class RunResult:
-    """Everything one run produces. Metrics are NaN unless ``status == 'released'``."""
+    """Everything one run produces. Metrics are NaN unless ``status == 'released'``, except the
+    tension's: ``tension_min_N``/``tension_max_N`` (the least and greatest tension anywhere
+    along the tether over deployment and the wait) and ``taut`` (``tension_min_N > 0``) are
+    computed for every simulated run that did not fail; ``tension_at_release_N`` is the
+    deployer's tension at the release. ``taut`` is ``None`` where no tension was computed."""
 
     status: Status
     status_reason: str = ""
@@ -86,6 +102,10 @@ class RunResult:
     r2_km: float = math.nan
     rule_7_4delta_km: float = math.nan
     eq26_apogee_gain_km: float = math.nan
+    tension_min_N: float = math.nan
+    tension_max_N: float = math.nan
+    tension_at_release_N: float = math.nan
+    taut: bool | None = None
     release_position_km: np.ndarray | None = None
     release_velocity_kms: np.ndarray | None = None
     release_elements: OrbitElements | None = None
@@ -98,8 +118,27 @@ class RunResult:
         return self.status == RELEASED
 
     def metrics(self) -> dict[str, float]:
-        """The scalar metrics, by :data:`METRIC_NAMES`."""
-        return {name: float(getattr(self, name)) for name in METRIC_NAMES}
+        """The scalar metrics, by :data:`METRIC_NAMES` (``taut`` as 1.0 / 0.0, NaN if unknown:
+        one numeric column type in every batch of the metrics table)."""
+        out = {name: float(getattr(self, name)) for name in METRIC_NAMES if name != "taut"}
+        out["taut"] = math.nan if self.taut is None else float(self.taut)
+        return {name: out[name] for name in METRIC_NAMES}
+
+
+def tension_metrics(tension: RunTension, status: Status, reason: str) -> dict:
+    """The tension's fields of a :class:`RunResult` and its ``status_reason`` (one rule for
+    every engine): ``taut`` unless the least tension was negative, which adds :data:`SLACK`
+    to the reason and leaves the status alone."""
+    taut = None if math.isnan(tension.min_N) else bool(tension.min_N >= 0.0)
+    if taut is False:
+        reason = f"{reason}; {SLACK}" if reason else SLACK
+    return {
+        "status_reason": reason,
+        "tension_min_N": tension.min_N,
+        "tension_max_N": tension.max_N,
+        "tension_at_release_N": tension.at_end_N if status == RELEASED else math.nan,
+        "taut": taut,
+    }
 
 
 def sample_times_s(dt_s: float, t_dep_s: float, t_end_s: float) -> np.ndarray:
@@ -115,12 +154,19 @@ def trajectory_from_states(
     scheme: DeploymentScheme,
     span: Span,
     a_km: float,
+    system: TetherSystem,
+    orbit: InitialOrbit,
 ) -> Trajectory:
     """A :class:`Trajectory` from dimensionless states ``y`` (8, N) at times ``t_s`` (s).
 
-    The length comes from the scheme; rates are scaled with the mean motion of ``span``.
+    The length comes from the scheme; rates are scaled with the mean motion of ``span``; the
+    tension is the deployer's (at the end of deployment, with the deployment's speed).
     """
     n = span.mean_motion_rad_s
+    length_m = np.asarray(scheme.length_m(t_s, span), dtype=float)
+    tension = tension_N(
+        y, length_m, scheme.speed_mps(t_s, span), scheme.acceleration_mps2(t_s, span), system, orbit
+    )
     return Trajectory(
         t_s=t_s,
         R_km=y[0] * a_km,
@@ -131,5 +177,6 @@ def trajectory_from_states(
         alpha_rate=y[5],
         gamma_rad=y[6],
         gamma_rate=y[7],
-        length_km=np.asarray(scheme.length_m(t_s, span)) / 1e3,
+        length_km=length_m / 1e3,
+        tension_N=np.asarray(tension.deployer_N, dtype=float),
     )

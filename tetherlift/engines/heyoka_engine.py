@@ -40,8 +40,9 @@ from ..release import (
     release_metrics,
     released_at_deployment_end,
 )
-from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s
+from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, tension_metrics
 from ..result import trajectory_from_states as _trajectory
+from ..tension import Piece, fixed_kinematics, instant_piece, law_kinematics, run_tension
 from ..validation import check_fields, param
 from .base import non_finite, prepare
 
@@ -101,6 +102,42 @@ def _alpha_at(ta, time: float) -> float:
     # The dense output of the last step: Taylor coefficients around its start time.
     ta.update_d_output(time)
     return float(ta.d_output[4])
+
+
+class _TaylorSteps:
+    """Step callback that keeps every step's start and Taylor coefficients: the dense output
+    of a propagation (what heyoka's ``c_output`` gives, without its fixed cost of about a
+    millisecond per call)."""
+
+    def __init__(self) -> None:
+        self.starts: list[float] = []
+        self.coefficients: list[np.ndarray] = []
+        self.end = math.nan
+
+    def __call__(self, ta) -> bool:
+        self.end = float(ta.time)
+        self.starts.append(self.end - float(ta.last_h))
+        self.coefficients.append(np.array(ta.tc))
+        return True
+
+    def piece(self, kinematics) -> Piece | None:
+        """The propagation as a :class:`Piece` (``None`` if it took no step)."""
+        if not self.starts:
+            return None
+        starts = np.array(self.starts)
+        tcs = np.stack(self.coefficients)  # (steps, 8, order + 1), normalized (tc[k] / k!)
+
+        def states(tau):
+            tau = np.atleast_1d(np.asarray(tau, dtype=float))
+            step = np.clip(np.searchsorted(starts, tau, side="right") - 1, 0, len(starts) - 1)
+            h = (tau - starts[step])[:, None]
+            c = tcs[step]
+            value = c[:, :, -1]
+            for k in range(c.shape[2] - 2, -1, -1):  # Horner
+                value = value * h + c[:, :, k]
+            return value.T
+
+        return Piece(np.append(starts, self.end), states, kinematics)
 
 
 def _state_variables():
@@ -267,28 +304,43 @@ class HeyokaEngine:
         samples = [np.concatenate([[0.0], s.y0])[None, :]]  # rows: tau, then the state
         if dense:  # the whole grid up front; the integrator fills it as far as it gets
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
+        pieces: list[Piece] = []  # every stretch's dense output, for the tension
         steps = 0
 
-        def propagate(ta, tau_from: float, tau_to: float):
-            """Step to ``tau_to`` (or a terminal event), sampling the grid on the way."""
+        def propagate(ta, tau_from: float, tau_to: float, kinematics):
+            """Step to ``tau_to`` (or a terminal event), sampling the grid on the way and
+            keeping the dense output for the tension."""
             budget = max(options.max_steps - steps, 1)
+            taylor = _TaylorSteps()
             if not dense:
-                out = ta.propagate_until(tau_to, max_steps=budget)
-                return out[0], out[3]
-            inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
-            grid = np.concatenate([[tau_from], inside, [tau_to]])
-            out = ta.propagate_grid(grid, max_steps=budget)
-            reached = np.asarray(out[-1])
-            samples.append(np.column_stack([grid[: len(reached)], reached])[1:])
-            if len(reached) and float(ta.time) > grid[len(reached) - 1]:  # stopped in between
-                samples.append(np.concatenate([[float(ta.time)], np.asarray(ta.state)])[None, :])
+                out = ta.propagate_until(tau_to, max_steps=budget, callback=taylor, write_tc=True)
+            else:
+                inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
+                grid = np.concatenate([[tau_from], inside, [tau_to]])
+                out = ta.propagate_grid(grid, max_steps=budget, callback=taylor)
+                reached = np.asarray(out[-1])
+                samples.append(np.column_stack([grid[: len(reached)], reached])[1:])
+                if len(reached) and float(ta.time) > grid[len(reached) - 1]:  # stopped between
+                    samples.append(
+                        np.concatenate([[float(ta.time)], np.asarray(ta.state)])[None, :]
+                    )
+            piece = taylor.piece(kinematics)
+            if piece is not None:
+                pieces.append(piece)
             return out[0], out[3]
 
         def finish(status, reason="", **values):
             traj = None
             if dense:
                 table = np.concatenate(samples)
-                traj = _trajectory(table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km)
+                traj = _trajectory(
+                    table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km, system, orbit
+                )
+            if status != FAILED:
+                if not pieces:  # released at the start: the initial state alone
+                    pieces.append(instant_piece(s.y0, scheme, s.span))
+                values.update(tension_metrics(run_tension(pieces, system, orbit), status, reason))
+                reason = values.pop("status_reason")
             return RunResult(
                 status=status,
                 status_reason=reason,
@@ -308,7 +360,8 @@ class HeyokaEngine:
             tail = [1.0 / s.n, 1.0 / a_m, rho_over_m, mu2]
             for tau_end, parameters in s.segments:
                 ta.pars[:] = [*parameters, *tail]
-                outcome, nsteps = propagate(ta, tau0, tau_end)
+                kinematics = law_kinematics(scheme.law, parameters)
+                outcome, nsteps = propagate(ta, tau0, tau_end, kinematics)
                 steps += nsteps
                 if not np.all(np.isfinite(ta.state)):
                     return finish(FAILED, non_finite("deployment", float(ta.time), s.n))
@@ -330,7 +383,8 @@ class HeyokaEngine:
         tb.state[:] = y
         tb.pars[:] = [system.max_length_m / a_m, rho_over_m * system.max_length_m, mu2]
         tb.reset_cooldowns()
-        outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop)
+        at_full_length = fixed_kinematics(system.max_length_m)
+        outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, at_full_length)
         steps += nsteps
         if not np.all(np.isfinite(tb.state)):
             return finish(FAILED, non_finite("post-deployment", float(tb.time), s.n))

@@ -24,8 +24,9 @@ from ..release import (
     release_metrics,
     released_at_deployment_end,
 )
-from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s
+from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, tension_metrics
 from ..result import trajectory_from_states as _trajectory
+from ..tension import Piece, fixed_kinematics, instant_piece, law_kinematics, run_tension
 from ..validation import check_fields, param
 from .base import Setup, non_finite, prepare
 
@@ -172,16 +173,23 @@ class ScipyEngine:
             "method": options.method,
             "rtol": options.rtol,
             "atol": options.atol,
-            "dense_output": dense,
+            "dense_output": True,  # the tension is read from it, and the samples
         }
         pieces: list = []  # (tau_start, tau_end, dense solution) for sampling
+        stretches: list[Piece] = []  # the same, with the length's kinematics, for the tension
         counter = _Counter(options.max_rhs_evaluations)
         errors = (ArithmeticError, ValueError, EvaluationBudgetExceeded)
 
         def finish(status, reason="", tau_release=None, **values):
             traj = None
             if dense and pieces:
-                traj = _sample(pieces, scheme, s, sample_dt_s, tau_release)
+                traj = _sample(pieces, scheme, s, sample_dt_s, tau_release, system, orbit)
+            if status != FAILED:
+                if not stretches:  # released at the start: the initial state alone
+                    stretches.append(instant_piece(s.y0, scheme, s.span))
+                tension = run_tension(stretches, system, orbit)
+                values.update(tension_metrics(tension, status, reason))
+                reason = values.pop("status_reason")
             return RunResult(
                 status=status,
                 status_reason=reason,
@@ -207,8 +215,8 @@ class ScipyEngine:
                 return finish(FAILED, non_finite("deployment", float(sol.t[-1]), s.n))
             if sol.status != 0:
                 return finish(FAILED, f"deployment: {sol.message}")
-            if dense:
-                pieces.append((tau0, tau_end, sol.sol))
+            pieces.append((tau0, tau_end, sol.sol))
+            stretches.append(Piece(sol.t, sol.sol, law_kinematics(scheme.law, parameters)))
             y, tau0 = sol.y[:, -1], tau_end
 
         if released_at_deployment_end(y):
@@ -232,8 +240,9 @@ class ScipyEngine:
                 return finish(FAILED, non_finite("post-deployment", exc.tau, s.n))
             except errors as exc:
                 return finish(FAILED, f"post-deployment: {type(exc).__name__}: {exc}")
-            if dense:
-                pieces.append((tau_start, float(sol.t[-1]), sol.sol))
+            pieces.append((tau_start, float(sol.t[-1]), sol.sol))
+            if sol.t[-1] > sol.t[0]:
+                stretches.append(Piece(sol.t, sol.sol, fixed_kinematics(system.max_length_m)))
             upright_backward += sum(1 for ye in sol.y_events[1] if math.cos(ye[4]) > 0.0)
             if not np.all(np.isfinite(sol.y[:, -1])):
                 return finish(FAILED, non_finite("post-deployment", float(sol.t[-1]), s.n))
@@ -253,7 +262,7 @@ class ScipyEngine:
             tau_start, restart, y = tau_e, tau_e, y_e
 
 
-def _sample(pieces, scheme: DeploymentScheme, s: Setup, dt_s: float, tau_release):
+def _sample(pieces, scheme: DeploymentScheme, s: Setup, dt_s: float, tau_release, system, orbit):
     tau_end = pieces[-1][1] if tau_release is None else tau_release
     t = sample_times_s(dt_s, s.t_dep_s, tau_end / s.n)
     tau = t * s.n
@@ -266,7 +275,7 @@ def _sample(pieces, scheme: DeploymentScheme, s: Setup, dt_s: float, tau_release
             filled |= sel
     if not filled.all():  # the none scheme has no deployment piece: t = 0 is in the first
         y[:, ~filled] = pieces[0][2](tau[~filled])
-    return _trajectory(t, y, scheme, s.span, s.a_km)
+    return _trajectory(t, y, scheme, s.span, s.a_km, system, orbit)
 
 
 def equations_of_motion(system: TetherSystem, orbit: InitialOrbit):

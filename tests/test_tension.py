@@ -1,0 +1,364 @@
+"""Tether tension against what is independently known.
+
+- the derivation, by computer algebra: Lagrange's equation of the length from Eq. (1) (plus the
+  variable-mass term), and Newton's law on the payload and on every tether element, with the
+  full 3-D kinematics of the rotating tether;
+- closed forms: the gravity-gradient tension ``3 n^2 l`` times the reduced mass of a tether at
+  rest on the local vertical, and its tether-mass correction;
+- Newton's law on the simulated motion: for a massless tether, the payload's mass times its
+  along-tether acceleration (finite differences of its inertial position) minus gravity;
+- the run's extremes against far denser sampling, and slack runs flagged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import tetherlift as tl
+from tetherlift.tension import fixed_kinematics, run_tension, tension_N
+
+ORBIT = tl.InitialOrbit(7516.0)
+K = tl.MU_EARTH_KM3_S2 * 1e9  # m^3/s^2
+
+
+def _state(R_hat, dR, theta, dtheta, alpha, dalpha, gamma, dgamma):
+    return np.array([R_hat, dR, theta, dtheta, alpha, dalpha, gamma, dgamma], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def symbolic():
+    """Sympy expressions of the tension, by two independent routes (SI units)."""
+    t = sp.symbols("t")
+    m1f, m2, mt, lmax, k = sp.symbols("m1 m2 mt lmax K", positive=True)
+    R, th, al, ga, ell = (sp.Function(name)(t) for name in ("R", "th", "al", "ga", "l"))
+    m = m1f + m2 + mt
+    rho = mt / lmax
+    mu_t, mu2 = rho * ell / m, m2 / m
+    mu1 = 1 - mu2 - mu_t
+    m_e = m * ((mu1 + mu_t / 2) * (mu2 + mu_t / 2) - mu_t / 6)
+    # Eq. (1): kinetic energy (with the paper's (1/2) m1 (m2 + mt)/m l'^2 term, m1 the orbiter
+    # with its stowed tether, mt the deployed tether) and potential.
+    spin2 = (th.diff(t) + al.diff(t)) ** 2 * sp.cos(ga) ** 2 + ga.diff(t) ** 2
+    kinetic = (
+        m * (R.diff(t) ** 2 + R**2 * th.diff(t) ** 2) / 2
+        + m_e * ell**2 * spin2 / 2
+        + (m * mu1) * (m2 + rho * ell) / m * ell.diff(t) ** 2 / 2
+    )
+    potential = -k * m / R + k / (2 * R**3) * m_e * ell**2 * (
+        1 - 3 * sp.cos(al) ** 2 * sp.cos(ga) ** 2
+    )
+    lagrangian = kinetic - potential
+    ldot = ell.diff(t)
+    multiplier = lagrangian.diff(ldot).diff(t) - lagrangian.diff(ell)
+    deployer_lagrange = -multiplier + rho * ldot**2 / 2
+    # Newton, with the 3-D kinematics of Eq. (5): the tether's unit vector e, the position
+    # q e of a deployed point relative to the c.m.; q' = mu1 l' for every deployed point.
+    e = sp.Matrix([-sp.sin(ga), sp.cos(ga) * sp.cos(th + al), sp.cos(ga) * sp.sin(th + al)])
+    r_hat = sp.Matrix([0, sp.cos(th), sp.sin(th)])
+    cos_phi = (r_hat.T * e)[0]
+    q2 = ell * (mu1 + mu_t / 2)
+    q1 = ell * (mu2 + mu_t / 2)
+
+    def along_tether_balance(q):  # (acceleration - tidal gravity) . e of a point at q e
+        acceleration = (q * e).diff(t, 2)
+        gravity = k / R**3 * (3 * cos_phi * r_hat - e) * q  # G (q e), first order in q/R
+        return ((acceleration - gravity).T * e)[0]
+
+    payload_newton = -m2 * along_tether_balance(q2)
+    # A deployed point's q(t) = s - s_c(t) with s (distance from the orbiter) growing at l':
+    s = sp.Function("s")(t)
+    q_point = s - q1
+    balance = along_tether_balance(q_point).subs(s.diff(t, 2), ell.diff(t, 2))
+    balance = balance.subs(s.diff(t), ell.diff(t))
+    x = sp.symbols("x")  # the point's distance from the orbiter
+    integrand = balance.subs(s, x)
+    deployer_newton = payload_newton - rho * sp.integrate(integrand, (x, 0, ell))
+    return {
+        "symbols": (t, m1f, m2, mt, lmax, k, R, th, al, ga, ell),
+        "deployer_lagrange": deployer_lagrange,
+        "payload_newton": payload_newton,
+        "deployer_newton": deployer_newton,
+    }
+
+
+def _substitute(expr, symbols, values):
+    t, m1f, m2, mt, lmax, k, R, th, al, ga, ell = symbols
+    subs = {}
+    for function, derivatives in zip((R, th, al, ga, ell), values["functions"], strict=True):
+        for order in (2, 1):
+            subs[function.diff(t, order)] = derivatives[order]
+        subs[function] = derivatives[0]
+    expr = expr.subs(subs)
+    masses = {m1f: values["m1"], m2: values["m2"], mt: values["mt"], lmax: values["lmax"], k: K}
+    return float(expr.subs(masses))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_derivation_by_computer_algebra(symbolic, seed):
+    """tension_N equals, at random states, deployment rates and accelerations: Lagrange's
+    length equation of Eq. (1) plus rho l'^2/2 (at the deployer), Newton's law on the payload
+    (payload end) and Newton's law integrated over the deployed tether (deployer)."""
+    rng = np.random.default_rng(seed)
+    system = tl.TetherSystem(
+        rng.uniform(1e3, 1e5), rng.uniform(10, 3e4), rng.uniform(1, 3000), 10.0, 100.0
+    )
+    n, a_m = ORBIT.mean_motion_rad_s, ORBIT.semimajor_axis_km * 1e3
+    low = [0.95, -0.1, 0.0, 0.8, -1.5, -1.0, -1.2, -1.0]
+    high = [1.05, 0.1, 6.0, 1.2, 1.5, 1.0, 1.2, 1.0]
+    y = _state(*rng.uniform(low, high))
+    length, speed, accel = rng.uniform(1e3, 1e5), rng.uniform(-30, 30), rng.uniform(-0.1, 0.1)
+    second = rng.uniform(-1, 1, 4) * n * n  # the angles' second derivatives: they must drop out
+    values = {
+        "m1": system.orbiter_mass_kg, "m2": system.payload_mass_kg,
+        "mt": system.tether_mass_kg, "lmax": system.max_length_m,
+        "functions": [
+            (y[0] * a_m, y[1] * a_m * n, second[0] * a_m), (y[2], y[3] * n, second[1]),
+            (y[4], y[5] * n, second[2]), (y[6], y[7] * n, second[3]), (length, speed, accel),
+        ],
+    }  # fmt: skip
+    symbols = symbolic["symbols"]
+    ours = tension_N(y, length, speed, accel, system, ORBIT)
+    scale = abs(float(ours.deployer_N)) + abs(float(ours.payload_N))
+    lagrange = _substitute(symbolic["deployer_lagrange"], symbols, values)
+    newton_payload = _substitute(symbolic["payload_newton"], symbols, values)
+    newton_deployer = _substitute(symbolic["deployer_newton"], symbols, values)
+    assert float(ours.deployer_N) == pytest.approx(lagrange, abs=1e-9 * scale)
+    assert float(ours.deployer_N) == pytest.approx(newton_deployer, abs=1e-9 * scale)
+    assert float(ours.payload_N) == pytest.approx(newton_payload, abs=1e-9 * scale)
+
+
+def _at_rest(system: tl.TetherSystem, length_m: float):
+    """Circular orbit, tether on the local vertical, turning with the orbit, fixed length."""
+    y = tl.initial_state(ORBIT, tl.InitialAttitude())
+    return tension_N(y, length_m, 0.0, 0.0, system, ORBIT)
+
+
+def test_gravity_gradient_tension_of_a_massless_tether():
+    system = tl.TetherSystem(86_000.0, 23_100.0, 0.0, 10.0, 100.0)
+    n = ORBIT.mean_motion_rad_s
+    reduced = 86_000.0 * 23_100.0 / system.total_mass_kg
+    for length in (1e3, 5e4, 1e5):
+        tension = _at_rest(system, length)
+        expected = 3.0 * n * n * length * reduced
+        for value in tension:  # uniform: deployer, payload, least, greatest
+            assert float(value) == pytest.approx(expected, rel=1e-13)
+
+
+def test_tether_mass_correction_at_rest():
+    """With a tether of mass rho l: T = 3 n^2 M1 q1 at the deployer and 3 n^2 m2 q2 at the
+    payload (each end holds the first moment of the mass beyond it), and the greatest, at the
+    c.m. (q = 0), exceeds the payload's by 3 n^2 rho q2^2 / 2."""
+    m1, m2, mt, lmax = 1e5, 500.0, 500.0, 1e5  # Table 1's system: the tether as heavy as m2
+    system = tl.TetherSystem(m1, m2, mt, 10.0, lmax / 1e3)
+    n2 = ORBIT.mean_motion_rad_s**2
+    rho = mt / lmax
+    for length in (2e4, 1e5):
+        m = m1 + m2 + mt
+        orbiter = m1 + rho * (lmax - length)
+        q1 = (m2 * length + rho * length**2 / 2) / m
+        q2 = length - q1
+        tension = _at_rest(system, length)
+        assert float(tension.deployer_N) == pytest.approx(3 * n2 * orbiter * q1, rel=1e-12)
+        assert float(tension.payload_N) == pytest.approx(3 * n2 * m2 * q2, rel=1e-12)
+        assert float(tension.greatest_N) == pytest.approx(
+            3 * n2 * (m2 * q2 + rho * q2**2 / 2), rel=1e-12
+        )
+        assert float(tension.least_N) == pytest.approx(3 * n2 * m2 * q2, rel=1e-12)
+        # and the closed form in the masses at full length: 3 n^2 l m1 (m2 + mt/2) / m
+        if length == lmax:
+            assert float(tension.deployer_N) == pytest.approx(
+                3 * n2 * lmax * m1 * (m2 + mt / 2) / m, rel=1e-12
+            )
+
+
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
+def test_a_quiet_tether_on_the_vertical_holds_the_gravity_gradient_tension(circular_system, engine):
+    """A simulated run at full length on the vertical: the closed form at the start, to
+    rounding, and near it over the whole wait. (The run starts the c.m. on a Keplerian orbit,
+    which the tether's quadrupole force makes oscillate radially by about 3 mubar (l/a)^2:
+    a few parts in 1e3 of the tension.)"""
+    options = tl.ENGINES[engine].options_type()
+    result = tl.simulate(
+        circular_system, ORBIT, tl.InitialAttitude(pitch_deg=-1e-3), tl.FullLength(), options,
+        sample_dt_s=60.0,
+    )  # fmt: skip
+    m1, m2, mt, lmax = 86_000.0, 23_100.0, 500.0, 1e5
+    m, n2 = m1 + m2 + mt, ORBIT.mean_motion_rad_s**2
+    deployer = 3 * n2 * lmax * m1 * (m2 + mt / 2) / m  # the trajectory's tension
+    q2 = lmax * (m1 + mt / 2) / m
+    payload = 3 * n2 * m2 * q2  # the least along this tether (the payload is the lighter end)
+    greatest = payload + 1.5 * n2 * mt / lmax * q2**2  # at the c.m.
+    assert result.released and result.taut is True and result.status_reason == ""
+    assert result.trajectory.tension_N[0] == pytest.approx(deployer, rel=1e-9)
+    s = m1 * (m2 + mt / 2) / m**2 * (lmax / (ORBIT.semimajor_axis_km * 1e3)) ** 2
+    assert result.tension_at_release_N == pytest.approx(deployer, rel=100 * s)
+    assert result.tension_min_N == pytest.approx(payload, rel=100 * s)
+    assert result.tension_max_N == pytest.approx(greatest, rel=100 * s)
+
+
+def _positions_m(traj: tl.Trajectory, system: tl.TetherSystem):
+    bodies = tl.body_positions_km(
+        traj.R_km, traj.theta_rad, traj.alpha_rad, traj.gamma_rad, traj.length_km, system
+    )
+    return bodies["cm"] * 1e3, bodies["payload"] * 1e3
+
+
+def _model_gravity(cm, payload, reduced_quadrupole):
+    """The gravity Eq. (1) applies to the payload per unit mass: the field at the c.m. and its
+    gradient (the potential to second order in the offset), plus the c.m.'s share of the
+    quadrupole force in the orbital plane (the R and theta terms of Eq. 2)."""
+    r = np.linalg.norm(cm, axis=1)[:, None]
+    r_hat = cm / r
+    offset = payload - cm
+    field = -K * r_hat / r**2
+    gradient = K / r**3 * (3 * np.sum(offset * r_hat, axis=1)[:, None] * r_hat - offset)
+    return field + gradient + reduced_quadrupole
+
+
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
+def test_massless_tether_tension_is_newtons_law_on_the_payload(engine):
+    """At every sample: T = m2 (gravity - acceleration) . e, the acceleration from 4th-order
+    finite differences of the payload's inertial position (deployment at 13 m/s with roll,
+    then the wait)."""
+    system = tl.TetherSystem(86_000.0, 23_100.0, 0.0, 10.0, 100.0)
+    options = tl.ENGINES[engine].options_type()
+    dt = 5.0
+    result = tl.simulate(
+        system, ORBIT, tl.InitialAttitude(roll_deg=20, pitch_rate=0.1), tl.Uniform(13.0),
+        options, sample_dt_s=dt,
+    )  # fmt: skip
+    traj = result.trajectory
+    assert result.released
+    regular = np.isclose(np.mod(traj.t_s, dt), 0.0, atol=1e-9) | np.isclose(
+        np.mod(traj.t_s, dt), dt, atol=1e-9
+    )
+    t = traj.t_s[regular]
+    assert np.allclose(np.diff(t), dt)
+    cm, payload = (p[regular] for p in _positions_m(traj, system))
+    accel = (-payload[4:] + 16 * payload[3:-1] - 30 * payload[2:-2] + 16 * payload[1:-3]
+             - payload[:-4]) / (12 * dt * dt)  # fmt: skip
+    mid = slice(2, -2)
+    t_mid = t[mid]
+    # Skip the kink where deployment stops (the reel's impulse) and the ends.
+    smooth = np.abs(t_mid - result.deployment_end_s) > 3 * dt
+    e = (payload - cm)[mid]
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    # Quadrupole force on the c.m. per unit of total mass, in the orbital plane (Eq. 2).
+    R = np.linalg.norm(cm[mid], axis=1)
+    r_hat = cm[mid] / R[:, None]
+    normal = np.array([1.0, 0.0, 0.0])
+    t_hat = np.cross(normal, r_hat)
+    cos_phi = np.sum(e * r_hat, axis=1)
+    m = system.total_mass_kg
+    mubar = 86_000.0 * 23_100.0 / m**2
+    length_m = np.interp(t_mid, traj.t_s, traj.length_km) * 1e3
+    c = K * mubar * length_m**2 / R**4
+    radial = 1.5 * c * (1 - 3 * cos_phi**2)
+    transverse = 3 * c * cos_phi * np.sum(e * t_hat, axis=1)
+    quadrupole = radial[:, None] * r_hat + transverse[:, None] * t_hat
+    gravity = _model_gravity(cm[mid], payload[mid], quadrupole)
+    newton = system.payload_mass_kg * np.sum((gravity - accel) * e, axis=1)
+    ours = traj.tension_N[regular][mid]
+    scale = np.max(np.abs(ours))
+    assert np.all(np.abs(newton - ours)[smooth] < 2e-5 * scale), np.max(
+        np.abs(newton - ours)[smooth] / scale
+    )
+    assert smooth.sum() > 0.9 * smooth.size
+    # With exact inverse-square gravity the difference is the model's own truncation, of
+    # the order of the tether's length over the orbit's radius.
+    exact = -K * payload[mid] / np.linalg.norm(payload[mid], axis=1)[:, None] ** 3
+    newton_exact = system.payload_mass_kg * np.sum((exact - accel) * e, axis=1)
+    r2_over_R = 1e5 / (ORBIT.perigee_radius_km * 1e3)
+    relative = np.abs(newton_exact - ours)[smooth] / np.abs(ours)[smooth]
+    assert np.max(relative[ours[smooth] > 0.5 * scale]) < 3 * r2_over_R
+
+
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
+def test_extremes_match_dense_sampling(circular_system, engine):
+    """The run's least and greatest tension against 512 points per integrator step."""
+    from tetherlift import tension
+
+    options = tl.ENGINES[engine].options_type()
+    cases = [
+        (tl.InitialAttitude(roll_deg=60), tl.Uniform(25.0)),  # slack
+        (tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)),
+        (tl.InitialAttitude(pitch_deg=-40, roll_deg=20), tl.FullLength()),
+    ]
+    captured = []
+    original = tension.run_tension
+
+    def spy(pieces, system, orbit, points_per_step=tension.POINTS_PER_STEP):
+        captured.append(pieces)
+        return original(pieces, system, orbit, points_per_step)
+
+    engines = __import__("tetherlift.engines", fromlist=["heyoka_engine", "scipy_engine"])
+    for module in (engines.heyoka_engine, engines.scipy_engine):
+        module.run_tension = spy
+    try:
+        for attitude, scheme in cases:
+            captured.clear()
+            result = tl.simulate(circular_system, ORBIT, attitude, scheme, options)
+            dense = original(captured[0], circular_system, ORBIT, points_per_step=512)
+            assert result.tension_min_N == pytest.approx(
+                dense.min_N, rel=1e-9, abs=1e-9 * result.tension_max_N
+            )
+            assert result.tension_max_N == pytest.approx(dense.max_N, rel=1e-9)
+            assert result.tension_min_N <= dense.min_N + 1e-9 * result.tension_max_N
+    finally:
+        for module in (engines.heyoka_engine, engines.scipy_engine):
+            module.run_tension = original
+
+
+def test_slack_runs_are_flagged_and_keep_their_numbers(circular_system):
+    """Fig. 3b (25 m/s, roll 60): the tether goes slack; the status stays, the reason says so."""
+    result = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(roll_deg=60), tl.Uniform(25))
+    assert result.status == tl.NO_RELEASE and result.status_reason == f"{tl.FLIPPED}; slack"
+    assert result.taut is False and result.tension_min_N < 0 < result.tension_max_N
+    assert math.isnan(result.tension_at_release_N)
+    assert result.metrics()["taut"] == 0.0
+    taut = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(roll_deg=30), tl.Uniform(15))
+    assert taut.status_reason == "" and taut.metrics()["taut"] == 1.0
+    assert taut.tension_min_N > 0 and taut.tension_at_release_N > 0
+
+
+def test_trajectory_tension_is_the_function_of_its_samples(circular_system):
+    result = tl.simulate(
+        circular_system, ORBIT, tl.InitialAttitude(roll_deg=10), tl.Exponential(10.0),
+        sample_dt_s=20.0,
+    )  # fmt: skip
+    traj = result.trajectory
+    scheme, span = tl.Exponential(10.0), tl.Span(10.0, 1e5, ORBIT.mean_motion_rad_s)
+    y = np.array([traj.R_km / ORBIT.semimajor_axis_km,
+                  traj.R_rate_kms / (ORBIT.semimajor_axis_km * ORBIT.mean_motion_rad_s),
+                  traj.theta_rad, traj.theta_rate, traj.alpha_rad, traj.alpha_rate,
+                  traj.gamma_rad, traj.gamma_rate])  # fmt: skip
+    expected = tension_N(
+        y, scheme.length_m(traj.t_s, span), scheme.speed_mps(traj.t_s, span),
+        scheme.acceleration_mps2(traj.t_s, span), circular_system, ORBIT,
+    ).deployer_N  # fmt: skip
+    np.testing.assert_allclose(traj.tension_N, expected, rtol=1e-12)
+    assert result.tension_min_N <= traj.tension_N.min() and traj.tension_N.max() <= (
+        result.tension_max_N * (1 + 1e-12)
+    )
+
+
+def test_length_law_accelerations_are_exact():
+    t = np.array([0.0, 100.0, 5000.0])
+    np.testing.assert_allclose(
+        tl.EXPONENTIAL.acceleration(t, (10.0, 1e-3)), 1e-6 * 10 * np.exp(1e-3 * t), rtol=1e-14
+    )
+    np.testing.assert_allclose(
+        tl.SMOOTHSTEP.acceleration(t, (10.0, 1e5, 1 / 6000)),
+        1e5 / 6000**2 * 6 * (1 - 2 * t / 6000),
+        rtol=1e-13,
+    )
+    assert np.all(tl.LINEAR.acceleration(t, (10.0, 5.0)) == 0.0)
+
+
+def test_no_piece_no_tension():
+    assert all(math.isnan(v) for v in run_tension([], tl.TetherSystem(1, 1, 0, 1, 1), ORBIT))
+    assert fixed_kinematics(5.0)(np.zeros(3))[0].tolist() == [5.0, 5.0, 5.0]
