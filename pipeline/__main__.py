@@ -241,7 +241,10 @@ def run_main(cfg) -> int:
     plans = _PLANNED.pop(tuple(overrides), None) or _plans(cfg, overrides)
     failed = 0
     for plan in plans:
-        failed += run_plan(plan)["failed"]
+        execute_plan = run_plan
+        if (plan.config.get("study") or {}).get("optimize") is not None:  # an optimizer's loop
+            from .optimize import run_optimization as execute_plan
+        failed += execute_plan(plan)["failed"]
     if _report_is_current(plans, Path(cfg.paths.reports)):
         log.info(
             "report: up to date in %s (python -m pipeline report rebuilds it)", cfg.paths.reports

@@ -4,7 +4,9 @@
 a range ``{start, stop, step}`` (stop included). The runs are the Cartesian product of the
 leaves, in the order they are written, times ``study.cases`` (a list of dotted-key overrides
 applied case by case), on top of the base run config. ``study.dispersion`` turns each case
-into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`).
+into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`); ``study.sensitivity``
+into Sobol' samples (:mod:`pipeline.sensitivity`); ``study.optimize`` is checked and keeps
+the nominal case, whose trials the optimizer adds (:mod:`pipeline.optimize`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,22 @@ from typing import Any
 from .config import ConfigError, check_key, run_sections, set_dotted
 
 RANGE_KEYS = {"start", "stop", "step"}
+
+
+def _sobol_cases():
+    from .sensitivity import sobol_cases
+
+    return sobol_cases
+
+
+def _optimizer_cases():
+    from .optimize import planned_cases
+
+    return planned_cases
+
+
+#: ``study.<key>`` -> the hook that turns the cases into the study's runs (imported on use).
+STUDY_SAMPLERS = {"sensitivity": _sobol_cases, "optimize": _optimizer_cases}
 
 
 def expand_range(key: str, spec: Mapping[str, Any]) -> list[float]:
@@ -93,6 +111,9 @@ def expand_study(cfg: Mapping[str, Any]) -> tuple[list[dict[str, Any]], list[str
         from .dispersion import dispersed_cases
 
         cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
+    for key, hook in STUDY_SAMPLERS.items():  # design studies (docs/design-studies.md)
+        if study.get(key) is not None:
+            cases = hook()(study[key], base, cases, sweep_keys=axes)
     case_keys: list[str] = []
     for i, case in enumerate(cases):
         for dotted in case:

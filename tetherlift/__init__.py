@@ -44,6 +44,7 @@ from .engines.scipy_engine import equations_of_motion
 from .geometry import body_positions_km, conic_points_km, end_offsets_km
 from .orbit import OrbitElements, orbit_elements, payload_state
 from .params import MU_EARTH_KM3_S2, InitialAttitude, InitialOrbit, TetherSystem
+from .rate_profile import CUBIC_RATE, RateProfile
 from .release import (
     RELEASES,
     PrescribedRelease,
@@ -58,6 +59,7 @@ from .result import (
     METRIC_NAMES,
     NO_RELEASE,
     RELEASED,
+    SLACK,
     TIMEOUT,
     TUMBLING,
     RunResult,
@@ -65,10 +67,12 @@ from .result import (
     Trajectory,
 )
 from .simulate import simulate
+from .tension import TensionAlongTether, run_tension, tension_N
 
 __version__ = "0.2.0"
 
 __all__ = [
+    "CUBIC_RATE",
     "ENGINES",
     "EXPONENTIAL",
     "FAILED",
@@ -80,6 +84,7 @@ __all__ = [
     "RELEASED",
     "RELEASES",
     "SCHEMES",
+    "SLACK",
     "SMOOTHSTEP",
     "TIMEOUT",
     "TUMBLING",
@@ -92,6 +97,7 @@ __all__ = [
     "LengthLaw",
     "OrbitElements",
     "PrescribedRelease",
+    "RateProfile",
     "RunResult",
     "ScipyOptions",
     "Segment",
@@ -99,6 +105,7 @@ __all__ = [
     "SmoothStart",
     "Span",
     "Status",
+    "TensionAlongTether",
     "TetherSystem",
     "Trajectory",
     "Uniform",
@@ -119,7 +126,9 @@ __all__ = [
     "release_from_prescribed_state",
     "release_metrics",
     "rule_7_4delta_gain_km",
+    "run_tension",
     "simulate",
     "state_derivative",
+    "tension_N",
     "uniform_extremum_rates_mps",
 ]

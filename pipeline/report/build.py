@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import dispersion, fig3, fig4, fig5, fig6, fig7, table1
+from . import dispersion, elliptic, fig3, fig4, fig5, fig6, fig7, optimize, sensitivity, table1
 from .claims import write_claims
 from .data import STUDIES, ReadState, ReportData, metrics_path
 from .index import write_index
@@ -20,6 +20,9 @@ MODULES = {
     "fig7": fig7,
     "table1": table1,
     "dispersion": dispersion,
+    "sensitivity": sensitivity,
+    "optimize": optimize,
+    "elliptic": elliptic,
 }
 assert tuple(MODULES) == STUDIES
 

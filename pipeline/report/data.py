@@ -19,8 +19,12 @@ import tetherlift as tl
 
 log = logging.getLogger(__name__)
 
-#: The studies that have a report artefact, in report order (``dispersion``: not the paper's).
-STUDIES = ("fig3", "fig4", "fig5", "fig6", "fig7", "table1", "dispersion")
+#: The studies that have a report artefact, in report order (``dispersion`` and the design
+#: studies of docs/design-studies.md: not the paper's).
+STUDIES = (
+    "fig3", "fig4", "fig5", "fig6", "fig7", "table1", "dispersion",
+    "sensitivity", "optimize", "elliptic",
+)  # fmt: skip
 
 ReadState = Callable[[Path], dict]
 
@@ -36,6 +40,18 @@ def trajectory_path(data_dir: Path, study: str, run_id: str) -> Path:
     from pipeline.sinks import SINKS
 
     return Path(data_dir) / study / "runs" / str(run_id) / SINKS["mcap"].file_name
+
+
+def study_config(data_dir: Path, study: str) -> dict:
+    """The resolved study config a metrics table was written with (its provenance; ``{}``
+    when the table has none)."""
+    try:
+        from pipeline.store import read_provenance
+
+        return read_provenance(metrics_path(data_dir, study)).get("study_config") or {}
+    except (ImportError, OSError, KeyError, ValueError) as exc:
+        log.warning("%s: no provenance in the metrics table (%s)", study, exc)
+        return {}
 
 
 def has_data(data_dir: Path, study: str) -> bool:

@@ -1,0 +1,579 @@
+"""Optimal and robust deployment (``study.optimize``): Optuna over any run-config keys, every
+trial an ordinary cached run of the study.
+
+A spec is a mapping (conf/study/optimize.yaml is the commented default)::
+
+    seed: 20241214           # the samplers' seed: the same seed gives the same trials
+    sampler: tpe             # tpe (constrained TPE) | cmaes (CMA-ES; infeasible trials ranked last)
+    batch: 16                # trials asked together and run in parallel by the runner
+    objective: apogee_gain_km
+    percentile: 10           # robust objective: this percentile of the objective over the samples
+    samples: 16              # K dispersed samples per robust trial (study.dispersion's model)
+    constraints:             # metric: [low, high] (null: open); taut and released always apply
+      deployment_end_s: [null, 10800]
+    dispersion: {...}        # distributions, as in study.dispersion (its n and seed are set here)
+    designs:                 # each optimized on its own (an Optuna study per design and objective)
+      profile:
+        deployment: {scheme: profile, max_rate_mps: 40}   # the design's deployment section
+        parameters: {deployment.rate_0_mps: [1, 40], ...}  # any numeric keys: [low, high]
+        trials: 160
+        robust_trials: 80    # 0: no robust optimization of this design
+        dispersion: {...}    # more distributions for this design (its own rate keys)
+
+How it runs (:func:`run_optimization`): for each design and objective, batches of ``batch``
+trials are asked from the sampler (ask-and-tell), written as one plan whose ``study.cases``
+lists them (times K dispersed samples for the robust objective: the dispersion hook of
+:mod:`pipeline.sweep`), executed by the runner, read back and told. The Optuna studies live
+in ``DATA/optimize/optuna.db`` (SQLite): a killed study resumes with the trials it had, the
+runs it finished are read from the journal and never recomputed. The sampler is re-seeded
+before each batch from the seed and the number of finished trials, so the trials depend only
+on the seed and the history: a rerun gives the same trials, and so does a resumed one when the
+kill fell between batches (a kill while a batch is being asked, a few milliseconds, leaves a
+short batch whose trials are finished first; the study then goes on from that history).
+
+Outputs: ``DATA/optimize/best.json`` (per design and objective: the best parameters, their
+metrics, nominal and under dispersion, and the trial counts), ``DATA/optimize/trials.parquet``
+(every trial), ``metrics.parquet`` (every run) and the best laws' trajectories.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import tetherlift as tl
+
+from .config import ConfigError, build_case, run_id
+from .dispersion import validate_spec as validate_dispersion
+from .files import atomic_write_text
+from .sensitivity import parameter_bounds
+
+log = logging.getLogger("pipeline")
+
+WHERE = "study.optimize"
+SPEC_KEYS = (
+    "seed", "sampler", "batch", "objective", "percentile", "samples", "constraints",
+    "dispersion", "designs",
+)  # fmt: skip
+DESIGN_KEYS = ("deployment", "parameters", "trials", "robust_trials", "dispersion", "start")
+DEFAULTS = {"sampler": "tpe", "batch": 8, "objective": "apogee_gain_km", "percentile": 10,
+            "samples": 16, "constraints": {}, "dispersion": {}}  # fmt: skip
+SAMPLERS = ("tpe", "cmaes")
+OBJECTIVES = ("nominal", "robust")
+INFEASIBLE = -1e9  #: the value told for an infeasible trial (ranked last by any sampler)
+
+
+def _integer(where: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{where} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _distributions(where: str, given: Any) -> dict:
+    if given is None:
+        return {}
+    if not isinstance(given, Mapping):
+        raise ConfigError(f"{where} must be a mapping of distributions, got {given!r}")
+    given = dict(given)
+    return dict(given.get("distributions", given))
+
+
+def validate_spec(spec: Any, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The spec with its defaults, checked (and each design's nominal built when ``base``,
+    the run sections, is given); bad input raises a one-line ConfigError."""
+    if not isinstance(spec, Mapping):
+        raise ConfigError(f"{WHERE} must be a mapping, got {spec!r}")
+    unknown = sorted(set(spec) - set(SPEC_KEYS))
+    if unknown:
+        raise ConfigError(f"{WHERE}: unknown key {unknown[0]!r} (known: {', '.join(SPEC_KEYS)})")
+    out = {**DEFAULTS, **spec}
+    _integer(f"{WHERE}.seed", out.get("seed"), 0)
+    if out["sampler"] not in SAMPLERS:
+        raise ConfigError(f"{WHERE}.sampler must be one of {', '.join(SAMPLERS)}, got "
+                          f"{out['sampler']!r}")  # fmt: skip
+    _integer(f"{WHERE}.batch", out["batch"], 1)
+    _integer(f"{WHERE}.samples", out["samples"], 2)
+    if out["objective"] not in tl.METRIC_NAMES or out["objective"] == "taut":
+        raise ConfigError(f"{WHERE}.objective: unknown metric {out['objective']!r}")
+    p = out["percentile"]
+    if isinstance(p, bool) or not isinstance(p, int | float) or not 0 <= p <= 100:
+        raise ConfigError(f"{WHERE}.percentile must be in [0, 100], got {p!r}")
+    out["constraints"] = _constraints(out["constraints"])
+    shared = _distributions(f"{WHERE}.dispersion", out["dispersion"])
+    designs = out.get("designs")
+    if not isinstance(designs, Mapping) or not designs:
+        raise ConfigError(f"{WHERE}.designs must be a non-empty mapping of named designs")
+    checked = {}
+    for name, design in designs.items():
+        where = f"{WHERE}.designs.{name}"
+        if not isinstance(design, Mapping):
+            raise ConfigError(f"{where} must be a mapping, got {design!r}")
+        bad = sorted(set(design) - set(DESIGN_KEYS))
+        if bad:
+            raise ConfigError(f"{where}: unknown key {bad[0]!r} (known: {', '.join(DESIGN_KEYS)})")
+        deployment = design.get("deployment")
+        if deployment is not None and not isinstance(deployment, Mapping):
+            raise ConfigError(f"{where}.deployment must be a mapping, got {deployment!r}")
+        d = {
+            "deployment": dict(deployment) if deployment is not None else None,
+            "parameters": parameter_bounds(design.get("parameters"), f"{where}.parameters"),
+            "trials": _integer(f"{where}.trials", design.get("trials", 0), 0),
+            "robust_trials": _integer(f"{where}.robust_trials", design.get("robust_trials", 0), 0),
+            "start": _starts(f"{where}.start", design.get("start"), design.get("parameters")),
+            "distributions": {
+                **shared, **_distributions(f"{where}.dispersion", design.get("dispersion"))
+            },
+        }  # fmt: skip
+        if d["robust_trials"]:
+            validate_dispersion(_dispersion(out, d))
+        if base is not None:
+            nominal = _midpoint(d)
+            try:
+                build_case(_run_sections(base, d, nominal))
+            except ConfigError as exc:
+                raise ConfigError(f"{where} (at the middle of its bounds): {exc}") from None
+        checked[str(name)] = d
+    out["designs"] = checked
+    return out
+
+
+def _starts(where: str, given: Any, parameters: Any) -> list[dict[str, float]]:
+    """The trials to begin with (each a value for every parameter, within its bounds)."""
+    if given is None:
+        return []
+    bounds = parameter_bounds(parameters, where)
+    if not isinstance(given, list | tuple):
+        raise ConfigError(f"{where} must be a list of {{key: value}} points, got {given!r}")
+    out = []
+    for i, point in enumerate(given):
+        if not isinstance(point, Mapping) or set(point) != set(bounds):
+            raise ConfigError(f"{where}[{i}] must give exactly {', '.join(bounds)}")
+        for key, value in point.items():
+            low, high = bounds[key]
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not (low <= value <= high)
+            ):
+                raise ConfigError(f"{where}[{i}].{key} must be in [{low:g}, {high:g}], got "
+                                  f"{value!r}")  # fmt: skip
+        out.append({k: float(v) for k, v in point.items()})
+    return out
+
+
+def _constraints(given: Any) -> dict[str, tuple[float, float]]:
+    if not isinstance(given, Mapping):
+        raise ConfigError(f"{WHERE}.constraints must be a mapping metric: [low, high]")
+    out = {}
+    for metric, bounds in given.items():
+        where = f"{WHERE}.constraints.{metric}"
+        if metric not in tl.METRIC_NAMES:
+            raise ConfigError(f"{where}: unknown metric {metric!r}")
+        if not isinstance(bounds, list | tuple) or len(bounds) != 2:
+            raise ConfigError(f"{where} must be [low, high] (null: open), got {bounds!r}")
+        low, high = (-math.inf if bounds[0] is None else bounds[0],
+                     math.inf if bounds[1] is None else bounds[1])  # fmt: skip
+        for value in (low, high):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"{where} must be numbers or null, got {bounds!r}")
+        out[str(metric)] = (float(low), float(high))
+    return out
+
+
+def _midpoint(design: Mapping[str, Any]) -> dict[str, float]:
+    return {k: 0.5 * (lo + hi) for k, (lo, hi) in design["parameters"].items()}
+
+
+def _run_sections(base: Mapping[str, Any], design: Mapping[str, Any], values: Mapping) -> dict:
+    """The run sections of a trial: the base, the design's deployment section, the values."""
+    from .config import set_dotted
+
+    tree = {section: dict(v) for section, v in base.items()}
+    if design["deployment"] is not None:
+        tree["deployment"] = dict(design["deployment"])
+    for dotted, value in values.items():
+        set_dotted(tree, dotted, value)
+    return tree
+
+
+def _dispersion(spec: Mapping[str, Any], design: Mapping[str, Any]) -> dict[str, Any]:
+    return {"n": spec["samples"], "seed": spec["seed"], "distributions": design["distributions"]}
+
+
+def planned_cases(
+    spec: Mapping[str, Any],
+    base: Mapping[str, Any],
+    cases: list[Mapping[str, Any]],
+    sweep_keys: Iterable[str] = (),
+) -> list[dict[str, Any]]:
+    """The hook of :func:`pipeline.sweep.expand_study`: the spec is checked (so that a typo
+    fails before anything runs) and the study's plan is its nominal case; the trials are
+    added by :func:`run_optimization`."""
+    if list(sweep_keys):
+        raise ConfigError(f"{WHERE}: an optimization takes no study.sweep")
+    validate_spec(spec, base)
+    return [dict(c) for c in cases]
+
+
+# --- the loop ---------------------------------------------------------------------------
+
+
+def _sampler(spec: Mapping[str, Any], batch_seed: int):
+    import optuna
+
+    if spec["sampler"] == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=batch_seed, warn_independent_sampling=False)
+    # Constrained TPE: the sampler reads each trial's constraint (Trial.set_constraint).
+    return optuna.samplers.TPESampler(seed=batch_seed, multivariate=True, constant_liar=True)
+
+
+def _storage(study_dir: Path):
+    """The Optuna storage: ``STUDY_DIR/optuna.db`` (SQLite), in write-ahead-log mode with
+    ``synchronous=NORMAL``: a commit survives the process being killed (it is in the OS's
+    hands), only a power cut can lose the last ones, and a commit costs no disk flush (with
+    the default, about 7 ms each here, some fifteen per trial)."""
+    import optuna
+    import sqlalchemy
+
+    study_dir.mkdir(parents=True, exist_ok=True)
+    url = f"sqlite:///{(study_dir / 'optuna.db').resolve()}"
+    storage = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
+
+    def pragmas(connection, _record) -> None:
+        cursor = connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.close()
+
+    sqlalchemy.event.listen(storage.engine, "connect", pragmas)
+    storage.engine.dispose()  # connections made while the tables were created: reopened
+    return storage
+
+
+def _bounds_excess(rows: pd.DataFrame, constraints: Mapping[str, tuple[float, float]]) -> float:
+    """How far the rows' metrics are outside the user's bounds (relative; 1 per NaN)."""
+    bad = 0.0
+    for metric, (low, high) in constraints.items():
+        values = rows[metric].to_numpy(dtype=float)
+        finite = [abs(b) for b in (low, high) if math.isfinite(b)]
+        scale = max([*finite, 1.0])
+        with np.errstate(invalid="ignore"):
+            excess = np.maximum(low - values, 0.0) + np.maximum(values - high, 0.0)
+        bad += float(np.nansum(excess) / scale + np.isnan(values).sum())
+    return bad
+
+
+def lost(rows: pd.DataFrame) -> np.ndarray:
+    """Runs that count for nothing: not released, or the tether went slack (the model's
+    numbers are not to be trusted there)."""
+    return ((rows["status"] != tl.RELEASED) | (rows["taut"] != 1.0)).to_numpy()
+
+
+def robust_value(values: np.ndarray, lost_runs: np.ndarray, percentile: float) -> float:
+    """The ``percentile``-th percentile of ``values``, a lost run counting as -inf: finite when
+    at most about ``percentile`` % of the runs are lost."""
+    x = np.where(lost_runs, -np.inf, values)
+    with np.errstate(invalid="ignore"):
+        value = float(np.percentile(x, percentile))
+    return value if math.isfinite(value) else math.nan
+
+
+def outcome(spec, rows: pd.DataFrame, objective: str) -> tuple[float, float]:
+    """``(value, violation)`` of a trial from the rows of its runs: the nominal run's
+    objective, or the robust percentile; violation 0 when it is feasible (released and taut,
+    or for the robust objective a finite percentile, and within the user's bounds)."""
+    values = rows[spec["objective"]].to_numpy(dtype=float)
+    gone = lost(rows)
+    if objective == "nominal":
+        return float(values[0]), float(gone[0]) + _bounds_excess(rows, spec["constraints"])
+    value = robust_value(values, gone, spec["percentile"])
+    violation = _bounds_excess(rows[~gone], spec["constraints"])
+    return value, violation + (float(gone.sum()) if math.isnan(value) else 0.0)
+
+
+class _Evaluator:
+    """Runs the trials of one design as one plan and returns, per trial, the rows of its runs
+    (the nominal, or its K dispersed samples; a sample whose values the physics refuses, say
+    a dispersed rate beyond the reel's limit, is a lost row with status ``invalid``)."""
+
+    def __init__(self, plan, spec: Mapping[str, Any]) -> None:
+        from .config import run_sections
+
+        self.config = plan.config
+        self.base = run_sections(plan.config)
+        self.spec = spec
+        self.stats = {"computed": 0, "cached": 0, "failed": 0, "runs": 0}
+
+    def expand(self, design, cases, objective: str) -> tuple[list[dict], list[str | None], int]:
+        """Every run of the trials (dotted overrides), its run id (None: refused), per trial."""
+        from .dispersion import dispersed_cases
+
+        base = _run_sections(self.base, design, {})
+        runs = [dict(c) for c in cases]
+        if objective == "robust":
+            runs = dispersed_cases(_dispersion(self.spec, design), base, runs)
+        ids = []
+        for overrides in runs:
+            try:
+                ids.append(run_id(build_case(_run_sections(base, {"deployment": None}, overrides))))
+            except ConfigError:
+                ids.append(None)
+        return runs, ids, len(runs) // max(len(cases), 1)
+
+    def config_for(self, design, runs, trajectories: bool = False) -> dict:
+        cfg = copy.deepcopy(self.config)
+        if design["deployment"] is not None:
+            cfg["deployment"] = dict(design["deployment"])
+        study = {k: v for k, v in cfg["study"].items() if k not in ("optimize", "dispersion")}
+        cfg["study"] = {**study, "cases": [dict(c) for c in runs], "sweep": {}}
+        cfg["outputs"] = {**cfg["outputs"], "trajectories": trajectories}
+        return cfg
+
+    def run(self, design, cases, objective: str, trajectories: bool = False):
+        from .study import plan_study, results, run_plan
+
+        runs, ids, per = self.expand(design, cases, objective)
+        valid = [r for r, i in zip(runs, ids, strict=True) if i is not None]
+        frame = pd.DataFrame()
+        if valid:
+            plan = plan_study(self.config_for(design, valid, trajectories))
+            stats = run_plan(plan)
+            for key in ("computed", "cached", "failed", "runs"):
+                self.stats[key] += stats[key]
+            frame = results(plan).set_index("run_id")
+        invalid = {"status": "invalid", "taut": math.nan}
+        rows = [
+            frame.loc[i].to_dict() | {"run_id": i} if i is not None else {**invalid, "run_id": ""}
+            for i in ids
+        ]
+        table = pd.DataFrame(rows)
+        for column in ("status", "taut", self.spec["objective"], *self.spec["constraints"]):
+            if column not in table.columns:
+                table[column] = math.nan
+        return [
+            table.iloc[k * per : (k + 1) * per].reset_index(drop=True) for k in range(len(cases))
+        ]
+
+
+def _trial_values(trial, design) -> dict[str, float]:
+    return {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in design["parameters"].items()}
+
+
+def _tell(study, trial, spec, rows: pd.DataFrame, objective: str) -> None:
+    """Record a trial's outcome: the value (or, infeasible, a value below every feasible one,
+    and the violation for the constrained sampler) and its run ids."""
+    value, violation = outcome(spec, rows, objective)
+    trial.set_constraint("violation", violation)  # feasible at <= 0
+    trial.set_user_attr(
+        "outcome",
+        {
+            "violation": violation,
+            "value": None if math.isnan(value) else value,
+            "run_ids": [str(r) for r in rows["run_id"]],
+        },
+    )
+    told = value if (violation == 0.0 and math.isfinite(value)) else INFEASIBLE - violation
+    study.tell(trial, told)
+
+
+def optimize_design(evaluator: _Evaluator, name: str, design, objective: str, storage) -> None:
+    """Run (or resume) the Optuna study of one design and objective to its trial count."""
+    import optuna
+    from optuna.trial import TrialState
+
+    spec = evaluator.spec
+    trials = design["trials"] if objective == "nominal" else design["robust_trials"]
+    if trials == 0:
+        return
+    study_name = f"{name}-{objective}"
+    study = optuna.create_study(
+        study_name=study_name, storage=storage, direction="maximize", load_if_exists=True
+    )
+    if not study.get_trials(deepcopy=False):  # a new study begins with the design's starts
+        for point in design["start"]:
+            study.enqueue_trial(point)
+    # Trials a killed process asked but never told: closed as failed and asked again with the
+    # same parameters (their runs are in the journal), as the first batch of this process.
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        study.tell(t.number, state=TrialState.FAIL)
+        study.enqueue_trial(dict(t.params))
+    while True:
+        existing = study.get_trials(deepcopy=False)
+        done = sum(t.state == TrialState.COMPLETE for t in existing)
+        waiting = sum(t.state == TrialState.WAITING for t in existing)
+        size = min(waiting, trials - done) or min(spec["batch"], trials - done)  # queued first
+        if size <= 0:
+            return
+        study.sampler = _sampler(spec, (spec["seed"] * 1_000_003 + done) % 2**32)
+        asked = [study.ask() for _ in range(size)]
+        cases = [_trial_values(t, design) for t in asked]
+        for trial, rows in zip(asked, evaluator.run(design, cases, objective), strict=True):
+            _tell(study, trial, spec, rows, objective)
+        log.info("optimize %s: %d/%d trials", study_name, done + size, trials)
+
+
+def trials_frame(storage, spec) -> pd.DataFrame:
+    """One row per trial of every design and objective."""
+    import optuna
+
+    rows = []
+    for summary in optuna.get_all_study_summaries(storage):
+        design, _, objective = summary.study_name.rpartition("-")
+        if design not in spec["designs"] or objective not in OBJECTIVES:
+            continue
+        study = optuna.load_study(study_name=summary.study_name, storage=storage)
+        for t in study.get_trials(deepcopy=False):
+            recorded = t.user_attrs.get("outcome") or {}
+            violation = recorded.get("violation", math.nan)
+            value = recorded.get("value")
+            rows.append({
+                "design": design, "objective": objective, "trial": t.number,
+                "state": t.state.name, "value": math.nan if value is None else float(value),
+                "feasible": bool(violation == 0.0), "violation": float(violation),
+                "run_ids": ",".join(recorded.get("run_ids", [])),
+                **{f"param.{k}": float(v) for k, v in t.params.items()},
+            })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _best(trials: pd.DataFrame, design: str, objective: str) -> pd.Series | None:
+    mine = trials[(trials["design"] == design) & (trials["objective"] == objective)]
+    feasible = mine[mine["feasible"] & mine["value"].notna()]
+    if feasible.empty:
+        return None
+    return feasible.loc[feasible["value"].idxmax()]
+
+
+def _metrics_of(rows: pd.DataFrame) -> dict[str, Any]:
+    first = rows.iloc[0]
+    return {k: None if pd.isna(first[k]) else float(first[k]) for k in tl.METRIC_NAMES}
+
+
+def _or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _params_of(trial_row: pd.Series) -> dict[str, float]:
+    """A trials-table row's parameters, by run-config key."""
+    prefix = "param."
+    return {
+        k[len(prefix) :]: float(v)
+        for k, v in trial_row.items()
+        if k.startswith(prefix) and not pd.isna(v)
+    }
+
+
+def run_optimization(plan) -> dict[str, Any]:
+    """The optimize study end to end: the nominal, every design's nominal and robust
+    optimization, the bests evaluated both ways (with trajectories), the tables."""
+    import optuna
+
+    from .store import provenance, write_table
+    from .study import run_plan
+
+    started = time.perf_counter()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    base_stats = run_plan(plan)  # the study's nominal run
+    config = plan.config
+    from .config import run_sections
+
+    spec = validate_spec(config["study"]["optimize"], run_sections(config))
+    storage = _storage(plan.study_dir)
+    evaluator = _Evaluator(plan, spec)
+    for name, design in spec["designs"].items():
+        for objective in OBJECTIVES:
+            optimize_design(evaluator, name, design, objective, storage)
+    trials = trials_frame(storage, spec)
+    bounds = {
+        k: [b if math.isfinite(b) else None for b in v] for k, v in spec["constraints"].items()
+    }
+    best: dict[str, Any] = {
+        "objective": spec["objective"],
+        "percentile": spec["percentile"],
+        "samples": spec["samples"],
+        "seed": spec["seed"],
+        "constraints": bounds,
+        "designs": {},
+    }
+    for name, design in spec["designs"].items():
+        entry: dict[str, Any] = {}
+        for objective in OBJECTIVES:
+            row = _best(trials, name, objective)
+            mine = trials[(trials["design"] == name) & (trials["objective"] == objective)]
+            if row is None:
+                if len(mine):
+                    entry[objective] = {"trials": len(mine), "feasible_trials": 0}
+                continue
+            values = _params_of(row)
+            nominal_rows = evaluator.run(design, [values], "nominal", trajectories=True)[0]
+            robust_rows = evaluator.run(design, [values], "robust")[0]
+            robust_values = robust_rows[spec["objective"]].to_numpy(dtype=float)
+            robust_lost = lost(robust_rows)
+            entry[objective] = {
+                "trial": int(row["trial"]),
+                "trials": len(mine),
+                "feasible_trials": int(mine["feasible"].sum()),
+                "parameters": values,
+                "deployment": design["deployment"],
+                "value": float(row["value"]),
+                "nominal_run_id": str(nominal_rows["run_id"].iloc[0]),
+                "nominal": _metrics_of(nominal_rows),
+                "dispersed": {
+                    "samples": len(robust_rows),
+                    "percentile": spec["percentile"],
+                    "value": _or_none(robust_value(robust_values, robust_lost, spec["percentile"])),
+                    "mean_of_kept": _or_none(float(np.mean(robust_values[~robust_lost])))
+                    if (~robust_lost).any()
+                    else None,
+                    "lost": int(robust_lost.sum()),
+                    "slack": int((robust_rows["taut"] != 1.0).sum()),
+                    "not_released": int((robust_rows["status"] != tl.RELEASED).sum()),
+                },
+            }
+        best["designs"][name] = entry
+    best["trial_count"] = len(trials)
+    study_dir = plan.study_dir
+    atomic_write_text(study_dir / "best.json", json.dumps(best, indent=2, allow_nan=False) + "\n")
+    write_table(study_dir / "trials.parquet", trials, provenance(config))
+    # Last: the metrics table of every run of the study (all cached by now).
+    all_cases: dict[str, list] = {}
+    for _, t in trials.iterrows():
+        all_cases.setdefault((t["design"], t["objective"]), []).append(_params_of(t))
+    final = _final_table(evaluator, spec, all_cases, plan)
+    stats = {
+        **base_stats,
+        "runs": final,
+        "computed": evaluator.stats["computed"] + base_stats["computed"],
+        "cached": final - evaluator.stats["computed"] - base_stats["computed"],
+        "failed": evaluator.stats["failed"] + base_stats["failed"],
+        "trials": len(trials),
+        "wall_s": time.perf_counter() - started,
+        "rewritten": True,
+    }
+    plan.stats = stats
+    log.info("study optimize: %d trials, %d runs (%d computed), %.1f s -> %s",
+             len(trials), final, stats["computed"], stats["wall_s"],
+             study_dir / "best.json")  # fmt: skip
+    return stats
+
+
+def _final_table(evaluator: _Evaluator, spec, all_cases, plan) -> int:
+    """Write ``metrics.parquet`` with every run of every trial (and the nominal); all are in
+    the journal, so nothing runs. Returns the number of rows."""
+    from .store import Journal, provenance, write_table
+
+    ids = [s.run_id for s in plan.specs]
+    for (name, objective), cases in all_cases.items():
+        ids += [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
+    frame = Journal(plan.study_dir).frame(list(dict.fromkeys(ids)))
+    write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
+    return len(frame)

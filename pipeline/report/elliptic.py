@@ -1,0 +1,4 @@
+"""Placeholder."""
+
+ARTEFACT = "elliptic.png"
+OPTIONAL = True

@@ -1,0 +1,272 @@
+"""Optimal and robust deployment (``+study=optimize``): convergence, the best laws' rate
+profiles and trajectories beside the best uniform rate of the Fig. 5 grid, and what each
+design choice buys.
+
+Not a paper artefact: no claims. Reads ``DATA/optimize/best.json`` and ``trials.parquet``
+(written by :mod:`pipeline.optimize`), the best runs' trajectories and, when present, the
+Fig. 5 table. Writes ``optimize.png/.svg`` and ``optimize_summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import tetherlift as tl
+
+from . import style
+from ._io import atomic_write_text, jsonable, save_figure
+from .data import ReportData, metrics_path, released, study_config
+
+STUDY = "optimize"
+ARTEFACT = "optimize.png"
+SUMMARY = "optimize_summary.json"
+OPTIONAL = True
+CAPTION = (
+    "Optimal and robust deployment (not in the paper): (a) best feasible objective so far vs "
+    "trial; (b) the best laws' deployment speed; (c) their pitch until release, beside the "
+    "best uniform rate of the Fig. 5 grid (dashed)."
+)
+OBJECTIVES = ("nominal", "robust")
+
+
+def _load(data: ReportData) -> tuple[dict, pd.DataFrame] | None:
+    folder = Path(data.data_dir) / STUDY
+    try:
+        best = json.loads((folder / "best.json").read_text(encoding="utf-8"))
+        trials = pd.read_parquet(folder / "trials.parquet")
+    except (OSError, ValueError):
+        return None
+    return best, trials
+
+
+def fig5_best_uniform(data: ReportData, max_rate_mps: float) -> dict | None:
+    """The best released, taut uniform rate of the Fig. 5 grid at zero roll, up to
+    ``max_rate_mps``."""
+    df = data.metrics("fig5")
+    if df is None:
+        return None
+    rel = released(df)
+    rel = rel[(rel["initial.roll_deg"] == 0) & (rel["deployment.rate_mps"] <= max_rate_mps)]
+    if "taut" in rel.columns:
+        rel = rel[rel["taut"] == 1.0]
+    if rel.empty:
+        return None
+    row = rel.loc[rel["apogee_gain_km"].idxmax()]
+    return {
+        "rate_mps": float(row["deployment.rate_mps"]),
+        "apogee_gain_km": float(row["apogee_gain_km"]),
+        "deployment_end_s": float(row["deployment_end_s"]),
+        "grid_step_mps": float(np.median(np.diff(np.sort(df["deployment.rate_mps"].unique())))),
+    }
+
+
+def _span(config: dict) -> tl.Span:
+    system = tl.TetherSystem(**config["system"])
+    orbit = tl.InitialOrbit(**config["orbit"])
+    return tl.Span(system.initial_length_m, system.max_length_m, orbit.mean_motion_rad_s)
+
+
+def _scheme(entry: dict) -> tl.DeploymentScheme:
+    deployment = dict(entry["deployment"] or {})
+    name = deployment.pop("scheme")
+    fields = {**deployment, **{k.partition(".")[2]: v for k, v in entry["parameters"].items()}}
+    return tl.make_scheme(name, **fields)
+
+
+def summarize(data: ReportData) -> dict | None:
+    loaded = _load(data)
+    if loaded is None:
+        return None
+    best, trials = loaded
+    max_rate = max(
+        (hi for d in (study_config(data.data_dir, STUDY).get("study", {}).get("optimize", {})
+                      .get("designs", {}).values())
+         for _, hi in d.get("parameters", {}).values()),
+        default=math.inf,
+    )  # fmt: skip
+    summary = {
+        "objective": best["objective"],
+        "percentile": best["percentile"],
+        "samples": best["samples"],
+        "trial_count": best["trial_count"],
+        "designs": best["designs"],
+        "fig5_best_uniform": fig5_best_uniform(data, max_rate),
+        "max_rate_mps": max_rate,
+    }
+    designs = best["designs"]
+
+    def value(design, objective, key):
+        entry = designs.get(design, {}).get(objective, {})
+        if key == "nominal":
+            return (entry.get("nominal") or {}).get(best["objective"])
+        return (entry.get("dispersed") or {}).get("value")
+
+    choices = {}
+    if "uniform" in designs and "profile" in designs:
+        u, p = value("uniform", "nominal", "nominal"), value("profile", "nominal", "nominal")
+        if u is not None and p is not None:
+            choices["profile_over_uniform_nominal_km"] = p - u
+        u, p = value("uniform", "robust", "robust"), value("profile", "robust", "robust")
+        if u is not None and p is not None:
+            choices["profile_over_uniform_robust_km"] = p - u
+    for design in designs:
+        nominal_best_dispersed = value(design, "nominal", "robust")
+        robust_best_dispersed = value(design, "robust", "robust")
+        if nominal_best_dispersed is not None and robust_best_dispersed is not None:
+            choices[f"{design}_robust_margin_km"] = robust_best_dispersed - nominal_best_dispersed
+        nominal_of_nominal = value(design, "nominal", "nominal")
+        nominal_of_robust = value(design, "robust", "nominal")
+        if nominal_of_nominal is not None and nominal_of_robust is not None:
+            choices[f"{design}_robustness_cost_km"] = nominal_of_nominal - nominal_of_robust
+    grid = summary["fig5_best_uniform"]
+    p = value("profile", "nominal", "nominal")
+    if grid is not None and p is not None:
+        choices["profile_over_fig5_grid_km"] = p - grid["apogee_gain_km"]
+    summary["choices"] = choices
+    summary["convergence"] = {
+        f"{d}-{o}": _best_so_far(trials, d, o) for d in designs for o in OBJECTIVES
+    }
+    return summary
+
+
+def _best_so_far(trials: pd.DataFrame, design: str, objective: str) -> list[float | None]:
+    mine = trials[(trials["design"] == design) & (trials["objective"] == objective)]
+    mine = mine[mine["state"] == "COMPLETE"].sort_values("trial")
+    out, best = [], -math.inf
+    for _, t in mine.iterrows():
+        if t["feasible"] and not pd.isna(t["value"]):
+            best = max(best, float(t["value"]))
+        out.append(best if math.isfinite(best) else None)
+    return out
+
+
+def render(data: ReportData, reports_dir: Path) -> list[Path]:
+    summary = summarize(data)
+    if summary is None:
+        return []
+    paths = [
+        atomic_write_text(
+            Path(reports_dir) / SUMMARY,
+            json.dumps(jsonable(summary, digits=8), indent=2, allow_nan=False) + "\n",
+        )
+    ]
+    config = study_config(data.data_dir, STUDY)
+    span = _span(config)
+    styles = {"nominal": "-", "robust": "--"}
+    colors = {"uniform": "C0", "profile": "C3"}
+    with style.journal_style():
+        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 2.6, ncols=3)
+        ax, bx, cx = axes[0]
+        for key, curve in summary["convergence"].items():
+            design, _, objective = key.rpartition("-")
+            y = np.array([np.nan if v is None else v for v in curve], dtype=float)
+            if y.size:
+                ax.plot(np.arange(1, y.size + 1), y, styles[objective],
+                        color=colors.get(design, "k"), label=f"{design}, {objective}")  # fmt: skip
+        ax.set_xlabel("trial")
+        ax.set_ylabel(f"best {summary['objective']} so far")
+        ax.set_title("(a) convergence")
+        ax.legend(loc="lower right")
+        grid = summary["fig5_best_uniform"]
+        for design, entries in summary["designs"].items():
+            for objective, entry in entries.items():
+                if "parameters" not in entry:
+                    continue
+                scheme = _scheme(entry)
+                t = np.linspace(0.0, scheme.duration_s(span), 400)
+                bx.plot(t / 3600, scheme.speed_mps(t, span), styles[objective],
+                        color=colors.get(design, "k"), label=f"{design}, {objective}")  # fmt: skip
+                traj = data.trajectory(STUDY, entry["nominal_run_id"])
+                if traj is not None:
+                    cx.plot(traj["t_s"] / 3600, np.degrees(traj["alpha_rad"]), styles[objective],
+                            color=colors.get(design, "k"), lw=0.8)  # fmt: skip
+        if grid is not None:
+            duration = grid["deployment_end_s"]
+            bx.plot([0, duration / 3600], [grid["rate_mps"]] * 2, ":", color="k",
+                    label=f"Fig. 5 grid best, {grid['rate_mps']:g} m/s")  # fmt: skip
+        bx.set_xlabel("time since deployment began, h")
+        bx.set_ylabel(r"deployment speed $\dot\ell_t$, m/s")
+        bx.set_title("(b) the best laws")
+        bx.legend(loc="upper right", fontsize=5)
+        cx.set_xlabel("time, h")
+        cx.set_ylabel(r"pitch $\alpha$, deg")
+        cx.set_title("(c) nominal runs until release")
+        paths += save_figure(fig, reports_dir, STUDY)
+    return paths
+
+
+def claims(data: ReportData) -> list[dict]:
+    return []  # not a claim of the paper
+
+
+def _fmt(value, digits: int = 1) -> str:
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
+    path = Path(reports_dir) / SUMMARY
+    if not path.is_file():
+        return ["*Not built in this directory yet.*", ""]
+    s = json.loads(path.read_text(encoding="utf-8"))
+    p = s["percentile"]
+    out = ["**Optimal and robust deployment (Optuna)** — guide: `docs/design-studies.md`.", ""]
+    if (Path(reports_dir) / ARTEFACT).is_file():
+        out += [f"![Optimize]({ARTEFACT})", ""]
+    out += [
+        f"Files: [{ARTEFACT}]({ARTEFACT}), [optimize.svg](optimize.svg), [{SUMMARY}]({SUMMARY}).",
+        "",
+        f"*{CAPTION}*",
+        "",
+        f"Data: `{metrics_path(data.data_dir, STUDY)}`, `best.json`, `trials.parquet` — "
+        f"{s['trial_count']} trials. Robust objective: the p{p:g} of the apogee gain over "
+        f"{s['samples']} dispersed samples, a sample not released or slack counting as lost.",
+        "",
+        f"| design | objective | parameters, m/s | deployment, s | nominal gain, km "
+        f"| p{p:g} dispersed, km | lost samples | trials (feasible) |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for design, entries in s["designs"].items():
+        for objective, e in entries.items():
+            if "parameters" not in e:
+                out.append(f"| {design} | {objective} | no feasible trial | | | | | "
+                           f"{e.get('trials', 0)} (0) |")  # fmt: skip
+                continue
+            params = ", ".join(f"{v:.2f}" for v in e["parameters"].values())
+            nominal, dispersed = e["nominal"], e["dispersed"]
+            out.append(
+                f"| {design} | {objective} | {params} | {_fmt(nominal['deployment_end_s'], 0)} "
+                f"| {_fmt(nominal[s['objective']])} | {_fmt(dispersed['value'])} "
+                f"| {dispersed['lost']}/{dispersed['samples']} "
+                f"| {e['trials']} ({e['feasible_trials']}) |"
+            )
+    grid = s.get("fig5_best_uniform")
+    if grid is not None:
+        out += [
+            "",
+            f"Best uniform rate of the Fig. 5 grid (γ0 = 0, step {grid['grid_step_mps']:g} m/s, "
+            f"up to {s['max_rate_mps']:g} m/s, taut): {grid['rate_mps']:g} m/s, "
+            f"{grid['apogee_gain_km']:.1f} km.",
+        ]
+    c = s["choices"]
+    out += ["", "What each design choice buys:", ""]
+    if "profile_over_uniform_nominal_km" in c:
+        out.append(f"- the four-knot profile over the uniform rate, nominal: "
+                   f"{c['profile_over_uniform_nominal_km']:+.1f} km"
+                   + (f" ({c['profile_over_fig5_grid_km']:+.1f} km over the Fig. 5 grid's best)"
+                      if "profile_over_fig5_grid_km" in c else "") + ";")  # fmt: skip
+    if "profile_over_uniform_robust_km" in c:
+        out.append(f"- the profile over the uniform rate, robust (p{p:g}): "
+                   f"{c['profile_over_uniform_robust_km']:+.1f} km;")  # fmt: skip
+    for design in s["designs"]:
+        if f"{design}_robust_margin_km" in c:
+            out.append(
+                f"- {design}: optimizing for robustness raises the dispersed p{p:g} by "
+                f"{c[f'{design}_robust_margin_km']:+.1f} km over the nominal optimum's, at a "
+                f"nominal cost of {c.get(f'{design}_robustness_cost_km', math.nan):.1f} km;"
+            )
+    return [*out, ""]
