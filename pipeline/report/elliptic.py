@@ -1,4 +1,228 @@
-"""Placeholder."""
+"""Where to start deploying on an elliptic orbit (``+study=elliptic``): the gain and the
+release point against the true anomaly at which deployment starts, per eccentricity, beside
+Table 1's prescribed release at perigee.
 
+Not a paper artefact: no claims. Writes ``elliptic.png/.svg`` and ``elliptic_summary.json``.
+The release's true anomaly is the c.m.'s, from Kepler's equation at the release time (the
+tether perturbs the c.m.'s motion by about ``mubar (l/a)^2``, a few 1e-5 rad per radian);
+Table 1's values are its own computation (:func:`tetherlift.release_from_prescribed_state`,
+pitch rate 0.1 of the local orbital rate at perigee), which integrates nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+import tetherlift as tl
+
+from . import style
+from ._io import atomic_write_text, jsonable, save_figure
+from .data import ReportData, metrics_path, released, system_of
+
+STUDY = "elliptic"
 ARTEFACT = "elliptic.png"
+SUMMARY = "elliptic_summary.json"
 OPTIONAL = True
+TABLE1_PITCH_RATE = 0.1  #: Table 1's prescribed pitch rate, units of the local rate at perigee
+CAPTION = (
+    "Where to start deploying on an elliptic orbit (not in the paper): (a) apogee gain from the "
+    "original apogee (Eq. 12) and (b) from the original perigee (Table 1's reading) vs the true "
+    "anomaly at which uniform deployment starts, per eccentricity, with Table 1's prescribed "
+    "release at perigee (dotted); (c) the true anomaly of the release. Slack runs: open circles."
+)
+
+
+def true_anomaly_after_deg(nu0_deg: float, e: float, t_s: float, n: float) -> float:
+    """True anomaly (deg, in [0, 360)) ``t_s`` after ``nu0_deg`` on a Keplerian orbit."""
+    nu0 = math.radians(nu0_deg)
+    big_e0 = 2.0 * math.atan2(
+        math.sqrt(1 - e) * math.sin(nu0 / 2), math.sqrt(1 + e) * math.cos(nu0 / 2)
+    )
+    mean = big_e0 - e * math.sin(big_e0) + n * t_s
+    big_e = mean
+    for _ in range(50):  # Newton on Kepler's equation
+        step = (big_e - e * math.sin(big_e) - mean) / (1 - e * math.cos(big_e))
+        big_e -= step
+        if abs(step) < 1e-14:
+            break
+    nu = 2.0 * math.atan2(
+        math.sqrt(1 + e) * math.sin(big_e / 2), math.sqrt(1 - e) * math.cos(big_e / 2)
+    )
+    return math.degrees(nu) % 360.0
+
+
+def _table(data: ReportData) -> pd.DataFrame | None:
+    df = data.metrics(STUDY)
+    if df is None:
+        return None
+    df = df.copy()
+    nus = []
+    for _, row in df.iterrows():
+        if row["status"] != tl.RELEASED:
+            nus.append(math.nan)
+            continue
+        orbit = tl.InitialOrbit(
+            float(row["orbit.perigee_radius_km"]), float(row["orbit.eccentricity"])
+        )
+        nus.append(
+            true_anomaly_after_deg(
+                float(row["orbit.true_anomaly_deg"]), orbit.eccentricity,
+                float(row["release_time_s"]), orbit.mean_motion_rad_s,
+            )
+        )  # fmt: skip
+    df["release_true_anomaly_deg"] = nus
+    return df.sort_values(["orbit.eccentricity", "orbit.true_anomaly_deg"], kind="stable")
+
+
+def _prescribed(row, e: float) -> dict:
+    system = system_of(row)
+    result = tl.release_from_prescribed_state(
+        system, tl.InitialOrbit(float(row["orbit.perigee_radius_km"]), e), TABLE1_PITCH_RATE
+    )
+    return {
+        "apogee_gain_from_perigee_km": result.apogee_gain_from_perigee_km,
+        "apogee_gain_km": result.apogee_gain_km,
+    }
+
+
+def summarize(data: ReportData) -> dict | None:
+    df = _table(data)
+    if df is None:
+        return None
+    out = {"runs": len(df), "released": int((df["status"] == tl.RELEASED).sum()),
+           "slack": int((df["taut"] == 0).sum()), "by_eccentricity": {}}  # fmt: skip
+    rate = df["deployment.rate_mps"].dropna().unique()
+    out["deployment_rate_mps"] = [float(r) for r in rate]
+    for e, group in df.groupby("orbit.eccentricity"):
+        rel = released(group)
+        taut = rel[rel["taut"] == 1.0]
+        entry: dict = {
+            "runs": len(group),
+            "released": len(rel),
+            "slack": int((group["taut"] == 0).sum()),
+        }
+        entry["table1_prescribed"] = _prescribed(group.iloc[0], float(e))
+        at_perigee = group[group["orbit.true_anomaly_deg"] == 0.0]
+        if len(at_perigee) and at_perigee.iloc[0]["status"] == tl.RELEASED:
+            entry["start_at_perigee_gain_from_perigee_km"] = float(
+                at_perigee.iloc[0]["apogee_gain_from_perigee_km"]
+            )
+        if len(taut):
+            gains = taut["apogee_gain_from_perigee_km"]
+            for label, pick in (("best", gains.idxmax()), ("worst", gains.idxmin())):
+                row = taut.loc[pick]
+                entry[label] = {
+                    "start_true_anomaly_deg": float(row["orbit.true_anomaly_deg"]),
+                    "apogee_gain_from_perigee_km": float(row["apogee_gain_from_perigee_km"]),
+                    "apogee_gain_km": float(row["apogee_gain_km"]),
+                    "release_true_anomaly_deg": float(row["release_true_anomaly_deg"]),
+                    "delta": float(row["delta"]),
+                }
+        out["by_eccentricity"][f"{float(e):g}"] = entry
+    return out
+
+
+def render(data: ReportData, reports_dir: Path) -> list[Path]:
+    summary = summarize(data)
+    if summary is None:
+        return []
+    paths = [
+        atomic_write_text(
+            Path(reports_dir) / SUMMARY,
+            json.dumps(jsonable(summary, digits=8), indent=2, allow_nan=False) + "\n",
+        )
+    ]
+    df = _table(data)
+    groups = list(df.groupby("orbit.eccentricity", sort=True))
+    with style.journal_style():
+        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 2.8, ncols=3)
+        ax, bx, cx = axes[0]
+        for (e, group), color in zip(groups, style.colors(len(groups)), strict=True):
+            rel = released(group)
+            x = rel["orbit.true_anomaly_deg"]
+            ax.plot(x, rel["apogee_gain_km"], "o-", ms=2, color=color, label=f"e = {e:g}")
+            bx.plot(x, rel["apogee_gain_from_perigee_km"], "o-", ms=2, color=color)
+            cx.plot(x, rel["release_true_anomaly_deg"], "o", ms=2, color=color)
+            slack = rel[rel["taut"] == 0]
+            for axis, column in ((ax, "apogee_gain_km"), (bx, "apogee_gain_from_perigee_km")):
+                axis.plot(slack["orbit.true_anomaly_deg"], slack[column], "o", ms=4, mfc="none",
+                          color="tab:red", lw=0.6)  # fmt: skip
+            style.mark_no_release(ax, group, "orbit.true_anomaly_deg", color)
+            prescribed = summary["by_eccentricity"][f"{float(e):g}"]["table1_prescribed"]
+            bx.axhline(prescribed["apogee_gain_from_perigee_km"], color=color, ls=":", lw=0.8)
+        for axis in (ax, bx, cx):
+            axis.set_xlabel("true anomaly where deployment starts, deg")
+            axis.set_xticks(range(0, 361, 90))
+        ax.set_ylabel(r"apogee gain $R_{a2} - R_a$, km")
+        ax.set_title("(a) from the original apogee")
+        bx.set_ylabel(r"gain from perigee $R_{a2} - r_p$, km")
+        bx.set_title("(b) from perigee; dotted: Table 1")
+        bx.set_yscale("log")
+        cx.set_ylabel("true anomaly at release, deg")
+        cx.set_yticks(range(0, 361, 90))
+        cx.set_title("(c) where the release happens")
+        ax.legend(loc="lower left", fontsize=5.5)
+        paths += save_figure(fig, reports_dir, STUDY)
+    return paths
+
+
+def claims(data: ReportData) -> list[dict]:
+    return []  # not a claim of the paper
+
+
+def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
+    path = Path(reports_dir) / SUMMARY
+    if not path.is_file():
+        return ["*Not built in this directory yet.*", ""]
+    s = json.loads(path.read_text(encoding="utf-8"))
+    out = ["**Where to start deploying on an elliptic orbit** — guide: `docs/design-studies.md`.",
+           ""]  # fmt: skip
+    if (Path(reports_dir) / ARTEFACT).is_file():
+        out += [f"![Elliptic]({ARTEFACT})", ""]
+    rates = ", ".join(f"{r:g}" for r in s["deployment_rate_mps"])
+    out += [
+        f"Files: [{ARTEFACT}]({ARTEFACT}), [elliptic.svg](elliptic.svg), [{SUMMARY}]({SUMMARY}).",
+        "",
+        f"*{CAPTION}*",
+        "",
+        f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs ({s['released']} "
+        f"released, {s['slack']} with a slack tether), uniform deployment at {rates} m/s.",
+        "",
+        "| e | Table 1 (prescribed, perigee), km | start at perigee, km | best start, deg "
+        "| its gain from perigee, km | released at, deg | worst start, deg | its gain, km |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    readings = []
+    for e, entry in s["by_eccentricity"].items():
+        best, worst = entry.get("best"), entry.get("worst")
+        table1 = entry["table1_prescribed"]["apogee_gain_from_perigee_km"]
+        perigee = entry.get("start_at_perigee_gain_from_perigee_km")
+        cells = [e, f"{table1:.0f}", "—" if perigee is None else f"{perigee:.0f}"]
+        if best and worst:
+            cells += [
+                f"{best['start_true_anomaly_deg']:g}",
+                f"{best['apogee_gain_from_perigee_km']:.0f}",
+                f"{best['release_true_anomaly_deg']:.0f}",
+                f"{worst['start_true_anomaly_deg']:g}",
+                f"{worst['apogee_gain_from_perigee_km']:.0f}",
+            ]
+            if float(e) > 0 and perigee is not None:
+                readings.append(
+                    f"e = {e}: starting at ν = {best['start_true_anomaly_deg']:g}° (release at "
+                    f"ν ≈ {best['release_true_anomaly_deg']:.0f}°) gives "
+                    f"{best['apogee_gain_from_perigee_km']:.0f} km from perigee, "
+                    f"{best['apogee_gain_from_perigee_km'] - perigee:+.0f} km over starting at "
+                    f"perigee and {best['apogee_gain_from_perigee_km'] - table1:+.0f} km over "
+                    f"Table 1's prescribed release; the worst start (ν = "
+                    f"{worst['start_true_anomaly_deg']:g}°) gives "
+                    f"{worst['apogee_gain_from_perigee_km']:.0f} km."
+                )
+        else:
+            cells += ["—"] * 5
+        out.append("| " + " | ".join(cells) + " |")
+    out += ["", "Reading (taut runs only):", ""] + [f"- {r}" for r in readings]
+    return [*out, ""]

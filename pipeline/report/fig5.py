@@ -172,6 +172,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                     fontsize=5.5,
                     color="0.3",
                 )
+        style.mark_slack(ax, data.metrics(STUDY), "deployment.rate_mps", "apogee_gain_km")
         ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
         ax.set_ylabel(r"apogee gain $\Delta R_{a2} = R_{a2} - R_a$, km")
         ax.set_title(r"(a) gain vs rate; dotted: $\sqrt{3}\,n\,\ell_{max}/(\pi k)$", pad=10)

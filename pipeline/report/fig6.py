@@ -55,6 +55,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             style.mark_no_release(ax, group, "gamma_a", color)
         if (df["status"] != tl.RELEASED).any():
             ax.plot([], [], "x", color="0.3", label="no release")
+        style.mark_slack(ax, df, "gamma_a", "apogee_gain_km")
         ax.set_xlabel(r"roll amplitude $\gamma_a$, deg")
         ax.set_ylabel(r"apogee gain $\Delta R_{a2}$, km")
         fig.legend(loc="outside lower center", ncol=3)

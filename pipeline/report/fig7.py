@@ -40,6 +40,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 label=rf"$\gamma_0$ = {roll:g}°",
             )
             style.mark_no_release(ax, group, "deployment.rate_mps", color)
+        style.mark_slack(ax, df, "deployment.rate_mps", "inclination_change_deg")
         ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
         ax.set_ylabel(r"inclination change $i_2$, deg")
         ax.legend(loc="upper left")

@@ -169,7 +169,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 ax.plot(np.arange(1, y.size + 1), y, styles[objective],
                         color=colors.get(design, "k"), label=f"{design}, {objective}")  # fmt: skip
         ax.set_xlabel("trial")
-        ax.set_ylabel(f"best {summary['objective']} so far")
+        ax.set_ylabel(f"best {summary['objective'].replace('_', ' ')} so far")
         ax.set_title("(a) convergence")
         ax.legend(loc="lower right")
         grid = summary["fig5_best_uniform"]
@@ -192,7 +192,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         bx.set_xlabel("time since deployment began, h")
         bx.set_ylabel(r"deployment speed $\dot\ell_t$, m/s")
         bx.set_title("(b) the best laws")
-        bx.legend(loc="upper right", fontsize=5)
+        bx.legend(loc="lower left", fontsize=5)
         cx.set_xlabel("time, h")
         cx.set_ylabel(r"pitch $\alpha$, deg")
         cx.set_title("(c) nominal runs until release")

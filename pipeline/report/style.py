@@ -82,3 +82,22 @@ def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float 
         ms=ms,
         **kwargs,
     )
+
+
+def mark_slack(ax, df, x_column: str, y_column: str) -> int:
+    """Ring the released runs of ``df`` whose tether went slack (``taut == 0``: the tension
+    was negative while deployed or librating, so the rigid-tether model does not hold there)
+    at their ``(x, y)``, with the share of slack runs among all runs in the legend (also when
+    there are none); returns their number. A table without ``taut`` marks nothing."""
+    if "taut" not in df.columns or df.empty:
+        return 0
+    slack = df[df["taut"] == 0.0]
+    known = int(df["taut"].notna().sum())
+    share = f"{len(slack)}/{known} runs"
+    shown = slack[slack["status"] == tl.RELEASED]
+    if len(slack):
+        ax.plot(shown[x_column], shown[y_column], "o", ms=4.5, mfc="none", mec="tab:red",
+                mew=0.7, label=f"slack, {share}")  # fmt: skip
+    else:
+        ax.plot([], [], " ", label=f"slack: none, {share}")
+    return len(slack)
