@@ -504,11 +504,16 @@ def run_optimization(plan) -> dict[str, Any]:
         "constraints": bounds,
         "designs": {},
     }
+    evaluated: list[str] = []  # the bests' runs, nominal and dispersed
     for name, design in spec["designs"].items():
         entry: dict[str, Any] = {}
         for objective in OBJECTIVES:
             row = _best(trials, name, objective)
-            mine = trials[(trials["design"] == name) & (trials["objective"] == objective)]
+            mine = trials[
+                (trials["design"] == name)
+                & (trials["objective"] == objective)
+                & (trials["state"] == "COMPLETE")
+            ]
             if row is None:
                 if len(mine):
                     entry[objective] = {"trials": len(mine), "feasible_trials": 0}
@@ -516,6 +521,7 @@ def run_optimization(plan) -> dict[str, Any]:
             values = _params_of(row)
             nominal_rows = evaluator.run(design, [values], "nominal", trajectories=True)[0]
             robust_rows = evaluator.run(design, [values], "robust")[0]
+            evaluated += [i for i in (*nominal_rows["run_id"], *robust_rows["run_id"]) if i]
             robust_values = robust_rows[spec["objective"]].to_numpy(dtype=float)
             robust_lost = lost(robust_rows)
             entry[objective] = {
@@ -540,7 +546,9 @@ def run_optimization(plan) -> dict[str, Any]:
                 },
             }
         best["designs"][name] = entry
-    best["trial_count"] = len(trials)
+    best["trial_count"] = int((trials["state"] == "COMPLETE").sum())
+    # Trials a killed process had asked: closed as failed, their parameters asked again.
+    best["retried_trials"] = int((trials["state"] == "FAIL").sum())
     study_dir = plan.study_dir
     atomic_write_text(study_dir / "best.json", json.dumps(best, indent=2, allow_nan=False) + "\n")
     write_table(study_dir / "trials.parquet", trials, provenance(config))
@@ -548,7 +556,7 @@ def run_optimization(plan) -> dict[str, Any]:
     all_cases: dict[str, list] = {}
     for _, t in trials.iterrows():
         all_cases.setdefault((t["design"], t["objective"]), []).append(_params_of(t))
-    final = _final_table(evaluator, spec, all_cases, plan)
+    final = _final_table(evaluator, spec, all_cases, plan, evaluated)
     stats = {
         **base_stats,
         "runs": final,
@@ -566,12 +574,12 @@ def run_optimization(plan) -> dict[str, Any]:
     return stats
 
 
-def _final_table(evaluator: _Evaluator, spec, all_cases, plan) -> int:
-    """Write ``metrics.parquet`` with every run of every trial (and the nominal); all are in
-    the journal, so nothing runs. Returns the number of rows."""
+def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int:
+    """Write ``metrics.parquet`` with every run of the study (the nominal, every trial's, the
+    bests' evaluations); all are in the journal, so nothing runs. Returns the row count."""
     from .store import Journal, provenance, write_table
 
-    ids = [s.run_id for s in plan.specs]
+    ids = [s.run_id for s in plan.specs] + list(evaluated)
     for (name, objective), cases in all_cases.items():
         ids += [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
     frame = Journal(plan.study_dir).frame(list(dict.fromkeys(ids)))

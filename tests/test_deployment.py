@@ -39,6 +39,7 @@ def test_every_registered_law_has_speed_the_derivative_of_length(two_rate):
         "smooth": tl.SmoothStart(9.0),
         "none": tl.FullLength(),
         "two-rate": two_rate(fast_mps=30.0, slow_mps=10.0),
+        "profile": tl.RateProfile(5.0, 30.0, 10.0, 20.0),
     }
     assert set(examples) == set(tl.SCHEMES)
     for name, scheme in examples.items():

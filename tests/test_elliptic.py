@@ -1,0 +1,61 @@
+"""``+study=elliptic``: the release point against Kepler's equation, Table 1's values, and a
+small study end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+import tetherlift as tl
+from pipeline.__main__ import compose_plain
+from pipeline.report.elliptic import true_anomaly_after_deg
+from pipeline.sweep import expand_study
+
+
+def test_the_sweep():
+    runs, swept = expand_study(compose_plain("+study=elliptic"))
+    assert swept == ["orbit.eccentricity", "orbit.true_anomaly_deg"] and len(runs) == 6 * 24
+    assert {r["system"]["payload_mass_kg"] for r in runs} == {500.0}
+
+
+@pytest.mark.parametrize(("e", "nu0"), [(0.1, 0.0), (0.3, 200.0), (0.5, 100.0)])
+def test_release_anomaly_from_keplers_equation_matches_the_simulated_cm(elliptic_system, e, nu0):
+    """The report's release point (Kepler's equation at the release time) against the
+    simulated c.m.'s own true anomaly at release: the tether perturbs it only slightly."""
+    orbit = tl.InitialOrbit(6818.0, e, nu0)
+    result = tl.simulate(elliptic_system, orbit, tl.InitialAttitude(), tl.Uniform(10.0),
+                         sample_dt_s=60.0)  # fmt: skip
+    assert result.released
+    simulated = math.degrees(result.trajectory.theta_rad[-1]) % 360.0
+    kepler = true_anomaly_after_deg(nu0, e, result.release_time_s, orbit.mean_motion_rad_s)
+    assert abs((kepler - simulated + 180.0) % 360.0 - 180.0) < 0.05
+    # and on a circle the anomaly grows at the mean motion
+    assert true_anomaly_after_deg(30.0, 0.0, 1000.0, 1e-3) == pytest.approx(30 + math.degrees(1))
+
+
+def test_small_study_end_to_end(tmp_path):
+    args = ["+study=elliptic", "study.sweep.orbit.eccentricity=[0.0, 0.2]",
+            "study.sweep.orbit.true_anomaly_deg=[0.0, 90.0, 180.0, 270.0]",
+            "paths.data=d", "paths.reports=r"]  # fmt: skip
+    out = subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "r/elliptic_summary.json").read_text())
+    assert summary["runs"] == 8
+    system = tl.TetherSystem(1e5, 500.0, 500.0, 10.0, 100.0)
+    for e in ("0", "0.2"):
+        entry = summary["by_eccentricity"][e]
+        table1 = tl.release_from_prescribed_state(system, tl.InitialOrbit(6818.0, float(e)), 0.1)
+        assert entry["table1_prescribed"]["apogee_gain_from_perigee_km"] == pytest.approx(
+            table1.apogee_gain_from_perigee_km, rel=1e-7
+        )
+        assert 0.0 <= entry["best"]["release_true_anomaly_deg"] < 360.0
+    index = (tmp_path / "r/index.md").read_text()
+    assert "Where to start deploying on an elliptic orbit" in index
+    assert (tmp_path / "r/elliptic.png").is_file()

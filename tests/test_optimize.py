@@ -1,0 +1,215 @@
+"""``+study=optimize``: the rate-profile scheme, the optimizer's rules, reproducibility, and a
+real resume after SIGKILL of the process group."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import tetherlift as tl
+from pipeline.__main__ import compose_plain
+from pipeline.config import ConfigError
+from pipeline.optimize import robust_value, validate_spec
+from pipeline.study import plan_study
+
+SPAN = tl.Span(10.0, 1e5, tl.InitialOrbit(7516.0).mean_motion_rad_s)
+
+
+def test_the_profile_with_equal_knots_is_the_uniform_scheme(circular_system):
+    profile, uniform = tl.RateProfile(13.3, 13.3, 13.3, 13.3), tl.Uniform(13.3)
+    assert profile.duration_s(SPAN) == pytest.approx(uniform.duration_s(SPAN), rel=1e-14)
+    orbit, attitude = tl.InitialOrbit(7516.0), tl.InitialAttitude(roll_deg=10)
+    a = tl.simulate(circular_system, orbit, attitude, profile)
+    b = tl.simulate(circular_system, orbit, attitude, uniform)
+    assert a.apogee_gain_km == pytest.approx(b.apogee_gain_km, rel=1e-10)
+    assert a.tension_max_N == pytest.approx(b.tension_max_N, rel=1e-10)
+
+
+@pytest.mark.parametrize("knots", [(5.0, 30.0, 10.0, 20.0), (40.0, 2.0, 2.0, 40.0),
+                                   (2.0, 3.0, 35.0, 36.0)])  # fmt: skip
+def test_profile_is_bounded_smooth_and_deploys_the_length(knots):
+    scheme = tl.RateProfile(*knots, max_rate_mps=40.0)
+    T = scheme.duration_s(SPAN)
+    t = np.linspace(0.0, T, 30_001)
+    speed = scheme.speed_mps(t, SPAN)
+    assert min(knots) - 1e-9 <= speed.min() and speed.max() <= max(knots) + 1e-9  # no overshoot
+    np.testing.assert_allclose(speed[[0, 10_000, 20_000, -1]], knots, rtol=1e-9)
+    assert float(scheme.length_m(T, SPAN)) == pytest.approx(1e5, rel=1e-12)
+    # The speed and its rate are continuous at the joins (C1): no impulse on the reel.
+    for end, _ in scheme.segments(SPAN)[:-1]:
+        for f in (scheme.speed_mps, scheme.acceleration_mps2):
+            assert float(f(end * (1 - 1e-12), SPAN)) == pytest.approx(
+                float(f(end * (1 + 1e-12), SPAN)), rel=1e-6, abs=1e-9
+            )
+    with pytest.raises(ValueError, match=r"rate_1_mps=45.0 exceeds deployment.max_rate_mps=40"):
+        tl.RateProfile(5.0, 45.0, 10.0, 20.0, max_rate_mps=40.0)
+
+
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
+def test_the_profile_runs_on_every_engine(circular_system, engine):
+    scheme = tl.RateProfile(30.8, 29.7, 38.2, 34.7, max_rate_mps=44.0)
+    options = tl.ENGINES[engine].options_type()
+    ref = tl.simulate(circular_system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), scheme,
+                      tl.ScipyOptions(rtol=1e-12, atol=1e-14))  # fmt: skip
+    run = tl.simulate(
+        circular_system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), scheme, options
+    )
+    assert run.released and run.taut
+    assert run.apogee_gain_km == pytest.approx(ref.apogee_gain_km, rel=1e-8)
+    assert run.tension_max_N == pytest.approx(ref.tension_max_N, rel=1e-8)
+
+
+def test_robust_value_counts_lost_runs_as_nothing():
+    values = np.arange(16, dtype=float)
+    none_lost = np.zeros(16, dtype=bool)
+    assert robust_value(values, none_lost, 10) == pytest.approx(np.percentile(values, 10))
+    one_lost = none_lost.copy()
+    one_lost[5] = True  # below the 10th percentile's interpolation points: still finite
+    assert math.isfinite(robust_value(values, one_lost, 10))
+    two_lost = one_lost.copy()
+    two_lost[7] = True
+    assert math.isnan(robust_value(values, two_lost, 10))
+
+
+BAD = [
+    ({"sampler": "grid"}, r"study\.optimize\.sampler must be one of tpe, cmaes"),
+    ({"batch": 0}, r"study\.optimize\.batch must be an integer >= 1"),
+    ({"objective": "gain"}, r"study\.optimize\.objective: unknown metric 'gain'"),
+    ({"constraints": {"deployment_end_s": [0]}}, r"constraints\.deployment_end_s must be \[low"),
+    ({"trials": 3}, r"study\.optimize: unknown key 'trials'"),
+]
+
+
+@pytest.mark.parametrize(("change", "message"), BAD)
+def test_bad_specs_are_one_line(change, message):
+    spec = compose_plain("+study=optimize")["study"]["optimize"]
+    with pytest.raises(ConfigError, match=message) as info:
+        validate_spec({**spec, **change})
+    assert "\n" not in str(info.value)
+
+
+def test_a_bad_key_or_bound_stops_before_anything_is_written(tmp_path):
+    bad_key = "+study.optimize.designs.uniform.parameters.initial.pich_deg=[0, 1]"
+    bad_start = "study.optimize.designs.profile.start=[{deployment.rate_0_mps: 50}]"
+    cases = (
+        (bad_key, "unknown key initial.pich_deg (did you mean initial.pitch_deg?)"),
+        (bad_start, "start[0] must give exactly"),
+    )
+    for override, message in cases:
+        command = [sys.executable, "-m", "pipeline", "+study=optimize", override]
+        out = subprocess.run(
+            [*command, f"paths.data={tmp_path}/d"], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 2 and message in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "d").exists()
+
+
+SMALL = [
+    "+study=optimize", "study.optimize.batch=6", "study.optimize.samples=4",
+    "study.optimize.designs.uniform.trials=6", "study.optimize.designs.uniform.robust_trials=0",
+    "study.optimize.designs.profile.trials=18", "study.optimize.designs.profile.robust_trials=6",
+    "outputs.sinks=[mcap]",
+]  # fmt: skip
+
+
+def _run(tmp_path, name: str, extra=()):
+    paths = [f"paths.data={name}/d", f"paths.reports={name}/r"]
+    return subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *SMALL, *paths, *extra],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+
+
+def _computed(stderr: str) -> int:
+    """Runs the plans of a command computed, from their log lines."""
+    import re
+
+    return sum(int(m) for m in re.findall(r"runs, \d+ cached, (\d+) to compute", stderr))
+
+
+def _journal_run_ids(study_dir) -> set[str]:
+    import pyarrow.parquet as pq
+
+    ids: set[str] = set()
+    for part in sorted((study_dir / ".journal").glob("part-*.parquet")):
+        try:
+            ids |= set(pq.read_table(part, columns=["run_id"]).column(0).to_pylist())
+        except OSError:
+            pass
+    return ids
+
+
+def test_resume_after_sigkill_loses_nothing_and_recomputes_nothing(tmp_path):
+    """The study killed (SIGKILL to its process group) right after a batch of trials has been
+    run, then run again: the same trials and bests as an uninterrupted run with the same seed,
+    no finished run computed again, and a third invocation computes nothing."""
+    reference = _run(tmp_path, "ref")
+    _, err = reference.communicate(timeout=300)
+    assert reference.returncode == 0, err
+    study = tmp_path / "killed/d/optimize"
+    victim = _run(tmp_path, "killed")
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:  # the second part of the journal: batch 2 has run
+        if (
+            len(list((study / ".journal").glob("part-*.parquet"))) >= 1
+            and len(_journal_run_ids(study)) >= 13
+        ):
+            break
+        time.sleep(0.005)
+    os.killpg(victim.pid, signal.SIGKILL)
+    victim.communicate(timeout=60)
+    finished_before = _journal_run_ids(study)
+    assert finished_before and not (study / "best.json").exists()
+    resumed = _run(tmp_path, "killed")
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    trials = pd.read_parquet(study / "trials.parquet")
+    ref_trials = pd.read_parquet(tmp_path / "ref/d/optimize/trials.parquet")
+    done = trials[trials["state"] == "COMPLETE"].sort_values(["design", "objective", "trial"])
+    ref_done = ref_trials.sort_values(["design", "objective", "trial"])
+    params = [c for c in ref_done.columns if c.startswith("param.")]
+
+    def keyed(frame):
+        columns = ["design", "objective", "value", *params]
+        return sorted(
+            tuple(f"{v:.9g}" if isinstance(v, float) else str(v) for v in row)
+            for row in frame[columns].itertuples(index=False)
+        )
+
+    assert keyed(done) == keyed(ref_done)  # the same trials, values and parameters
+    best = json.loads((study / "best.json").read_text())
+    ref_best = json.loads((tmp_path / "ref/d/optimize/best.json").read_text())
+    assert best["retried_trials"] > 0 == ref_best["retried_trials"]
+
+    def numbers_dropped(tree):  # a retried trial has a new number, nothing else differs
+        if isinstance(tree, dict):
+            return {k: numbers_dropped(v) for k, v in tree.items()
+                    if k not in ("trial", "retried_trials")}  # fmt: skip
+        return tree
+
+    assert numbers_dropped(best) == numbers_dropped(ref_best)
+    # Nothing finished before the kill ran again: the resumed command computed the rest only
+    # (plus one run per best, whose trajectory is written at the end).
+    every = set(pd.read_parquet(study / "metrics.parquet")["run_id"])
+    bests = sum("parameters" in e for d in best["designs"].values() for e in d.values())
+    assert _computed(err) <= len(every - finished_before) + bests
+    assert _computed(err) >= len(every - finished_before)
+    again = _run(tmp_path, "killed")
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0 and _computed(err) == 0, err
+
+
+def test_the_default_study_plans_one_nominal_run(tmp_path):
+    plan = plan_study(compose_plain("+study=optimize", f"paths.data={tmp_path}"))
+    assert len(plan.specs) == 1 and not (tmp_path / "optimize").exists()
