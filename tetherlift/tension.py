@@ -57,8 +57,6 @@ from .params import InitialOrbit, TetherSystem
 
 #: Points per integrator step at which the run's tension is evaluated before refinement.
 POINTS_PER_STEP = 4
-#: Rounds of 16-fold finer sampling around the sampled extreme before the final parabola.
-ZOOMS = 2
 
 
 class TensionAlongTether(NamedTuple):
@@ -163,12 +161,22 @@ class Piece:
 
     ``step_tau`` holds the integrator's step boundaries (dimensionless time, ascending; the
     first and last are the piece's ends), ``states(tau)`` its dense output as an (8, N)
-    array, ``kinematics(t_s)`` the length, its rate and acceleration.
+    array, ``kinematics(t_s)`` the length, its rate and acceleration. ``on_steps(k)``, if
+    given, returns ``(tau, states)`` at ``k`` equally spaced points of every step and the
+    piece's end, faster than ``states`` on the same times (an engine's batched dense output).
     """
 
     step_tau: np.ndarray
     states: Callable[[np.ndarray], np.ndarray]
     kinematics: Kinematics
+    on_steps: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None
+
+    def sampled(self, points_per_step: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(tau, states)`` at ``points_per_step`` points of every step, and the end."""
+        if self.on_steps is not None:
+            return self.on_steps(points_per_step)
+        tau = _fine_grid(self.step_tau, points_per_step)
+        return tau, np.asarray(self.states(tau), dtype=float).reshape(8, -1)
 
 
 def instant_piece(y0: np.ndarray, scheme: DeploymentScheme, span: Span) -> Piece:
@@ -213,26 +221,39 @@ def _vertex(tau: np.ndarray, values: np.ndarray, i: int) -> float:
     return float(f1 - slope * slope / (4.0 * curvature))
 
 
-def _extreme(pieces, owner, tau, values, which: str, sign: float, n: float, system, orbit):
-    """The run's extreme (``sign`` -1: least, +1: greatest) of the tension ``which``: the
-    sampled extreme and, when it lies inside a piece, its neighbourhood sampled 16 times more
-    finely, twice over, and the parabola through the three finest samples around it."""
-    i = int(np.argmax(sign * values))
-    if i == 0 or i == len(tau) - 1 or not owner[i - 1] == owner[i] == owner[i + 1]:
-        return float(values[i])
-    piece = pieces[owner[i]]
-    best = float(values[i])
-    lo, hi = tau[i - 1], tau[i + 1]
-    for _ in range(ZOOMS):
-        fine = np.linspace(lo, hi, 33)
-        states = np.asarray(piece.states(fine), dtype=float).reshape(8, -1)
-        local = getattr(tension_N(states, *piece.kinematics(fine / n), system, orbit), which)
-        j = int(np.argmax(sign * local))
-        best = max(best, float(local[j]), key=lambda v: sign * v)
-        if j == 0 or j == len(fine) - 1:
-            return best
-        lo, hi = fine[j - 1], fine[j + 1]
-    return max(best, _vertex(fine, local, j), key=lambda v: sign * v)
+def _refine(pieces, owner, tau, sampled, n: float, system, orbit) -> tuple[float, float]:
+    """The run's least and greatest tension: the sampled extremes and, where one lies inside
+    a piece, its neighbourhood sampled 32 times more finely (both extremes in one evaluation)
+    and the parabola through the three finest samples around it."""
+    wanted = []  # (field, sign, index of the sampled extreme)
+    for field, sign in (("least_N", -1.0), ("greatest_N", 1.0)):
+        values = getattr(sampled, field)
+        wanted.append((field, sign, int(np.argmax(sign * values))))
+    best = [float(getattr(sampled, f)[i]) for f, _, i in wanted]
+    inside = [
+        k for k, (_, _, i) in enumerate(wanted)
+        if 0 < i < len(tau) - 1 and owner[i - 1] == owner[i] == owner[i + 1]
+    ]  # fmt: skip
+    if not inside:
+        return best[0], best[1]
+    fine = {k: np.linspace(tau[wanted[k][2] - 1], tau[wanted[k][2] + 1], 65) for k in inside}
+    parts = []
+    for k in inside:
+        piece = pieces[owner[wanted[k][2]]]
+        parts.append((np.asarray(piece.states(fine[k]), dtype=float).reshape(8, -1),
+                      piece.kinematics(fine[k] / n)))  # fmt: skip
+    states = np.concatenate([p[0] for p in parts], axis=1)
+    length, speed, accel = (np.concatenate([p[1][j] for p in parts]) for j in range(3))
+    local = tension_N(states, length, speed, accel, system, orbit)
+    for m, k in enumerate(inside):
+        field, sign, _ = wanted[k]
+        values = getattr(local, field)[65 * m : 65 * (m + 1)]
+        j = int(np.argmax(sign * values))
+        candidates = [best[k], float(values[j])]
+        if 0 < j < len(values) - 1:
+            candidates.append(_vertex(fine[k], values, j))
+        best[k] = max(candidates, key=lambda v, sign=sign: sign * v)
+    return best[0], best[1]
 
 
 def run_tension(
@@ -245,8 +266,8 @@ def run_tension(
 
     The least and greatest tension along the tether are evaluated at ``points_per_step``
     points of every integrator step, from the integrator's own dense output; the smallest and
-    the largest are then refined on the dense output (16 times finer around them, twice,
-    then a parabola). A slack interval shorter than a fraction of a step is therefore not missed
+    the largest are then refined on the dense output (32 times finer around them, then
+    a parabola). A slack interval shorter than a fraction of a step is therefore not missed
     (the step is what the integrator needs to resolve the motion at its tolerance), and the
     extremes are exact to about 1e-9 relative (``tests/test_tension.py`` compares them with
     far finer sampling).
@@ -258,17 +279,12 @@ def run_tension(
     if not pieces:
         return RunTension(math.nan, math.nan, math.nan)
     n = orbit.mean_motion_rad_s
-    grids = [_fine_grid(piece.step_tau, points_per_step) for piece in pieces]
-    pairs = list(zip(pieces, grids, strict=True))
-    states = np.concatenate(
-        [np.asarray(p.states(g), dtype=float).reshape(8, -1) for p, g in pairs], axis=1
-    )
-    kinematics = [p.kinematics(g / n) for p, g in pairs]
+    samples = [piece.sampled(points_per_step) for piece in pieces]
+    states = np.concatenate([states for _, states in samples], axis=1)
+    kinematics = [p.kinematics(tau / n) for p, (tau, _) in zip(pieces, samples, strict=True)]
     length, speed, accel = (np.concatenate([k[i] for k in kinematics]) for i in range(3))
     sampled = tension_N(states, length, speed, accel, system, orbit)
-    owner = np.concatenate([np.full(g.size, i) for i, g in enumerate(grids)])
-    tau = np.concatenate(grids)
-    common = (pieces, owner, tau)
-    least = _extreme(*common, sampled.least_N, "least_N", -1.0, n, system, orbit)
-    greatest = _extreme(*common, sampled.greatest_N, "greatest_N", 1.0, n, system, orbit)
+    owner = np.concatenate([np.full(tau.size, i) for i, (tau, _) in enumerate(samples)])
+    tau = np.concatenate([tau for tau, _ in samples])
+    least, greatest = _refine(pieces, owner, tau, sampled, n, system, orbit)
     return RunTension(least, greatest, float(sampled.deployer_N[-1]))

@@ -117,7 +117,7 @@ class _TaylorSteps:
     def __call__(self, ta) -> bool:
         self.end = float(ta.time)
         self.starts.append(self.end - float(ta.last_h))
-        self.coefficients.append(np.array(ta.tc))
+        self.coefficients.append(ta.tc.copy())
         return True
 
     def piece(self, kinematics) -> Piece | None:
@@ -130,14 +130,24 @@ class _TaylorSteps:
         def states(tau):
             tau = np.atleast_1d(np.asarray(tau, dtype=float))
             step = np.clip(np.searchsorted(starts, tau, side="right") - 1, 0, len(starts) - 1)
-            h = (tau - starts[step])[:, None]
-            c = tcs[step]
-            value = c[:, :, -1]
-            for k in range(c.shape[2] - 2, -1, -1):  # Horner
-                value = value * h + c[:, :, k]
-            return value.T
+            powers = (tau - starts[step])[:, None] ** np.arange(tcs.shape[2])
+            return np.einsum("nck,nk->cn", tcs[step], powers)
 
-        return Piece(np.append(starts, self.end), states, kinematics)
+        ends = np.append(starts[1:], self.end)
+
+        def on_steps(k: int):
+            fractions = np.arange(k) / k
+            h = (ends - starts)[:, None] * fractions  # (steps, k)
+            powers = np.empty((len(starts), tcs.shape[2], k))  # h^0 .. h^order, per point
+            powers[:, 0, :] = 1.0
+            np.cumprod(np.broadcast_to(h[:, None, :], (len(starts), tcs.shape[2] - 1, k)),
+                       axis=1, out=powers[:, 1:, :])  # fmt: skip
+            inner = np.matmul(tcs, powers)  # (steps, 8, k)
+            tau = np.append((starts[:, None] + h).ravel(), self.end)
+            last = states(np.array([self.end]))
+            return tau, np.concatenate([inner.transpose(1, 0, 2).reshape(8, -1), last], axis=1)
+
+        return Piece(np.append(starts, self.end), states, kinematics, on_steps)
 
 
 def _state_variables():
