@@ -7,7 +7,7 @@ A spec is a mapping (conf/study/optimize.yaml is the commented default)::
     sampler: tpe             # tpe (constrained TPE) | cmaes (CMA-ES; infeasible trials ranked last)
     batch: 16                # trials asked together and run in parallel by the runner
     objective: apogee_gain_km
-    percentile: 10           # robust objective: this percentile of the objective over the samples
+    percentile: 10           # robust: this percentile over the samples (a lost sample counts -inf)
     samples: 16              # K dispersed samples per robust trial (study.dispersion's model)
     constraints:             # metric: [low, high] (null: open); taut and released always apply
       deployment_end_s: [null, 10800]
@@ -65,7 +65,7 @@ SPEC_KEYS = (
     "dispersion", "designs",
 )  # fmt: skip
 DESIGN_KEYS = ("deployment", "parameters", "trials", "robust_trials", "dispersion", "start")
-DEFAULTS = {"sampler": "tpe", "batch": 8, "objective": "apogee_gain_km", "percentile": 10,
+DEFAULTS = {"sampler": "tpe", "batch": 16, "objective": "apogee_gain_km", "percentile": 10,
             "samples": 16, "constraints": {}, "dispersion": {}}  # fmt: skip
 SAMPLERS = ("tpe", "cmaes")
 OBJECTIVES = ("nominal", "robust")

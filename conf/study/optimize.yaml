@@ -21,7 +21,8 @@ study:
     sampler: tpe             # tpe (constrained TPE) | cmaes
     batch: 16                # trials asked together, run as one plan by the runner
     objective: apogee_gain_km
-    percentile: 10           # robust objective: p10 of the gain over the dispersed samples
+    percentile: 10           # robust objective: p10 of the gain over the dispersed samples, a
+                             # sample not released, slack or refused counting as lost (-inf)
     samples: 16
     constraints:             # metric: [low, high], null: open (taut and released always apply)
       deployment_end_s: [null, 10800.0]

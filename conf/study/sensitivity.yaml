@@ -26,7 +26,7 @@ study:
         tether_mass_kg: [100.0, 1000.0]
         max_length_km: [80.0, 120.0]
       initial:
-        pitch_deg: [-2.0, 10.0]          # trailing starts beyond about -3 deg flip over (see the guide)
+        pitch_deg: [-2.0, 10.0]        # a trailing start beyond about -3 deg flips over (the guide)
         roll_deg: [0.0, 30.0]          # the gain is even in the roll: one side suffices
         pitch_rate: [-0.1, 0.1]        # units of the mean motion n
         roll_rate: [-0.1, 0.1]

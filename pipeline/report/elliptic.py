@@ -139,7 +139,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     df = _table(data)
     groups = list(df.groupby("orbit.eccentricity", sort=True))
     with style.journal_style():
-        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 2.8, ncols=3)
+        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 3.0, ncols=3)
         ax, bx, cx = axes[0]
         for (e, group), color in zip(groups, style.colors(len(groups)), strict=True):
             rel = released(group)
@@ -155,7 +155,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             prescribed = summary["by_eccentricity"][f"{float(e):g}"]["table1_prescribed"]
             bx.axhline(prescribed["apogee_gain_from_perigee_km"], color=color, ls=":", lw=0.8)
         for axis in (ax, bx, cx):
-            axis.set_xlabel("true anomaly where deployment starts, deg")
+            axis.set_xlabel("true anomaly at the start, deg")
             axis.set_xticks(range(0, 361, 90))
         ax.set_ylabel(r"apogee gain $R_{a2} - R_a$, km")
         ax.set_title("(a) from the original apogee")
@@ -165,7 +165,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         cx.set_ylabel("true anomaly at release, deg")
         cx.set_yticks(range(0, 361, 90))
         cx.set_title("(c) where the release happens")
-        ax.legend(loc="lower left", fontsize=5.5)
+        fig.legend(loc="outside lower center", ncol=len(groups))
         paths += save_figure(fig, reports_dir, STUDY)
     return paths
 

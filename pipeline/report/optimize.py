@@ -262,11 +262,29 @@ def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
     if "profile_over_uniform_robust_km" in c:
         out.append(f"- the profile over the uniform rate, robust (p{p:g}): "
                    f"{c['profile_over_uniform_robust_km']:+.1f} km;")  # fmt: skip
-    for design in s["designs"]:
-        if f"{design}_robust_margin_km" in c:
+    for design, entries in s["designs"].items():
+        nominal, robust = entries.get("nominal", {}), entries.get("robust", {})
+        if "dispersed" not in nominal or "dispersed" not in robust:
+            continue
+        nd, rd = nominal["dispersed"], robust["dispersed"]
+        if nominal["parameters"] == robust["parameters"]:
+            value, lost = _fmt(rd["value"]), f"{rd['lost']}/{rd['samples']}"
             out.append(
-                f"- {design}: optimizing for robustness raises the dispersed p{p:g} by "
-                f"{c[f'{design}_robust_margin_km']:+.1f} km over the nominal optimum's, at a "
-                f"nominal cost of {c.get(f'{design}_robustness_cost_km', math.nan):.1f} km;"
+                f"- {design}: the nominal optimum is also the robust one "
+                f"(p{p:g} {value} km, {lost} samples lost);"
             )
+            continue
+        if nd["value"] is None:
+            before = (f"the nominal optimum loses {nd['lost']} of {nd['samples']} dispersed "
+                      f"samples (slack or not released: no p{p:g})")  # fmt: skip
+        else:
+            before = (f"the nominal optimum's dispersed p{p:g} is {nd['value']:.1f} km "
+                      f"({nd['lost']}/{nd['samples']} lost)")  # fmt: skip
+        out.append(
+            f"- {design}: {before}; the robust optimum's is {_fmt(rd['value'])} km "
+            f"({rd['lost']}/{rd['samples']} lost)"
+            + (f", a margin of {c[f'{design}_robust_margin_km']:+.1f} km"
+               if f"{design}_robust_margin_km" in c else "")
+            + f", at a nominal cost of {c.get(f'{design}_robustness_cost_km', math.nan):.1f} km;"
+        )  # fmt: skip
     return [*out, ""]
