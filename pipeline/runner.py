@@ -147,6 +147,12 @@ def terminate_pool(pool: ProcessPoolExecutor) -> None:
     for process in processes.values():
         with contextlib.suppress(Exception):
             process.join(5)
+    # Wait for the pool's manager thread too: if it is still closing its wake-up pipe when
+    # the interpreter exits, Python 3.11's exit hook writes to the closed pipe and prints a
+    # traceback (CPython gh-125451, fixed in 3.13).
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(5)
 
 
 #: Executors by ``runner.backend``; each lists the ``runner.*`` keys it takes (``options``).

@@ -65,9 +65,13 @@ def test_engines_agree(circular_system, name, engine):
     fast = tl.simulate(circular_system, orbit, attitude, scheme, options(engine))
     assert ref.engine == "scipy" and fast.engine == engine
     assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
+    assert fast.taut == ref.taut is not None
+    for metric in ("tension_min_N", "tension_max_N"):  # computed for every simulated run
+        assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
     if ref.released:
         metrics = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km",
-                   "semimajor_axis_gain_km", "release_time_s", "eccentricity_after")  # fmt: skip
+                   "semimajor_axis_gain_km", "release_time_s", "eccentricity_after",
+                   "tension_at_release_N")  # fmt: skip
         for metric in metrics:
             assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
         assert fast.inclination_change_deg == pytest.approx(
@@ -85,7 +89,7 @@ def test_fast_trajectory_matches_the_reference(circular_system, engine):
         circular_system, CIRCULAR, attitude, scheme, options(engine), sample_dt_s=30.0
     ).trajectory
     np.testing.assert_allclose(fast.t_s, ref.t_s, rtol=1e-9)
-    for name in ("alpha_rad", "gamma_rad", "R_km", "length_km"):
+    for name in ("alpha_rad", "gamma_rad", "R_km", "length_km", "tension_N"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-7, atol=1e-9)
 
 
@@ -184,13 +188,18 @@ def _random_runs(count: int, seed: int) -> list[tuple]:
 @pytest.mark.parametrize("engine", BATCHED)
 def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
     """Many runs at once (every scheme, masses, orbits, attitudes mixed in one batch): the same
-    outcome as the scalar engine, and delta and every gain to 1e-10."""
+    outcome as the scalar engine, the tension's extremes to 1e-9, and delta and every gain to
+    1e-10."""
     runs = _random_runs(60, seed=7)
     batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
     outcomes = set()
     for run, got in zip(runs, batch, strict=True):
         want = tl.simulate(*run[:4], tl.HeyokaOptions(), release=run[4])
         assert (got.status, got.status_reason) == (want.status, want.status_reason)
+        for metric in ("tension_min_N", "tension_max_N", "tension_at_release_N"):
+            assert getattr(got, metric) == pytest.approx(
+                getattr(want, metric), rel=1e-9, abs=1e-9 * want.tension_max_N, nan_ok=True
+            ), metric
         outcomes.add(got.status)
         if want.released:
             for metric in GAINS:
@@ -210,12 +219,13 @@ def test_results_do_not_depend_on_the_lanes(engine, monkeypatch):
     for width in ("1", "4", "8"):
         monkeypatch.setenv("TETHERLIFT_LANES", width)
         batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
-        results[width] = [(r.status, r.status_reason, r.apogee_gain_km, r.delta) for r in batch]
+        results[width] = [(r.status, r.status_reason, r.apogee_gain_km, r.delta, r.tension_max_N)
+                          for r in batch]  # fmt: skip
     alone = [tl.ENGINES[engine].simulate_batch([run], options(engine))[0] for run in runs[:5]]
     assert results["4"] == results["8"]
-    assert [(r.status, r.status_reason, r.apogee_gain_km, r.delta) for r in alone] == results["8"][
-        :5
-    ]
+    assert [
+        (r.status, r.status_reason, r.apogee_gain_km, r.delta, r.tension_max_N) for r in alone
+    ] == results["8"][:5]
     for one, eight in zip(results["1"], results["8"], strict=True):
         assert one[:2] == eight[:2]
         np.testing.assert_allclose(one[2:], eight[2:], rtol=1e-11)

@@ -331,15 +331,20 @@ def test_frame_transforms_follow_the_orbiter_with_the_local_vertical_up(
 
 
 def test_any_extra_trajectory_field_is_a_state_field(run, circular_system, tmp_path):
-    """A field added to the trajectory (here ``tension_N``) is in the schema and every message."""
-    extended = _with_tension(run)
+    """The tension, and a field added to the trajectory later (here ``reel_speed_mps``), are
+    in the schema and every message, without an edit to the sink."""
+    extended = _with_reel_speed(run)
     path = write_mcap_file(tmp_path / "t.mcap", extended, circular_system, run_id="t")
     summary = _summary(path)
     state = next(c for c in summary.channels.values() if c.topic == "/tether/state")
     properties = json.loads(summary.schemas[state.schema_id].data)["properties"]
     assert properties["tension_N"]["description"] == "Tether tension, N"
+    assert "reel_speed_mps" in properties
     series = read_state_series(path)
-    np.testing.assert_allclose(series["tension_N"], extended.trajectory.tension_N, rtol=1e-9)
+    np.testing.assert_allclose(series["tension_N"], run.trajectory.tension_N, rtol=1e-9)
+    np.testing.assert_allclose(
+        series["reel_speed_mps"], extended.trajectory.reel_speed_mps, rtol=1e-9
+    )
 
 
 def test_non_finite_values_are_null(run, circular_system, tmp_path):
@@ -354,16 +359,16 @@ def test_non_finite_values_are_null(run, circular_system, tmp_path):
     assert math.isnan(series["gamma_rad"][3]) and np.isfinite(series["gamma_rad"][4])
 
 
-def _with_tension(run):
-    """The run with a trajectory that also has ``tension_N`` (as another branch adds)."""
+def _with_reel_speed(run):
+    """The run with a trajectory that also has a field the sinks have never seen."""
 
     @dataclasses.dataclass(frozen=True)
-    class WithTension(tl.Trajectory):
-        tension_N: np.ndarray = None
+    class WithReelSpeed(tl.Trajectory):
+        reel_speed_mps: np.ndarray = None
 
     tr = run.trajectory
-    tension = 50.0 + tr.length_km * 0.3
-    return dataclasses.replace(run, trajectory=WithTension(**tr.as_dict(), tension_N=tension))
+    speed = 50.0 + tr.length_km * 0.3
+    return dataclasses.replace(run, trajectory=WithReelSpeed(**tr.as_dict(), reel_speed_mps=speed))
 
 
 def test_foxglove_layout_follows_the_orbiter_and_plots_the_state():

@@ -237,21 +237,25 @@ def test_tether_in_the_local_frame(chunks, run):
 
 
 def test_an_extra_trajectory_field_gets_a_series_and_a_view(run, circular_system, tmp_path):
-    """A field added to the trajectory (``tension_N``, from another branch) appears without
-    an edit here: its own series and view."""
+    """The tension, and a field added to the trajectory later (``reel_speed_mps``), appear
+    without an edit here: each its own series and view."""
 
     @dataclasses.dataclass(frozen=True)
-    class WithTension(tl.Trajectory):
-        tension_N: np.ndarray = None
+    class WithReelSpeed(tl.Trajectory):
+        reel_speed_mps: np.ndarray = None
 
     tr = run.trajectory
     extended = dataclasses.replace(
-        run, trajectory=WithTension(**tr.as_dict(), tension_N=10.0 + tr.length_km)
+        run, trajectory=WithReelSpeed(**tr.as_dict(), reel_speed_mps=10.0 + tr.length_km)
     )
     path = write_rrd_file(tmp_path / "t.rrd", extended, circular_system, run_id="t")
-    values = _component(_rows(chunks_of(path), "/series/tension_N/tension_N"), "Scalars:scalars")
+    chunks = chunks_of(path)
+    values = _component(_rows(chunks, "/series/reel_speed_mps/reel_speed_mps"), "Scalars:scalars")
     np.testing.assert_array_equal(np.ravel(values), 10.0 + tr.length_km)
-    assert "Tether tension (N)" in _view_names(_blueprint_chunks(path))
+    tension = _component(_rows(chunks, "/series/tension_N/tension_N"), "Scalars:scalars")
+    np.testing.assert_array_equal(np.ravel(tension), tr.tension_N)
+    views = _view_names(_blueprint_chunks(path))
+    assert "Tether tension (N)" in views and "Reel speed (m/s)" in views
 
 
 def test_not_released_run_has_no_release_orbit(run, circular_system, tmp_path):

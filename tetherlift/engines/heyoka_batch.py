@@ -41,8 +41,17 @@ from ..release import (
     release_metrics_of,
     released_at_deployment_end,
 )
-from ..result import FAILED, METRIC_NAMES, NO_RELEASE, RELEASED, RunResult, sample_times_s
+from ..result import (
+    FAILED,
+    METRIC_NAMES,
+    NO_RELEASE,
+    RELEASED,
+    RunResult,
+    sample_times_s,
+    tension_metrics,
+)
 from ..result import trajectory_from_states as _trajectory
+from ..tension import TaylorPieces
 from .base import STEPS_BETWEEN_CHECKS, Setup, non_finite, out_of_time, prepare
 from .heyoka_engine import (
     Crossings,
@@ -115,8 +124,8 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
 class _Run:
     """One run's bookkeeping on its way through the lanes."""
 
-    __slots__ = ("failed", "grid", "index", "orbit", "samples", "setup", "started", "steps",
-                 "system", "wait", "y_dep")  # fmt: skip
+    __slots__ = ("failed", "grid", "index", "orbit", "piece", "samples", "setup", "started",
+                 "steps", "system", "wait", "y_dep")  # fmt: skip
 
     def __init__(self, index: int, system: TetherSystem, orbit: InitialOrbit, setup: Setup):
         self.index, self.system, self.orbit, self.setup = index, system, orbit, setup
@@ -125,6 +134,7 @@ class _Run:
         self.failed: str | None = None
         self.y_dep: np.ndarray = setup.y0
         self.wait = Wait()  # the crossings and the release
+        self.piece = -1  # the piece of the tension's table being integrated
         self.grid: np.ndarray | None = None  # sample times (tau) of a trajectory
         self.samples: list[np.ndarray] = []  # rows: tau, then the state
 
@@ -168,10 +178,12 @@ class HeyokaBatchEngine:
         """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order."""
         width = lanes()
         states = []
+        steps_of = TaylorPieces()  # every step's Taylor coefficients, for the tension
         for i, (system, orbit, attitude, scheme, release) in enumerate(runs):
             run = _Run(
                 i, system, orbit, prepare(system, orbit, attitude, scheme, release, sample_dt_s)
             )
+            steps_of.add_run(system, orbit)  # as run i
             if sample_dt_s is not None:
                 s = run.setup
                 run.grid = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
@@ -185,16 +197,19 @@ class HeyokaBatchEngine:
             members.sort(key=lambda r: r.setup.tau_dep)  # lanes of similar length
             ta = _batch_integrator(law, options.tol, width)
             for start in range(0, len(members), width):
-                _deploy(ta, members[start : start + width], count, options, width)
+                _deploy(ta, members[start : start + width], law, count, options, width, steps_of)
         waiting = []
         for run in states:
             if run.active and released_at_deployment_end(run.y_dep):
                 run.wait.release_tau, run.wait.release_state = run.setup.tau_dep, run.y_dep
+                if not run.setup.segments:  # released at its first instant: no step at all
+                    steps_of.add_point(run.index, None, (), 0.0, run.setup.y0)
             elif run.active:
                 waiting.append(run)
         if waiting:
-            _wait(_batch_integrator(None, options.tol, width), waiting, options, width)
-        return _results(states, runs, self.name)
+            ta = _batch_integrator(None, options.tol, width)
+            _wait(ta, waiting, options, width, steps_of)
+        return _results(states, runs, self.name, steps_of.tension())
 
 
 def _evaluate(c_out, times: dict[int, list[float]], width: int) -> dict[int, np.ndarray]:
@@ -213,7 +228,7 @@ def _evaluate(c_out, times: dict[int, list[float]], width: int) -> dict[int, np.
     return {lane: out[: len(t), :, lane] for lane, t in times.items()}
 
 
-def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
+def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_of) -> None:
     """Integrate the deployment of ``block`` (at most ``width`` runs), segment by segment."""
     import heyoka as hy
 
@@ -237,6 +252,19 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
             columns.append([*s.segments[k][1], *tail, system.payload_mass_kg / m])
         ta.pars[:] = np.array(columns).T
         targets = np.array([run.setup.segments[k][0] for run in pad])
+        for run in block:
+            run.piece = steps_of.add_piece(run.index, law, run.setup.segments[k][1])
+
+        lane_piece = np.full(width, -1)  # -1: the lane's steps are not recorded
+        for lane, run in enumerate(block):
+            lane_piece[lane] = run.piece if run.active else -1
+
+        def record(ta, lane_piece=lane_piece) -> bool:
+            """After each step: every lane's step, for the tension."""
+            h = np.array(ta.last_h)
+            steps_of.add_steps(lane_piece, np.array(ta.time) - h, h, ta.tc)
+            return True
+
         for lane in range(len(block), width):
             targets[lane] = float(ta.time[lane])  # empty lanes stay put
         while True:
@@ -246,7 +274,9 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
                     targets[lane] = start[lane]
             used = max((r.steps for r in block if r.active), default=0)
             chunk = min(max(options.max_steps - used, 1), STEPS_BETWEEN_CHECKS)
-            c_out = ta.propagate_until(targets, max_steps=chunk, c_output=sampling)[0]
+            c_out = ta.propagate_until(
+                targets, max_steps=chunk, c_output=sampling, callback=record, write_tc=True
+            )[0]
             time = np.array(ta.time)
             again = False
             for lane, run in enumerate(block):
@@ -265,6 +295,7 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
                 elif outcome != hy.taylor_outcome.time_limit:
                     run.failed = f"deployment: heyoka stopped with {outcome!r}"
                 if not run.active:  # park the lane: finite, going nowhere
+                    lane_piece[lane] = -1
                     ta.state[:, lane] = run.setup.y0
                     _set_lane_time(ta, lane, 0.0)
                     time[lane] = 0.0
@@ -281,12 +312,14 @@ def _deploy(ta, block: list[_Run], count: int, options, width: int) -> None:
                     block[lane].samples.append(np.column_stack([wanted[lane], states]))
             if not again:
                 break
+        for lane, run in enumerate(block):
+            steps_of.end_piece(run.piece, float(ta.time[lane]))
     for lane, run in enumerate(block):
         if run.active:
             run.y_dep = np.array(ta.state[:, lane])
 
 
-def _wait(ta, queue: list[_Run], options, width: int) -> None:
+def _wait(ta, queue: list[_Run], options, width: int, steps_of) -> None:
     """The wait at full length of every run in ``queue``, ``width`` lanes at a time.
 
     Step by step (``ta.step``, each lane bounded by its own end of the wait), so that each
@@ -302,6 +335,7 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
     time = np.array(ta.time)
     stop = np.zeros(width)  # each lane's end of the wait (its own time when idle)
     budget = np.zeros(width)  # steps left
+    lane_piece = np.full(width, -1)  # the piece of each lane's run, for its steps' record
     busy = np.zeros(width, dtype=bool)
     sampling = queue[0].grid is not None
     success = (hy.taylor_outcome.success, hy.taylor_outcome.time_limit)
@@ -312,9 +346,11 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
         if steps_taken % STEPS_BETWEEN_CHECKS == 0:  # now and then: the wall clock
             late = np.array([busy[i] and bool(out_of_time(lane_run[i].started))
                              for i in range(width)])  # fmt: skip
+        refilled = []
         for lane in np.flatnonzero(~busy):
             if not pending:
                 break
+            refilled.append(lane)
             run = lane_run[lane] = pending.pop()
             s, system = run.setup, run.system
             m = system.total_mass_kg
@@ -328,17 +364,20 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
             time[lane], stop[lane] = s.tau_dep, s.tau_stop
             budget[lane] = options.max_steps - run.steps
             run.started = monotonic()
+            run.piece = lane_piece[lane] = steps_of.add_piece(run.index, None, ())
             busy[lane] = True
-            _set_lane_time(ta, lane, s.tau_dep)
             ta.reset_cooldowns(lane)
+        if refilled:
+            _set_lane_times(ta, refilled, time[refilled])
         if not busy.any():
             return
         stop[~busy] = time[~busy]  # an idle lane takes zero-length steps
         crossings.clear()
         start = time
-        ta.step(stop - start)
+        ta.step(stop - start, write_tc=True)
         time = np.array(ta.time)
         budget -= busy
+        steps_of.add_steps(np.where(busy, lane_piece, -1), start, time - start, ta.tc)
         found: dict[int, list[tuple[float, int]]] = {}
         for lane, tau, direction in crossings:
             found.setdefault(lane, []).append((tau, direction))
@@ -367,6 +406,7 @@ def _wait(ta, queue: list[_Run], options, width: int) -> None:
                 elif time[lane] < stop[lane]:
                     continue  # still waiting
             run.steps = options.max_steps - int(budget[lane])
+            steps_of.end_piece(run.piece, end)
             lane_run[lane], busy[lane] = None, False  # the lane is free
             if not run.active:  # a finite state for the idle lane
                 ta.state[:, lane] = run.y_dep
@@ -387,12 +427,16 @@ def _sample_wait(ta, run: _Run, lane: int, start: float, end: float, released: b
 
 
 def _set_lane_time(ta, lane: int, tau: float) -> None:
-    """Set one lane's time. heyoka keeps time in double-length form (``dtime``, high and low
+    _set_lane_times(ta, [lane], [tau])
+
+
+def _set_lane_times(ta, lanes, taus) -> None:
+    """Set some lanes' times. heyoka keeps time in double-length form (``dtime``, high and low
     parts); ``set_time`` would zero every lane's low part and nudge the neighbours."""
     high, low = (np.array(part) for part in ta.dtime)
     broken = ~(np.isfinite(high) & np.isfinite(low))  # failed lanes: parked anyway
     high[broken], low[broken] = 0.0, 0.0
-    high[lane], low[lane] = tau, 0.0
+    high[lanes], low[lanes] = taus, 0.0
     ta.set_dtime(high, low)
 
 
@@ -403,7 +447,7 @@ def _dense(ta, lane: int, tau: float, time: np.ndarray) -> np.ndarray:
     return np.array(ta.update_d_output(times)[:, lane])
 
 
-def _results(states: list[_Run], runs, engine: str) -> list[RunResult]:
+def _results(states: list[_Run], runs, engine: str, tensions) -> list[RunResult]:
     """RunResults in run order; the release metrics of all released runs computed at once."""
     released = [r for r in states if r.active and r.wait.release_tau is not None]
     metrics: dict[int, dict] = {}
@@ -429,7 +473,9 @@ def _results(states: list[_Run], runs, engine: str) -> list[RunResult]:
         if run.grid is not None and run.active:
             table = np.concatenate(run.samples)
             s = run.setup
-            trajectory = _trajectory(table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km)
+            trajectory = _trajectory(
+                table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km, run.system, run.orbit
+            )
         common = {
             "deployment_end_s": run.setup.t_dep_s,
             "trajectory": trajectory,
@@ -438,9 +484,12 @@ def _results(states: list[_Run], runs, engine: str) -> list[RunResult]:
         }
         if not run.active:
             out.append(RunResult(status=FAILED, status_reason=run.failed, **common))
-        elif run.wait.release_tau is not None:
-            out.append(RunResult(status=RELEASED, **metrics[run.index], **common))
+            continue
+        if run.wait.release_tau is not None:
+            status, reason, values = RELEASED, "", metrics[run.index]
         else:
-            reason = run.wait.reason(run.y_dep[4])
-            out.append(RunResult(status=NO_RELEASE, status_reason=reason, **common))
+            status, reason, values = NO_RELEASE, run.wait.reason(run.y_dep[4]), {}
+        values = {**values, **tension_metrics(tensions[run.index], status, reason)}
+        reason = values.pop("status_reason")
+        out.append(RunResult(status=status, status_reason=reason, **values, **common))
     return out

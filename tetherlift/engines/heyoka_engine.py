@@ -46,8 +46,9 @@ from ..release import (
     release_metrics,
     released_at_deployment_end,
 )
-from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s
+from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, tension_metrics
 from ..result import trajectory_from_states as _trajectory
+from ..tension import TaylorPieces
 from ..validation import check_fields, param
 from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
 
@@ -292,39 +293,68 @@ class HeyokaEngine:
         samples = [np.concatenate([[0.0], s.y0])[None, :]]  # rows: tau, then the state
         if dense:  # the whole grid up front; the integrator fills it as far as it gets
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
+        steps_of = TaylorPieces()  # every step's Taylor coefficients, for the tension
+        run = steps_of.add_run(system, orbit)
         steps = 0
 
         started = monotonic()
 
-        def propagate(ta, tau_from: float, tau_to: float, after_step=None, wait=None):
+        def propagate(ta, tau_from, tau_to, law, parameters, after_step=None, wait=None):
             """Step to ``tau_to`` (or until ``after_step`` stops at the release), sampling the
-            grid on the way; a look at the wall clock every ``STEPS_BETWEEN_CHECKS`` steps."""
+            grid on the way, keeping the dense output for the tension; a look at the wall clock
+            every ``STEPS_BETWEEN_CHECKS`` steps."""
             budget = max(options.max_steps - steps, 1)
+            piece = steps_of.add_piece(run, law, parameters)
+
+            def callback(ta) -> bool:
+                h = float(ta.last_h)
+                steps_of.add_step(piece, float(ta.time) - h, h, ta.tc.copy())
+                return True if after_step is None else after_step(ta)
+
             if not dense:
                 taken = 0
                 while True:
                     chunk = min(budget - taken, STEPS_BETWEEN_CHECKS)
-                    out = ta.propagate_until(tau_to, max_steps=chunk, callback=after_step)
+                    out = ta.propagate_until(
+                        tau_to, max_steps=chunk, callback=callback, write_tc=True
+                    )
                     taken += out[3]
                     if out[0] != hy.taylor_outcome.step_limit or taken >= budget:
-                        return out[0], taken
+                        break
                     if out_of_time(started):
                         raise _OutOfTime(out_of_time(started), taken)
-            inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
-            grid = np.concatenate([[tau_from], inside, [tau_to]])
-            out = ta.propagate_grid(grid, max_steps=budget, callback=after_step)
-            rows = np.column_stack([grid[: len(out[-1])], np.asarray(out[-1])])[1:]
-            if wait is not None and wait.release_tau is not None:  # the samples up to it
-                rows = rows[rows[:, 0] < wait.release_tau]
-                rows = np.vstack([rows, np.concatenate([[wait.release_tau], wait.release_state])])
-            samples.append(rows)
+                outcome = out[0]
+            else:
+                inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
+                grid = np.concatenate([[tau_from], inside, [tau_to]])
+                out = ta.propagate_grid(grid, max_steps=budget, callback=callback)
+                rows = np.column_stack([grid[: len(out[-1])], np.asarray(out[-1])])[1:]
+                if wait is not None and wait.release_tau is not None:  # the samples up to it
+                    rows = rows[rows[:, 0] < wait.release_tau]
+                    rows = np.vstack(
+                        [rows, np.concatenate([[wait.release_tau], wait.release_state])]
+                    )
+                samples.append(rows)
+                outcome, taken = out[0], out[3]
+            released = wait is not None and wait.release_tau is not None
+            steps_of.end_piece(piece, wait.release_tau if released else float(ta.time))
+            return outcome, taken
             return out[0], out[3]
 
         def finish(status, reason="", **values):
             traj = None
             if dense:
                 table = np.concatenate(samples)
-                traj = _trajectory(table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km)
+                traj = _trajectory(
+                    table[:, 0] / s.n, table[:, 1:].T, scheme, s.span, s.a_km, system, orbit
+                )
+            if status != FAILED:
+                if not steps_of.has_steps(run):  # released at its first instant
+                    segment = s.segments[0][1] if s.segments else ()
+                    steps_of.add_point(run, scheme.law if s.segments else None, segment, 0.0, s.y0)
+                (tension,) = steps_of.tension()
+                values.update(tension_metrics(tension, status, reason))
+                reason = values.pop("status_reason")
             return RunResult(
                 status=status,
                 status_reason=reason,
@@ -345,7 +375,7 @@ class HeyokaEngine:
             for tau_end, parameters in s.segments:
                 ta.pars[:] = [*parameters, *tail]
                 try:
-                    outcome, nsteps = propagate(ta, tau0, tau_end)
+                    outcome, nsteps = propagate(ta, tau0, tau_end, scheme.law, parameters)
                 except _OutOfTime as late:
                     steps += late.steps
                     return finish(FAILED, f"deployment: {late}")
@@ -380,7 +410,7 @@ class HeyokaEngine:
         tb.pars[:] = [system.max_length_m / a_m, rho_over_m * system.max_length_m, mu2]
         tb.reset_cooldowns()
         try:
-            outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, after_step, wait)
+            outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, None, (), after_step, wait)
         except _OutOfTime as late:
             steps += late.steps
             return finish(FAILED, f"post-deployment: {late}")

@@ -1,0 +1,688 @@
+"""Tether tension: the force that holds the prescribed length, and whether the tether is taut.
+
+Eq. (2) treats the tether as a rigid straight rod whose length ``l_t(t)`` is prescribed by the
+deployment scheme. The force that makes the length follow the prescription is the tension;
+it follows from the same model (Eq. 1) as the multiplier of the length constraint. Where it is
+negative the real tether would go slack and the rigid-tether model no longer describes it.
+
+Derivation (docs/design-studies.md gives it in full). Measure ``q`` along the tether from the
+system's c.m.: the orbiter (with its stowed tether, mass ``M1 = m1 + rho (l_max - l_t)``) at
+``q = -q1``, the payload at ``q = q2``, with ``q1 = l_t (mu2 + mu_t/2)`` and
+``q2 = l_t (mu1 + mu_t/2)``. Paid-out tether and payload move away from the orbiter at
+``l_t'``, so every deployed material point has ``q' = mu1 l_t'`` and
+``q'' = mu1 l_t'' - rho l_t'^2 / m``. With ``e`` the tether's unit vector, the along-tether
+acceleration of a point is ``q'' - q |e'|^2`` and the along-tether gravity (Eq. 1 keeps it to
+first order in ``q/R``) is ``q (K/R^3)(3 cos^2 alpha cos^2 gamma - 1)``. So with
+
+    W = |e'|^2 + (K/R^3)(3 cos^2 alpha cos^2 gamma - 1),
+    |e'|^2 = (theta' + alpha')^2 cos^2 gamma + gamma'^2,
+
+Newton's law for the payload gives the tension at the payload end,
+``T(q2) = m2 (q2 W - q'')``, and for each element ``rho dq`` of deployed tether
+``dT/dq = rho (q'' - q W)``, so along the tether
+
+    T(q) = T(q2) - rho q'' (q2 - q) + rho W (q2^2 - q^2) / 2,
+
+and at the deployer (``q = -q1``), using ``M1 q1 = m2 q2 + rho l_t (q2 - q1)/2``,
+
+    T_d = m mu1 (mu2 + mu_t/2) l_t W - m mu1 (mu2 + mu_t) l_t'' + rho (mu2 + mu_t) l_t'^2.
+
+This is the multiplier of the length constraint: Lagrange's equation of ``l_t`` from Eq. (1),
+``Lambda = d/dt dT/dl_t' - dL/dl_t``, gives ``T_d = -Lambda + rho l_t'^2 / 2``; the last
+term is the variable-mass correction (the kinetic energy lost where tether at rest in the
+orbiter is set moving at ``l_t'``). For a massless tether the tension is uniform,
+``m_r (l_t W - l_t'')`` with the reduced mass ``m_r = m1 m2 / m``; at rest on the local
+vertical of a circular orbit it is the gravity-gradient tension ``3 n^2 l_t m_r``.
+
+Assumptions: those of Eq. (2) (point end masses, rigid straight tether, gravity to second
+order in ``l_t/R``, the c.m. in the original orbital plane); tether paid out (or reeled in) at
+the orbiter; the tension is the along-tether force only (a straight massive tether would also
+need transverse forces, which the rigid model supplies and a real tether bows under).
+
+Everything here is NumPy on arrays of sampled states, so every engine calls the same code.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .deployment import NUMPY_OPS, DeploymentScheme, LengthLaw, Span
+from .params import InitialOrbit, TetherSystem
+
+#: Points per integrator step at which the run's tension is evaluated before refinement.
+POINTS_PER_STEP = 4
+
+
+class TensionAlongTether(NamedTuple):
+    """The tension at sampled instants, N (arrays of the states' shape).
+
+    ``deployer_N`` where the tether leaves the orbiter (the multiplier of the length
+    constraint), ``payload_N`` at the payload, ``least_N``/``greatest_N`` the extremes along
+    the deployed tether (equal to the others for a massless tether).
+    """
+
+    deployer_N: np.ndarray
+    payload_N: np.ndarray
+    least_N: np.ndarray
+    greatest_N: np.ndarray
+
+
+def tension_N(
+    y,
+    length_m,
+    speed_mps,
+    acceleration_mps2,
+    system: TetherSystem,
+    orbit: InitialOrbit,
+) -> TensionAlongTether:
+    """Tension of the tether at the states ``y`` (see the module docstring for the derivation).
+
+    Parameters
+    ----------
+    y : array (8,) or (8, N)
+        Dimensionless states ``[R, R', theta, theta', alpha, alpha', gamma, gamma']`` of
+        Eq. (2) (time in units of ``1/n`` of ``orbit``, lengths in units of its ``a``).
+    length_m, speed_mps, acceleration_mps2 : float or array (N,)
+        ``l_t`` (m), ``dl_t/dt`` (m/s) and ``d^2 l_t/dt^2`` (m/s^2), from the scheme's law.
+    system, orbit : TetherSystem, InitialOrbit
+        The masses; the mean motion ``n`` and semimajor axis ``a`` that make ``y``
+        dimensionless.
+
+    Returns
+    -------
+    TensionAlongTether
+        At the deployer, at the payload, and the least and greatest along the tether, N.
+    """
+    return tension_of(
+        y,
+        length_m,
+        speed_mps,
+        acceleration_mps2,
+        total_mass_kg=system.total_mass_kg,
+        rho_kg_m=system.tether_mass_kg / system.max_length_m,
+        payload_mass_kg=system.payload_mass_kg,
+        n_rad_s=orbit.mean_motion_rad_s,
+    )
+
+
+def tension_of(
+    y, length_m, speed_mps, acceleration_mps2, *, total_mass_kg, rho_kg_m, payload_mass_kg, n_rad_s
+) -> TensionAlongTether:
+    """:func:`tension_N` with the system's numbers as floats or arrays (one per state), so
+    that runs of many systems are evaluated in one go (the batched engine)."""
+    R, _dR, _th, dth, alpha, dalpha, gamma, dgamma = (
+        None if row is None else np.asarray(row, dtype=float) for row in y
+    )  # R' and theta do not enter (callers may pass None for them)
+    n = np.asarray(n_rad_s, dtype=float)
+    length = np.asarray(length_m, dtype=float)
+    speed = np.asarray(speed_mps, dtype=float)
+    accel = np.asarray(acceleration_mps2, dtype=float)
+    cg2 = np.cos(gamma) ** 2
+    spin2 = (dth + dalpha) ** 2 * cg2 + dgamma**2  # |e'|^2 / n^2
+    w = n * n * (spin2 + (3.0 * np.cos(alpha) ** 2 * cg2 - 1.0) / R**3)  # W, 1/s^2
+    m = np.asarray(total_mass_kg, dtype=float)
+    rho = np.asarray(rho_kg_m, dtype=float)
+    mu_t = rho * length / m
+    mu2 = np.asarray(payload_mass_kg, dtype=float) / m
+    mu1 = 1.0 - mu2 - mu_t
+    q1 = length * (mu2 + 0.5 * mu_t)  # orbiter's distance from the c.m., m
+    q2 = length * (mu1 + 0.5 * mu_t)  # payload's
+    qdd = mu1 * accel - rho * speed**2 / m  # q'' of every deployed point, m/s^2
+    payload = payload_mass_kg * (q2 * w - qdd)
+
+    def along(q):
+        return payload - rho * qdd * (q2 - q) + 0.5 * rho * w * (q2 * q2 - q * q)
+
+    deployer = along(-q1)
+    least, greatest = np.minimum(deployer, payload), np.maximum(deployer, payload)
+    # T(q) is a parabola (for a tether with mass): its vertex, where it lies on the tether.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q_star = qdd / w
+    inside = (rho > 0.0) & (q_star > -q1) & (q_star < q2)
+    if np.any(inside):
+        vertex = np.where(inside, along(np.where(inside, q_star, 0.0)), deployer)
+        least, greatest = np.minimum(least, vertex), np.maximum(greatest, vertex)
+    return TensionAlongTether(deployer, payload, least, greatest)
+
+
+Kinematics = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def law_kinematics(law: LengthLaw, parameters: Sequence[float]) -> Kinematics:
+    """``t_s -> (l, dl/dt, d^2l/dt^2)`` on a segment of ``law`` with ``parameters``."""
+
+    def kinematics(t_s):
+        return (
+            np.asarray(law.length(t_s, parameters, NUMPY_OPS), dtype=float) + 0.0 * t_s,
+            np.asarray(law.speed(t_s, parameters, NUMPY_OPS), dtype=float) + 0.0 * t_s,
+            law.acceleration(t_s, parameters) + 0.0 * t_s,
+        )
+
+    return kinematics
+
+
+def fixed_kinematics(length_m: float) -> Kinematics:
+    """``t_s -> (l_max, 0, 0)``: the tether held at a fixed length."""
+
+    def kinematics(t_s):
+        t_s = np.asarray(t_s, dtype=float)
+        return np.full(t_s.shape, float(length_m)), np.zeros(t_s.shape), np.zeros(t_s.shape)
+
+    return kinematics
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A stretch of a run integrated in one go, on which the length follows one formula.
+
+    ``step_tau`` holds the integrator's step boundaries (dimensionless time, ascending; the
+    first and last are the piece's ends), ``states(tau)`` its dense output as an (8, N)
+    array, ``kinematics(t_s)`` the length, its rate and acceleration. ``on_steps(k)``, if
+    given, returns ``(tau, states)`` at ``k`` equally spaced points of every step and the
+    piece's end, faster than ``states`` on the same times (an engine's batched dense output).
+    """
+
+    step_tau: np.ndarray
+    states: Callable[[np.ndarray], np.ndarray]
+    kinematics: Kinematics
+    on_steps: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None
+
+    def sampled(self, points_per_step: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(tau, states)`` at ``points_per_step`` points of every step, and the end."""
+        if self.on_steps is not None:
+            return self.on_steps(points_per_step)
+        tau = _fine_grid(self.step_tau, points_per_step)
+        return tau, np.asarray(self.states(tau), dtype=float).reshape(8, -1)
+
+
+def instant_piece(y0: np.ndarray, scheme: DeploymentScheme, span: Span) -> Piece:
+    """A run released at its first instant (no integration step): its initial state alone,
+    with the first segment's law (or the full length when there is no deployment)."""
+    segments = scheme.segments(span)
+    kinematics = (
+        law_kinematics(scheme.law, segments[0].parameters)
+        if segments
+        else fixed_kinematics(span.lmax_m)
+    )
+    y0 = np.asarray(y0, dtype=float)
+    return Piece(np.array([0.0]), lambda tau: np.repeat(y0[:, None], np.size(tau), 1), kinematics)
+
+
+class RunTension(NamedTuple):
+    """The tension over a run: least and greatest along the tether over the whole run, and at
+    the deployer at the run's last instant (the release), N."""
+
+    min_N: float
+    max_N: float
+    at_end_N: float
+
+
+def _fine_grid(step_tau: np.ndarray, points_per_step: int) -> np.ndarray:
+    steps = np.asarray(step_tau, dtype=float)
+    if steps.size < 2 or steps[-1] <= steps[0]:
+        return steps[:1]
+    fractions = np.arange(points_per_step) / points_per_step
+    inner = steps[:-1, None] + np.diff(steps)[:, None] * fractions
+    return np.concatenate([inner.ravel(), steps[-1:]])
+
+
+#: Sampled local extremes within this fraction of their run's sampled best are all refined
+#: (two near-equal peaks can swap order once refined; every engine must find the same one).
+NEAR_BEST = 1e-3
+#: At most this many candidate extremes are refined per run and sign (the largest).
+MAX_CANDIDATES = 4
+#: The refinement: this many stages, each this many points between the previous stage's
+#: best sample's neighbours (the last stage is 256 times finer than an integrator step).
+ZOOM_STAGES, ZOOM_POINTS = 3, 9
+
+
+def _starts(group: np.ndarray) -> np.ndarray:
+    """Where each run of equal values in the sorted ``group`` begins (its first index)."""
+    return np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+
+
+def _near_best_extremes(scored: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Indices of the samples to refine: in each group (``group`` sorted), the local maxima
+    of ``scored`` within :data:`NEAR_BEST` of the group's largest, at most
+    :data:`MAX_CANDIDATES` of them (the largest first). The first of a plateau counts."""
+    if scored.size == 0:
+        return np.zeros(0, dtype=int)
+    first = np.r_[True, group[1:] != group[:-1]]
+    last = np.r_[group[1:] != group[:-1], True]
+    left = np.where(first, -np.inf, np.r_[-np.inf, scored[:-1]])
+    right = np.where(last, -np.inf, np.r_[scored[1:], -np.inf])
+    starts = np.flatnonzero(first)
+    best = np.repeat(np.maximum.reduceat(scored, starts), np.diff(np.r_[starts, scored.size]))
+    with np.errstate(invalid="ignore"):
+        near = scored >= best - NEAR_BEST * np.maximum(np.abs(best), 1.0)
+        chosen = np.flatnonzero((scored > left) & (scored >= right) & near)
+    if chosen.size == 0:
+        return chosen
+    chosen = chosen[np.lexsort((-scored[chosen], group[chosen]))]
+    firsts = _starts(group[chosen])
+    rank = np.arange(chosen.size) - np.repeat(firsts, np.diff(np.r_[firsts, chosen.size]))
+    return chosen[rank < MAX_CANDIDATES]
+
+
+def _windows(piece: np.ndarray, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each chosen sample's neighbours in its own piece (itself at the piece's start or end):
+    the refinement never crosses a kink of the length law."""
+    n = piece.size
+    lo = np.where((chosen > 0) & (piece[np.maximum(chosen - 1, 0)] == piece[chosen]),
+                  chosen - 1, chosen)  # fmt: skip
+    hi = np.where((chosen < n - 1) & (piece[np.minimum(chosen + 1, n - 1)] == piece[chosen]),
+                  chosen + 1, chosen)  # fmt: skip
+    return lo, hi
+
+
+def _vertices(grid: np.ndarray, values: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Per row, the value at the vertex of the parabola through samples ``j - 1, j, j + 1``
+    (``j`` inside the row), else the sample ``j`` itself."""
+    rows = np.arange(values.shape[0])
+    inner = (j > 0) & (j < values.shape[1] - 1)
+    k = np.clip(j, 1, values.shape[1] - 2)
+    (x0, x1, x2), (f0, f1, f2) = ([a[rows, k + d] for d in (-1, 0, 1)] for a in (grid, values))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d01, d21 = (f0 - f1) / (x0 - x1), (f2 - f1) / (x2 - x1)
+        curvature = (d21 - d01) / (x2 - x0)  # half the second derivative
+        slope = d01 + curvature * (x1 - x0)  # the parabola's slope at x1
+        vertex = f1 - slope * slope / (4.0 * curvature)
+    vertex = np.where(inner & (curvature != 0.0) & np.isfinite(vertex), vertex, f1)
+    return np.where(inner, vertex, values[rows, j])
+
+
+def _zoom(lo: np.ndarray, hi: np.ndarray, evaluate: Callable[[np.ndarray], np.ndarray]):
+    """The maximum of a function on each window ``[lo_c, hi_c]``: :data:`ZOOM_STAGES` stages
+    of :data:`ZOOM_POINTS` points, each between the previous stage's best sample's
+    neighbours, then the parabola through the finest three. ``evaluate(tau)`` takes and
+    returns arrays (windows, points)."""
+    best = np.full(lo.shape, -np.inf)
+    fractions = np.linspace(0.0, 1.0, ZOOM_POINTS)
+    for _ in range(ZOOM_STAGES):
+        grid = lo[:, None] + (hi - lo)[:, None] * fractions
+        values = evaluate(grid)
+        j = np.argmax(np.where(np.isnan(values), -np.inf, values), axis=1)
+        rows = np.arange(lo.size)
+        best = np.fmax(best, values[rows, j])
+        lo = grid[rows, np.maximum(j - 1, 0)]
+        hi = grid[rows, np.minimum(j + 1, ZOOM_POINTS - 1)]
+    return np.fmax(best, _vertices(grid, values, j))
+
+
+def _signed(tension: TensionAlongTether, sign: np.ndarray) -> np.ndarray:
+    """``greatest_N`` where ``sign`` is +1 and ``-least_N`` where it is -1 (both maxima)."""
+    return np.where(sign > 0, tension.greatest_N, -tension.least_N)
+
+
+def _extremes(tau, piece, run, sampled, evaluate, runs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every run's least and greatest tension: the samples' extremes (and any local extreme
+    within :data:`NEAR_BEST` of them) refined on the dense output, by :func:`_zoom`.
+
+    ``tau, piece, run``: the samples' times and owners (runs, then each run's pieces, in
+    order); ``evaluate(tau, sample, sign)`` is the signed tension at times ``tau`` (windows,
+    points) inside the piece of sample ``sample`` (one per window), near that sample.
+    """
+    least, greatest = np.full(runs, math.nan), np.full(runs, math.nan)
+    if tau.size == 0:
+        return least, greatest
+    starts = _starts(run)
+    chosen_all, signs = [], []
+    for sign, out, field in ((-1.0, least, "least_N"), (1.0, greatest, "greatest_N")):
+        scored = sign * getattr(sampled, field)
+        out[run[starts]] = sign * np.maximum.reduceat(scored, starts)
+        chosen = _near_best_extremes(scored, run)
+        chosen_all.append(chosen)
+        signs.append(np.full(chosen.size, sign))
+    chosen, sign = np.concatenate(chosen_all), np.concatenate(signs)
+    lo, hi = _windows(piece, chosen)
+    inside = lo < hi
+    chosen, sign, lo, hi = chosen[inside], sign[inside], lo[inside], hi[inside]
+    if chosen.size:
+        refined = _zoom(tau[lo], tau[hi], lambda grid: evaluate(grid, chosen, sign))
+        for s, out in ((-1.0, least), (1.0, greatest)):
+            mine = sign == s
+            best = np.full(runs, -np.inf)
+            np.fmax.at(best, run[chosen[mine]], refined[mine])
+            out[:] = np.where(np.isfinite(best), s * np.fmax(s * out, best), out)
+    return least, greatest
+
+
+def run_tension(
+    pieces: Sequence[Piece],
+    system: TetherSystem,
+    orbit: InitialOrbit,
+    points_per_step: int = POINTS_PER_STEP,
+) -> RunTension:
+    """The tension's extremes over a run integrated as ``pieces`` (the scipy engine's).
+
+    The least and greatest tension along the tether are evaluated at ``points_per_step``
+    points of every integrator step, from the integrator's own dense output; the extremes
+    (and any local extreme within :data:`NEAR_BEST` of them) are then refined on the dense
+    output, down to 1/256 of a step, and a parabola through the finest samples. A slack
+    interval shorter than a fraction of a step is therefore not missed (the step is what the
+    integrator needs to resolve the motion at its tolerance), and the extremes are exact to
+    about 1e-9 relative (``tests/test_tension.py`` compares them with far finer sampling).
+
+    At a kink of the length law (the start and end of deployment, a switch of rate) each side
+    is evaluated with its own law: an instantaneous stop of the reel is an impulse, not a
+    tension, and is not counted. :class:`TaylorPieces` does the same for many runs at once.
+    """
+    if not pieces:
+        return RunTension(math.nan, math.nan, math.nan)
+    n = orbit.mean_motion_rad_s
+    samples = [piece.sampled(points_per_step) for piece in pieces]
+    states = np.concatenate([states for _, states in samples], axis=1)
+    kinematics = [p.kinematics(tau / n) for p, (tau, _) in zip(pieces, samples, strict=True)]
+    length, speed, accel = (np.concatenate([k[i] for k in kinematics]) for i in range(3))
+    sampled = tension_N(states, length, speed, accel, system, orbit)
+    owner = np.concatenate([np.full(tau.size, i) for i, (tau, _) in enumerate(samples)])
+    tau = np.concatenate([tau for tau, _ in samples])
+
+    def evaluate(grid, chosen, sign):
+        out = np.empty(grid.shape)
+        for c in range(grid.shape[0]):
+            piece = pieces[owner[chosen[c]]]
+            y = np.asarray(piece.states(grid[c]), dtype=float).reshape(8, -1)
+            local = tension_N(y, *piece.kinematics(grid[c] / n), system, orbit)
+            out[c] = _signed(local, sign[c])
+        return out
+
+    least, greatest = _extremes(tau, owner, np.zeros(tau.size, dtype=int), sampled, evaluate, 1)
+    return RunTension(float(least[0]), float(greatest[0]), float(sampled.deployer_N[-1]))
+
+
+#: The states the tension depends on: R, theta', alpha, alpha', gamma, gamma' (not R', theta).
+_TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
+
+
+class _StepBuffer:
+    """Steps of one order: recorded as copies of the integrator's arrays (the cheapest thing
+    to do inside the integration loop), then laid out in chunks for the evaluation
+    (coefficients ``(order + 1, 6, CHUNK)``; a chunk stays in the cache)."""
+
+    CHUNK = 4096  # steps per chunk (a multiple of every lane count)
+
+    def __init__(self, terms: int) -> None:
+        self.terms, self.size = terms, 0
+        self.piece, self.start, self.h, self.raw = [], [], [], []
+        self._chunks: list[np.ndarray] = []
+        self._laid_out = 0  # records already in chunks
+
+    def append(self, piece, start, h, tc) -> None:
+        """Steps ``(pieces (L,), starts (L,), lengths (L,), tc (8, order + 1, L))``."""
+        self.piece.append(np.array(piece, dtype=int))
+        self.start.append(np.array(start, dtype=float))
+        self.h.append(np.array(h, dtype=float))
+        self.raw.append(np.array(tc, dtype=float))
+        self.size += self.piece[-1].size
+
+    @property
+    def chunks(self) -> list[np.ndarray]:
+        """The coefficients of every step, ``CHUNK`` steps per array (the last one partly)."""
+        if self._laid_out != len(self.raw):
+            lanes = self.raw[0].shape[2]
+            per = max(self.CHUNK // lanes, 1)  # records per chunk
+            self._chunks = []
+            for lo in range(0, len(self.raw), per):
+                block = np.stack(self.raw[lo : lo + per])[:, _TENSION_ROWS]  # (B, 6, P, L)
+                self._chunks.append(block.transpose(2, 1, 0, 3).reshape(self.terms, 6, -1))
+            self._laid_out = len(self.raw)
+        return self._chunks
+
+    def coefficients(self, flat: np.ndarray) -> np.ndarray:
+        """``(order + 1, 6, M)``: the coefficients of steps ``flat`` (recording order)."""
+        out = np.empty((self.terms, len(_TENSION_ROWS), flat.size))
+        chunks = self.chunks
+        chunk, offset = np.divmod(flat, self.CHUNK)
+        for c in np.unique(chunk):
+            mine = np.flatnonzero(chunk == c)
+            out[:, :, mine] = np.take(chunks[c], offset[mine], axis=2)
+        return out
+
+    def evaluate_all(self, dt: np.ndarray) -> np.ndarray:
+        """States ``(6, points, size)`` at ``dt`` (points, size) into every step recorded."""
+        out = np.empty((len(_TENSION_ROWS), dt.shape[0], self.size))
+        for c, chunk in enumerate(self.chunks):
+            lo, hi = c * self.CHUNK, min((c + 1) * self.CHUNK, self.size)
+            out[:, :, lo:hi] = _horner(chunk[:, :, : hi - lo], dt[:, lo:hi])
+        return out
+
+
+class TaylorPieces:
+    """Many runs' Taylor integrations, step by step, for their tension in one evaluation.
+
+    A *piece* is a stretch of one run on which the length follows one formula (a deployment
+    segment, the wait at full length); each run's pieces are added in time order (the runs
+    of a batch may interleave). Each step keeps its start, length and normalised Taylor
+    coefficients (heyoka's ``tc``: the state at ``start + dt`` is ``sum_k tc[:, k] dt^k``),
+    a batch integrator's lanes all in one record, so the dense output of a whole task of
+    runs is a few arrays and :meth:`tension` evaluates it at once, by the rule of
+    :func:`run_tension`.
+    """
+
+    def __init__(self) -> None:
+        self._runs: list[tuple[TetherSystem, InitialOrbit]] = []
+        self._pieces: list[list] = []  # [run, law or None, parameters, end]
+        self._buffers: dict[tuple[int, int], _StepBuffer] = {}  # by (coefficients, lanes)
+        self._stepped: set[int] = set()  # runs with a step recorded (scalar records only)
+
+    def add_run(self, system: TetherSystem, orbit: InitialOrbit) -> int:
+        self._runs.append((system, orbit))
+        return len(self._runs) - 1
+
+    def add_piece(self, run: int, law: LengthLaw | None, parameters: Sequence[float]) -> int:
+        """A new piece of ``run`` (``law=None``: held at full length); its number."""
+        self._pieces.append([run, law, tuple(float(p) for p in parameters), math.nan])
+        return len(self._pieces) - 1
+
+    def _buffer(self, tc: np.ndarray) -> _StepBuffer:
+        shape = tc.shape[1:]  # (order + 1, lanes)
+        if shape not in self._buffers:
+            self._buffers[shape] = _StepBuffer(shape[0])
+        return self._buffers[shape]
+
+    def add_step(self, piece: int, start: float, h: float, tc: np.ndarray) -> None:
+        """One step of one run: ``tc`` (8, order + 1), copied."""
+        if h > 0.0:
+            tc = np.asarray(tc, dtype=float)
+            self._buffer(tc[:, :, None]).append((piece,), (start,), (h,), tc[:, :, None])
+            self._stepped.add(self._pieces[piece][0])
+
+    def add_steps(self, pieces: np.ndarray, start: np.ndarray, h: np.ndarray, tc) -> None:
+        """One step of every lane of a batch integrator: ``tc`` (8, order + 1, lanes), copied;
+        a lane whose piece is negative, or whose step is empty, is not recorded."""
+        self._buffer(tc).append(pieces, start, h, tc)
+
+    def add_point(self, run: int, law, parameters, tau: float, y: np.ndarray) -> None:
+        """A run that took no step (released at its first instant): its state at ``tau``
+        (a "step" of length 0 with one coefficient)."""
+        piece = self.add_piece(run, law, parameters)
+        y = np.asarray(y, dtype=float)[:, None, None]
+        self._buffer(y).append((piece,), (tau,), (0.0,), y)
+        self.end_piece(piece, tau)
+
+    def has_steps(self, run: int) -> bool:
+        """Whether a step of ``run`` was recorded by :meth:`add_step`."""
+        return run in self._stepped
+
+    def end_piece(self, piece: int, end: float) -> None:
+        """The piece ends at ``end`` (the last step's end, or the release inside it)."""
+        self._pieces[piece][3] = end
+
+    def tension(self, points_per_step: int = POINTS_PER_STEP) -> list[RunTension]:
+        """Every run's :class:`RunTension`, in run order (the rule of :func:`run_tension`)."""
+        return _taylor_tension(self, points_per_step)
+
+
+def _horner(tc: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """``sum_k tc[k] dt^k``: ``tc`` (order + 1, rows, S), ``dt`` (points, S) -> (rows,
+    points, S). One row and one order at a time over every step and point, steps innermost:
+    long contiguous loops, each coefficient read once (memory traffic, not arithmetic, is
+    the cost)."""
+    out = np.empty((tc.shape[1], *dt.shape))
+    if out.size < 65536:  # small: all rows at once (fewer NumPy calls)
+        out[...] = tc[-1][:, None, :]
+        for k in range(tc.shape[0] - 2, -1, -1):
+            out *= dt
+            out += tc[k][:, None, :]
+        return out
+    for row in range(tc.shape[1]):
+        acc = out[row]
+        acc[...] = tc[-1, row]
+        for k in range(tc.shape[0] - 2, -1, -1):
+            acc *= dt
+            acc += tc[k, row]
+    return out
+
+
+class _Steps(NamedTuple):
+    """A :class:`TaylorPieces`' steps, sorted by run, piece and time; each is step ``flat``
+    of buffer ``group``."""
+
+    piece: np.ndarray  # (S,)
+    start: np.ndarray  # (S,)
+    h: np.ndarray  # (S,)
+    group: np.ndarray  # (S,): which buffer
+    flat: np.ndarray  # (S,): the step's place in its buffer
+    buffers: list[_StepBuffer]
+
+    def at(self, dt: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """States (6, points, S) at ``dt`` (points, S) into every step, or (6, points, M)
+        into the steps ``which`` (a few: their coefficients gathered)."""
+        every = which is None
+        which = np.arange(self.piece.size) if every else which
+        out = np.empty((len(_TENSION_ROWS), dt.shape[0], which.size))
+        for g, buffer in enumerate(self.buffers):
+            mine = np.flatnonzero(self.group[which] == g)
+            flat = self.flat[which[mine]]
+            if every and mine.size == which.size and flat.size > buffer.size // 2:
+                # Most steps: evaluate all in place (no gather), then put them in order.
+                grid = np.zeros((dt.shape[0], buffer.size))
+                grid[:, flat] = dt
+                states = buffer.evaluate_all(grid)
+                for row in range(states.shape[0]):
+                    np.take(states[row], flat, axis=1, out=out[row])
+            else:
+                out[:, :, mine] = _horner(buffer.coefficients(flat), dt[:, mine])
+        return out
+
+
+def _steps_of(table: TaylorPieces, run_of_piece: np.ndarray) -> _Steps:
+    """All steps recorded, sorted."""
+    buffers = list(table._buffers.values())
+    piece, start, h = (np.concatenate([a for b in buffers for a in getattr(b, name)])
+                       for name in ("piece", "start", "h"))  # fmt: skip
+    group = np.concatenate([np.full(b.size, g) for g, b in enumerate(buffers)])
+    flat = np.concatenate([np.arange(b.size) for b in buffers])
+    point = np.concatenate([np.full(b.size, b.terms == 1) for b in buffers])
+    # A step, or a point (a run released at its first instant: h = 0, one coefficient).
+    kept = np.flatnonzero((piece >= 0) & ((h > 0.0) | point))
+    kept = kept[np.lexsort((start[kept], piece[kept], run_of_piece[piece[kept]]))]
+    return _Steps(piece[kept], start[kept], h[kept], group[kept], flat[kept], buffers)
+
+
+def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
+    count = len(table._runs)
+    if not any(b.size for b in table._buffers.values()):
+        return [RunTension(math.nan, math.nan, math.nan)] * count
+    constants = _RunConstants(table)
+    run_of_piece = constants.run_of_piece
+    end = np.array([p[3] for p in table._pieces], dtype=float)
+    steps = _steps_of(table, run_of_piece)
+    if steps.piece.size == 0:
+        return [RunTension(math.nan, math.nan, math.nan)] * count
+    # Samples: k per step inside its piece, and each piece's end (in its last step).
+    dt = steps.h[:, None] * (np.arange(k) / k)
+    with np.errstate(invalid="ignore"):
+        valid = steps.start[:, None] + dt < end[steps.piece][:, None]
+    last = np.flatnonzero(np.r_[steps.piece[1:] != steps.piece[:-1], True])
+    last = last[np.isfinite(end[steps.piece[last]])]
+    inner = steps.at(np.ascontiguousarray(dt.T))  # (6, k, S)
+    ends = steps.at((end[steps.piece[last]] - steps.start[last])[None], last)  # (6, 1, L)
+    # Every sample in time order: a step's k points, then (the last step) the piece's end.
+    slots = np.zeros((steps.piece.size, k + 1), dtype=bool)
+    slots[:, :k] = valid
+    slots[last, k] = True
+    states = np.empty((len(_TENSION_ROWS), steps.piece.size, k + 1))
+    states[:, :, :k] = inner.transpose(0, 2, 1)
+    states[:, last, k] = ends[:, 0, :]
+    states = states[:, slots]  # (6, N)
+    times = np.empty((steps.piece.size, k + 1))
+    times[:, :k] = steps.start[:, None] + dt
+    times[last, k] = end[steps.piece[last]]
+    tau = times[slots]
+    step = np.repeat(np.arange(steps.piece.size), k + 1)[slots.ravel()]
+    piece = steps.piece[step]
+    run = run_of_piece[piece]
+    sampled = constants.tension(states, tau, piece)
+
+    # A point near sample i lies in its step, or the previous or next step (samples are a
+    # fraction of a step apart, and the windows never leave the piece).
+    def evaluate(grid, chosen, sign):
+        s = step[chosen][:, None]
+        before, after = np.maximum(s - 1, 0), np.minimum(s + 1, steps.piece.size - 1)
+        at = np.where(grid < steps.start[s], before,
+                      np.where(grid > steps.start[s] + steps.h[s], after, s)).ravel()  # fmt: skip
+        y = steps.at((grid.ravel() - steps.start[at])[None], at)[:, 0]
+        local = constants.tension(y, grid.ravel(), np.repeat(piece[chosen], grid.shape[1]))
+        return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
+
+    least, greatest = _extremes(tau, piece, run, sampled, evaluate, count)
+    at_end = np.full(count, math.nan)
+    ends = np.r_[run[1:] != run[:-1], True]
+    at_end[run[ends]] = sampled.deployer_N[ends]
+    return [RunTension(float(a), float(b), float(c))
+            for a, b, c in zip(least, greatest, at_end, strict=True)]  # fmt: skip
+
+
+class _RunConstants:
+    """Per-run and per-piece numbers of a :class:`TaylorPieces`, as arrays to index."""
+
+    def __init__(self, table: TaylorPieces) -> None:
+        systems = [s for s, _ in table._runs]
+        self.n = np.array([o.mean_motion_rad_s for _, o in table._runs])
+        self.m = np.array([s.total_mass_kg for s in systems])
+        self.rho = np.array([s.tether_mass_kg / s.max_length_m for s in systems])
+        self.m2 = np.array([s.payload_mass_kg for s in systems])
+        self.lmax = np.array([s.max_length_m for s in systems])
+        pieces = table._pieces
+        self.run_of_piece = np.array([p[0] for p in pieces])
+        self.laws: list[LengthLaw] = []  # the distinct laws; a piece's index, -1: held fixed
+        index: dict[int, int] = {}
+        for p in pieces:
+            if p[1] is not None and id(p[1]) not in index:
+                index[id(p[1])] = len(self.laws)
+                self.laws.append(p[1])
+        self.law_of_piece = np.array([-1 if p[1] is None else index[id(p[1])] for p in pieces])
+        width = max((len(p[2]) for p in pieces), default=0)
+        self.parameters = np.full((len(pieces), max(width, 1)), math.nan)
+        for i, p in enumerate(pieces):
+            self.parameters[i, : len(p[2])] = p[2]
+
+    def tension(self, states: np.ndarray, tau: np.ndarray, piece: np.ndarray):
+        """The tension at ``states`` (the rows of ``_TENSION_ROWS``, (6, N)), at times ``tau``
+        (units of 1/n) inside ``piece`` (N,)."""
+        run = self.run_of_piece[piece]
+        n = self.n[run]
+        t_s = tau / n
+        length, speed, accel = self.lmax[run], np.zeros(tau.size), np.zeros(tau.size)
+        law_of = self.law_of_piece[piece]
+        for key, law in enumerate(self.laws):
+            idx = np.flatnonzero(law_of == key)
+            if idx.size == 0:
+                continue
+            p = tuple(self.parameters[piece[idx], : law.n_parameters].T)
+            length[idx] = law.length(t_s[idx], p, NUMPY_OPS)
+            speed[idx] = law.speed(t_s[idx], p, NUMPY_OPS)
+            accel[idx] = law.acceleration(t_s[idx], p)
+        R, dth, alpha, dalpha, gamma, dgamma = states
+        y = (R, None, None, dth, alpha, dalpha, gamma, dgamma)
+        return tension_of(
+            y, length, speed, accel, total_mass_kg=self.m[run], rho_kg_m=self.rho[run],
+            payload_mass_kg=self.m2[run], n_rad_s=n,
+        )  # fmt: skip
