@@ -1,276 +1,160 @@
-"""Command line.
+"""The command line: ``python -m pipeline COMMAND ...``; ``python -m pipeline --help`` lists
+the commands, the studies and the config groups (:func:`help_text`).
 
-    python -m pipeline +study=NAME [KEY=VALUE ...]    run a study (Hydra; --multirun works)
-    python -m pipeline report [STUDY ...] [paths.*=...] rebuild the report from stored data
-    python -m pipeline replay RUN_ID_OR_PATH          open a run's Rerun recording
-
-Exit status: 0 on success, 2 on bad input (nothing is written), 3 when a run failed.
+Every expected failure (:class:`pipeline.errors.PipelineError`) ends as one line,
+``error: <message>``, and the error's exit status (the table is in :mod:`pipeline.errors`);
+``--debug`` (or ``HYDRA_FULL_ERROR=1``) shows its traceback. Anything else is a bug: its
+traceback and a line asking to report it (:func:`run`).
 """
 
 from __future__ import annotations
 
-import functools
-import itertools
+import difflib
 import logging
-import re
+import os
+import shlex
 import sys
+import traceback
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import EXIT_BAD_INPUT, EXIT_RUN_FAILED
+from . import errors
+from .compose import (
+    CONF_DIR,
+    check_overrides,
+    compose,
+    compose_plain,
+    config_groups,
+    hydra_errors,
+    multirun_jobs,
+    normalize_overrides,
+    one_line,
+    register_plugin_configs,
+    study_descriptions,
+)
+from .errors import EXIT_RUN_FAILED, ConfigError
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+__all__ = ["compose_plain", "help_text", "main", "run"]
+
 log = logging.getLogger("pipeline")
 
+#: The committed reproduction report: rebuilt only by ``python -m pipeline reproduce``.
+COMMITTED_REPORTS = CONF_DIR.parent / "reports"
 
-def _one_line(exc: BaseException) -> str:
-    """Hydra's multi-line composition errors, as one line."""
-    text = str(exc)
-    missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
-    if missing:
-        group, name = missing.groups()
-        options = re.findall(r"^\t(\S+)$", text, flags=re.M)
-        hint = f" (available: {', '.join(options)})" if options else ""
-        return f"unknown {group} {name!r}{hint}"
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    lines = [ln for ln in lines if not ln.startswith(("To append", "object_type", "Set the env"))]
-    return "; ".join(lines) or type(exc).__name__
+_compose = compose  # the names the ``replay`` branch of main() uses
+_one_line = one_line
 
 
 def _fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    raise SystemExit(EXIT_BAD_INPUT)
+    raise ConfigError(message)
 
 
-def _compose(overrides: list[str]):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+# -- help ------------------------------------------------------------------------------------
 
-    register_plugin_configs()
-    if GlobalHydra.instance().is_initialized():  # inside the Hydra task
-        return compose(config_name="config", overrides=overrides)
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
-
-
-#: Config groups whose option is a choice of type, and the key that names the type.
-CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
+EXAMPLES = """\
+  python -m pipeline +study=single deployment.rate_mps=15 initial.roll_deg=30
+  python -m pipeline +study=fig5 'study.sweep.deployment.rate_mps={start: 5, stop: 20, step: 0.25}'
+  python -m pipeline +study=table1 system.payload_mass_kg=1000 --cfg job   # show, do not run
+  python -m pipeline -m +study=table1 system.payload_mass_kg=500,1000 \\
+      'paths.data=data/m${system.payload_mass_kg}'   # one job per mass"""
 
 
-@functools.cache
-def group_options(group: str) -> dict[str, str]:
-    """``{type name: option}`` of a choice group: its YAML files (``conf/integrator/fast.yaml``
-    holds ``engine: heyoka``) and the generated options of plug-in schemes."""
-    import yaml
-
-    key = CHOICE_GROUPS[group]
-    options: dict[str, str] = {}
-    for path in sorted((CONF_DIR / group).glob("*.yaml")):
-        node = yaml.safe_load(path.read_text()) or {}
-        options.setdefault(str(node.get(key)), path.stem)
-        options.setdefault(path.stem, path.stem)
-    if group == "deployment":
-        for name in plugin_schemes():
-            options.setdefault(name, name)
-    return options
-
-
-def plugin_schemes() -> list[str]:
-    """Registered schemes that have no YAML file in ``conf/deployment/``."""
+def help_text() -> str:
+    """The top-level help: commands, studies (from their files' headers), config groups."""
     import tetherlift as tl
 
-    files = {p.stem for p in (CONF_DIR / "deployment").glob("*.yaml")}
-    return [name for name in tl.SCHEMES if name not in files]
+    studies = study_descriptions()
+    width = max(map(len, studies)) + 2
+    study_lines = "\n".join(f"  {name:<{width}}{text}" for name, text in studies.items())
+    groups = config_groups()
+    group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
+    e = errors
+    return f"""\
+tetherlift {tl.__version__}: tethered payload raising, the paper's studies and your own.
+
+usage: python -m pipeline COMMAND [ARGS]        (--debug: show tracebacks)
+
+commands:
+  +study=NAME [KEY=VALUE ...]  run a study (also: study NAME ...); runs are cached in
+                               data/NAME/, its report goes to data/reports/
+  report [STUDY ...]           rebuild data/reports/ from the stored runs (no simulation)
+  reproduce                    run the paper's studies as configured and rebuild the
+                               committed reports/ (the only command that writes there)
+  replay RUN_ID                open a run's Rerun recording (or print how)
+  bench [--repeats N]          time the engines and the pipeline (several minutes)
+  --version, --help
+
+studies (+study=NAME; conf/study/NAME.yaml):
+{study_lines}
+
+config groups (GROUP=OPTION selects conf/GROUP/OPTION.yaml; GROUP.KEY=VALUE sets one key):
+{group_lines}
+  --cfg job prints every key of the composed config with its value, without running.
+
+options of a study run: --multirun (-m): one job per comma-separated value;
+  --cfg job|hydra|all, --resolve, --package P, --info: Hydra's, nothing is run.
+
+examples:
+{EXAMPLES}
+
+exit status: 0 ok; {e.EXIT_BAD_INPUT} bad input (nothing written); {e.EXIT_RUN_FAILED} a run \
+failed (recorded, the others finished);
+  {e.EXIT_STORAGE} results could not be written; {e.EXIT_BUSY} the study is in use by another \
+command; 130/143 interrupted.
+"""
 
 
-@functools.cache
-def register_plugin_configs() -> None:
-    """Give every plug-in scheme a ``deployment`` group option (Hydra's ConfigStore): its
-    fields with their defaults (``???`` where it has none)."""
-    from hydra.core.config_store import ConfigStore
+REPORT_HELP = """\
+usage: python -m pipeline report [STUDY ...] [paths.data=DIR] [paths.reports=DIR]
 
-    import tetherlift as tl
-    from tetherlift.validation import field_specs
+Rebuild a report from the stored runs (DIR/STUDY/metrics.parquet and the trajectories)
+without simulating: figures, tables, claims.json and index.md, in paths.reports (default
+paths.data/reports: data/reports/).
+  STUDY: {studies} (default: every study with data)
+The committed reports/ is the paper's reproduction: python -m pipeline reproduce rebuilds it.
+"""
 
-    store = ConfigStore.instance()
-    for name in plugin_schemes():
-        fields = {
-            k: "???" if f.required else f.default for k, f in field_specs(tl.SCHEMES[name]).items()
-        }
-        store.store(group="deployment", name=name, node={"scheme": name, **fields})
+REPRODUCE_HELP = """\
+usage: python -m pipeline reproduce [runner.KEY=VALUE ...] [paths.data=DIR] [paths.reports=DIR]
 
-
-CHOICE_OVERRIDE = re.compile(r"^(deployment\.scheme|integrator\.engine|release\.mode)=([\w.-]+)$")
-SWEEP_OVERRIDE = re.compile(r"^(study\.sweep\.[\w.]+)=(.*)$", re.S)
-
-
-def normalize_overrides(overrides: list[str]) -> list[str]:
-    """Let the command line say what a user means.
-
-    - ``deployment.scheme=NAME`` (``integrator.engine=``, ``release.mode=``) selects the group
-      option of that type, ``deployment=NAME``, so that its own fields come with it (the
-      uniform scheme's ``rate_mps`` does not follow the user to a two-rate scheme);
-    - a sweep leaf can be replaced by a value of another shape: ``study.sweep.K=[5, 10]`` on a
-      leaf that holds a range ``{start, stop, step}`` would make Hydra *merge* a list into a
-      mapping, which fails; such an override becomes ``~study.sweep.K`` then
-      ``+study.sweep.K=[5, 10]``.
-    """
-    from omegaconf import OmegaConf
-
-    overrides = [_choice_override(o) for o in overrides]
-    plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
-    sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
-    if not sweeps:
-        return list(overrides)
-    base = _compose(plain)
-    out = list(plain)
-    for override in sweeps:
-        key, value = SWEEP_OVERRIDE.match(override).groups()
-        if OmegaConf.select(base, key, default=None) is None:
-            out.append(override)  # not there: let Hydra say so
-        else:
-            out += [f"~{key}", f"+{key}={value}"]
-    return out
+Run the paper's studies exactly as conf/study/ configures them (cached runs are read, not
+recomputed) and rebuild the committed report, reports/, from them:
+  {studies}
+Only how and where the runs go may be changed (runner.*, paths.*); to explore, run
++study=NAME instead (its report goes to data/reports/).
+"""
 
 
-def _choice_override(override: str) -> str:
-    match = CHOICE_OVERRIDE.match(override)
-    if not match:
-        return override
-    key, value = match.groups()
-    group = key.partition(".")[0]
-    option = group_options(group).get(value)
-    return f"{group}={option}" if option else override  # unknown: validation names it
+# -- the entry point -------------------------------------------------------------------------
+
+BUG_HINT = (
+    "This is a bug in tetherlift, not a problem with your input: please report it with the "
+    "command you ran and the traceback above."
+)
 
 
-def compose_plain(*overrides: str) -> dict:
-    """The config the command line would compose for these overrides, as plain containers."""
-    from omegaconf import OmegaConf
-
-    cfg = _compose(normalize_overrides(list(overrides)))
-    return OmegaConf.to_container(cfg, resolve=True)
-
-
-def _precheck(argv: list[str]) -> list[str]:
-    """Compose every job the arguments describe before Hydra starts, so that a typo fails
-    with one line and exit status 2, having written nothing. Returns the normalized
-    overrides, for Hydra."""
-    overrides = [a for a in argv if not a.startswith("-")]
-    multirun = any(a in ("-m", "--multirun") for a in argv)
+def run(argv: list[str] | None = None) -> None:
+    """``python -m pipeline``: :func:`main`, with expected failures as one line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
+    argv = [a for a in argv if a != "--debug"]
     try:
-        overrides = normalize_overrides(overrides)
-        jobs = multirun_jobs(overrides) if multirun else [overrides]
-        for job in jobs:
-            cfg = _compose(list(job))
-            if "study" not in cfg:
-                _fail("no study given: add +study=NAME (see conf/study/)")
-            _PLANNED[tuple(job)] = _plans(cfg, list(job))
-    except SystemExit:
-        raise
-    except Exception as exc:
-        _fail(_one_line(exc))
-    return overrides
-
-
-def multirun_jobs(overrides: list[str]) -> list[list[str]]:
-    """The jobs of ``--multirun``: the product of the sweep overrides' values, as Hydra's basic
-    sweeper makes them (public parser API)."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    axes = []
-    for override in OverridesParser.create().parse_overrides(overrides):
-        if override.is_sweep_override():
-            key = override.get_key_element()
-            axes.append([f"{key}={value}" for value in override.sweep_string_iterator()])
-        else:
-            axes.append([override.input_line])
-    return [list(job) for job in itertools.product(*axes)]
-
-
-_PLANNED: dict[tuple[str, ...], list[Any]] = {}  # plans the precheck validated, by overrides
-
-
-def _plans(cfg, overrides: list[str]) -> list[Any]:
-    """The validated plans of a composed config (``all`` expands into its studies)."""
-    from omegaconf import OmegaConf
-
-    from .config import ConfigError
-    from .study import plan_study
-
-    container = OmegaConf.to_container(cfg, resolve=True)
-    includes = container["study"].get("includes")
-    try:
-        if not includes:
-            return [plan_study(container)]
-        rest = [o for o in overrides if not o.lstrip("+~").startswith("study")]
-        return [
-            plan_study(OmegaConf.to_container(_compose([f"+study={n}", *rest]), resolve=True))
-            for n in includes
-        ]
-    except ConfigError as exc:
-        _fail(str(exc))
-    raise AssertionError("unreachable")
-
-
-def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
-    """Nothing new since the report was last built from these studies' tables."""
-    index = reports_dir / "index.md"
-    if not index.is_file() or any(p.stats.get("rewritten", True) for p in plans):
-        return False
-    newest = max((p.study_dir / "metrics.parquet").stat().st_mtime for p in plans)
-    return index.stat().st_mtime >= newest
-
-
-def _report(studies: list[str], data_dir: Path, reports_dir: Path) -> None:
-    from .report import STUDIES, build_report
-
-    studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
-    if not studies:
-        return
-    written = build_report(data_dir, reports_dir, studies)
-    log.info("report: %d files in %s", len(written), reports_dir)
-
-
-def run_main(cfg) -> int:
-    """The Hydra task: run the study (or each study of ``all``) and rebuild its report."""
-    from hydra.core.hydra_config import HydraConfig
-
-    from .study import run_plan
-
-    overrides = list(HydraConfig.get().overrides.task)
-    plans = _PLANNED.pop(tuple(overrides), None) or _plans(cfg, overrides)
-    failed = 0
-    for plan in plans:
-        failed += run_plan(plan)["failed"]
-    if _report_is_current(plans, Path(cfg.paths.reports)):
-        log.info(
-            "report: up to date in %s (python -m pipeline report rebuilds it)", cfg.paths.reports
-        )
-    else:
-        _report([p.name for p in plans], Path(cfg.paths.data), Path(cfg.paths.reports))
-    if failed:
-        log.error("%d run(s) failed; see status_reason in metrics.parquet", failed)
-    return EXIT_RUN_FAILED if failed else 0
-
-
-def _hydra_entry(argv: list[str]) -> None:
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
-    codes: list[int] = []
-
-    @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
-    def task(cfg) -> None:
-        code = run_main(cfg)
-        codes.append(code)
-        if HydraConfig.get().mode != RunMode.MULTIRUN and code:
-            raise SystemExit(code)
-
-    sys.argv = [sys.argv[0], *argv]
-    task()
-    if any(codes):
-        raise SystemExit(max(codes))
+        main(argv)
+    except errors.PipelineError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(exc.exit_status) from None
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        print("interrupted: run the same command to resume", file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception:
+        traceback.print_exc()
+        print(BUG_HINT, file=sys.stderr)
+        raise SystemExit(1) from None
 
 
 def _split_words(args: list[str]) -> tuple[list[str], list[str]]:
@@ -278,7 +162,12 @@ def _split_words(args: list[str]) -> tuple[list[str], list[str]]:
     return words, [a for a in args if "=" in a]
 
 
+HELP_WORDS = ("-h", "--help", "help")
+COMMANDS = ("study", "report", "reproduce", "replay", "bench", "help")
+
+
 def main(argv: list[str] | None = None) -> None:
+    """The commands; expected failures raise :class:`~pipeline.errors.PipelineError`."""
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     if argv and argv[0] == "replay":
@@ -293,19 +182,349 @@ def main(argv: list[str] | None = None) -> None:
             _fail(_one_line(exc))
         raise SystemExit(replay(words[0], Path(cfg.paths.data)))
     if argv and argv[0] == "report":
-        from .report import run_report_cli
+        raise SystemExit(report_command(argv[1:]))
+    if argv and argv[0] == "reproduce":
+        raise SystemExit(reproduce_command(argv[1:]))
+    if argv and argv[0] == "bench":
+        from .bench import main as bench_main
 
-        studies, overrides = _split_words(argv[1:])
-        try:
-            cfg = _compose(overrides)
-        except Exception as exc:
-            _fail(_one_line(exc))
-        raise SystemExit(run_report_cli(studies, Path(cfg.paths.data), Path(cfg.paths.reports)))
-    if argv and not argv[0].startswith("-") and "=" not in argv[0]:
-        _fail(f"unknown command {argv[0]!r} (commands: report, replay; or +study=NAME)")
-    overrides = _precheck(argv)
-    _hydra_entry([a for a in argv if a.startswith("-")] + overrides)
+        print("bench: several minutes (about 7 on 2 busy cores); Ctrl-C stops it", file=sys.stderr)
+        bench_main(argv[1:])
+        raise SystemExit(0)
+    if not argv or argv[0] in HELP_WORDS or any(a in ("-h", "--help") for a in argv):
+        print(help_text(), end="")
+        raise SystemExit(0)
+    if argv[0] in ("--version", "-V", "version"):
+        import tetherlift as tl
+
+        print(f"tetherlift {tl.__version__}")
+        raise SystemExit(0)
+    if argv[0] == "study":
+        if len(argv) < 2 or "=" in argv[1] or argv[1].startswith("-"):
+            _fail("usage: python -m pipeline study NAME [KEY=VALUE ...] (or +study=NAME ...)")
+        argv = [f"+study={argv[1]}", *argv[2:]]
+    elif not argv[0].startswith(("-", "+", "~")) and "=" not in argv[0]:
+        close = difflib.get_close_matches(argv[0], COMMANDS, n=1)
+        hint = f"; did you mean {close[0]}?" if close else ""
+        _fail(
+            f"unknown command {argv[0]!r} (commands: {', '.join(COMMANDS[1:-1])}, or "
+            f"+study=NAME{hint}; python -m pipeline --help)"
+        )
+    raise SystemExit(study_command(argv))
+
+
+# -- study runs ------------------------------------------------------------------------------
+
+
+@dataclass
+class Flags:
+    """The ``-``-options of a study run."""
+
+    multirun: bool = False
+    hydra: list[str] = field(default_factory=list)  #: Hydra's own: --cfg, --info, ...
+
+
+#: Hydra's options that print something about the config and run nothing, with their values.
+HYDRA_VALUE_OPTIONS = {
+    "--cfg": ("job", "hydra", "all"),
+    "-c": ("job", "hydra", "all"),
+    "--package": None,
+    "-p": None,
+}
+HYDRA_INFO_VALUES = ("all", "config", "defaults", "defaults-tree", "plugins", "searchpath")
+
+
+def split_flags(argv: list[str]) -> tuple[Flags, list[str]]:
+    """The options and the overrides of a study run; ``--cfg job`` (a space) as Hydra takes it."""
+    flags, overrides = Flags(), []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        name, eq, value = arg.partition("=")
+        if not arg.startswith("-"):
+            overrides.append(arg)
+        elif arg in ("-m", "--multirun"):
+            flags.multirun = True
+        elif arg in ("--resolve", "--hydra-help"):
+            flags.hydra.append(arg)
+        elif name in HYDRA_VALUE_OPTIONS:
+            if not eq:
+                if i + 1 >= len(argv):
+                    _fail(f"{arg} needs a value, e.g. {arg} job")
+                i += 1
+                value = argv[i]
+            allowed = HYDRA_VALUE_OPTIONS[name]
+            if allowed and value not in allowed:
+                _fail(f"{name} takes one of {', '.join(allowed)}, got {value!r}")
+            flags.hydra += [name, value]
+        elif name in ("--info", "-i"):
+            flags.hydra.append(name)
+            nxt = value if eq else (argv[i + 1] if i + 1 < len(argv) else "")
+            if nxt in HYDRA_INFO_VALUES:
+                flags.hydra.append(nxt)
+                i += 0 if eq else 1
+        else:
+            _fail(f"unknown option {arg} (python -m pipeline --help lists the options)")
+        i += 1
+    return flags, overrides
+
+
+def study_command(argv: list[str]) -> int:
+    """``+study=NAME [KEY=VALUE ...]``: validate every job, then run them, each with its report."""
+    flags, overrides = split_flags(argv)
+    check_overrides(overrides, multirun=flags.multirun)
+    if flags.hydra:
+        return _hydra_info(flags, overrides)
+    jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
+    planned = [plans_of(normalize_overrides(job)) for job in jobs]  # all checked before any run
+    code = 0
+    for i, (job, plans) in enumerate(zip(jobs, planned, strict=True)):
+        if flags.multirun:
+            log.info("job %d of %d: %s", i + 1, len(jobs), shlex.join(job))
+        code = max(code, run_job(plans))
+    return code
+
+
+def _hydra_info(flags: Flags, overrides: list[str]) -> int:
+    """Hand ``--cfg``/``--info``/... to Hydra's own entry point: it prints, runs nothing."""
+    import hydra
+
+    register_plugin_configs()
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
+    def task(cfg) -> None:
+        raise AssertionError("Hydra runs no task with --cfg or --info")
+
+    multirun = ["--multirun"] if flags.multirun else []
+    sys.argv = [sys.argv[0], *multirun, *flags.hydra, *normalize_overrides(overrides)]
+    task()
+    return 0
+
+
+def plans_of(overrides: list[str]) -> list[Any]:
+    """The validated plans of one job (``all`` expands into its studies); writes nothing."""
+    from omegaconf import OmegaConf
+
+    from .study import plan_study
+
+    try:
+        container = OmegaConf.to_container(compose(overrides), resolve=True)
+    except hydra_errors() as exc:
+        raise ConfigError(one_line(exc)) from None
+    if "study" not in container:
+        raise ConfigError("no study given: add +study=NAME (python -m pipeline --help lists them)")
+    includes = container["study"].get("includes")
+    if not includes:
+        plans = [plan_study(container)]
+    else:
+        rest = [o for o in overrides if not o.lstrip("+~").startswith("study")]
+        plans = [plan_study(compose_plain(f"+study={name}", *rest)) for name in includes]
+    if _writes_report(plans):
+        refuse_committed_reports(plans[0].reports_dir)
+    return plans
+
+
+def _writes_report(plans: list[Any]) -> bool:
+    from .report import STUDIES
+
+    return any(p.name in STUDIES for p in plans)
+
+
+def _is_committed_reports(path: Path) -> bool:
+    return Path(path).expanduser().resolve() == COMMITTED_REPORTS.resolve()
+
+
+def refuse_committed_reports(path: Path) -> None:
+    """Exploring never rewrites the committed report."""
+    if _is_committed_reports(path):
+        raise ConfigError(
+            f"paths.reports={path} is the committed paper report, rebuilt only by "
+            "`python -m pipeline reproduce`; leave paths.reports to its default "
+            "(paths.data/reports) or give another directory"
+        )
+
+
+def run_job(plans: list[Any]) -> int:
+    """Run a job's plans, then rebuild its report (or show a single run's result)."""
+    from .study import run_plan
+
+    failed = 0
+    for plan in plans:
+        failed += run_plan(plan)["failed"]
+    data_dir = plans[0].study_dir.parent
+    if _writes_report(plans):
+        if _report_is_current(plans, plans[0].reports_dir):
+            log.info(
+                "report: up to date in %s (python -m pipeline report rebuilds it)",
+                plans[0].reports_dir / "index.md",
+            )
+        else:
+            write_report([p.name for p in plans], data_dir, plans[0].reports_dir)
+    for plan in plans:
+        if plan.name == "single" or len(plan.specs) == 1:
+            show_runs(plan)
+        elif plan.stats.get("failed"):
+            show_failures(plan)
+    return EXIT_RUN_FAILED if failed else 0
+
+
+def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
+    """Nothing new since the report was last built from these studies' tables."""
+    index = reports_dir / "index.md"
+    if not index.is_file() or any(p.stats.get("rewritten", True) for p in plans):
+        return False
+    newest = max((p.study_dir / "metrics.parquet").stat().st_mtime for p in plans)
+    return index.stat().st_mtime >= newest
+
+
+def write_report(studies: list[str], data_dir: Path, reports_dir: Path) -> list[Path]:
+    """Rebuild the report of ``studies`` and say where it is."""
+    from .report import STUDIES, build_report
+
+    studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
+    if not studies:
+        return []
+    written = build_report(data_dir, reports_dir, studies)
+    log.info("report: %s (%d files written in %s)", reports_dir / "index.md", len(written),
+             reports_dir)  # fmt: skip
+    return written
+
+
+# -- what a run gives ------------------------------------------------------------------------
+
+REASONS = {
+    "tumbling": "the tether rotates backwards through both verticals",
+    "flipped": "the payload stays below the orbiter",
+    "timeout": "no upward crossing of the local vertical within release.max_wait_orbits",
+}
+
+
+def run_summary(row: Any, replay_target: str | None = None) -> str:
+    """A run's outcome as a user reads it: status (and why), the gains, the release time."""
+    import math
+
+    import tetherlift as tl
+
+    rid, status, reason = row["run_id"], row["status"], row.get("status_reason") or ""
+    if status == tl.FAILED:
+        return f"run {rid}: failed: {reason}"
+    if status != tl.RELEASED:
+        why = REASONS.get(reason, reason)
+        return f"run {rid}: {status} ({reason}: {why}); no release, no new orbit"
+    e = row.get("orbit.eccentricity", 0.0)
+    period_s = tl.InitialOrbit(float(row["orbit.perigee_radius_km"]), float(e or 0.0)).period_s
+    t_s = float(row["release_time_s"])
+    lines = [
+        f"run {rid}: released",
+        f"  pitch rate at release delta  {row['delta']:.4f} n (units of the mean motion)",
+        f"  apogee gain                  {row['apogee_gain_km']:,.1f} km (Ra2 - Ra, Eq. 12)",
+        f"  semimajor-axis gain          {row['semimajor_axis_gain_km']:,.1f} km",
+        f"  inclination change           {row['inclination_change_deg']:.4f} deg",
+        f"  release time                 {t_s:,.0f} s ({t_s / period_s:.2f} orbits)",
+    ]
+    dep = row.get("deployment_end_s", math.nan)
+    if dep == dep and dep > 0:  # not NaN: a deployment ran
+        lines[-1] += f", {(t_s - dep) / period_s:.2f} orbits after deployment ended"
+    if replay_target:
+        lines.append(f"  replay: python -m pipeline replay {replay_target}")
+    return "\n".join(lines)
+
+
+def show_runs(plan: Any) -> None:
+    """Print each run of a (small) study with its result, and how to replay it."""
+    from .sinks import SINKS
+    from .study import results
+
+    frame = results(plan)
+    print(f"{plan.name}: {plan.study_dir / 'metrics.parquet'}")
+    for _, row in frame.iterrows():
+        target = None
+        if plan.trajectories:
+            recording = plan.study_dir / "runs" / row["run_id"] / SINKS["rerun"].file_name
+            target = row["run_id"] if recording.is_file() else None
+        print(run_summary(row, target))
+
+
+def show_failures(plan: Any, limit: int = 3) -> None:
+    from .study import results
+
+    frame = results(plan)
+    failed = frame[frame["status"] == "failed"]
+    for _, row in failed.head(limit).iterrows():
+        log.error("failed: run %s: %s", row["run_id"], row["status_reason"])
+    log.error(
+        "%d of %d run(s) failed; each has status=failed and its message in status_reason of %s",
+        len(failed), len(frame), plan.study_dir / "metrics.parquet",
+    )  # fmt: skip
+
+
+# -- report and reproduce --------------------------------------------------------------------
+
+
+def _paths(overrides: list[str], command: str) -> tuple[Path, Path]:
+    """``paths.data`` and ``paths.reports`` of a command that takes only ``paths.*``."""
+    from omegaconf import OmegaConf
+
+    bad = [o for o in overrides if not o.startswith("paths.")]
+    if bad:
+        _fail(f"{command} takes only paths.data=DIR and paths.reports=DIR, got {bad[0]}")
+    check_overrides(overrides)
+    try:
+        cfg = OmegaConf.to_container(compose(overrides), resolve=True)
+    except hydra_errors() as exc:
+        raise ConfigError(one_line(exc)) from None
+    return Path(cfg["paths"]["data"]), Path(cfg["paths"]["reports"])
+
+
+def report_command(args: list[str]) -> int:
+    """``python -m pipeline report [STUDY ...]``: rebuild a report from the stored data."""
+    from .report import STUDIES, run_report_cli
+
+    if any(a in HELP_WORDS for a in args):
+        print(REPORT_HELP.format(studies=", ".join(STUDIES)), end="")
+        return 0
+    studies, overrides = _split_words(args)
+    data_dir, reports_dir = _paths(overrides, "report")
+    refuse_committed_reports(reports_dir)
+    return run_report_cli(studies, data_dir, reports_dir)
+
+
+def reproduce_command(args: list[str]) -> int:
+    """``python -m pipeline reproduce``: the paper's studies as configured, then the committed
+    report rebuilt from them."""
+    from .report import STUDIES, build_report
+    from .study import plan_study, run_plan
+
+    if any(a in HELP_WORDS for a in args):
+        print(REPRODUCE_HELP.format(studies=", ".join(STUDIES)), end="")
+        return 0
+    flags, overrides = split_flags(args)
+    if flags.multirun or flags.hydra:
+        _fail("reproduce takes no --multirun or Hydra options")
+    allowed = ("runner.", "runner=", "paths.data=", "paths.reports=", "hydra.")
+    bad = [o for o in overrides if not o.startswith(allowed)]
+    if bad:
+        _fail(
+            f"reproduce runs the paper's studies as configured; it takes only runner.* and "
+            f"paths.*, got {bad[0]} (to explore, run +study=NAME {bad[0]})"
+        )
+    if not any(o.startswith("paths.reports=") for o in overrides):
+        overrides = [*overrides, f"paths.reports={COMMITTED_REPORTS}"]
+    plans = [plan_study(compose_plain(f"+study={s}", *overrides)) for s in STUDIES]
+    failed = sum(run_plan(plan)["failed"] for plan in plans)
+    data_dir, reports_dir = plans[0].study_dir.parent, plans[0].reports_dir
+    written = build_report(data_dir, reports_dir, list(STUDIES))
+    where = "reports/ (committed)" if _is_committed_reports(reports_dir) else str(reports_dir)
+    log.info(
+        "reproduce: %d files of %s rebuilt from %s; the index: %s",
+        len(written), where, data_dir, reports_dir / "index.md",
+    )  # fmt: skip
+    if _is_committed_reports(reports_dir):
+        log.info("reproduce: `git status reports` shows whether anything changed")
+    if failed:
+        log.error("reproduce: %d run(s) failed; see status_reason in the metrics tables", failed)
+    return EXIT_RUN_FAILED if failed else 0
 
 
 if __name__ == "__main__":
-    main()
+    run()

@@ -1,4 +1,5 @@
-"""The command line, as a user runs it: bad input, exit status, no stray files, resume."""
+"""The command line, as a user runs it: help, bad input, exit status, no stray files, resume,
+what a run shows, and where reports go."""
 
 import os
 import signal
@@ -9,6 +10,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+
+import tetherlift as tl
+from pipeline.compose import study_descriptions
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -53,6 +59,26 @@ BAD_INPUT = [
     (["+study=single", "runner.workers=0"], "runner.workers must be a positive integer"),
     (["deployment.rate_mps=3"], "no study given"),
     (["frobnicate"], "unknown command 'frobnicate'"),
+    # The commonest typos: one line naming the key, with a suggestion from the dataclasses.
+    (["+study=single", "deployment.rate=5"], "did you mean deployment.rate_mps?"),
+    (["deployment.rate=5"], "unknown key deployment.rate (did you mean deployment.rate_mps?)"),
+    (["+study=single", "foo=1"], "foo=1: unknown key foo"),
+    (["+study=single", "+foo=1"], "+foo=1: unknown key foo"),  # Hydra alone would accept it
+    (["+study=single", "rate_mps=5"], "did you mean deployment.rate_mps?"),
+    (["study=fig5"], "use +study=fig5"),
+    (
+        ["+study=single", "deployment.c_over_n=0.8"],
+        "not a field of the 'uniform' scheme (its fields: rate_mps); it belongs to "
+        "deployment.scheme=exponential",
+    ),
+    (["+study=single", "outputs.trajectory=false"], "did you mean outputs.trajectories?"),
+    (["+study=single", "runner.address=tcp://x:1"], "it is a key of runner=dask"),
+    (["+study=single", "system.payload_mass_kg=500,1000"], "add --multirun"),
+    (["+study=single", "--frobnicate"], "unknown option --frobnicate"),
+    (["+study=single", "--cfg"], "--cfg takes one of job, hydra, all"),
+    (["reproduce", "deployment.rate_mps=5"], "reproduce runs the paper's studies as configured"),
+    (["report", "fig9"], "unknown study 'fig9'"),
+    (["report", "fig5"], "run python -m pipeline +study=fig5 first"),
 ]
 
 
@@ -98,6 +124,23 @@ def test_multirun_sweeps_whole_studies(tmp_path):
     frame = pd.read_parquet(tmp_path / "d/table1/metrics.parquet")
     assert len(frame) == 5  # the last job's table; both jobs' runs are in the journal
     assert {p.name for p in tmp_path.iterdir()} <= {"d", "r"}
+    assert not [p for p in tmp_path.rglob("*") if "multirun" in p.name]  # no Hydra sweep dir
+    assert "job 1 of 2: +study=table1 system.payload_mass_kg=500" in out.stderr
+
+
+def test_multirun_jobs_report_apart_and_say_which_is_not_the_papers(tmp_path):
+    out = cli(
+        "-m", "+study=table1", "system.payload_mass_kg=500,1000",
+        "paths.data=data/m${system.payload_mass_kg}", cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["m1000", "m500"]
+    paper = (tmp_path / "data/m500/reports/index.md").read_text()
+    other = (tmp_path / "data/m1000/reports/index.md").read_text()
+    assert "Configuration: the paper's" in paper and "Not the paper's" not in paper
+    assert "**Not the paper's configuration: table1.**" in other
+    assert "system.payload_mass_kg = 1000 (paper's study: 500)" in other
+    assert "data/m1000/reports/index.md" in out.stderr  # each job says where its report is
 
 
 def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
@@ -148,3 +191,158 @@ def test_replay_prints_the_command_without_a_display(tmp_path):
     assert "recording.rrd" in shown.stdout and "rerun " in shown.stdout
     missing = cli("replay", "0123456789abcdef", "paths.data=d", cwd=tmp_path)
     assert missing.returncode == 2
+
+
+# -- help, version, Hydra's options ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("args", [[], ["--help"], ["-h"], ["help"], ["+study=fig5", "--help"]])
+def test_help_lists_commands_studies_groups_and_an_example(tmp_path, args):
+    out = cli(*args, cwd=tmp_path, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for command in ("+study=NAME", "report", "reproduce", "replay", "bench"):
+        assert command in out.stdout
+    for study, description in study_descriptions().items():
+        assert description and f"{study}  " in out.stdout and description in out.stdout
+    for group in ("system", "orbit", "deployment", "integrator", "runner", "outputs", "paths"):
+        assert f"\n  {group} " in out.stdout
+    assert "python -m pipeline +study=single deployment.rate_mps=15" in out.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["report", "reproduce"])
+def test_command_help(tmp_path, command):
+    out = cli(command, "--help", cwd=tmp_path, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: python -m pipeline {command}")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_version_is_the_package_version(tmp_path):
+    out = cli("--version", cwd=tmp_path, timeout=60)
+    assert out.returncode == 0 and out.stdout == f"tetherlift {tl.__version__}\n"
+    from importlib.metadata import version
+
+    assert version("tetherlift") == tl.__version__  # pyproject reads it from the package
+
+
+@pytest.mark.parametrize("form", [["--cfg", "job"], ["--cfg=job"], ["-c", "job"]])
+def test_cfg_job_prints_the_config_and_runs_nothing(tmp_path, form):
+    out = cli("+study=single", "deployment.rate_mps=15", *form, cwd=tmp_path, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "rate_mps: 15" in out.stdout and "study:\n  name: single" in out.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- what a run shows ------------------------------------------------------------------------
+
+
+def test_a_single_run_shows_its_result(tmp_path):
+    out = cli(
+        "+study=single", "deployment.rate_mps=15", "initial.roll_deg=30", "paths.data=d",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    row = pd.read_parquet(tmp_path / "d/single/metrics.parquet").iloc[0]
+    assert row["status"] == "released"
+    text = out.stdout
+    assert f"run {row['run_id']}: released" in text
+    assert f"delta  {row['delta']:.4f} n" in text
+    assert f"apogee gain                  {row['apogee_gain_km']:,.1f} km" in text
+    assert f"semimajor-axis gain          {row['semimajor_axis_gain_km']:,.1f} km" in text
+    assert f"inclination change           {row['inclination_change_deg']:.4f} deg" in text
+    assert f"release time                 {row['release_time_s']:,.0f} s" in text
+    assert f"replay: python -m pipeline replay {row['run_id']}" in text
+    assert (tmp_path / "d/single/runs" / row["run_id"] / "recording.rrd").is_file()
+
+
+def test_a_failed_single_run_shows_its_message(tmp_path):
+    out = cli(
+        "+study=single", "deployment.rate_mps=1", "integrator=reference",
+        "integrator.max_rhs_evaluations=5000", "outputs.trajectories=false", "paths.data=d",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 3, out.stderr
+    row = pd.read_parquet(tmp_path / "d/single/metrics.parquet").iloc[0]
+    assert row["status"] == "failed"
+    assert f"run {row['run_id']}: failed: {row['status_reason']}" in out.stdout
+    assert "max_rhs_evaluations=5000" in out.stdout
+
+
+# -- where reports go ------------------------------------------------------------------------
+
+
+def test_a_study_reports_under_its_data_directory_and_says_where(tmp_path):
+    out = cli("+study=table1", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "data/reports/table1.md").is_file()
+    assert "report: data/reports/index.md" in out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+    again = cli("report", cwd=tmp_path, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert "report: data/reports/index.md" in again.stdout
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["+study=table1", f"paths.reports={REPO / 'reports'}"],
+        ["+study=all", f"paths.reports={REPO / 'reports'}"],
+        ["report", f"paths.reports={REPO / 'reports'}"],
+    ],
+)
+def test_exploring_never_writes_the_committed_report(tmp_path, args):
+    before = {p.name: p.stat().st_mtime_ns for p in (REPO / "reports").iterdir()}
+    out = cli(*args, "paths.data=d", cwd=tmp_path, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert "is the committed paper report, rebuilt only by `python -m pipeline reproduce`" in (
+        out.stderr
+    )
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert {p.name: p.stat().st_mtime_ns for p in (REPO / "reports").iterdir()} == before
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- one line for expected failures, a traceback for bugs ------------------------------------
+
+INJECT = """
+import sys
+import pipeline.study
+from pipeline import errors
+def failing(plan):
+    raise {error}
+pipeline.study.run_plan = failing
+from pipeline.__main__ import run
+run(sys.argv[1:])
+"""
+
+
+@pytest.mark.parametrize(
+    ("error", "status", "line"),
+    [
+        ('errors.StudyBusy("study table1 is in use by pid 1")', 5, "error: study table1 is in use"),
+        ('errors.StorageError("disk full: d/x (errno 28)")', 4, "error: disk full: d/x"),
+        ('errors.Interrupted("interrupted: 3 of 5 runs kept", 15)', 143, "error: interrupted"),
+    ],
+)
+def test_an_expected_failure_is_one_line_with_its_exit_status(tmp_path, error, status, line):
+    code = INJECT.format(error=error)
+    args = [sys.executable, "-c", code, "+study=table1", "paths.data=d"]
+    out = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == status, out.stderr
+    assert out.stderr.strip().splitlines()[-1].startswith(line)
+    assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    debug = subprocess.run([*args, "--debug"], cwd=tmp_path, capture_output=True, text=True)
+    assert debug.returncode == status
+    assert "Traceback (most recent call last)" in debug.stderr and line in debug.stderr
+
+
+def test_a_bug_shows_its_traceback_and_asks_to_report_it(tmp_path):
+    code = INJECT.format(error='KeyError("a bug")')
+    out = subprocess.run(
+        [sys.executable, "-c", code, "+study=table1", "paths.data=d"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "Traceback (most recent call last)" in out.stderr and "KeyError: 'a bug'" in out.stderr
+    assert out.stderr.strip().splitlines()[-1].startswith("This is a bug in tetherlift")

@@ -1,6 +1,7 @@
 # @package _global_
-# Every artefact of the paper: Figs. 3-7 and Table 1, each study with its own grid.
-# Run: python -m pipeline +study=all   (then: python -m pipeline report)
+# Every paper artefact: Figs. 3-7 and Table 1 (about 1,000 runs).
+# Run: python -m pipeline +study=all   (report: data/reports/index.md; the committed reports/
+#      is rebuilt by python -m pipeline reproduce, which runs these and the dispersion study)
 study:
   name: all
   includes: [fig3, fig4, fig5, fig6, fig7, table1]

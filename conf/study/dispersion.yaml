@@ -1,8 +1,9 @@
 # @package _global_
-# Monte Carlo dispersion around a nominal deployment: how robust is a chosen rate? N sampled
-# runs (deployment-rate error, initial pitch/roll and their rates) around the circular paper
-# system at 13.3 m/s, the k = 4 peak of the Fig. 5 gain curve (53.4/4 m/s); the report gives
-# the distribution of apogee gain and inclination change and P(gain < valley_threshold_km).
+# Monte Carlo (not in the paper): 2,000 runs around the 13.3 m/s peak.
+# How robust is a chosen rate? N sampled runs (deployment-rate error, initial pitch/roll and
+# their rates) around the circular paper system at 13.3 m/s, the k = 4 peak of the Fig. 5 gain
+# curve (53.4/4 m/s); the report gives the distribution of apogee gain and inclination change
+# and P(gain < valley_threshold_km) with its 95 % Wilson score interval.
 # Run: python -m pipeline +study=dispersion   (smaller/other draw: study.dispersion.n=200
 #      study.dispersion.seed=7; another nominal: deployment.rate_mps=15; wider roll:
 #      study.dispersion.distributions.initial.roll_deg.std=5; another shape: first

@@ -1,6 +1,6 @@
 # @package _global_
-# Fig. 3: pitch and roll during uniform deployment and until release,
-# a) 15 m/s with initial roll 30 deg, b) 25 m/s with initial roll 60 deg (circular case).
+# Fig. 3: pitch and roll to release; 15 m/s, roll 30 deg; 25 m/s, 60 deg.
+# Uniform deployment on the circular orbit, two runs with trajectories (the report reads them).
 # Run: python -m pipeline +study=fig3
 defaults:
   - override /deployment: uniform

@@ -1,6 +1,6 @@
 # @package _global_
-# Fig. 4: continual pitch drift during exponential deployment when c/n > 0.75; the nominal
-# 10 m/s case (c/n = 0.95) and a sweep of c/n around the 0.75 threshold.
+# Fig. 4: pitch drift in exponential deployment, c/n across 0.75.
+# The nominal 10 m/s case (c/n = 0.95) and c/n from 0.6 to 0.95, with trajectories.
 # Run: python -m pipeline +study=fig4
 defaults:
   - override /deployment: exponential

@@ -1,5 +1,5 @@
 # @package _global_
-# Fig. 6: apogee gain vs roll amplitude gamma_a for pitch amplitudes alpha_a = 0..80 deg.
+# Fig. 6: apogee gain vs roll amplitude, for pitch amplitudes 0-80 deg.
 # Tether at full length on the circular orbit, started at the trailing extreme of the swing
 # (pitch = -alpha_a, roll = gamma_a, rates 0), released at the next upward vertical crossing.
 # Run: python -m pipeline +study=fig6

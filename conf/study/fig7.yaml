@@ -1,6 +1,6 @@
 # @package _global_
-# Fig. 7: inclination change of the payload's orbit vs uniform deployment rate, for initial
-# roll 10, 20 and 30 deg (zero roll rate).
+# Fig. 7: inclination change vs uniform rate, for roll 10/20/30 deg.
+# Zero initial roll rate, circular case.
 # Run: python -m pipeline +study=fig7
 defaults:
   - override /deployment: uniform

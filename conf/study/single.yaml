@@ -1,5 +1,5 @@
 # @package _global_
-# One run from the base configuration and the command-line overrides.
+# One run with the command line's overrides; prints its result.
 # Run: python -m pipeline +study=single deployment.rate_mps=15 initial.roll_deg=30
 study:
   name: single

@@ -1,6 +1,7 @@
 # @package _global_
-# Table 1: apogee gain and semimajor-axis increase vs eccentricity for the elliptic system,
-# released at perigee with the tether vertical and pitch rate 0.1 (reconstruction: NOTES.md).
+# Table 1: gains vs eccentricity, released at perigee (no integration).
+# The elliptic system, released with the tether vertical and pitch rate 0.1 in units of the
+# local orbital rate at perigee (the reading of the text: docs/model.md, "Table 1").
 # Run: python -m pipeline +study=table1   (any e in [0, 1): 'study.sweep.orbit.eccentricity=[0,0.3]')
 defaults:
   - override /system: elliptic_paper

@@ -1,0 +1,387 @@
+"""Composing configs from ``conf/`` with Hydra, and checking what a user types.
+
+Everything that turns ``KEY=VALUE`` overrides into a composed config lives here:
+:func:`compose` and :func:`compose_plain`, the normalization of what a user means
+(:func:`normalize_overrides`), the check that names a mistyped key with a suggestion
+(:func:`check_overrides`), the jobs of ``--multirun`` (:func:`multirun_jobs`), Hydra's errors
+as one line (:func:`one_line`), what the help lists (:func:`study_descriptions`,
+:func:`config_groups`), and the paper's configuration of a study, against which the report
+tells whether a study's data is the paper's (:func:`paper_result_config`).
+
+The run sections' keys come from :data:`pipeline.config.SECTIONS` (the physics dataclasses);
+the other sections' keys from the YAML files of their groups. Nothing here lists keys.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import itertools
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .config import SECTIONS, check_key, flatten
+from .errors import ConfigError
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+#: Config groups whose option is a choice of type, and the key that names the type.
+CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
+
+
+def compose(overrides: list[str]):
+    """The composed config (an OmegaConf node) for ``overrides``, as Hydra composes it."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_plugin_configs()
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra application
+        return hydra_compose(config_name="config", overrides=overrides)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=overrides)
+
+
+def compose_plain(*overrides: str) -> dict:
+    """The config the command line would compose for these overrides, as plain containers."""
+    from omegaconf import OmegaConf
+
+    cfg = compose(normalize_overrides(check_overrides(list(overrides))))
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def one_line(exc: BaseException) -> str:
+    """Hydra's (often multi-line) composition error, as one line."""
+    text = str(exc)
+    missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
+    if missing:
+        group, name = missing.groups()
+        options = re.findall(r"^\t(\S+)$", text, flags=re.M)
+        hint = f" (available: {', '.join(options)})" if options else ""
+        if group == "study":
+            hint += "; python -m pipeline --help lists the studies"
+        return f"unknown {group} {name!r}{hint}"
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    lines = [ln for ln in lines if not ln.startswith(("To append", "object_type", "Set the env"))]
+    return "; ".join(lines) or type(exc).__name__
+
+
+def hydra_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions by which Hydra and OmegaConf refuse input: bad input, not bugs."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return (HydraException, OmegaConfBaseException)
+
+
+# -- the groups, their options, the studies --------------------------------------------------
+
+
+@functools.cache
+def config_groups() -> dict[str, list[str]]:
+    """``{group: [option, ...]}``: the directories of ``conf/`` and their YAML files (plug-in
+    schemes are options of ``deployment`` too)."""
+    import yaml
+
+    defaults = yaml.safe_load((CONF_DIR / "config.yaml").read_text()).get("defaults", [])
+    order = [next(iter(d)) for d in defaults if isinstance(d, dict)]  # the defaults list's order
+    dirs = sorted((d for d in CONF_DIR.iterdir() if d.is_dir()), key=lambda d: d.name)
+    dirs.sort(key=lambda d: order.index(d.name) if d.name in order else len(order))
+    groups = {d.name: sorted(p.stem for p in d.glob("*.yaml")) for d in dirs}
+    groups["deployment"] += plugin_schemes()
+    return groups
+
+
+@functools.cache
+def group_options(group: str) -> dict[str, str]:
+    """``{type name: option}`` of a choice group: its YAML files (``conf/integrator/fast.yaml``
+    holds ``engine: heyoka``) and the generated options of plug-in schemes."""
+    import yaml
+
+    key = CHOICE_GROUPS[group]
+    options: dict[str, str] = {}
+    for path in sorted((CONF_DIR / group).glob("*.yaml")):
+        node = yaml.safe_load(path.read_text()) or {}
+        options.setdefault(str(node.get(key)), path.stem)
+        options.setdefault(path.stem, path.stem)
+    if group == "deployment":
+        for name in plugin_schemes():
+            options.setdefault(name, name)
+    return options
+
+
+def plugin_schemes() -> list[str]:
+    """Registered schemes that have no YAML file in ``conf/deployment/``."""
+    import tetherlift as tl
+
+    files = {p.stem for p in (CONF_DIR / "deployment").glob("*.yaml")}
+    return [name for name in tl.SCHEMES if name not in files]
+
+
+@functools.cache
+def register_plugin_configs() -> None:
+    """Give every plug-in scheme a ``deployment`` group option (Hydra's ConfigStore): its
+    fields with their defaults (``???`` where it has none)."""
+    from hydra.core.config_store import ConfigStore
+
+    import tetherlift as tl
+    from tetherlift.validation import field_specs
+
+    store = ConfigStore.instance()
+    for name in plugin_schemes():
+        fields = {
+            k: "???" if f.required else f.default for k, f in field_specs(tl.SCHEMES[name]).items()
+        }
+        store.store(group="deployment", name=name, node={"scheme": name, **fields})
+
+
+@functools.cache
+def study_descriptions() -> dict[str, str]:
+    """``{study: one-line description}``: the first comment line of each study file's header
+    (after ``# @package _global_``)."""
+    out = {}
+    for path in sorted((CONF_DIR / "study").glob("*.yaml")):
+        lines = [ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")]
+        lines = [ln for ln in lines if ln and not ln.startswith("@package")]
+        out[path.stem] = lines[0] if lines else ""
+    return out
+
+
+# -- what a user types -----------------------------------------------------------------------
+
+CHOICE_OVERRIDE = re.compile(r"^(deployment\.scheme|integrator\.engine|release\.mode)=([\w.-]+)$")
+SWEEP_OVERRIDE = re.compile(r"^\+?(study\.sweep\.[\w.]+)=(.*)$", re.S)
+
+
+def normalize_overrides(overrides: list[str]) -> list[str]:
+    """Let the command line say what a user means.
+
+    - ``deployment.scheme=NAME`` (``integrator.engine=``, ``release.mode=``) selects the group
+      option of that type, ``deployment=NAME``, so that its own fields come with it (the
+      uniform scheme's ``rate_mps`` does not follow the user to a two-rate scheme);
+    - ``study.sweep.K=V`` sweeps ``K`` over ``V`` whatever the study's sweep holds: a new axis
+      is added (``+study.sweep.K=V``; the sweep's own check names a bad key), and a leaf of
+      another shape is replaced (``study.sweep.K=[5, 10]`` on a range ``{start, stop, step}``
+      would make Hydra *merge* a list into a mapping, which fails): ``~study.sweep.K`` then
+      ``+study.sweep.K=V``.
+    """
+    from omegaconf import OmegaConf
+
+    overrides = [_choice_override(o) for o in overrides]
+    plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
+    sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
+    if not sweeps:
+        return list(overrides)
+    base = compose(plain)
+    out = list(plain)
+    for override in sweeps:
+        key, value = SWEEP_OVERRIDE.match(override).groups()
+        if OmegaConf.select(base, key, default=None) is None:
+            out.append(f"+{key}={value}")
+        else:
+            out += [f"~{key}", f"+{key}={value}"]
+    return out
+
+
+def _choice_override(override: str) -> str:
+    match = CHOICE_OVERRIDE.match(override)
+    if not match:
+        return override
+    key, value = match.groups()
+    group = key.partition(".")[0]
+    option = group_options(group).get(value)
+    return f"{group}={option}" if option else override  # unknown: validation names it
+
+
+def multirun_jobs(overrides: list[str]) -> list[list[str]]:
+    """The jobs of ``--multirun``: the product of the sweep overrides' values, as Hydra's basic
+    sweeper makes them (public parser API)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    axes = []
+    for override in OverridesParser.create().parse_overrides(overrides):
+        if override.is_sweep_override():
+            key = override.get_key_element()
+            axes.append([f"{key}={value}" for value in override.sweep_string_iterator()])
+        else:
+            axes.append([override.input_line])
+    return [list(job) for job in itertools.product(*axes)]
+
+
+def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
+    """Refuse the commonest mistakes with one line naming the key (and a suggestion).
+
+    - ``study=fig5``: a study is added to the config with ``+study=fig5``;
+    - a key the config does not have (``deployment.rate=5``, ``foo=1``, ``+foo=1``, which
+      Hydra would accept): for the run sections the message and suggestion are those of
+      :func:`pipeline.config.check_key`, for the others they come from their YAML files;
+    - a field of another type of a run section (``deployment.c_over_n`` with the uniform
+      scheme) says which type has it;
+    - ``KEY=1,2`` without ``--multirun``.
+
+    Returns the overrides unchanged; a mistake raises :class:`~pipeline.errors.ConfigError`.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except hydra_errors() as exc:
+        raise ConfigError(one_line(exc)) from None
+    groups = config_groups()
+    for o in parsed:
+        if o.key_or_group == "study" and not (o.is_add() or o.is_force_add() or o.is_delete()):
+            raise ConfigError(
+                f"{o.input_line}: use +{o.input_line} (a study is added to the config with '+')"
+            )
+        if o.is_sweep_override() and not multirun:
+            raise ConfigError(
+                f"{o.input_line} is a sweep over values: add --multirun (-m) for one job per "
+                "value, or sweep within one study with study.sweep.KEY=[...]"
+            )
+    selections = [o.input_line for o in parsed if o.key_or_group in groups and not o.is_delete()]
+    if multirun and selections:  # one job's group selections tell which keys exist
+        selections = multirun_jobs(selections)[0]
+    try:
+        base = _plain(compose(selections))
+    except hydra_errors() as exc:
+        raise ConfigError(one_line(exc)) from None
+    for o in parsed:
+        key = o.key_or_group
+        if key in groups or o.is_hydra_override() or o.is_delete() or o.package is not None:
+            continue  # a group option (Hydra names an unknown one), Hydra's own, a deletion
+        section = key.split(".")[0]
+        added = o.is_add() or o.is_force_add()
+        if section == "study" and "study" not in base:
+            raise ConfigError(f"{o.input_line}: no study given: add +study=NAME")
+        if section not in base:
+            raise ConfigError(_unknown_top_level(o.input_line, key, list(base)))
+        if _has_key(base, key):
+            continue
+        if section in SECTIONS:
+            if added:
+                continue  # added to a run section: the section's validation names a stray key
+            raise ConfigError(_not_in_run_section(o.input_line, key, base))
+        if section == "study" and (added or key.startswith("study.sweep.")):
+            continue  # a study's own structure: sweep axes, dispersion distributions
+        raise ConfigError(_not_in_section(o.input_line, key, base))
+    return list(overrides)
+
+
+def _plain(node) -> dict[str, Any]:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=False)
+
+
+def _has_key(tree: Mapping[str, Any], dotted: str) -> bool:
+    node: Any = tree
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return False
+        node = node[part]
+    return True
+
+
+def check_key_message(where: str, dotted: str) -> str:
+    """The message of :func:`pipeline.config.check_key` for a run-config key."""
+    try:
+        check_key(where, dotted)
+    except ConfigError as exc:
+        return str(exc)
+    return f"{where}: unknown key {dotted}"
+
+
+def _unknown_top_level(line: str, key: str, sections: list[str]) -> str:
+    leaf = key.split(".")[-1]
+    # A run-section key typed without its section (``rate_mps=5``), else a close name.
+    dotted = [f"{s}.{k}" for s, sec in SECTIONS.items() for k in sec.leaves()]
+    same_leaf = [d for d in dotted if d.rsplit(".", 1)[1] == leaf]
+    close = same_leaf or difflib.get_close_matches(key, dotted + sections, n=1)
+    hint = f"; did you mean {close[0]}?" if close else ""
+    return f"{line}: unknown key {key} (the config's sections: {', '.join(sections)}{hint})"
+
+
+def _not_in_run_section(line: str, key: str, base: Mapping[str, Any]) -> str:
+    """``key`` is absent from the composed run section: a typo, or another type's field."""
+    from tetherlift.validation import field_specs
+
+    section_name, _, leaf = key.partition(".")
+    section = SECTIONS[section_name]
+    chosen = base[section_name].get(section.key) if section.key else None
+    if "." in leaf or leaf not in section.leaves() or chosen is None:
+        return check_key_message(line, key)
+    owners = [name for name, cls in section.types().items() if leaf in field_specs(cls)]
+    select = " or ".join(f"{section_name}.{section.key}={name}" for name in owners)
+    fields = ", ".join(k for k in base[section_name] if k != section.key) or "none"
+    return (
+        f"{line}: {key} is not a field of the {chosen!r} {section.kind} (its fields: "
+        f"{fields}); it belongs to {select}: give that first"
+    )
+
+
+def _not_in_section(line: str, key: str, base: Mapping[str, Any]) -> str:
+    """``key`` is absent from a section that is not a run section (runner, outputs, paths)."""
+    import yaml
+
+    section_name = key.split(".")[0]
+    known = [f"{section_name}.{k}" for k in flatten(base[section_name])]
+    close = difflib.get_close_matches(key, known, n=1)
+    hint = f"; did you mean {close[0]}?" if close else ""
+    leaf = key[len(section_name) + 1 :]
+    plus = "+" if section_name == "study" else ""  # a study is added with '+'
+    others = [  # the group's other options that have this key
+        f"{plus}{section_name}={path.stem}"
+        for path in sorted((CONF_DIR / section_name).glob("*.yaml"))
+        if leaf in flatten(_yaml_node(path, yaml))
+    ]
+    where = f"; it is a key of {' or '.join(others)}: give that first" if others else ""
+    hint = "" if others else hint  # the key exists, in another option: no look-alike
+    shown = ", ".join(known) if len(known) <= 12 else ", ".join(known[:12]) + ", ..."
+    return f"{line}: unknown key {key} (known: {shown}{hint}{where})"
+
+
+def _yaml_node(path: Path, yaml) -> dict[str, Any]:
+    node = yaml.safe_load(path.read_text()) or {}
+    return node.get(path.parent.name, node) if path.parent.name == "study" else node
+
+
+# -- the paper's configuration of a study ----------------------------------------------------
+
+#: The sections of a composed config that decide a study's numbers (not where or how it runs).
+RESULT_SECTIONS = (*SECTIONS, "study")
+
+
+def result_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of a composed config that decides a study's numbers, flattened to dotted keys
+    (a sweep range ``{start, stop, step}`` stays one value)."""
+    return _flatten_ranges(
+        {k: config[k] for k in RESULT_SECTIONS if isinstance(config.get(k), Mapping)}
+    )
+
+
+def _flatten_ranges(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    from .sweep import RANGE_KEYS
+
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping) and value and set(value) != RANGE_KEYS:
+            out.update(_flatten_ranges(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = dict(value) if isinstance(value, Mapping) else value
+    return out
+
+
+@functools.cache
+def _paper_result_items(study: str) -> tuple[tuple[str, Any], ...]:
+    from omegaconf import OmegaConf
+
+    plain = OmegaConf.to_container(compose([f"+study={study}"]), resolve=True)
+    return tuple(result_config(plain).items())
+
+
+def paper_result_config(study: str) -> dict[str, Any]:
+    """:func:`result_config` of ``+study=STUDY`` as its study file gives it: the paper's
+    configuration of a paper study."""
+    return dict(_paper_result_items(study))
