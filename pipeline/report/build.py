@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..errors import ConfigError
 from . import dispersion, fig3, fig4, fig5, fig6, fig7, table1
 from .claims import write_claims
-from .data import STUDIES, ReadState, ReportData, metrics_path
+from .data import STUDIES, ReadState, ReportData, configuration_note, metrics_path
 from .index import write_index
 
 MODULES = {
@@ -58,6 +58,12 @@ def build_report(
         carried over in ``index.md``), so that a run of one study updates its own part of
         the report and leaves the rest; nothing is made up for a study never built.
         Nothing is written when no study has data.
+
+    Notes
+    -----
+    Each claim carries ``configuration``: ``"paper"`` when the study's data were computed
+    with the study's configuration as ``conf/study/`` gives it, else what differs (the
+    verdict then judges other data against the paper's numbers, and the index says so).
     """
     data = ReportData(Path(data_dir), read_state)
     available = data.studies_with_data()
@@ -71,7 +77,7 @@ def build_report(
         if missing:
             raise MissingStudyData(
                 f"no data for study {missing[0]!r}: {metrics_path(data_dir, missing[0])} "
-                "not found (or empty)"
+                f"not found (or empty); run python -m pipeline +study={missing[0]} first"
             )
         selected = list(dict.fromkeys(studies))
     if not available:
@@ -81,7 +87,10 @@ def build_report(
     paths: list[Path] = []
     for study in selected:
         paths += MODULES[study].render(data, reports_dir)
-    claims = [c for study in available for c in MODULES[study].claims(data)]
+    claims = []
+    for study in available:
+        note = configuration_note(data, study)
+        claims += [{**c, "configuration": note} for c in MODULES[study].claims(data)]
     carried = _carried_claims(reports_dir, [MODULES[s].ARTEFACT for s in available])
     paths.append(write_claims(reports_dir / "claims.json", claims + carried))
     paths.append(write_index(data, reports_dir, MODULES, claims + carried))
@@ -104,16 +113,17 @@ def _carried_claims(reports_dir: Path, fresh_artefacts: list[str]) -> list[dict]
 
 
 def run_report_cli(argv_studies: Sequence[str], data_dir: Path, reports_dir: Path) -> int:
-    """``python -m pipeline report [STUDY ...]``: 0 on success, 2 with a one-line message on
-    stderr when a named study is unknown or has no data, or when no study has data."""
+    """``python -m pipeline report [STUDY ...]``: 0 on success; a named study that is unknown
+    or has no data, or no study data at all, is a :class:`~pipeline.errors.ConfigError`."""
     studies = list(argv_studies) or None
     try:
         paths = build_report(Path(data_dir), Path(reports_dir), studies)
     except (ValueError, MissingStudyData) as exc:
-        print(f"report: {exc}", file=sys.stderr)
-        return 2
+        raise ConfigError(f"report: {exc}") from None
     if not paths:
-        print(f"report: no study data under {data_dir}", file=sys.stderr)
-        return 2
-    print(f"report: wrote {len(paths)} files to {reports_dir}")
+        raise ConfigError(
+            f"report: no study data under {data_dir} (run a study first, e.g. "
+            "python -m pipeline +study=fig5, or give paths.data=DIR)"
+        )
+    print(f"report: {Path(reports_dir) / 'index.md'} ({len(paths)} files written)")
     return 0

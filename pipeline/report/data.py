@@ -7,10 +7,12 @@ inject any callable returning the arrays ``t_s, alpha_rad, gamma_rad, ...`` by n
 
 from __future__ import annotations
 
+import json
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -161,6 +163,7 @@ class ReportData:
     read_state: ReadState | None = None
     _metrics: dict = field(default_factory=dict)
     _trajectories: dict = field(default_factory=dict)
+    _differences: dict = field(default_factory=dict)
     trajectory_problems: list[str] = field(default_factory=list)
 
     def metrics(self, study: str) -> pd.DataFrame | None:
@@ -170,6 +173,14 @@ class ReportData:
 
     def studies_with_data(self) -> list[str]:
         return [s for s in STUDIES if self.metrics(s) is not None]
+
+    def configuration_differences(self, study: str) -> list[tuple[str, Any, Any]] | None:
+        """``(key, value here, value in the paper's study)`` for every key that decides the
+        numbers (the run sections and ``study.*``) and differs from ``+study=STUDY`` as
+        ``conf/study/`` gives it; ``None`` when the table records no configuration."""
+        if study not in self._differences:
+            self._differences[study] = _differences(self.data_dir, study)
+        return self._differences[study]
 
     def trajectory(self, study: str, run_id: str) -> dict[str, np.ndarray] | None:
         """The run's trajectory arrays, or ``None`` (the reason is logged once)."""
@@ -194,3 +205,59 @@ class ReportData:
         if message not in self.trajectory_problems:
             self.trajectory_problems.append(message)
             log.warning(message)
+
+
+#: ``configuration`` of a claim whose study data were computed with the paper's study config.
+PAPER_CONFIGURATION = "paper"
+_ABSENT = "(not set)"
+
+
+def _normalized(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def _differences(data_dir: Path, study: str) -> list[tuple[str, Any, Any]] | None:
+    from pipeline.compose import hydra_errors, paper_result_config, result_config
+    from pipeline.store import read_provenance
+
+    try:
+        stored = read_provenance(metrics_path(data_dir, study)).get("study_config")
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+    if not isinstance(stored, Mapping):
+        return None
+    try:
+        paper = _normalized(paper_result_config(study))
+    except hydra_errors() as exc:  # no such study file any more
+        log.warning("%s: the paper's configuration is unknown (%s)", study, exc)
+        return None
+    here = _normalized(result_config(stored))
+    keys = sorted(set(here) | set(paper))
+    return [
+        (k, here.get(k, _ABSENT), paper.get(k, _ABSENT))
+        for k in keys
+        if here.get(k, _ABSENT) != paper.get(k, _ABSENT)
+    ]
+
+
+def configuration_note(data: ReportData, study: str, limit: int = 6) -> str:
+    """``"paper"``, ``"not recorded"``, or ``"differs: KEY = VALUE (paper's study: VALUE); ..."``
+    (at most ``limit`` keys)."""
+    differences = data.configuration_differences(study)
+    if differences is None:
+        return "not recorded"
+    if not differences:
+        return PAPER_CONFIGURATION
+    shown = [f"{k} = {_text(v)} (paper's study: {_text(p)})" for k, v, p in differences[:limit]]
+    more = len(differences) - limit
+    return "differs: " + "; ".join(shown) + (f"; and {more} more" if more > 0 else "")
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {_text(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)

@@ -37,6 +37,7 @@ DEFAULT_THRESHOLD_KM = 780.0
 METRICS = {"apogee_gain_km": "apogee gain, km", "inclination_change_deg": "inclination change, deg"}
 PERCENTILES = (5, 50, 95)
 MAX_BINS = 50
+CI_METHOD = "95 % Wilson score interval of the binomial proportion (Monte Carlo sampling error)"
 
 
 def _study_config(data: ReportData) -> dict:
@@ -111,6 +112,7 @@ def summarize(data: ReportData) -> dict | None:
             below_threshold_runs=below,
             p_below_threshold=below / len(rel),
             p_below_threshold_ci95=[low, high],
+            p_below_threshold_ci95_method=CI_METHOD,
         )
     return summary
 
@@ -186,9 +188,9 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             if threshold is not None and "p_below_threshold" in summary:
                 lo, hi = summary["p_below_threshold_ci95"]
                 lines.append(
-                    f"P(gain < {threshold:g}) = {100 * summary['p_below_threshold']:.1f} % "
-                    f"[{100 * lo:.1f}, {100 * hi:.1f}]"
+                    f"P(gain < {threshold:g} km) = {100 * summary['p_below_threshold']:.1f} %"
                 )
+                lines.append(f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %, Wilson)")
             if summary["runs"] > summary["released"]:
                 lines.append(f"{summary['runs'] - summary['released']} runs not released")
             if outside:
@@ -235,7 +237,10 @@ def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
         out += [
             f"P(apogee gain < {s['valley_threshold_km']:g} km) = "
             f"{100 * s['p_below_threshold']:.2f} % ({s['below_threshold_runs']} of "
-            f"{s['released']} released runs; 95 % interval {100 * lo:.2f}-{100 * hi:.2f} %).",
+            f"{s['released']} released runs). Its 95 % confidence interval, "
+            f"{100 * lo:.2f}-{100 * hi:.2f} %, is the Wilson score interval of a binomial "
+            f"proportion: the Monte Carlo sampling error of this estimate from "
+            f"{s['released']} runs, not a spread of outcomes (the percentiles above are that).",
             "",
         ]
     return out

@@ -20,6 +20,12 @@ CAPTION = (
     "a) l̇t = 15 m/s, γ0 = 30 deg; b) l̇t = 25 m/s, γ0 = 60 deg."
 )
 ROLL_DECAY_MAX_RATIO = 0.5
+#: What a no-release reason means, for the figure.
+REASONS = {
+    "flipped": "payload below the orbiter",
+    "tumbling": "tether rotating backwards",
+    "timeout": "no upward vertical crossing",
+}
 INSTABILITY_PITCH_DEG = 90.0
 VERTICAL_SIN_TOL = 1e-6
 
@@ -103,9 +109,11 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                     ms=7,
                     label=r"release ($\alpha$ = 0, $\dot\alpha$ > 0)",
                 )
-            else:
-                style.note(ax, f"no release: {run['reason'] or run['status']}", "lower left")
-            ax.set_title(f"({chr(ord('a') + i)}) {_tex_label(run)}")
+            title = f"({chr(ord('a') + i)}) {_tex_label(run)}"
+            if run["status"] != "released":  # in the title: a box in the panel hides the curves
+                title += f"\nno release: {run['reason'] or run['status']}"
+                title += f" ({REASONS[run['reason']]})" if run["reason"] in REASONS else ""
+            ax.set_title(title)
             ax.set_xlabel("time, orbits of the initial orbit")
             ax.set_ylabel("angle, deg")
         for ax in list(axes.flat)[len(runs) :]:
@@ -162,8 +170,13 @@ def claims(data: ReportData) -> list[dict]:
                 "fig3.release_at_vertical",
                 "see Fig. 3a, which shows the release point at α = 0, α̇ = +ve",
                 {
-                    _label(r): {"sin_alpha": s, "alpha_rate": d}
-                    for r, s, d in zip(rel, sins, rates, strict=True)
+                    "max_abs_sin_alpha": max(sins),
+                    "min_cos_alpha": min(coss),
+                    "min_alpha_rate_over_n": min(rates),
+                    "runs": {
+                        _label(r): {"sin_alpha": s, "alpha_rate": d}
+                        for r, s, d in zip(rel, sins, rates, strict=True)
+                    },
                 },
                 f"|sin α| ≤ {VERTICAL_SIN_TOL:g}, cos α > 0 and α̇ > 0 at the release sample",
                 ok,

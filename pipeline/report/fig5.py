@@ -13,7 +13,13 @@ import tetherlift as tl
 
 from . import style
 from ._io import atomic_write_bytes, save_figure
-from .analysis import local_extrema, nearest_extremum, scaling_exponent, second_order_term_km
+from .analysis import (
+    Extremum,
+    local_extrema,
+    nearest_extremum,
+    scaling_exponent,
+    second_order_term_km,
+)
 from .claims import claim
 from .data import SYSTEM_COLUMNS, ReportData, mean_motion, most_common_row, released
 
@@ -75,7 +81,25 @@ def _planar(data: ReportData) -> pd.DataFrame | None:
     return None if rel.empty else rel
 
 
+def claimed_extrema(m: dict, roll: float) -> dict[int, tuple[float, Extremum | None]]:
+    """``{k: (predicted rate, nearest extremum)}`` of the roll's curve, for every k of the
+    claim (:data:`EXTREMUM_K`) whose rate ``sqrt(3) n lmax/(pi k)`` lies inside the sampled
+    rates."""
+    lo, hi = float(m["rates"].min()), float(m["rates"].max())
+    out = {}
+    for k in EXTREMUM_K:
+        pk = float(tl.uniform_extremum_rates_mps(m["n"], m["lmax_m"], k))
+        if lo < pk < hi:
+            out[k] = (pk, nearest_extremum(m["curves"][roll]["extrema"], pk))
+    return out
+
+
 def extrema_table(m: dict) -> pd.DataFrame:
+    """Every interior extremum of every curve, its nearest k, and whether the claim uses it
+    (the nearest extremum to a k of :data:`EXTREMUM_K` on the gamma0 = 0 curve)."""
+    used = set()
+    if 0.0 in m["curves"]:
+        used = {e.x for _, e in claimed_extrema(m, 0.0).values() if e is not None}
     rows = []
     for roll, curve in m["curves"].items():
         for e in curve["extrema"]:
@@ -90,6 +114,7 @@ def extrema_table(m: dict) -> pd.DataFrame:
                     "nearest_k": k,
                     "predicted_rate_mps": round(pk, 4),
                     "difference_mps": round(e.x - pk, 4),
+                    "in_claim": roll == 0.0 and e.x in used,
                 }
             )
     columns = [
@@ -100,88 +125,145 @@ def extrema_table(m: dict) -> pd.DataFrame:
         "nearest_k",
         "predicted_rate_mps",
         "difference_mps",
+        "in_claim",
     ]
     return pd.DataFrame(rows, columns=columns)
+
+
+def _zoom_window(m: dict) -> tuple[float, float] | None:
+    """The rates around the claim's extrema (k = 3..8) inside the sampled range."""
+    if 0.0 not in m["curves"]:
+        return None
+    predicted = [pk for pk, _ in claimed_extrema(m, 0.0).values()]
+    if not predicted:
+        return None
+    lo, hi = float(m["rates"].min()), float(m["rates"].max())
+    return max(lo, 0.88 * min(predicted)), min(hi, 1.1 * max(predicted))
+
+
+def _label_k_marks(ax, marks: list[tuple[int, float]], span: float, everyone: bool) -> None:
+    """Dotted lines at the rates sqrt(3) n lmax/(pi k), labelled with k where there is room."""
+    last_label = math.inf
+    for k, rk in sorted(marks, key=lambda kr: -kr[1]):  # label from the smallest k down
+        ax.axvline(rk, color="0.5", ls=":", lw=0.6)
+        if everyone or last_label - rk >= 0.035 * span:
+            last_label = rk
+            ax.text(
+                rk, 1.0, f"k={k}" if (k == marks[0][0] or everyone) else f"{k}",
+                transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=5.5,
+                color="0.3",
+            )  # fmt: skip
 
 
 def render(data: ReportData, reports_dir: Path) -> list[Path]:
     m = measure(data)
     if m is None:
         return []
+    rolls = list(m["curves"])
+    colors = dict(zip(rolls, style.colors(len(rolls)), strict=True))
+    planar = m["curves"].get(0.0)
+    no_release = any((c["all"]["status"] != tl.RELEASED).any() for c in m["curves"].values())
+    rate_label = r"uniform deployment rate $\dot\ell_t$, m/s"
     with style.journal_style():
-        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 3.0, ncols=2)
-        ax, bx = axes[0]
-        rolls = list(m["curves"])
-        for (roll, curve), color in zip(m["curves"].items(), style.colors(len(rolls)), strict=True):
+        fig, axes = style.new_figure(style.TWO_COLUMN_IN, 5.6, ncols=2, nrows=2)
+        (ax, zx), (dx, bx) = axes
+        strip = None
+        if no_release:
+            ax, strip = style.no_release_strip(fig, ax)
+        # (a) every curve over the whole range
+        for i, (roll, curve) in enumerate(m["curves"].items()):
             rel = curve["rel"]
-            x = rel["deployment.rate_mps"]
             ax.plot(
-                x, rel["apogee_gain_km"], color=color, label=rf"$\gamma_0$ = {roll:g}°, numerical"
-            )
-            ax.plot(
-                x,
-                rel["rule_7_4delta_km"],
-                color=color,
-                ls="--",
-                lw=0.7,
-                label=rf"$\gamma_0$ = {roll:g}°, $(7 + 4\delta)\,r_2$",
-            )
-            for e in curve["extrema"]:
-                ax.plot(e.x, e.y, "^" if e.kind == "max" else "v", color=color, ms=3.5)
-            style.mark_no_release(
-                ax, curve["all"], "deployment.rate_mps", color, y=0.02, ms=3,
-                label=rf"$\gamma_0$ = {roll:g}°, no release",
+                rel["deployment.rate_mps"], rel["apogee_gain_km"], color=colors[roll],
+                label=rf"$\gamma_0$ = {roll:g}°",
             )  # fmt: skip
-            if roll != 0.0:
-                continue  # Eq. (26) and its expansion are planar: panel (b) shows gamma0 = 0
-            r_hat = rel["r2_km"] / rel["orbit.perigee_radius_km"]
-            d = rel["delta"]
-            bx.plot(
-                x,
-                (rel["apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
-                color="C0",
-                label="numerical − rule",
-            )
-            bx.plot(
-                x,
-                (rel["eq26_apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
-                color="C1",
-                ls="--",
-                label="Eq. (26) − rule",
-            )
-            bx.plot(
-                x,
-                (30 + 36 * d + 10 * d * d) * r_hat,
-                color="k",
-                ls=":",
-                label=r"$(30 + 36\delta + 10\delta^2)\,\hat r_2$",
-            )
+            if strip is not None:
+                style.mark_no_release(
+                    strip, curve["all"], "deployment.rate_mps", colors[roll], ms=3,
+                    y=style.strip_row(i, rolls),
+                )  # fmt: skip
+        if planar is not None:
+            rel = planar["rel"]
+            ax.plot(
+                rel["deployment.rate_mps"], rel["rule_7_4delta_km"], color="0.35", ls="--",
+                lw=0.7, label=r"$(7 + 4\delta)\,r_2$, $\gamma_0$ = 0",
+            )  # fmt: skip
         span = float(m["rates"].max() - m["rates"].min()) or 1.0
-        last_label = math.inf
-        for k, rk in sorted(m["marks"], key=lambda kr: -kr[1]):  # label from k = 1 down
-            ax.axvline(rk, color="0.5", ls=":", lw=0.6)
-            if last_label - rk >= 0.035 * span:
-                last_label = rk
-                ax.text(
-                    rk,
-                    1.0,
-                    f"k={k}" if k == 1 else f"{k}",
-                    transform=ax.get_xaxis_transform(),
-                    ha="center",
-                    va="bottom",
-                    fontsize=5.5,
-                    color="0.3",
-                )
-        ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
+        _label_k_marks(ax, m["marks"], span, everyone=False)
+        window = _zoom_window(m)
+        if window is not None:
+            ax.axvspan(*window, color="0.9", lw=0, zorder=0, label="range of (b)")
         ax.set_ylabel(r"apogee gain $\Delta R_{a2} = R_{a2} - R_a$, km")
         ax.set_title(r"(a) gain vs rate; dotted: $\sqrt{3}\,n\,\ell_{max}/(\pi k)$", pad=10)
         ax.legend(loc="lower right", fontsize=5.5)
-        bx.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
-        bx.set_ylabel(r"(gain $-\ (7 + 4\delta)\,r_2$) / $r_2$")
-        bx.set_title(r"(b) $\gamma_0$ = 0: error of the $7 + 4\delta$ rule", pad=10)
-        if 0.0 not in m["curves"]:
+        (strip or ax).set_xlabel(rate_label)
+        # (b) the claim: the gamma0 = 0 extrema against the k = 3..8 rates
+        if window is not None:
+            rel = planar["rel"]
+            inside = rel[rel["deployment.rate_mps"].between(*window)]
+            zx.plot(
+                inside["deployment.rate_mps"], inside["apogee_gain_km"], ".-", ms=2, lw=0.8,
+                color=colors[0.0], label=r"$\gamma_0$ = 0°, numerical (runs)",
+            )  # fmt: skip
+            seen = set()
+            for e in planar["extrema"]:
+                if window[0] <= e.x <= window[1]:
+                    label = {"max": "maximum (parabola vertex)", "min": "minimum"}[e.kind]
+                    zx.plot(
+                        e.x, e.y, "^" if e.kind == "max" else "v", color="C3", ms=4,
+                        label=None if e.kind in seen else label,
+                    )  # fmt: skip
+                    seen.add(e.kind)
+            claimed = [(k, pk) for k, (pk, _) in claimed_extrema(m, 0.0).items()]
+            _label_k_marks(zx, claimed, span, everyone=True)
+            zx.plot([], [], ":", color="0.5", lw=0.6, label=r"$\sqrt{3}\,n\,\ell_{max}/(\pi k)$")
+            zx.legend(loc="lower right", fontsize=5.5)
+        else:
+            style.note(zx, "no k = 3-8 rate inside the sampled range on γ0 = 0")
+        zx.set_xlabel(rate_label)
+        zx.set_ylabel(r"apogee gain, km")
+        zx.set_title(r"(b) $\gamma_0$ = 0: extrema vs the rates of k = 3-8", pad=10)
+        # (c) the roll's effect, as a difference from gamma0 = 0 (the curves nearly coincide)
+        if planar is not None and len(rolls) > 1:
+            base = planar["rel"].set_index("deployment.rate_mps")["apogee_gain_km"]
+            for roll, curve in m["curves"].items():
+                if roll == 0.0:
+                    continue
+                gain = curve["rel"].set_index("deployment.rate_mps")["apogee_gain_km"]
+                diff = (gain - base).dropna()
+                dx.plot(diff.index, diff.to_numpy(), color=colors[roll],
+                        label=rf"$\gamma_0$ = {roll:g}°")  # fmt: skip
+            dx.axhline(0.0, color="0.5", lw=0.6)
+            dx.legend(loc="upper right", fontsize=5.5)
+        else:
+            style.note(dx, "needs γ0 = 0 and another initial roll")
+        dx.set_xlabel(rate_label)
+        dx.set_ylabel(r"gain $-$ gain at $\gamma_0$ = 0, km")
+        dx.set_title(r"(c) effect of the initial roll $\gamma_0$", pad=10)
+        # (d) the 7 + 4 delta rule's error, planar
+        if planar is not None:
+            rel = planar["rel"]
+            x = rel["deployment.rate_mps"]
+            r_hat = rel["r2_km"] / rel["orbit.perigee_radius_km"]
+            d = rel["delta"]
+            bx.plot(
+                x, (rel["apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                color="C0", label="numerical − rule",
+            )  # fmt: skip
+            bx.plot(
+                x, (rel["eq26_apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                color="C1", ls="--", label="Eq. (26) − rule",
+            )  # fmt: skip
+            bx.plot(
+                x, (30 + 36 * d + 10 * d * d) * r_hat, color="k", ls=":",
+                label=r"$(30 + 36\delta + 10\delta^2)\,\hat r_2$",
+            )  # fmt: skip
+            bx.legend(loc="lower right", fontsize=5.5)
+        else:
             style.note(bx, "no planar (γ0 = 0) runs")
-        bx.legend(loc="lower right", fontsize=5.5)
+        bx.set_xlabel(rate_label)
+        bx.set_ylabel(r"(gain $-\ (7 + 4\delta)\,r_2$) / $r_2$")
+        bx.set_title(r"(d) $\gamma_0$ = 0: error of the $7 + 4\delta$ rule", pad=10)
         paths = save_figure(fig, reports_dir, "fig5")
     buffer = io.StringIO()
     extrema_table(m).to_csv(buffer, index=False)
@@ -194,21 +276,17 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
 def _extrema_claim(m: dict) -> dict | None:
     if 0.0 not in m["curves"]:
         return None
-    lo, hi = float(m["rates"].min()), float(m["rates"].max())
     per_k, per_roll = {}, {}
-    for roll, curve in m["curves"].items():
-        found = {}
-        for k in EXTREMUM_K:
-            pk = float(tl.uniform_extremum_rates_mps(m["n"], m["lmax_m"], k))
-            if not lo < pk < hi:
-                continue
-            e = nearest_extremum(curve["extrema"], pk)
-            found[k] = {
+    for roll in m["curves"]:
+        found = {
+            k: {
                 "predicted_mps": pk,
                 "found_mps": None if e is None else e.x,
                 "kind": None if e is None else e.kind,
                 "difference_mps": math.inf if e is None else e.x - pk,
             }
+            for k, (pk, e) in claimed_extrema(m, roll).items()
+        }
         if roll == 0.0:
             per_k = found
         else:
@@ -227,8 +305,8 @@ def _extrema_claim(m: dict) -> dict | None:
         "it can be shown that δ is a maximum or minimum when l̇t = √3 n lmax/πk, where k is an "
         "integer. For the parameters considered here, it becomes l̇t = (54/k) m/s.",
         {
-            "roll_0deg": per_k,
             "max_abs_difference_mps": worst,
+            "roll_0deg": per_k,
             "other_rolls_difference_mps": per_roll,
         },
         f"for each k in 3..8 whose rate lies inside the sampled range, the nearest "
@@ -333,7 +411,7 @@ def _rule_claims(data: ReportData) -> list[dict]:
     eq26_claim = claim(
         "fig5.eq26_matches_numerical",
         "Ra2 = a2(1 + e2) = R(1 + r̂2)²[1 + r̂2(1 + δ)]² / {2 − (1 + r̂2)[1 + r̂2(1 + δ)]²} (26) "
-        "(NOTES.md: Eq. 26 and the numerical release agree much better than the rule)",
+        "(docs/model.md: Eq. 26 and the numerical release agree much better than the rule)",
         {
             "max_abs_numerical_minus_eq26_km": float(np.max(np.abs(gain - eq26))),
             "min_abs_numerical_minus_rule_km": float(np.min(np.abs(gain - rule))),

@@ -40,10 +40,15 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     if df is None:
         return []
     groups = list(df.groupby("alpha_a", sort=True))
+    any_no_release = bool((df["status"] != tl.RELEASED).any())
     with style.journal_style():
         fig, axes = style.new_figure(style.COLUMN_IN, 3.1)
-        ax = axes[0, 0]
-        for (alpha_a, group), color in zip(groups, style.colors(len(groups)), strict=True):
+        ax, strip = axes[0, 0], None
+        if any_no_release:
+            ax, strip = style.no_release_strip(fig, ax)
+        for i, ((alpha_a, group), color) in enumerate(
+            zip(groups, style.colors(len(groups)), strict=True)
+        ):
             rel = released(group)
             ax.plot(
                 rel["gamma_a"],
@@ -52,11 +57,12 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 color=color,
                 label=rf"$\alpha_a$ = {alpha_a:g}°",
             )
-            style.mark_no_release(ax, group, "gamma_a", color)
-        if (df["status"] != tl.RELEASED).any():
-            ax.plot([], [], "x", color="0.3", label="no release")
-        ax.set_xlabel(r"roll amplitude $\gamma_a$, deg")
+            if strip is not None:  # one row of the strip per curve
+                style.mark_no_release(strip, group, "gamma_a", color, y=style.strip_row(i, groups))
+        if strip is not None:
+            ax.plot([], [], "x", color="0.3", label="no release (strip below)")
         ax.set_ylabel(r"apogee gain $\Delta R_{a2}$, km")
+        (strip or ax).set_xlabel(r"roll amplitude $\gamma_a$, deg")
         fig.legend(loc="outside lower center", ncol=3)
         return save_figure(fig, reports_dir, "fig6")
 

@@ -27,8 +27,12 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     groups = list(df.groupby("initial.roll_deg", sort=True))
     with style.journal_style():
         fig, axes = style.new_figure(style.COLUMN_IN, 2.6)
-        ax = axes[0, 0]
-        for (roll, group), color in zip(groups, style.colors(len(groups)), strict=True):
+        ax, strip = axes[0, 0], None
+        if (df["status"] != "released").any():
+            ax, strip = style.no_release_strip(fig, ax)
+        for i, ((roll, group), color) in enumerate(
+            zip(groups, style.colors(len(groups)), strict=True)
+        ):
             group = group.sort_values("deployment.rate_mps", kind="stable")
             rel = released(group)
             ax.plot(
@@ -39,8 +43,11 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 color=color,
                 label=rf"$\gamma_0$ = {roll:g}°",
             )
-            style.mark_no_release(ax, group, "deployment.rate_mps", color)
-        ax.set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
+            if strip is not None:
+                style.mark_no_release(
+                    strip, group, "deployment.rate_mps", color, y=style.strip_row(i, groups)
+                )
+        (strip or ax).set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
         ax.set_ylabel(r"inclination change $i_2$, deg")
         ax.legend(loc="upper left")
         return save_figure(fig, reports_dir, "fig7")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ._io import atomic_write_text
 from .claims import VERDICTS
-from .data import ReportData, metrics_path
+from .data import PAPER_CONFIGURATION, ReportData, configuration_note, metrics_path
 
 _FIGURE_NAMES = {
     "fig3": "Fig. 3",
@@ -20,18 +20,63 @@ _FIGURE_NAMES = {
 }
 
 
-def _flatten(value, prefix: str = "") -> list[str]:
-    if isinstance(value, dict):
-        out = []
-        for k, v in value.items():
-            out += _flatten(v, f"{prefix}{k}.")
-        return out
-    return [f"{prefix.rstrip('.')} = {value}"]
+#: Units named by a key's suffix, for the index's readable summary of measured values.
+_UNITS = {"_km": " km", "_deg": "°", "_mps": " m/s", "_s": " s"}
+#: Below this magnitude a measured value that should be zero is zero to round-off.
+ROUND_OFF = 1e-12
 
 
-def _measured_summary(measured, limit: int = 240) -> str:
-    text = "; ".join(_flatten(measured))
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+def _label(key: str) -> tuple[str, str]:
+    """``"max_abs_inclination_change_deg"`` -> ``("max abs inclination change", "°")``."""
+    for suffix, unit in _UNITS.items():
+        if key.endswith(suffix):
+            return key[: -len(suffix)].replace("_", " "), unit
+    return key.replace("_", " "), ""
+
+
+def format_value(value, unit: str = "") -> str:
+    """A measured number as a reader takes it in: 4 significant digits, thousands separated,
+    and a value at round-off level as 0."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return {True: "yes", False: "no", None: "–"}.get(value, value)
+    if not isinstance(value, int | float):
+        return str(value)
+    if isinstance(value, float) and abs(value) < ROUND_OFF:
+        return f"0{unit} to round-off" if value else f"0{unit}"
+    if abs(value) >= 1000:
+        return f"{value:,.0f}{unit}"
+    return f"{value:.4g}{unit}"
+
+
+def _leaves(measured, prefix: str = ""):
+    """``(label, text)`` of the measured values: top-level scalars first, then nested ones."""
+    if not isinstance(measured, dict):
+        yield prefix.rstrip(": ") or "value", format_value(measured)
+        return
+    nested = []
+    for key, value in measured.items():
+        label, unit = _label(str(key))
+        if isinstance(value, dict):
+            nested.append((f"{prefix}{label}: ", value))
+        elif isinstance(value, list):
+            if all(not isinstance(v, dict | list) for v in value):
+                shown = ", ".join(format_value(v, unit) for v in value) or "none"
+                yield f"{prefix}{label}", shown
+            else:
+                yield f"{prefix}{label}", f"{len(value)} entries"
+        else:
+            yield f"{prefix}{label}", format_value(value, unit)
+    for label, value in nested:
+        yield from _leaves(value, label)
+
+
+def measured_summary(measured, limit: int = 4) -> str:
+    """A readable summary of a claim's measured values (the full values are in claims.json)."""
+    leaves = list(_leaves(measured))
+    text = "; ".join(f"{label}: {value}" for label, value in leaves[:limit])
+    if len(leaves) > limit:
+        text += f"; {len(leaves) - limit} more in claims.json"
+    return text
 
 
 def _cell(text: str) -> str:
@@ -62,6 +107,15 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         out += [f"No data (artefacts and claims omitted): {', '.join(missing)}.", ""]
     if data.trajectory_problems:
         out += ["Trajectory problems: " + "; ".join(data.trajectory_problems) + ".", ""]
+    differing = [s for s in available if configuration_note(data, s).startswith("differs")]
+    if differing:
+        out += [
+            f"**Not the paper's configuration: {', '.join(differing)}.** These studies' data "
+            "were computed with other settings than their files in `conf/study/` give (each "
+            "section says which); their verdicts compare those data with the paper's numbers "
+            "and are not a reproduction of the paper.",
+            "",
+        ]
     for study in shown:
         module = modules[study]
         out += [f"## {_FIGURE_NAMES.get(study, study)}", ""]
@@ -81,6 +135,7 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         status = ", ".join(f"{n} {s}" for s, n in df["status"].value_counts().items())
         if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
             out += module.index_lines(data, reports_dir)
+            out += [_configuration_line(data, study, module), ""]
             continue
         if study == "table1":
             md = reports_dir / "table1.md"
@@ -112,24 +167,61 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
             "",
             f"Data: `{metrics_path(data.data_dir, study)}` — {len(df)} runs ({status}).",
             "",
+            _configuration_line(data, study, module),
+            "",
         ]
         if study == "fig5" and (reports_dir / "fig5_extrema.csv").is_file():
-            out += [
-                "Extrema of the gain curves (parabola through 3 points):",
-                "",
-                "| γ0, deg | kind | rate, m/s | gain, km | nearest k | √3nlmax/(πk), m/s "
-                "| diff, m/s |",
-                "|---:|---|---:|---:|---:|---:|---:|",
-            ]
-            lines = (reports_dir / "fig5_extrema.csv").read_text().strip().splitlines()[1:]
-            out += ["| " + " | ".join(line.split(",")) + " |" for line in lines]
-            out += [""]
+            out += _fig5_extrema_lines(reports_dir / "fig5_extrema.csv", modules["fig5"])
         mine = [c for c in claims if c["artefact"] == module.ARTEFACT]
         if not mine:
             out += ["No claims could be evaluated from this study's data.", ""]
             continue
         out += _claims_table(mine)
     return "\n".join(out)
+
+
+def _configuration_line(data: ReportData, study: str, module) -> str:
+    note = configuration_note(data, study)
+    whose = "the committed study's" if getattr(module, "OPTIONAL", False) else "the paper's"
+    if note == PAPER_CONFIGURATION:
+        return f"Configuration: {whose} (`+study={study}` as `conf/study/{study}.yaml` gives it)."
+    if note.startswith("differs"):
+        return (
+            f"**Configuration: not the paper's.** It {note}. The verdicts below judge these "
+            "data against the paper's numbers, which belong to the paper's configuration."
+        )
+    return "Configuration: not recorded with the data, so not checked against the paper's."
+
+
+def _fig5_extrema_lines(path: Path, fig5) -> list[str]:
+    """The extrema table, with the rows the claim uses marked (the others are context)."""
+    import pandas as pd
+
+    table = pd.read_csv(path)
+    k_lo, k_hi = min(fig5.EXTREMUM_K), max(fig5.EXTREMUM_K)
+    out = [
+        "Extrema of the gain curves (vertex of the parabola through the extremal sample and "
+        f"its neighbours). The claim checks the rows marked *claim*: k = {k_lo}–{k_hi} on the "
+        "γ0 = 0 curve. For k = 1 and 2 the libration is strongly nonlinear and the formula, "
+        "from the linearised pitch equation, is not expected to hold (hence the large "
+        "differences there); the other rows, including those of γ0 ≠ 0, are context.",
+        "",
+        "| γ0, deg | kind | rate, m/s | gain, km | nearest k | √3nlmax/(πk), m/s | diff, m/s | |",
+        "|---:|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for _, r in table.iterrows():
+        cells = [
+            f"{r['roll_deg']:g}",
+            r["kind"],
+            f"{r['rate_mps']:.3f}",
+            f"{r['apogee_gain_km']:.1f}",
+            f"{int(r['nearest_k'])}",
+            f"{r['predicted_rate_mps']:.3f}",
+            f"{r['difference_mps']:+.3f}",
+            "*claim*" if bool(r.get("in_claim", False)) else "",
+        ]
+        out.append("| " + " | ".join(cells) + " |")
+    return [*out, ""]
 
 
 def _claims_table(mine: list[dict]) -> list[str]:
@@ -142,7 +234,7 @@ def _claims_table(mine: list[dict]) -> list[str]:
                 for x in (
                     f"**{c['id']}**: “{c['statement']}”",
                     f"**{c['verdict']}**",
-                    _measured_summary(c["measured"]),
+                    measured_summary(c["measured"]),
                     c["tolerance"],
                     c["evidence"],
                 )

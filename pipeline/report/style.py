@@ -66,9 +66,33 @@ def note(ax, text: str, loc: str = "upper left") -> None:
     )
 
 
+def no_release_strip(fig, ax):
+    """Split ``ax``'s cell into the panel and a thin strip below it, sharing x, where
+    :func:`mark_no_release` marks the runs that did not release: they have no gain, and a
+    mark inside the panel would read as a value on its y axis. Returns ``(panel, strip)``;
+    give the x label to the strip."""
+    spec = ax.get_subplotspec()
+    ax.remove()
+    inner = spec.subgridspec(2, 1, height_ratios=[13, 1], hspace=0.0)
+    panel = fig.add_subplot(inner[0])
+    strip = fig.add_subplot(inner[1], sharex=panel)
+    panel.tick_params(labelbottom=False)
+    strip.set_ylim(0, 1)
+    strip.set_yticks([])
+    strip.grid(False)
+    strip.set_ylabel("no\nrelease", rotation=0, ha="right", va="center", fontsize=6)
+    return panel, strip
+
+
+def strip_row(i: int, curves) -> float:
+    """The height (strip fraction) of curve ``i``'s marks in a :func:`no_release_strip`."""
+    return 0.5 if len(curves) < 2 else 0.25 + 0.5 * i / (len(curves) - 1)
+
+
 def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float = 4, label=None):
     """Mark the runs of ``group`` that were not released as crosses at height ``y`` (axes
-    fraction) above their x: a gap in a curve then shows why it is there."""
+    fraction) above their x: a gap in a curve then shows why it is there. Draw them in a
+    :func:`no_release_strip`, not in a panel with a y scale."""
     failed = group[group["status"] != tl.RELEASED]
     if failed.empty:
         return

@@ -182,7 +182,8 @@ def markdown(t: pd.DataFrame) -> str:
     r2 = ", ".join(f"{v:.2f}" for v in sorted(set(t["r2_km"].round(4))))
     reproduced = _reproduced_cells(t)
     note = (
-        "\n**Reading used** (NOTES.md, Table 1 reconstruction): release at perigee of the initial "
+        '\n**Reading used** (docs/model.md, "Table 1"): release at '
+        "perigee of the initial "
         "orbit (perigee radius "
         + ", ".join(f"{v:g}" for v in sorted(set(t["perigee_radius_km"])))
         + " km) with the tether on the local vertical, pitch rate δ = "
@@ -259,7 +260,7 @@ def claims(data: ReportData) -> list[dict]:
                         "paper_row_implied_r2_km": r["paper_implied_r2_from_perigee_km"],
                         **extra,
                     },
-                    f"|reproduced − paper| ≤ {CELL_TOL_KM:g} km under the NOTES.md reading "
+                    f"|reproduced − paper| ≤ {CELL_TOL_KM:g} km under the reading of docs/model.md "
                     "(δ = 0.1 θ̇p, gain from rp); otherwise not reproducible from the text when "
                     f"the paper's row is inconsistent with r2 by > {ROW_CHECK_TOL_KM:g} km",
                     r[f"verdict_{key}"],

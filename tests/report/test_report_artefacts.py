@@ -34,6 +34,12 @@ def test_fig5_extrema_are_listed_and_refined(report):
     extrema = pd.read_csv(reports_dir / "fig5_extrema.csv")
     flat = extrema[extrema["roll_deg"] == 0]
     assert set(flat["nearest_k"]) == {3, 4, 5}
+    # The rows the claim uses: k = 3..8 inside the sampled 9-20 m/s, on gamma0 = 0 only.
+    assert sorted(flat[flat["in_claim"]]["nearest_k"]) == [3, 4, 5]
+    assert not extrema[extrema["roll_deg"] != 0]["in_claim"].any()
+    index = (reports_dir / "index.md").read_text()
+    assert "The claim checks the rows marked *claim*: k = 3–8 on the γ0 = 0 curve" in index
+    assert index.count("| *claim* |") == 3
     k3 = flat[flat["nearest_k"] == 3].iloc[0]
     assert k3["kind"] == "min" and abs(k3["difference_mps"]) < 0.5
     # refined by the parabola: not on the 0.25 m/s grid
@@ -67,7 +73,8 @@ def test_claims_are_valid_and_computed(report, claims_of):
     claims = claims_of(reports_dir)
     keys = {"id", "statement", "measured", "tolerance", "verdict", "evidence", "artefact"}
     for c in claims.values():
-        assert set(c) == keys
+        assert set(c) == keys | {"configuration"}
+        assert c["configuration"] == "not recorded"  # these tables carry no provenance
         assert c["verdict"] in VERDICTS
         assert c["statement"] and c["evidence"] and c["tolerance"]
         assert (reports_dir / c["artefact"]).is_file()
@@ -113,3 +120,32 @@ def test_index_lists_every_artefact_caption_and_claim(report):
     assert "Table 1 Variation of apogee height gain" in index and "(table1.csv)" in index
     for cid, c in claims.items():
         assert f"**{cid}**" in index and f"**{c['verdict']}**" in index
+
+
+def test_the_index_summarises_measured_values_readably(report):
+    reports_dir, _, claims = report
+    index = (reports_dir / "index.md").read_text()
+    assert "{'" not in index and "': " not in index  # no Python dicts
+    release = next(line for line in index.splitlines() if "**fig3.release_at_vertical**" in line)
+    assert "max abs sin alpha: 0 to round-off" in release  # ~1e-18, not noise digits
+    assert 0 < abs(claims["fig3.release_at_vertical"]["measured"]["max_abs_sin_alpha"]) < 1e-12
+    assert "more in claims.json" in index  # the full values stay in claims.json
+
+
+@pytest.mark.parametrize(
+    ("value", "unit", "text"),
+    [
+        (1.37428e-18, "", "0 to round-off"),
+        (0.0, "", "0"),
+        (18510.7, " km", "18,511 km"),
+        (0.201767, "°", "0.2018°"),
+        (-13.5198, " m/s", "-13.52 m/s"),
+        (4.36e-05, "", "4.36e-05"),
+        (True, "", "yes"),
+        (None, "", "–"),
+    ],
+)
+def test_format_value(value, unit, text):
+    from pipeline.report.index import format_value
+
+    assert format_value(value, unit) == text

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.errors import ConfigError
 from pipeline.report import MissingStudyData, build_report, run_report_cli
 
 
@@ -66,13 +67,15 @@ def test_without_a_trajectory_reader_fig3_fig4_are_skipped(study_data, tmp_path,
 def test_run_report_cli(study_data, tmp_path, capsys, copied, claims_of):
     data = copied(study_data[0], tmp_path, studies={"table1"})
     out = tmp_path / "reports"
-    assert run_report_cli(["fig5"], data, out) != 0
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "fig5" in err
-    assert run_report_cli(["nonsense"], data, out) != 0
-    assert run_report_cli([], tmp_path / "empty", out) != 0
-    assert "no study data" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match=r"no data for study 'fig5'.*\+study=fig5 first"):
+        run_report_cli(["fig5"], data, out)
+    with pytest.raises(ConfigError, match="unknown study 'nonsense'"):
+        run_report_cli(["nonsense"], data, out)
+    with pytest.raises(ConfigError, match="no study data under"):
+        run_report_cli([], tmp_path / "empty", out)
+    assert not out.exists()
     assert run_report_cli(["table1"], data, out) == 0
+    assert f"report: {out / 'index.md'}" in capsys.readouterr().out
     assert (out / "table1.csv").is_file() and (out / "claims.json").is_file()
     assert run_report_cli([], data, out) == 0
 
