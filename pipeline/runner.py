@@ -106,36 +106,96 @@ def make_executor(
     return factory(workers=workers, **options)
 
 
-class Progress:
-    """Runs done, failures, ETA: a tqdm bar on a terminal, plain log lines otherwise."""
+#: tqdm's bar with our ETA (in the postfix) instead of tqdm's own.
+BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]"
 
-    def __init__(self, total: int, label: str, every_s: float = 5.0) -> None:
-        self.total, self.label, self.every_s = total, label, every_s
+
+class Progress:
+    """Runs done, failures, ETA: a tqdm bar on a terminal, plain log lines otherwise.
+
+    The ETA is the runs left at the rate measured since the first result came back: the
+    start-up before it (worker processes, the fast engine's compilation) is not a cost per
+    run, and counting it made the first ETA several times too long. It is shown once results
+    have come back for ``min_span_s`` after the first one. A terminal that reports no width
+    (0 columns, e.g. some CI consoles) gets a bar 80 characters wide instead of nothing.
+    """
+
+    #: Below this width a terminal's reported size is not usable: draw 80 columns.
+    MIN_COLUMNS = 20
+
+    def __init__(
+        self,
+        total: int,
+        label: str,
+        every_s: float = 5.0,
+        min_span_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+        stream: Any = None,
+    ) -> None:
+        self.total, self.label, self.every_s, self.min_span_s = total, label, every_s, min_span_s
         self.done = self.failed = 0
-        self._start = self._last = time.monotonic()
+        self._clock = clock
+        self._last = clock()
+        self._first: tuple[float, int] | None = None  #: (time, runs done) at the first result
         self._bar = None
-        if sys.stderr.isatty() and total:
+        stream = sys.stderr if stream is None else stream
+        if total and stream.isatty():
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, desc=label, unit="run", dynamic_ncols=True)
+            known = _columns(stream) >= self.MIN_COLUMNS
+            self._bar = tqdm(
+                total=total,
+                desc=label,
+                unit="run",
+                file=stream,
+                dynamic_ncols=known,
+                ncols=None if known else 80,
+                nrows=None if known else 24,  # tqdm draws nothing on a 0-row terminal
+                bar_format=BAR_FORMAT,
+            )
+            self._bar.set_postfix_str(self._status(None), refresh=True)
+
+    def eta_s(self, now: float | None = None) -> float | None:
+        """Seconds left at the rate since the first result; ``None`` until that rate has been
+        measured over ``min_span_s``."""
+        if self._first is None:
+            return None
+        now = self._clock() if now is None else now
+        t0, done0 = self._first
+        if now - t0 < self.min_span_s or self.done <= done0:
+            return None
+        return (self.total - self.done) * (now - t0) / (self.done - done0)
+
+    def _status(self, eta: float | None) -> str:
+        left = "" if self.done == self.total else (
+            "ETA estimating" if eta is None else f"ETA {eta:.0f} s"
+        )  # fmt: skip
+        return ", ".join(p for p in (f"{self.failed} failed", left) if p)
 
     def update(self, rows: list[dict]) -> None:
+        now = self._clock()
         self.done += len(rows)
         self.failed += sum(1 for r in rows if r["status"] == "failed")
+        if self._first is None:
+            self._first = (now, self.done)
+        eta = self.eta_s(now)
         if self._bar is not None:
-            self._bar.set_postfix(failed=self.failed, refresh=False)
+            self._bar.set_postfix_str(self._status(eta), refresh=False)
             self._bar.update(len(rows))
             return
-        now = time.monotonic()
         if now - self._last >= self.every_s or self.done == self.total:
             self._last = now
-            rate = self.done / max(now - self._start, 1e-9)
-            eta = (self.total - self.done) / rate if rate else float("inf")
-            log.info(
-                "%s: %d/%d runs done, %d failed, ETA %.0f s",
-                self.label, self.done, self.total, self.failed, eta,
-            )  # fmt: skip
+            log.info("%s: %d/%d runs done, %s", self.label, self.done, self.total,
+                     self._status(eta))  # fmt: skip
 
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+
+
+def _columns(stream: Any) -> int:
+    """The width the terminal of ``stream`` reports (0 when it reports none)."""
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (OSError, ValueError, AttributeError):
+        return 0
