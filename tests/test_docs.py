@@ -1,0 +1,76 @@
+"""The project documents itself: no file refers outside it, and the README's commands are valid."""
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from pipeline.__main__ import plans_of, split_flags
+from pipeline.compose import check_overrides, multirun_jobs, normalize_overrides
+
+REPO = Path(__file__).resolve().parent.parent
+SKIP_DIRS = {".git", ".venv", "venv", "data", "build", "dist", "__pycache__", ".pytest_cache"}
+TEXT_SUFFIXES = {".py", ".md", ".yaml", ".toml", ".json", ".csv", ".txt", ".cfg", ""}
+
+
+def project_files():
+    for path in REPO.rglob("*"):
+        parts = set(path.relative_to(REPO).parts)
+        if path.is_file() and not parts & SKIP_DIRS and path.suffix in TEXT_SUFFIXES:
+            if not any(p.endswith(".egg-info") for p in parts):
+                yield path
+
+
+def test_nothing_refers_to_files_outside_the_project():
+    outside = re.compile(r"NOTES\.md|shared/paper|\.\./shared")
+    this = Path(__file__).resolve()
+    hits = [
+        f"{path.relative_to(REPO)}:{n}"
+        for path in project_files()
+        if path.resolve() != this
+        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1)
+        if outside.search(line)
+    ]
+    assert hits == []
+
+
+def test_the_model_is_documented_in_the_project():
+    model = (REPO / "docs/model.md").read_text()
+    for section in ("## Frames and signs", "## The equations of motion", "## The release",
+                    "## Outcomes of a run", "## Table 1"):  # fmt: skip
+        assert section in model
+    assert "(docs/model.md)" in (REPO / "README.md").read_text()
+
+
+def readme_commands() -> list[list[str]]:
+    """The study commands of the README's usage block, as argument lists."""
+    readme = (REPO / "README.md").read_text()
+    block = readme.split("## Usage", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    commands = []
+    for line in block.strip().splitlines():
+        args = shlex.split(line, comments=True)
+        assert args[:3] == ["python", "-m", "pipeline"], line
+        commands.append(args[3:])
+    return commands
+
+
+STUDY_COMMANDS = [
+    c for c in readme_commands() if c and c[0].startswith(("+", "-")) and "--help" not in c
+]
+
+
+@pytest.mark.parametrize("args", STUDY_COMMANDS, ids=[" ".join(c) for c in STUDY_COMMANDS])
+def test_the_readme_study_commands_plan(args, tmp_path):
+    """Each study command of the README composes and validates (nothing is run)."""
+    flags, overrides = split_flags(args)
+    if flags.hydra:
+        return
+    check_overrides(overrides, multirun=flags.multirun)
+    jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
+    for job in jobs:
+        job = [o.replace("paths.data=data", f"paths.data={tmp_path}/data") for o in job]
+        if not any(o.startswith("paths.data=") for o in job):
+            job.append(f"paths.data={tmp_path}/data")
+        assert plans_of(normalize_overrides(job))
+    assert not (tmp_path / "data").exists()
