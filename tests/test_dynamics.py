@@ -85,7 +85,7 @@ def test_conservation_detects_a_wrong_pitch_or_roll_equation(circular_system, ci
 
 
 def test_mass_ratios_sum_and_inertia_factor(circular_system):
-    """mu1 + mu2 + mu_t = 1, and 2 mu1 (mu2 + mu_t/2)/mubar = d ln(m_e l^2)/d ln l (NOTES.md)."""
+    """mu1 + mu2 + mu_t = 1, and 2 mu1 (mu2 + mu_t/2)/mubar = d ln(m_e l^2)/d ln l (model.md)."""
     lengths = np.linspace(10.0, 1e5, 7)
     mu1, mu2, mu_t, mubar = tl.mass_ratios(lengths, circular_system)
     np.testing.assert_allclose(mu1 + mu2 + mu_t, 1.0, rtol=1e-15)

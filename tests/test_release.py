@@ -110,7 +110,7 @@ def test_simulated_release_against_eq26_and_the_rule(circular_system, circular_o
 
 
 def test_table1_reconstruction(elliptic_system):
-    """NOTES.md: the e = 0.5 row and the e = 0.05 apogee cell of Table 1 within ~1 km."""
+    """docs/model.md: the e = 0.5 row and the e = 0.05 apogee cell of Table 1 within ~1 km."""
     orbit = tl.InitialOrbit(6818.0, 0.5)
     res = tl.release_from_prescribed_state(elliptic_system, orbit, 0.1)
     assert res.apogee_gain_from_perigee_km == pytest.approx(18_511, abs=2.0)

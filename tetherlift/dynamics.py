@@ -1,6 +1,6 @@
 """Equations of motion of the deploying tethered system, Eq. (2), and its invariants, Eq. (1).
 
-Dimensionless form (NOTES.md): time ``tau = n t`` with ``n = sqrt(K/a^3)`` of the initial
+Dimensionless form (docs/model.md): time ``tau = n t`` with ``n = sqrt(K/a^3)`` of the initial
 orbit, lengths in units of ``a``, so ``K = 1``. The state is
 
     y = [R, R', theta, theta', alpha, alpha', gamma, gamma']
@@ -20,7 +20,7 @@ from .params import TetherSystem
 
 
 def mass_ratios(length_m, system: TetherSystem):
-    """Mass ratios at deployed length ``length_m`` (m) (Nomenclature, NOTES.md).
+    """Mass ratios at deployed length ``length_m`` (m) (Nomenclature; docs/model.md).
 
     Returns
     -------
