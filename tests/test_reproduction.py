@@ -148,3 +148,13 @@ def test_committed_verdicts_match_the_measured_ones(reproduction):
     measured = {cid: c["verdict"] for cid, c in claims.items()}
     assert set(measured) <= set(committed), set(measured) - set(committed)
     assert {cid: committed[cid] for cid in measured} == measured
+
+
+def test_the_committed_report_is_the_papers_configuration():
+    """``reports/`` is rebuilt only by ``python -m pipeline reproduce``: every claim in it was
+    measured on the paper's configuration of its study."""
+    committed = json.loads((REPO / "reports/claims.json").read_text())
+    assert {c["id"]: c.get("configuration") for c in committed} == {
+        c["id"]: "paper" for c in committed
+    }
+    assert "Not the paper's configuration" not in (REPO / "reports/index.md").read_text()
