@@ -1,6 +1,10 @@
-# tetherlift: the configuration of one run. A study (`+study=NAME`, conf/study/) adds a sweep
-# over any of these keys; every key can be overridden on the command line, e.g.
+# tetherlift: the configuration of one run. A study (`+study=NAME`, conf/study/; the list:
+# python -m pipeline --help) adds a sweep over any of these keys; every key can be overridden
+# on the command line, and `--cfg job` prints them all with their values, e.g.
 #   python -m pipeline +study=single deployment.rate_mps=15 initial.roll_deg=30
+#   python -m pipeline +study=single deployment.rate_mps=15 --cfg job
+# A study's runs go to paths.data/STUDY/, its report to paths.reports (paths.data/reports);
+# the committed reports/ is rebuilt only by `python -m pipeline reproduce`.
 defaults:
   - system: circular_paper     # masses and tether lengths      (conf/system/)
   - orbit: circular_paper      # initial orbit of the c.m.       (conf/orbit/)

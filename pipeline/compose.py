@@ -225,8 +225,8 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    try:
-        parsed = OverridesParser.create().parse_overrides(overrides)
+    try:  # deployment.scheme=NAME selects a group option, as normalize_overrides makes it
+        parsed = OverridesParser.create().parse_overrides([_choice_override(o) for o in overrides])
     except hydra_errors() as exc:
         raise ConfigError(one_line(exc)) from None
     groups = config_groups()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -26,56 +27,66 @@ _UNITS = {"_km": " km", "_deg": "°", "_mps": " m/s", "_s": " s"}
 ROUND_OFF = 1e-12
 
 
+_LABELS = ((re.compile(r"^roll (-?[\d.]+)deg$"), r"γ0 = \1°"),
+           (re.compile(r"^alpha a (-?[\d.]+)deg$"), r"αa = \1°"))  # fmt: skip
+
+
 def _label(key: str) -> tuple[str, str]:
     """``"max_abs_inclination_change_deg"`` -> ``("max abs inclination change", "°")``."""
-    for suffix, unit in _UNITS.items():
-        if key.endswith(suffix):
-            return key[: -len(suffix)].replace("_", " "), unit
-    return key.replace("_", " "), ""
+    unit = ""
+    for suffix, name in _UNITS.items():
+        if key.endswith(suffix) and not re.search(r"_-?[\d.]+deg$", key):
+            key, unit = key[: -len(suffix)], name
+            break
+    label = key.replace("_", " ")
+    for pattern, replacement in _LABELS:
+        label = pattern.sub(replacement, label)
+    return label, unit
 
 
 def format_value(value, unit: str = "") -> str:
-    """A measured number as a reader takes it in: 4 significant digits, thousands separated,
-    and a value at round-off level as 0."""
+    """A measured number as a reader takes it in: 4 significant digits (one decimal from
+    1,000 up, thousands separated), and a value at round-off level as 0."""
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return {True: "yes", False: "no", None: "–"}.get(value, value)
     if not isinstance(value, int | float):
         return str(value)
     if isinstance(value, float) and abs(value) < ROUND_OFF:
         return f"0{unit} to round-off" if value else f"0{unit}"
+    if isinstance(value, int):
+        return f"{value:,}{unit}"
     if abs(value) >= 1000:
-        return f"{value:,.0f}{unit}"
+        return f"{value:,.1f}{unit}"
     return f"{value:.4g}{unit}"
 
 
 def _leaves(measured, prefix: str = ""):
-    """``(label, text)`` of the measured values: top-level scalars first, then nested ones."""
+    """``(label, text, nested)`` of the measured values, depth first."""
     if not isinstance(measured, dict):
-        yield prefix.rstrip(": ") or "value", format_value(measured)
+        yield prefix.rstrip(": ") or "value", format_value(measured), bool(prefix)
         return
-    nested = []
     for key, value in measured.items():
         label, unit = _label(str(key))
         if isinstance(value, dict):
-            nested.append((f"{prefix}{label}: ", value))
+            yield from _leaves(value, f"{prefix}{label}: ")
+        elif isinstance(value, list) and any(isinstance(v, dict | list) for v in value):
+            yield f"{prefix}{label}", f"{len(value)} entries", bool(prefix)
         elif isinstance(value, list):
-            if all(not isinstance(v, dict | list) for v in value):
-                shown = ", ".join(format_value(v, unit) for v in value) or "none"
-                yield f"{prefix}{label}", shown
-            else:
-                yield f"{prefix}{label}", f"{len(value)} entries"
+            shown = ", ".join(format_value(v, unit) for v in value) or "none"
+            yield f"{prefix}{label}", shown, bool(prefix)
         else:
-            yield f"{prefix}{label}", format_value(value, unit)
-    for label, value in nested:
-        yield from _leaves(value, label)
+            yield f"{prefix}{label}", format_value(value, unit), bool(prefix)
 
 
 def measured_summary(measured, limit: int = 4) -> str:
-    """A readable summary of a claim's measured values (the full values are in claims.json)."""
+    """A readable summary of a claim's measured values: its top-level values (or, when it has
+    none, the first nested ones); the full values are in claims.json."""
     leaves = list(_leaves(measured))
-    text = "; ".join(f"{label}: {value}" for label, value in leaves[:limit])
-    if len(leaves) > limit:
-        text += f"; {len(leaves) - limit} more in claims.json"
+    top = [leaf for leaf in leaves if not leaf[2]]
+    shown = (top or leaves)[:limit]
+    text = "; ".join(f"{label}: {value}" for label, value, _ in shown)
+    if len(leaves) > len(shown):
+        text += f"; {len(leaves) - len(shown)} more in claims.json"
     return text
 
 
