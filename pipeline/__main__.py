@@ -144,7 +144,8 @@ def run(argv: list[str] | None = None) -> None:
     except errors.PipelineError as exc:
         if debug:
             traceback.print_exc()
-        print(f"error: {exc}", file=sys.stderr)
+        # An interruption says what was kept ("interrupted: N of M runs kept; ..."): no prefix.
+        print(str(exc) if isinstance(exc, errors.Interrupted) else f"error: {exc}", file=sys.stderr)
         raise SystemExit(exc.exit_status) from None
     except KeyboardInterrupt:
         if debug:
@@ -311,7 +312,7 @@ def plans_of(overrides: list[str]) -> list[Any]:
         container = OmegaConf.to_container(compose(overrides), resolve=True)
     except hydra_errors() as exc:
         raise ConfigError(one_line(exc)) from None
-    if "study" not in container:
+    if not (container.get("study") or {}).get("name"):
         raise ConfigError("no study given: add +study=NAME (python -m pipeline --help lists them)")
     includes = container["study"].get("includes")
     if not includes:
@@ -361,7 +362,7 @@ def run_job(plans: list[Any]) -> int:
         else:
             write_report([p.name for p in plans], data_dir, plans[0].reports_dir)
     for plan in plans:
-        if plan.name == "single" or len(plan.specs) == 1:
+        if plan.name == "single" or plan.stats.get("runs") == 1:
             show_runs(plan)
         elif plan.stats.get("failed"):
             show_failures(plan)
@@ -438,10 +439,9 @@ def show_runs(plan: Any) -> None:
     frame = results(plan)
     print(f"{plan.name}: {plan.study_dir / 'metrics.parquet'}")
     for _, row in frame.iterrows():
-        target = None
-        if plan.trajectories:
-            recording = plan.study_dir / "runs" / row["run_id"] / SINKS["rerun"].file_name
-            target = row["run_id"] if recording.is_file() else None
+        # The run's directory, not its id: the same run may be in other studies too.
+        run_dir = plan.study_dir / "runs" / row["run_id"]
+        target = str(run_dir) if (run_dir / SINKS["rerun"].file_name).is_file() else None
         print(run_summary(row, target))
 
 
@@ -473,7 +473,7 @@ def _paths(overrides: list[str], command: str) -> tuple[Path, Path]:
         cfg = OmegaConf.to_container(compose(overrides), resolve=True)
     except hydra_errors() as exc:
         raise ConfigError(one_line(exc)) from None
-    return Path(cfg["paths"]["data"]), Path(cfg["paths"]["reports"])
+    return Path(cfg["paths"]["data"]).expanduser(), Path(cfg["paths"]["reports"]).expanduser()
 
 
 def report_command(args: list[str]) -> int:

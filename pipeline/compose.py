@@ -169,7 +169,7 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
     """
     from omegaconf import OmegaConf
 
-    overrides = [_choice_override(o) for o in overrides]
+    overrides = [_quote_home(_choice_override(o)) for o in overrides]
     plain = [o for o in overrides if not SWEEP_OVERRIDE.match(o)]
     sweeps = [o for o in overrides if SWEEP_OVERRIDE.match(o)]
     if not sweeps:
@@ -183,6 +183,15 @@ def normalize_overrides(overrides: list[str]) -> list[str]:
         else:
             out += [f"~{key}", f"+{key}={value}"]
     return out
+
+
+HOME_PATH_OVERRIDE = re.compile(r"^(\+{0,2}paths\.\w+)=(~[^'\"]*)$")
+
+
+def _quote_home(override: str) -> str:
+    """``paths.data=~/d``: Hydra's grammar reads a bare ``~`` as a deletion; quote it."""
+    match = HOME_PATH_OVERRIDE.match(override)
+    return f'{match[1]}="{match[2]}"' if match else override
 
 
 def _choice_override(override: str) -> str:
@@ -226,7 +235,8 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     try:  # deployment.scheme=NAME selects a group option, as normalize_overrides makes it
-        parsed = OverridesParser.create().parse_overrides([_choice_override(o) for o in overrides])
+        normalized = [_quote_home(_choice_override(o)) for o in overrides]
+        parsed = OverridesParser.create().parse_overrides(normalized)
     except hydra_errors() as exc:
         raise ConfigError(one_line(exc)) from None
     groups = config_groups()
@@ -355,10 +365,20 @@ RESULT_SECTIONS = (*SECTIONS, "study")
 
 def result_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """The part of a composed config that decides a study's numbers, flattened to dotted keys
-    (a sweep range ``{start, stop, step}`` stays one value)."""
-    return _flatten_ranges(
+    (a sweep range ``{start, stop, step}`` stays one value). The ``study`` keys that
+    ``conf/config.yaml`` gives every study (limits such as a maximum run count) are not part
+    of it: they decide how a study runs, not what it computes."""
+    flat = _flatten_ranges(
         {k: config[k] for k in RESULT_SECTIONS if isinstance(config.get(k), Mapping)}
     )
+    limits = {f"study.{k}" for k in _study_limits()}
+    return {k: v for k, v in flat.items() if k not in limits}
+
+
+@functools.cache
+def _study_limits() -> tuple[str, ...]:
+    base = _plain(compose([]))
+    return tuple(flatten(base.get("study") or {}))
 
 
 def _flatten_ranges(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -252,7 +252,8 @@ def test_a_single_run_shows_its_result(tmp_path):
     assert f"semimajor-axis gain          {row['semimajor_axis_gain_km']:,.1f} km" in text
     assert f"inclination change           {row['inclination_change_deg']:.4f} deg" in text
     assert f"release time                 {row['release_time_s']:,.0f} s" in text
-    assert f"replay: python -m pipeline replay {row['run_id']}" in text
+    assert f"replay: python -m pipeline replay d/single/runs/{row['run_id']}" in text
+    # The run's directory, not its id: Fig. 3's first case is this same run, with this id.
     assert (tmp_path / "d/single/runs" / row["run_id"] / "recording.rrd").is_file()
 
 
@@ -322,7 +323,7 @@ run(sys.argv[1:])
     [
         ('errors.StudyBusy("study table1 is in use by pid 1")', 5, "error: study table1 is in use"),
         ('errors.StorageError("disk full: d/x (errno 28)")', 4, "error: disk full: d/x"),
-        ('errors.Interrupted("interrupted: 3 of 5 runs kept", 15)', 143, "error: interrupted"),
+        ('errors.Interrupted("interrupted: 3 of 5 runs kept", 15)', 143, "interrupted: 3 of 5"),
     ],
 )
 def test_an_expected_failure_is_one_line_with_its_exit_status(tmp_path, error, status, line):

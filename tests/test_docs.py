@@ -50,6 +50,8 @@ def readme_commands() -> list[list[str]]:
     commands = []
     for line in block.strip().splitlines():
         args = shlex.split(line, comments=True)
+        if not args:
+            continue  # a comment line
         assert args[:3] == ["python", "-m", "pipeline"], line
         commands.append(args[3:])
     return commands

@@ -1,6 +1,6 @@
 # @package _global_
 # Fig. 5: apogee gain vs uniform rate 1-60 m/s, roll 0/10/30 deg (711 runs).
-# Circular case; the gain has extrema near 53.4/k m/s. Trajectories are written (~150 MB).
+# Circular case; the gain has extrema near 53.4/k m/s. Trajectories are written (~160 MB).
 # Run: python -m pipeline +study=fig5
 defaults:
   - override /deployment: uniform

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.report import NOT_REPRODUCIBLE, REPRODUCED, VERDICTS
+from pipeline.report import NOT_REPRODUCIBLE, REPRODUCED, VERDICTS, build_report
 
 
 def test_build_report_writes_every_artefact(report):
@@ -150,3 +150,20 @@ def test_format_value(value, unit, text):
     from pipeline.report.index import format_value
 
     assert format_value(value, unit) == text
+
+
+@pytest.mark.parametrize("study", ["fig5", "fig6", "fig7"])
+def test_runs_without_release_are_marked_in_a_strip_not_on_the_gain_axis(
+    study_data, tmp_path, copied, study
+):
+    """A run that did not release has no gain: its mark goes in a strip under the panel
+    (labelled "no release"), where it cannot be read as a value of the y axis."""
+    data = copied(study_data[0], tmp_path, studies={study})
+    table = data / study / "metrics.parquet"
+    frame = pd.read_parquet(table)
+    frame.loc[frame.index[3], "status"] = "no_release"  # one more (fig6 has one already)
+    frame.to_parquet(table, index=False)
+    out = tmp_path / "reports"
+    build_report(data, out, [study])
+    svg = (out / f"{study}.svg").read_text()
+    assert "no" in svg and ">release<" in svg.replace("\n", "")  # the strip's label
