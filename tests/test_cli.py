@@ -333,9 +333,15 @@ def test_an_expected_failure_is_one_line_with_its_exit_status(tmp_path, error, s
     assert out.returncode == status, out.stderr
     assert out.stderr.strip().splitlines()[-1].startswith(line)
     assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
-    debug = subprocess.run([*args, "--debug"], cwd=tmp_path, capture_output=True, text=True)
-    assert debug.returncode == status
-    assert "Traceback (most recent call last)" in debug.stderr and line in debug.stderr
+
+
+def test_debug_shows_the_traceback_of_an_expected_failure(tmp_path):
+    code = INJECT.format(error='errors.StudyBusy("study table1 is in use by pid 1")')
+    args = [sys.executable, "-c", code, "+study=table1", "paths.data=d", "--debug"]
+    out = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 5
+    assert "Traceback (most recent call last)" in out.stderr
+    assert out.stderr.strip().splitlines()[-1] == "error: study table1 is in use by pid 1"
 
 
 def test_a_bug_shows_its_traceback_and_asks_to_report_it(tmp_path):
