@@ -145,20 +145,18 @@ def _count(where: str, value: Any) -> int:
     return value
 
 
-def check_path(key: str, value: Any, inside: Path | None = None) -> Path:
-    """``paths.KEY``: ``~`` expanded; an existing writable directory, or a new one whose parent
-    exists and is writable (or is ``inside``, itself checked). Found before any run (one line,
-    exit 2)."""
+def check_path(key: str, value: Any) -> Path:
+    """``paths.KEY``: ``~`` expanded; an existing writable directory, or one to be made (with
+    its missing parents) under a writable directory. Found before any run (one line, exit 2);
+    nothing is made here."""
     if not isinstance(value, str) or not value:
         raise ConfigError(f"paths.{key} must be a path, got {value!r}")
     path = Path(value).expanduser()
-    probe = path if path.exists() else path.parent
-    if inside is not None and not probe.exists() and probe == inside:
-        probe = inside.parent  # reports inside a data directory that is yet to be made
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"paths.{key}={value}: {path} is a file, not a directory")
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent  # the nearest existing ancestor
     if not probe.is_dir():
-        raise ConfigError(f"paths.{key}={value}: {probe} does not exist (create it first)")
+        raise ConfigError(f"paths.{key}={value}: {probe} is a file, not a directory")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise ConfigError(f"paths.{key}={value}: {probe} is not writable")
     return path
@@ -202,7 +200,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
 
         check_options(runner)
     data_dir = check_path("data", paths.get("data"))
-    reports_dir = check_path("reports", paths.get("reports"), inside=data_dir)
+    reports_dir = check_path("reports", paths.get("reports"))
     max_runs = _count("study.max_runs", study.get("max_runs", MAX_RUNS))
     plan = StudyPlan(
         name=name,

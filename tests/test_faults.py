@@ -285,7 +285,7 @@ def test_a_signal_keeps_finished_runs_stops_the_workers_and_says_one_line(
     ("setup", "override", "message"),
     [
         (lambda t: (t / "afile").write_text("x"), "paths.data=afile", "is a file, not a directory"),
-        (lambda t: None, "paths.data=no/such/parent", "does not exist"),
+        (lambda t: (t / "f2").write_text("x"), "paths.data=f2/sub", "f2 is a file, not a"),
         (lambda t: (t / "rfile").write_text("x"), "paths.reports=rfile", "is a file"),
     ],
 )
