@@ -13,7 +13,7 @@ import pytest
 import rerun as rr
 
 import tetherlift as tl
-from pipeline.sinks import SINKS, rerun_compat, rerun_sink, scene
+from pipeline.sinks import SINKS, rerun_sink, scene
 from pipeline.sinks.mcap import write_mcap_file
 from pipeline.sinks.rerun_sink import write_rrd_file
 
@@ -100,6 +100,34 @@ def test_properties_say_what_the_run_was(chunks, run):
     (metrics,) = _rows(chunks, "/__properties/metrics", static=True)
     for key, value in run.metrics().items():
         assert metrics[key] == [pytest.approx(value, rel=1e-15)], key
+
+
+def _batches(chunks):
+    return sorted(
+        (c.entity_path, c.is_static, c.to_record_batch().to_pylist().__repr__()) for c in chunks
+    )
+
+
+def test_footer_indexes_both_stores_where_their_chunks_are(rrd_path):
+    """The footer (written anew when the blueprint, encoded once, is put before the run's
+    data) indexes both stores: the SDK's random-access reader, which seeks to the chunks'
+    offsets in the manifests, reads what a plain pass over the file reads."""
+    reader = rr.chunk.RrdReader(rrd_path)
+    stores = [*reader.recordings(), *reader.blueprints()]
+    assert len(stores) == 2
+    for store in stores:
+        lazy = reader.store(store=store).stream().to_chunks()
+        assert lazy and _batches(lazy) == _batches(reader.stream(store=store).to_chunks())
+
+
+def test_blueprint_is_encoded_once_per_layout(rrd_path, run, circular_system, tmp_path):
+    """Runs of one layout share the blueprint's bytes; the run's data are its own."""
+    other = write_rrd_file(tmp_path / "o.rrd", run, circular_system, run_id="other",
+                           study="fig3", run_config=RUN_CONFIG, max_scene_frames=200)  # fmt: skip
+    blueprints = [_blueprint_chunks(p) for p in (rrd_path, other)]
+    assert _batches(blueprints[0]) == _batches(blueprints[1])
+    (recording,) = rr.chunk.RrdReader(other).recordings()
+    assert recording.recording_id == "other"
 
 
 def _view_names(blueprint_chunks):
@@ -291,7 +319,8 @@ def test_failure_midway_leaves_nothing(run, circular_system, tmp_path, monkeypat
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc (Linux)")
 def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
-    """A worker writes many recordings: each must release the SDK's threads."""
+    """A worker writes many recordings: no file may leave a thread behind (no recording stream
+    is opened per file; the blueprint's, once per layout, is released)."""
 
     def threads():
         return len(os.listdir("/proc/self/task"))
@@ -299,12 +328,10 @@ def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
     write_rrd_file(tmp_path / "warm.rrd", run, circular_system, run_id="warm")
     before = threads()
     counts = []
-    for i in range(5 * rerun_compat.RELEASE_EVERY):
+    for i in range(40):
         write_rrd_file(tmp_path / "r.rrd", run, circular_system, run_id=f"r{i}")
         counts.append(threads())
-    # Bounded: at most two threads per stream awaiting the next clean-up, not growing.
-    assert max(counts) - before <= 2 * rerun_compat.RELEASE_EVERY + 2
-    assert counts[-1] - before <= 2 * rerun_compat.RELEASE_EVERY + 2
+    assert max(counts) <= before
 
 
 QUIET = """

@@ -1,28 +1,44 @@
 """What a run's recordings cost: each sink's time per run, in one process, on a fixed set of runs.
 
-    python -m pipeline.sinks.bench [--runs 20] [--repeats 5]
+    python pipeline/sinks/bench.py [--runs 20] [--repeats 5] [--baseline CHECKOUT]
 
 Simulates ``--runs`` runs once (uniform deployment, 3-60 m/s, roll 10 deg, ``sample_dt_s`` 20 s:
 a Fig. 5 sweep's sampling), then writes every run with each sink ``--repeats`` times and prints
 the median per-run time, wall clock and CPU (the SDK's threads included). With ``foxglove-sdk``
-installed it also writes the same MCAP content (the same messages, byte for byte) through the
-SDK's Rust MCAP writer, to compare with the bulk packer of :mod:`pipeline.sinks.mcap.pack`.
+installed it also writes the same MCAP content (the same messages) through the SDK's Rust MCAP
+writer, to compare with the bulk packer of :mod:`pipeline.sinks.mcap.pack`.
 
-Run it against another checkout's sinks (``PYTHONPATH=/path/to/checkout python
-pipeline/sinks/bench.py``) to compare before and after on the same machine and runs.
+``--baseline CHECKOUT`` measures another checkout's sinks too (e.g. ``/work/main``, before a
+change) on the same runs and machine, in the same command: a copy of this script runs in a
+subprocess with ``PYTHONPATH=CHECKOUT``, one repeat at a time, alternating with this checkout's
+repeats so that a change in the machine's load falls on both alike. The table then shows both
+and their ratio.
 """
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if __name__ == "__main__" and sys.path and Path(sys.path[0]).resolve() == Path(__file__).parent:
+    # Run as a script: its folder (which has a package named ``mcap``) must not shadow the
+    # ``mcap`` library; the checkout it belongs to comes first instead (unless PYTHONPATH says).
+    sys.path[0] = str(Path(__file__).resolve().parents[2])
+
 import argparse
+import json
+import os
+import shutil
 import statistics
+import subprocess
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 import tetherlift as tl
+
+SINK_NAMES = ("mcap", "rerun")
 
 
 def _runs(n: int):
@@ -40,17 +56,12 @@ def _runs(n: int):
     return records
 
 
-def _time(write, records, directory: Path, repeats: int) -> tuple[float, float]:
-    """Median per-run (wall, CPU) seconds of ``write(path, record)`` over ``repeats``."""
-    write(directory / "warm", records[0])
-    walls, cpus = [], []
-    for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        for i, record in enumerate(records):
-            write(directory / f"{i}", record)
-        walls.append((time.perf_counter() - w0) / len(records))
-        cpus.append((time.process_time() - c0) / len(records))
-    return statistics.median(walls), statistics.median(cpus)
+def _time_once(write, records, directory: Path) -> tuple[float, float]:
+    """Per-run (wall, CPU) seconds of ``write(path, record)`` over ``records``, once."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    for i, record in enumerate(records):
+        write(directory / f"{i}", record)
+    return (time.perf_counter() - w0) / len(records), (time.process_time() - c0) / len(records)
 
 
 def _foxglove_writer():
@@ -84,37 +95,108 @@ def _foxglove_writer():
                 )  # fmt: skip
                 times, payloads = content.messages.get(topic, ([], []))
                 for t, data in zip(times, payloads, strict=True):
-                    channel.log(data, log_time=t)
+                    channel.log(bytes(data), log_time=t)
             for name, metadata in content.metadata:
                 writer.write_metadata(name, metadata)
 
     return write
 
 
+def _writers(foxglove: bool = True) -> dict:
+    from pipeline.sinks import SINKS
+
+    writers = {name: SINKS[name].write for name in SINK_NAMES}
+    fox = _foxglove_writer() if foxglove else None
+    if fox is not None:
+        writers["mcap via foxglove-sdk"] = fox
+    return writers
+
+
+class _Baseline:
+    """Another checkout's sinks, measured by a copy of this script in a subprocess."""
+
+    def __init__(self, checkout: str, runs: int, directory: Path):
+        self.checkout = str(Path(checkout).resolve())
+        self.script = directory / "baseline_bench.py"  # outside both checkouts
+        shutil.copy(__file__, self.script)
+        self.runs = runs
+
+    def repeat(self) -> dict[str, tuple[float, float]]:
+        env = {**os.environ, "PYTHONPATH": self.checkout}
+        out = subprocess.run(
+            [sys.executable, str(self.script), "--runs", str(self.runs), "--one-repeat-json"],
+            capture_output=True, text=True, env=env, cwd=self.script.parent, check=False,
+        )  # fmt: skip
+        if out.returncode != 0:
+            raise SystemExit(f"baseline bench failed:\n{out.stderr}")
+        return {k: tuple(v) for k, v in json.loads(out.stdout.splitlines()[-1]).items()}
+
+
+def _one_repeat_json(runs: int) -> None:
+    """One repeat of each sink (after a warm-up write), as JSON: for :class:`_Baseline`."""
+    records = _runs(runs)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, write in _writers(foxglove=False).items():
+            write(Path(tmp) / "warm", records[0])
+            out[name] = _time_once(write, records, Path(tmp))
+    print(json.dumps(out))
+
+
+def _medians(pairs: list[tuple[float, float]]) -> tuple[float, float]:
+    """Median wall and median CPU of ``(wall, cpu)`` repeats."""
+    return statistics.median(p[0] for p in pairs), statistics.median(p[1] for p in pairs)
+
+
+def _print_row(name: str, wall: float, cpu: float, base: tuple[float, float] | None) -> None:
+    line = f"  {name:22s} wall {wall * 1e3:7.3f} ms   cpu {cpu * 1e3:7.3f} ms"
+    if base is not None:
+        line += (f"   | before: wall {base[0] * 1e3:7.3f} ms   cpu {base[1] * 1e3:7.3f} ms"
+                 f"   | cpu x{base[1] / cpu:5.1f} less")  # fmt: skip
+    print(line)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--baseline", metavar="CHECKOUT", help="also measure this checkout")
+    parser.add_argument("--one-repeat-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    from pipeline.sinks import SINKS
+    if args.one_repeat_json:
+        _one_repeat_json(args.runs)
+        return
 
     records = _runs(args.runs)
     samples = [r.result.trajectory.t_s.size for r in records]
     print(f"{args.runs} runs, {int(np.median(samples))} samples (median), "
           f"{args.repeats} repeats; per run, median:")  # fmt: skip
-    writers = {name: SINKS[name].write for name in ("mcap", "rerun")}
-    fox = _foxglove_writer()
-    if fox is not None:
-        writers["mcap via foxglove-sdk"] = fox
-    totals = [0.0, 0.0]
+    writers = _writers()
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in writers}
+    before: dict[str, list[tuple[float, float]]] = {name: [] for name in SINK_NAMES}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, write in writers.items():
-            wall, cpu = _time(write, records, Path(tmp), args.repeats)
-            if name in ("mcap", "rerun"):
-                totals[0] += wall
-                totals[1] += cpu
-            print(f"  {name:22s} wall {wall * 1e3:7.3f} ms   cpu {cpu * 1e3:7.3f} ms")
-    print(f"  {'mcap + rerun':22s} wall {totals[0] * 1e3:7.3f} ms   cpu {totals[1] * 1e3:7.3f} ms")
+        baseline = _Baseline(args.baseline, args.runs, Path(tmp)) if args.baseline else None
+        for write in writers.values():
+            write(Path(tmp) / "warm", records[0])
+        for _ in range(args.repeats):
+            if baseline is not None:
+                for name, value in baseline.repeat().items():
+                    before.setdefault(name, []).append(value)
+            for name, write in writers.items():
+                times[name].append(_time_once(write, records, Path(tmp)))
+    medians = {name: _medians(v) for name, v in times.items()}
+    base = {name: _medians(v) for name, v in before.items() if v}
+    if baseline is not None:
+        print(f"  (before: {baseline.checkout})")
+    for name, (wall, cpu) in medians.items():
+        _print_row(name, wall, cpu, base.get(name))
+    total = tuple(sum(medians[n][i] for n in SINK_NAMES) for i in (0, 1))
+    base_total = (
+        tuple(sum(base[n][i] for n in SINK_NAMES) for i in (0, 1))
+        if all(n in base for n in SINK_NAMES)
+        else None
+    )
+    _print_row("mcap + rerun", total[0], total[1], base_total)
 
 
 if __name__ == "__main__":

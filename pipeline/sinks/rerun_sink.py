@@ -139,16 +139,133 @@ class EntityPaths:
 
 
 # --- the recording's data --------------------------------------------------------------------
+#
+# Chunks are built from Arrow arrays made here from NumPy (the SDK's archetype conversion of a
+# column costs 50-100 us, more than the data). Each entity has one chunk for its static data
+# and one for its data in time; an entity that moves (a body, the tether) or appears once (the
+# released orbit, a release marker) carries its style in its first row instead of a static
+# chunk: a latest-at query finds it there for every later row, and the file has fewer chunks
+# (the SDK's cost of a file is mostly per chunk).
+
+_COMPONENT_TYPES = rr.components
+_POSITION = _COMPONENT_TYPES.Position3DBatch._ARROW_DATATYPE  # fixed_size_list<f32>[3]
+_STRIP = _COMPONENT_TYPES.LineStrip3DBatch._ARROW_DATATYPE  # list<fixed_size_list<f32>[3]>
+_COLOR = _COMPONENT_TYPES.ColorBatch._ARROW_DATATYPE  # u32, 0xRRGGBBAA
+_RADIUS = _COMPONENT_TYPES.RadiusBatch._ARROW_DATATYPE  # f32, negative: ui points
+_SCALAR = _COMPONENT_TYPES.ScalarBatch._ARROW_DATATYPE  # f64
+
+
+class _Column:
+    """A component column as ``Chunk.from_columns`` takes it (the SDK's ``ComponentColumn``
+    interface): a descriptor and a list array with one entry (or null) per row."""
+
+    def __init__(self, descriptor: Any, array: pa.Array):
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+@functools.cache
+def _descriptor(archetype: type, component: str) -> Any:
+    return getattr(archetype, f"descriptor_{component}")()
+
+
+@functools.lru_cache(maxsize=64)
+def _unit_offsets(rows: int) -> pa.Array:
+    return pa.array(np.arange(rows + 1, dtype=np.int32))
+
+
+def _each_row(archetype: type, component: str, values: pa.Array) -> _Column:
+    """One instance of ``values`` per row (a null value: nothing in that row)."""
+    mask = values.is_null() if values.null_count else None
+    array = pa.ListArray.from_arrays(_unit_offsets(len(values)), values, mask=mask)
+    return _Column(_descriptor(archetype, component), array)
+
+
+@functools.lru_cache(maxsize=256)
+def _first_row(archetype: type, component: str, value: Any, rows: int) -> _Column:
+    """``value`` (one instance: a colour, or a radius in ui points) in the first of ``rows``
+    rows, null in the others."""
+    values = _color(value) if component == "colors" else _ui_radius(value)
+    offsets = pa.array(np.minimum(np.arange(rows + 1), 1).astype(np.int32))
+    mask = pa.array(np.arange(rows) > 0)
+    array = pa.ListArray.from_arrays(offsets, values, mask=mask)
+    return _Column(_descriptor(archetype, component), array)
+
+
+def _points(xyz: np.ndarray) -> pa.Array:
+    """``(N, 3)`` positions as N Position3D."""
+    flat = pa.array(np.ascontiguousarray(xyz, dtype=np.float32).ravel())
+    return pa.FixedSizeListArray.from_arrays(flat, type=_POSITION)
+
+
+def _strips(points: np.ndarray) -> pa.Array:
+    """``(N, k, 3)`` points as N line strips of ``k`` points each."""
+    n, k = points.shape[:2]
+    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, _points(points.reshape(-1, 3)), type=_STRIP)
+
+
+def _color(rgb: tuple[int, int, int]) -> pa.Array:
+    r, g, b = rgb
+    return pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], type=_COLOR)
+
+
+def _ui_radius(points: float) -> pa.Array:
+    return pa.array([-points], type=_RADIUS)  # a negative radius is in ui points
+
+
+class _Times:
+    """The timeline column as ``Chunk.from_columns`` takes it (the SDK's ``TimeColumn``
+    interface): simulation times (s) as durations in ns, rounded like the MCAP log times."""
+
+    def __init__(self, t_s: np.ndarray):
+        ns = np.rint(np.asarray(t_s, dtype=float) * 1e9).astype(np.int64)
+        self.array = pa.array(ns, type=pa.int64()).view(pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return TIMELINE
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _chunk(path: str, t_s: np.ndarray | None, columns: list[_Column]) -> Chunk:
+    """A chunk of ``path``: static if ``t_s`` is None, else one row per time."""
+    return Chunk.from_columns(path, [] if t_s is None else [_timeline(t_s)], columns)
+
+
+def _timeline(t_s: np.ndarray) -> _Times:
+    """The timeline column of ``t_s``, made once for the chunks that share the array."""
+    cached = _TIMELINES.get(id(t_s))
+    if cached is None or cached[0] is not t_s:
+        cached = (t_s, _Times(t_s))
+        _TIMELINES.clear() if len(_TIMELINES) > 32 else None
+        _TIMELINES[id(t_s)] = cached
+    return cached[1]
+
+
+_TIMELINES: dict[int, tuple[np.ndarray, _Times]] = {}
+
+
+def _styled(path: str, t_s: np.ndarray, archetype: type, data: list[tuple[str, pa.Array]],
+            colour: tuple[int, int, int], radius_pt: float) -> Chunk:  # fmt: skip
+    """A moving entity's chunk: ``data`` columns every row, its colour and radius in the first."""
+    rows = len(t_s)
+    columns = [_each_row(archetype, name, values) for name, values in data]
+    columns.append(_first_row(archetype, "colors", colour, rows))
+    columns.append(_first_row(archetype, "radii", radius_pt, rows))
+    return _chunk(path, t_s, columns)
 
 
 def _static(path: str, archetype: Any) -> Chunk:
     """A static chunk of one row holding all of ``archetype``'s instances."""
     batches = archetype.as_component_batches()
     return Chunk.from_columns(path, [], [b.partition([len(b.as_arrow_array())]) for b in batches])
-
-
-def _temporal(path: str, t_s: np.ndarray, columns: Any) -> Chunk:
-    return Chunk.from_columns(path, [rr.TimeColumn(TIMELINE, duration=t_s)], columns)
 
 
 @functools.lru_cache(maxsize=512)
@@ -163,20 +280,10 @@ def _style(path: str, kind: str, *args: Any) -> Chunk:
         archetype = rr.Ellipsoids3D(
             half_sizes=[[radius] * 3], colors=[EARTH], fill_mode=rr.components.FillMode.Solid
         )
-    elif kind == "body":
-        archetype = rr.Points3D.from_fields(colors=[args[0]], radii=body)
     elif kind == "origin":
         archetype = rr.Points3D([[0.0, 0.0, 0.0]], colors=[args[0]], radii=body)
-    elif kind == "line":
-        archetype = rr.LineStrips3D.from_fields(
-            colors=[args[0]], radii=rr.Radius.ui_points(args[1])
-        )
     elif kind == "series":
         archetype = rr.SeriesLines(names=args[0], colors=[args[1]], widths=1.5)
-    elif kind == "marker":
-        archetype = rr.SeriesPoints(
-            names=args[0], colors=[args[1]], markers="diamond", marker_sizes=7.0
-        )
     elif kind == "guides":
         length = args[0]
         archetype = rr.Arrows3D(
@@ -190,6 +297,17 @@ def _style(path: str, kind: str, *args: Any) -> Chunk:
     else:
         raise ValueError(kind)
     return _static(path, archetype)
+
+
+@functools.lru_cache(maxsize=512)
+def _marker_style(name: str, colour: tuple[int, int, int]) -> list[tuple[str, pa.Array]]:
+    """A release marker's SeriesPoints components (made once: the SDK converts them)."""
+    archetype = rr.SeriesPoints(names=name, colors=[colour], markers="diamond", marker_sizes=7.0)
+    out = []
+    for batch in archetype.as_component_batches():
+        component = batch.component_descriptor().component.rpartition(":")[2]
+        out.append((component, batch.as_arrow_array()))
+    return out
 
 
 @dataclass
@@ -246,15 +364,15 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     after = motion_after_release(columns, story.system, story.release)
     chunks: list[Chunk] = []
     world, local = paths.world, paths.local
+    t_release = float(story.release["release_time_s"]) if story.release is not None else None
 
     # The 3-D scene, inertial.
     chunks.append(_style(world, "view", "RIGHT_HAND_X_UP"))
     chunks.append(_style(f"{world}/earth", "earth"))
-    track = rr.LineStrips3D([scene["cm"][frames]], colors=[TRACK], radii=rr.Radius.ui_points(0.75))
-    chunks.append(_static(f"{world}/cm_track", track))
-    chunks.append(_style(f"{world}/orbiter", "body", ORBITER))
-    chunks.append(_style(f"{world}/payload", "body", PAYLOAD))
-    chunks.append(_style(f"{world}/tether", "line", TETHER, 1.5))
+    track = [_each_row(rr.LineStrips3D, "strips", _strips(scene["cm"][frames][None])),
+             _each_row(rr.LineStrips3D, "colors", _color(TRACK)),
+             _each_row(rr.LineStrips3D, "radii", _ui_radius(0.75))]  # fmt: skip
+    chunks.append(_chunk(f"{world}/cm_track", None, track))
     frame_t = t[frames]
     orbiter, payload = scene["orbiter"][frames], scene["payload"][frames]
     if after is not None:
@@ -263,17 +381,25 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
         payload_all = np.concatenate([payload, after.payload])
     else:
         frame_t_all, orbiter_all, payload_all = frame_t, orbiter, payload
-    chunks.append(
-        _temporal(f"{world}/orbiter", frame_t_all, rr.Points3D.columns(positions=orbiter_all))
-    )
-    chunks.append(
-        _temporal(f"{world}/payload", frame_t_all, rr.Points3D.columns(positions=payload_all))
-    )
+    for name, xyz, colour in (("orbiter", orbiter_all, ORBITER), ("payload", payload_all, PAYLOAD)):
+        data = [("positions", _points(xyz))]
+        chunks.append(_styled(f"{world}/{name}", frame_t_all, rr.Points3D, data, colour, 5.0))
     tether = np.stack([orbiter, payload], axis=1)  # (frames, 2, 3): one 2-point strip a row
-    chunks.append(_temporal(f"{world}/tether", frame_t, rr.LineStrips3D.columns(strips=tether)))
+    tether_t, strips, clear = frame_t, _strips(tether), None
+    if after is not None:  # the tether is gone once the payload is let go: a Clear row
+        tether_t = np.append(frame_t, after.t_s[0])
+        strips = pa.concat_arrays([strips, pa.nulls(1, type=_STRIP)])
+        clear = pa.array([None] * frame_t.size + [False], type=pa.bool_())
+    tether_columns = [
+        _each_row(rr.LineStrips3D, "strips", strips),
+        _first_row(rr.LineStrips3D, "colors", TETHER, tether_t.size),
+        _first_row(rr.LineStrips3D, "radii", 1.5, tether_t.size),
+    ]
+    if clear is not None:
+        tether_columns.append(_each_row(rr.Clear, "is_recursive", clear))
+    chunks.append(_chunk(f"{world}/tether", tether_t, tether_columns))
     extent = float(np.max(np.linalg.norm(scene["cm"], axis=1)))
     if story.release is not None:
-        t_release = float(story.release["release_time_s"])
         conic_km = tl.conic_points_km(
             np.asarray(story.release["position_km"], dtype=float),
             np.asarray(story.release["velocity_kms"], dtype=float),
@@ -281,30 +407,21 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
         )
         conic = conic_km / SCENE_UNIT_KM
         extent = max(extent, float(np.max(np.linalg.norm(conic, axis=1))))
-        chunks.append(_style(f"{world}/release_orbit", "line", PAYLOAD, 1.0))
-        chunks.append(
-            _temporal(
-                f"{world}/release_orbit",
-                np.array([t_release]),
-                rr.LineStrips3D.columns(strips=[conic]),
-            )
-        )
-        if after is not None:  # the tether is gone once the payload is let go
-            chunks.append(
-                _temporal(f"{world}/tether", after.t_s[:1], rr.Clear.columns(is_recursive=[False]))
-            )
+        orbit = [("strips", _strips(conic[None]))]
+        chunks.append(_styled(f"{world}/release_orbit", np.array([t_release]), rr.LineStrips3D,
+                              orbit, PAYLOAD, 1.0))  # fmt: skip
 
     # The tether in the local frame, km, the orbiter at the origin.
     length_max = story.system.max_length_km
     chunks.append(_style(local, "view", "RIGHT_HAND_Z_UP"))
     chunks.append(_style(f"{local}/guides", "guides", float(length_max)))
     chunks.append(_style(f"{local}/orbiter", "origin", ORBITER))
-    chunks.append(_style(f"{local}/payload", "body", PAYLOAD))
-    chunks.append(_style(f"{local}/tether", "line", TETHER, 1.5))
     relative = tether_in_local_frame_km(columns)[frames]
-    chunks.append(_temporal(f"{local}/payload", frame_t, rr.Points3D.columns(positions=relative)))
+    data = [("positions", _points(relative))]
+    chunks.append(_styled(f"{local}/payload", frame_t, rr.Points3D, data, PAYLOAD, 5.0))
     strips = np.stack([np.zeros_like(relative), relative], axis=1)
-    chunks.append(_temporal(f"{local}/tether", frame_t, rr.LineStrips3D.columns(strips=strips)))
+    data = [("strips", _strips(strips))]
+    chunks.append(_styled(f"{local}/tether", frame_t, rr.LineStrips3D, data, TETHER, 1.5))
 
     # The time series: every sample; the release marked on each.
     suffix = f" · {paths.label}" if paths.label else ""
@@ -322,14 +439,17 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     for kind, (values, label) in series.items():
         path = paths.series(kind)
         colour = paths.colour or colours.get(kind, PAYLOAD)
+        # Static: the time-series view takes a line's style for all its points from there.
         chunks.append(_style(path, "series", f"{label}{suffix}", colour))
-        chunks.append(_temporal(path, t, rr.Scalars.columns(scalars=values)))
+        scalars = pa.array(np.asarray(values, dtype=np.float64), type=_SCALAR)
+        chunks.append(_chunk(path, t, [_each_row(rr.Scalars, "scalars", scalars)]))
         if story.release is not None:
-            marker = paths.marker(kind)
             name = "release (delta)" if kind == "pitch_rate" else "release"
-            chunks.append(_style(marker, "marker", f"{name}{suffix}", RELEASE))
-            at = np.array([float(story.release["release_time_s"])])
-            chunks.append(_temporal(marker, at, rr.Scalars.columns(scalars=values[-1:])))
+            marker = [_each_row(rr.SeriesPoints, c, v)
+                      for c, v in _marker_style(f"{name}{suffix}", RELEASE)]  # fmt: skip
+            last = pa.array(np.asarray(values[-1:], dtype=np.float64), type=_SCALAR)
+            marker.append(_each_row(rr.Scalars, "scalars", last))
+            chunks.append(_chunk(paths.marker(kind), np.array([t_release]), marker))
 
     # Events on the timeline, and what the run was.
     deployment_end = story.metrics.get("deployment_end_s", math.nan)
@@ -338,23 +458,22 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
         events_t.append(deployment_end)
         events_text.append(f"deployment complete: {length_max:g} km at t = {deployment_end:,.0f} s")
     if story.release is not None:
-        events_t.append(float(story.release["release_time_s"]))
+        events_t.append(t_release)
         events_text.append(_release_text(story.metrics))
     else:
         events_t.append(float(t[-1]))
         events_text.append(f"no release: {story.status_reason or story.status}")
-    chunks.append(
-        _temporal(
-            paths.events,
-            np.array(events_t),
-            rr.TextLog.columns(text=events_text, level=["INFO"] * len(events_t)),
-        )
-    )
-    chunks.append(
-        _static(
-            paths.document, rr.TextDocument(_summary_markdown(story), media_type="text/markdown")
-        )
-    )
+    levels = ["INFO"] * len(events_t)
+    events = [
+        _each_row(rr.TextLog, "text", pa.array(events_text, type=pa.utf8())),
+        _each_row(rr.TextLog, "level", pa.array(levels, type=pa.utf8())),
+    ]
+    chunks.append(_chunk(paths.events, np.array(events_t), events))
+    document = [
+        _each_row(rr.TextDocument, "text", pa.array([_summary_markdown(story)], type=pa.utf8())),
+        _each_row(rr.TextDocument, "media_type", pa.array(["text/markdown"], type=pa.utf8())),
+    ]
+    chunks.append(_chunk(paths.document, None, document))
     end_s = float(frame_t_all[-1])
     return chunks, {"end_s": end_s, "extent": extent, "extra": tuple(extra)}
 
@@ -402,21 +521,39 @@ def property_chunks(story: RunStory) -> list[Chunk]:
            "status_reason": story.status_reason}  # fmt: skip
     params = {k: (v if isinstance(v, int | float | str) else str(v))
               for k, v in run_parameters(story.run_config).items()}  # fmt: skip
-    # Typed arrays: an empty string (no status reason) is kept, not dropped as "untyped".
-    run_values = {k: pa.array([v], type=pa.utf8()) for k, v in run.items()}
-    chunks = [Chunk.from_property("run", rr.AnyValues(**run_values))]
+    # Typed: an empty string (no status reason) is kept, not dropped as "untyped".
+    chunks = [_property("run", {k: pa.array([v], type=pa.utf8()) for k, v in run.items()})]
     if params:
-        chunks.append(Chunk.from_property("parameters", rr.AnyValues(**params)))
+        chunks.append(_property("parameters", {k: pa.array([v]) for k, v in params.items()}))
     if story.metrics:
-        metrics = {k: float(v) for k, v in story.metrics.items()}
-        chunks.append(Chunk.from_property("metrics", rr.AnyValues(**metrics)))
+        metrics = {k: pa.array([float(v)], type=pa.float64()) for k, v in story.metrics.items()}
+        chunks.append(_property("metrics", metrics))
     chunks.append(name_chunk(story.name))
     return chunks
 
 
+def _property(name: str, values: Mapping[str, pa.Array]) -> Chunk:
+    """Recording property ``name`` (what ``rr.send_property(name, rr.AnyValues(**values))``
+    logs: a static chunk of ``/__properties/NAME``, one component per value)."""
+    columns = [_Column(_any_value(key), pa.ListArray.from_arrays(_OFFSETS_ONE, array))
+               for key, array in values.items()]  # fmt: skip
+    return _chunk(f"{PROPERTIES}/{name}", None, columns)
+
+
+@functools.lru_cache(maxsize=4096)
+def _any_value(key: str) -> Any:
+    return rr.ComponentDescriptor(key)
+
+
+PROPERTIES = "/__properties"
+_OFFSETS_ONE = pa.array([0, 1], type=pa.int32())
+
+
 def name_chunk(name: str) -> Chunk:
     """The recording's name (what the viewer lists it as)."""
-    return _static("/__properties", rr.archetypes.RecordingInfo(name=name))
+    info = rr.archetypes.RecordingInfo
+    names = pa.array([name], type=rr.components.NameBatch._ARROW_DATATYPE)
+    return _chunk(PROPERTIES, None, [_each_row(info, "name", names)])
 
 
 def comparison_property_chunk(study: str, rows: Sequence[Any], labels: Sequence[str]) -> Chunk:
@@ -424,7 +561,7 @@ def comparison_property_chunk(study: str, rows: Sequence[Any], labels: Sequence[
     values = {"study": pa.array([study], type=pa.utf8())}
     for i, (row, label) in enumerate(zip(rows, labels, strict=True)):
         values[f"run{i}"] = pa.array([f"{row['run_id']}: {label}"], type=pa.utf8())
-    return Chunk.from_property("compared", rr.AnyValues(**values))
+    return _property("compared", values)
 
 
 # --- the blueprint ---------------------------------------------------------------------------

@@ -203,16 +203,16 @@ def kepler_positions_km(
     Kepler's equation ``M = E - e sin(E)`` solved by Newton's method on all times at once.
     """
     r0, v0 = np.asarray(position_km, dtype=float), np.asarray(velocity_kms, dtype=float)
-    r, v2 = float(np.linalg.norm(r0)), float(v0 @ v0)
+    r, v2 = math.sqrt(float(r0 @ r0)), float(v0 @ v0)
     energy = 0.5 * v2 - mu_km3_s2 / r
     if not energy < 0:
         return None
     a = -mu_km3_s2 / (2.0 * energy)
-    h = np.cross(r0, v0)
-    e_vec = np.cross(v0, h) / mu_km3_s2 - r0 / r
-    e = float(np.linalg.norm(e_vec))
+    h = _cross(r0, v0)
+    e_vec = _cross(v0, h) / mu_km3_s2 - r0 / r
+    e = math.sqrt(float(e_vec @ e_vec))
     p_hat = e_vec / e if e > 1e-12 else r0 / r
-    q_hat = np.cross(h / np.linalg.norm(h), p_hat)
+    q_hat = _cross(h / math.sqrt(float(h @ h)), p_hat)
     # The anomalies of the initial state.
     nu0 = math.atan2(float(r0 @ q_hat), float(r0 @ p_hat))
     E0 = 2.0 * math.atan2(
@@ -228,6 +228,13 @@ def kepler_positions_km(
     x = a * (np.cos(E) - e)
     y = a * math.sqrt(1.0 - e * e) * np.sin(E)
     return x[:, None] * p_hat + y[:, None] * q_hat
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` of two 3-vectors (``np.cross`` costs ten times more on one pair)."""
+    return np.array(
+        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    )
 
 
 @dataclass(frozen=True)
@@ -258,9 +265,9 @@ def motion_after_release(
         return None
     period_s = 2.0 * math.pi * math.sqrt((-mu / (2.0 * energy)) ** 3 / mu)
     dt = np.linspace(0.0, fraction * period_s, frames + 1)[1:]
-    bodies = body_positions(columns, system)
+    last = {name: values[-1:] for name, values in columns.items()}
+    orbiter_km = body_positions(last, system)["orbiter"][-1] * SCENE_UNIT_KM
     velocities = body_velocities_kms(columns, system)
-    orbiter_km = bodies["orbiter"][-1] * SCENE_UNIT_KM
     payload = kepler_positions_km(position, velocity, dt, mu)
     orbiter = kepler_positions_km(orbiter_km, velocities["orbiter"], dt, mu)
     if payload is None or orbiter is None:
