@@ -130,8 +130,10 @@ _names = itertools.count()
 def _write_store(application_id: str, recording_id: str, chunks: list[Chunk]) -> bytes:
     """The SDK's ``.rrd`` of one store (it writes only to a path: a private scratch file)."""
     global _scratch
-    if _scratch is None:
-        _scratch = tempfile.TemporaryDirectory(prefix="tetherlift-rrd-")
+    if _scratch is None:  # in memory where the system has it (tmpfs), else the usual place
+        shm = Path("/dev/shm")
+        where = str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
+        _scratch = tempfile.TemporaryDirectory(prefix="tetherlift-rrd-", dir=where)
     path = Path(_scratch.name) / f"{os.getpid()}-{threading.get_ident()}-{next(_names)}.rrd"
     try:
         store = ChunkStore.from_chunks(chunks)
