@@ -9,10 +9,10 @@ installed it also writes the same MCAP content (the same messages) through the S
 writer, to compare with the bulk packer of :mod:`pipeline.sinks.mcap.pack`.
 
 ``--baseline CHECKOUT`` measures another checkout's sinks too (e.g. ``/work/main``, before a
-change) on the same runs and machine, in the same command: a copy of this script runs in a
-subprocess with ``PYTHONPATH=CHECKOUT``, one repeat at a time, alternating with this checkout's
-repeats so that a change in the machine's load falls on both alike. The table then shows both
-and their ratio.
+change) on the same runs and machine, in the same command: each repeat runs a copy of this
+script in a fresh subprocess for either checkout (``PYTHONPATH``), alternately, so that both are
+measured alike and a change in the machine's load falls on both. The table then shows both and
+their ratio.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ import numpy as np
 import tetherlift as tl
 
 SINK_NAMES = ("mcap", "rerun")
+#: Both sinks on each run in turn, as ``pipeline.execute`` writes a run's files.
+BOTH = "both, run by run"
 
 
 def _runs(n: int):
@@ -106,18 +108,24 @@ def _writers(foxglove: bool = True) -> dict:
     from pipeline.sinks import SINKS
 
     writers = {name: SINKS[name].write for name in SINK_NAMES}
+
+    def both(path: Path, record) -> None:  # as a worker writes a run: one sink, then the next
+        for name in SINK_NAMES:
+            SINKS[name].write(path.with_name(f"{path.name}.{name}"), record)
+
+    writers[BOTH] = both
     fox = _foxglove_writer() if foxglove else None
     if fox is not None:
         writers["mcap via foxglove-sdk"] = fox
     return writers
 
 
-class _Baseline:
-    """Another checkout's sinks, measured by a copy of this script in a subprocess."""
+class _Checkout:
+    """A checkout's sinks, measured by a copy of this script in a fresh subprocess."""
 
-    def __init__(self, checkout: str, runs: int, directory: Path):
+    def __init__(self, checkout: str | Path, runs: int, directory: Path):
         self.checkout = str(Path(checkout).resolve())
-        self.script = directory / "baseline_bench.py"  # outside both checkouts
+        self.script = directory / "bench_copy.py"  # outside every checkout
         shutil.copy(__file__, self.script)
         self.runs = runs
 
@@ -132,13 +140,20 @@ class _Baseline:
         return {k: tuple(v) for k, v in json.loads(out.stdout.splitlines()[-1]).items()}
 
 
+def _warm(write, records, directory: Path) -> None:
+    """Write every run once, untimed: what a worker makes once (a layout's blueprint, the
+    channels' schemas) is made before the timing, as it is after a sweep's first runs."""
+    for i, record in enumerate(records):
+        write(directory / f"warm{i}", record)
+
+
 def _one_repeat_json(runs: int) -> None:
-    """One repeat of each sink (after a warm-up write), as JSON: for :class:`_Baseline`."""
+    """One repeat of each sink (after a warm-up pass), as JSON: for :class:`_Checkout`."""
     records = _runs(runs)
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, write in _writers(foxglove=False).items():
-            write(Path(tmp) / "warm", records[0])
+            _warm(write, records, Path(tmp))
             out[name] = _time_once(write, records, Path(tmp))
     print(json.dumps(out))
 
@@ -171,32 +186,43 @@ def main(argv: list[str] | None = None) -> None:
     samples = [r.result.trajectory.t_s.size for r in records]
     print(f"{args.runs} runs, {int(np.median(samples))} samples (median), "
           f"{args.repeats} repeats; per run, median:")  # fmt: skip
-    writers = _writers()
-    times: dict[str, list[tuple[float, float]]] = {name: [] for name in writers}
-    before: dict[str, list[tuple[float, float]]] = {name: [] for name in SINK_NAMES}
+    times: dict[str, list[tuple[float, float]]] = {}
+    before: dict[str, list[tuple[float, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        baseline = _Baseline(args.baseline, args.runs, Path(tmp)) if args.baseline else None
-        for write in writers.values():
-            write(Path(tmp) / "warm", records[0])
-        for _ in range(args.repeats):
-            if baseline is not None:
+        baseline = None
+        if args.baseline:  # both checkouts alike: a fresh process each repeat, alternately
+            baseline = _Checkout(args.baseline, args.runs, Path(tmp))
+            this = _Checkout(Path(__file__).resolve().parents[2], args.runs, Path(tmp))
+            for _ in range(args.repeats):
                 for name, value in baseline.repeat().items():
                     before.setdefault(name, []).append(value)
+                for name, value in this.repeat().items():
+                    times.setdefault(name, []).append(value)
+        fox = _foxglove_writer()
+        writers = {} if baseline else _writers(foxglove=False)
+        if fox is not None:
+            writers["mcap via foxglove-sdk"] = fox
+        for write in writers.values():
+            _warm(write, records, Path(tmp))
+        for _ in range(args.repeats):
             for name, write in writers.items():
-                times[name].append(_time_once(write, records, Path(tmp)))
+                times.setdefault(name, []).append(_time_once(write, records, Path(tmp)))
     medians = {name: _medians(v) for name, v in times.items()}
     base = {name: _medians(v) for name, v in before.items() if v}
     if baseline is not None:
         print(f"  (before: {baseline.checkout})")
     for name, (wall, cpu) in medians.items():
-        _print_row(name, wall, cpu, base.get(name))
+        if name != BOTH:
+            _print_row(name, wall, cpu, base.get(name))
     total = tuple(sum(medians[n][i] for n in SINK_NAMES) for i in (0, 1))
     base_total = (
         tuple(sum(base[n][i] for n in SINK_NAMES) for i in (0, 1))
         if all(n in base for n in SINK_NAMES)
         else None
     )
-    _print_row("mcap + rerun", total[0], total[1], base_total)
+    _print_row("mcap + rerun (sum)", total[0], total[1], base_total)
+    if BOTH in medians:
+        _print_row(BOTH, *medians[BOTH], base.get(BOTH))
 
 
 if __name__ == "__main__":

@@ -83,6 +83,7 @@ from .scene import (
     playback_speed,
     recording_name,
     release_of,
+    release_orbit,
     run_parameters,
     scene_indices,
     tether_in_local_frame_km,
@@ -400,12 +401,7 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     chunks.append(_chunk(f"{world}/tether", tether_t, tether_columns))
     extent = float(np.max(np.linalg.norm(scene["cm"], axis=1)))
     if story.release is not None:
-        conic_km = tl.conic_points_km(
-            np.asarray(story.release["position_km"], dtype=float),
-            np.asarray(story.release["velocity_kms"], dtype=float),
-            tl.MU_EARTH_KM3_S2,
-        )
-        conic = conic_km / SCENE_UNIT_KM
+        conic = release_orbit(story.release)
         extent = max(extent, float(np.max(np.linalg.norm(conic, axis=1))))
         orbit = [("strips", _strips(conic[None]))]
         chunks.append(_styled(f"{world}/release_orbit", np.array([t_release]), rr.LineStrips3D,

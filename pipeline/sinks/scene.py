@@ -101,16 +101,37 @@ def trajectory_columns(trajectory: tl.Trajectory) -> dict[str, np.ndarray]:
 
 
 def body_positions(columns: dict[str, np.ndarray], system: tl.TetherSystem) -> dict:
-    """C.m., orbiter and payload positions (N, 3) in scene units."""
-    bodies = tl.body_positions_km(
-        columns["R_km"],
-        columns["theta_rad"],
-        columns["alpha_rad"],
-        columns["gamma_rad"],
-        columns["length_km"],
-        system,
-    )
-    return {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
+    """C.m., orbiter and payload positions (N, 3) in scene units.
+
+    Both sinks draw the same run: the last result is kept, so the second sink to ask for the
+    same trajectory's positions gets them without computing them again."""
+    names = ("R_km", "theta_rad", "alpha_rad", "gamma_rad", "length_km")
+    key = (*(columns[name] for name in names), system)
+    if _last_bodies and all(a is b for a, b in zip(_last_bodies[0], key, strict=True)):
+        return _last_bodies[1]
+    bodies = tl.body_positions_km(*key)
+    result = {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
+    _last_bodies[:] = [key, result]
+    return result
+
+
+_last_bodies: list = []
+
+
+def release_orbit(release: Mapping[str, Any]) -> np.ndarray:
+    """The payload's orbit after the release (``tl.conic_points_km``), in scene units; the
+    last one is kept (both sinks draw it)."""
+    position = np.asarray(release["position_km"], dtype=float)
+    velocity = np.asarray(release["velocity_kms"], dtype=float)
+    key = position.tobytes() + velocity.tobytes()
+    if not _last_orbit or _last_orbit[0] != key:
+        conic = tl.conic_points_km(position, velocity, tl.MU_EARTH_KM3_S2) / SCENE_UNIT_KM
+        conic.flags.writeable = False
+        _last_orbit[:] = [key, conic]
+    return _last_orbit[1]
+
+
+_last_orbit: list = []
 
 
 def scene_indices(n: int, max_frames: int) -> np.ndarray:
@@ -265,8 +286,8 @@ def motion_after_release(
         return None
     period_s = 2.0 * math.pi * math.sqrt((-mu / (2.0 * energy)) ** 3 / mu)
     dt = np.linspace(0.0, fraction * period_s, frames + 1)[1:]
-    last = {name: values[-1:] for name, values in columns.items()}
-    orbiter_km = body_positions(last, system)["orbiter"][-1] * SCENE_UNIT_KM
+    names = ("R_km", "theta_rad", "alpha_rad", "gamma_rad", "length_km")
+    orbiter_km = tl.body_positions_km(*(columns[n][-1:] for n in names), system)["orbiter"][-1]
     velocities = body_velocities_kms(columns, system)
     payload = kepler_positions_km(position, velocity, dt, mu)
     orbiter = kepler_positions_km(orbiter_km, velocities["orbiter"], dt, mu)

@@ -2,10 +2,12 @@
 
 The ``mcap`` package's :class:`mcap.writer.Writer` costs a Python call, a record object and a
 dozen ``struct.pack`` per message (about 15 us; 70 % of a run's recording time with 600
-messages a run). Here a channel's messages are given at once, as their log times and payloads;
-their record headers are one NumPy structured array, the chunk is one ``bytes.join``, the
-message indexes are arrays too. Every other record (header, schemas, channels, chunk,
-indexes, statistics, metadata, summary offsets, footer) is serialised by the ``mcap``
+messages a run). Here a channel's messages are given at once, as their log times and payloads
+(the rows of one byte array: a channel's messages have one length); the channel's records are
+the rows of one byte array too (a NumPy structured header, then the payload), the chunk is one
+``bytes.join`` of rows in log-time order, the message indexes are arrays. The schema and
+channel records, the same for every run, are serialised once. Every other record (header,
+chunk, indexes, statistics, metadata, summary offsets, footer) is serialised by the ``mcap``
 package's own record classes, so the layout is the reference one: one zstd chunk holding
 the messages in log-time order, its message indexes, the metadata, a summary section with
 schemas, channels, statistics, chunk and metadata indexes and summary offsets, CRCs for the
@@ -54,7 +56,26 @@ _ZSTD = zstandard.ZstdCompressor(level=1)
 class _Messages:
     channel_id: int
     log_time_ns: np.ndarray
-    payloads: list[bytes]
+    payloads: np.ndarray  #: (N, length) bytes, one message a row
+
+
+def _prefix(schemas: Sequence[Schema], channels: Sequence[Channel]) -> bytes:
+    """The schema and channel records that open the chunk (the same for every run: made once)."""
+    key = (tuple((s.id, s.name, s.encoding, s.data) for s in schemas),
+           tuple((c.id, c.topic, c.message_encoding, c.schema_id, tuple(c.metadata.items()))
+                 for c in channels))  # fmt: skip
+    prefix = _PREFIXES.get(key)
+    if prefix is None:
+        builder = RecordBuilder()
+        for record in (*schemas, *channels):
+            record.write(builder)
+        prefix = _PREFIXES[key] = builder.end()
+        if len(_PREFIXES) > 16:
+            _PREFIXES.pop(next(iter(_PREFIXES)))
+    return prefix
+
+
+_PREFIXES: dict[tuple, bytes] = {}
 
 
 @dataclass
@@ -90,11 +111,13 @@ class McapBuilder:
         self._channels.append(channel)
         return channel.id
 
-    def add_messages(self, channel_id: int, log_time_ns: Sequence[int], payloads: list[bytes]):
-        """Messages of one channel: ``log_time = publish_time``, sequence numbers 0, 1, ..."""
+    def add_messages(self, channel_id: int, log_time_ns: Sequence[int], payloads: np.ndarray):
+        """Messages of one channel: ``log_time = publish_time``, sequence numbers 0, 1, ...;
+        ``payloads`` are the rows of an ``(N, length)`` byte array."""
         times = np.asarray(log_time_ns, dtype=np.uint64)
-        if times.shape != (len(payloads),):
-            raise ValueError(f"{len(payloads)} payloads but {times.size} log times")
+        payloads = np.asarray(payloads, dtype=np.uint8)
+        if payloads.ndim != 2 or times.shape != (payloads.shape[0],):
+            raise ValueError(f"{payloads.shape} payloads but {times.size} log times")
         if len(payloads):
             self._messages.append(_Messages(channel_id, times, payloads))
 
@@ -104,40 +127,43 @@ class McapBuilder:
     def _chunk_records(self) -> tuple[bytes, dict[int, np.ndarray], int, int]:
         """The chunk's uncompressed records (schemas, channels, then every message in log-time
         order), the message index of each channel, and the first and last log times."""
-        prefix = RecordBuilder()
-        for record in (*self._schemas, *self._channels):
-            record.write(prefix)
-        head = prefix.end()
+        head = _prefix(self._schemas, self._channels)
         if not self._messages:
             return head, {}, 0, 0
-        channel = np.concatenate(
-            [np.full(m.log_time_ns.size, m.channel_id, dtype=np.uint16) for m in self._messages]
-        )
-        sequence = np.concatenate([np.arange(m.log_time_ns.size, dtype=np.uint32)
-                                   for m in self._messages])  # fmt: skip
-        log_time = np.concatenate([m.log_time_ns for m in self._messages])
-        payloads = [p for m in self._messages for p in m.payloads]
-        sizes = np.fromiter(map(len, payloads), dtype=np.uint64, count=len(payloads))
-        order = np.lexsort((sequence, channel, log_time))  # by time, then channel, sequence
-        headers = np.empty(order.size, dtype=_MESSAGE_HEADER)
-        headers["op"] = Opcode.MESSAGE
-        headers["length"] = sizes[order] + _MESSAGE_FIXED
-        headers["channel"] = channel[order]
-        headers["sequence"] = sequence[order]
-        headers["log_time"] = headers["publish_time"] = log_time[order]
-        raw = headers.tobytes()
         width = _MESSAGE_HEADER.itemsize
-        parts = [head]
-        for k, i in enumerate(order.tolist()):
-            parts.append(raw[k * width : (k + 1) * width])
-            parts.append(payloads[i])
-        record_sizes = sizes[order] + width
+        records = []  # each channel's message records, one a row: header then payload
+        for m in self._messages:
+            n, length = m.payloads.shape
+            header = np.empty(n, dtype=_MESSAGE_HEADER)
+            header["op"] = Opcode.MESSAGE
+            header["length"] = length + _MESSAGE_FIXED
+            header["channel"] = m.channel_id
+            header["sequence"] = np.arange(n, dtype=np.uint32)
+            header["log_time"] = header["publish_time"] = m.log_time_ns
+            rows = np.empty((n, width + length), dtype=np.uint8)
+            rows[:, :width] = header.view(np.uint8).reshape(n, width)
+            rows[:, width:] = m.payloads
+            records.append(rows)
+        which = np.concatenate([np.full(len(r), k) for k, r in enumerate(records)])
+        row = np.concatenate([np.arange(len(r)) for r in records])
+        log_time = np.concatenate([m.log_time_ns for m in self._messages])
+        channel = np.array([m.channel_id for m in self._messages])[which]
+        order = np.lexsort((row, channel, log_time))  # by time, then channel, sequence
+        sizes = np.array([r.shape[1] for r in records])
+        views = [memoryview(r.reshape(-1)) for r in records]
+        record_sizes = sizes[which[order]]  # int64
+        starts = row[order] * record_sizes
+        ends = starts + record_sizes
+        slices = map(lambda k, a, b: views[k][a:b],
+                     which[order].tolist(), starts.tolist(), ends.tolist())  # fmt: skip
+        parts = [head, *slices]
+        record_sizes = record_sizes.astype(np.uint64)
         offsets = len(head) + np.concatenate([[0], np.cumsum(record_sizes[:-1])]).astype(np.uint64)
         indexes = {}
-        for m in self._messages:
-            mine = headers["channel"] == m.channel_id
+        for k, m in enumerate(self._messages):
+            mine = which[order] == k
             entries = np.empty(int(mine.sum()), dtype=_INDEX_ENTRY)
-            entries["log_time"] = headers["log_time"][mine]
+            entries["log_time"] = log_time[order][mine]
             entries["offset"] = offsets[mine]
             indexes[m.channel_id] = entries
         return b"".join(parts), indexes, int(log_time.min()), int(log_time.max())

@@ -5,7 +5,9 @@ Frame ``inertial`` (the paper's X-Y-Z), in scene units (:mod:`pipeline.sinks.sce
 ``orbiter`` at the orbiter, its axes those of the local frame (``x`` along-track, ``y`` the
 orbit normal, ``z`` up). Every message is complete on its own, so seeking shows the latest
 state of each topic. The per-frame messages are formatted in bulk from templates built from
-the same dicts as the others (:func:`bulk_format`), so their structure cannot drift.
+the same dicts as the others (:func:`template_of`, :func:`fill`), so their structure cannot
+drift; their numbers are fixed-width fields (:mod:`.numbers`), so that a channel's messages
+are the rows of one byte array.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..scene import ORBITER, PAYLOAD, TETHER
+from . import numbers
 
 FRAME_ID = "inertial"
 ORBITER_FRAME_ID = "orbiter"
@@ -27,21 +30,28 @@ def rgba(rgb: Sequence[int], alpha: float = 1.0) -> tuple[float, float, float, f
     return (*(round(c / 255.0, 4) for c in rgb), alpha)
 
 
-def points_json(points: Any) -> str:
-    """The JSON array of many points, as :func:`vector` writes each (one ``%`` call)."""
+#: One point of a line, as :func:`vector` writes it, with a slot per coordinate.
+_POINT = numbers.Template([b'{"x":', b',"y":', b',"z":', b"},"])
+
+
+def points_json(points: Any) -> bytes:
+    """The JSON array of many points, as :func:`vector` writes each (formatted in bulk)."""
     xyz = np.asarray(points, dtype=float).reshape(-1, 3)
-    item = '{"x":%.6f,"y":%.6f,"z":%.6f}'
-    return "[" + ",".join([item] * len(xyz)) % tuple(xyz.ravel().tolist()) + "]"
+    if not len(xyz):
+        return b"[]"
+    fields = numbers.fixed(xyz, 6).reshape(len(xyz), 3, -1)
+    items = _POINT.fill([fields[:, 0], fields[:, 1], fields[:, 2]]).tobytes()
+    return b"[" + items[:-1] + b"]"  # without the last comma
 
 
 def dumps_with_points(message: dict[str, Any], points: Any) -> bytes:
     """JSON of a message whose one line primitive has empty ``points``, filled with
     ``points`` (bulk-formatted: a track or an orbit has hundreds)."""
-    text = json.dumps(message, allow_nan=False, separators=(",", ":"))
-    head, marker, tail = text.partition('"points":[]')
+    text = json.dumps(message, allow_nan=False, separators=(",", ":")).encode()
+    head, marker, tail = text.partition(b'"points":[]')
     if not marker:
         raise ValueError("no empty points list in the message")
-    return (head + '"points":' + points_json(points) + tail).encode()
+    return head + b'"points":' + points_json(points) + tail
 
 
 def vector(p: Sequence[float]) -> dict[str, float]:
@@ -128,40 +138,32 @@ def bodies_message(time_ns: int, orbiter: Any, payload: Any, body: float) -> dic
 _SLOT = -1234567.25
 
 
-def template_of(message: dict[str, Any], slots: Sequence[tuple[str, str]]) -> tuple[str, list]:
-    """A message's JSON with ``%`` slots in place of the numbers at ``slots``.
+def template_of(message: dict[str, Any], slots: Sequence[str]) -> tuple[numbers.Template, list]:
+    """A message's JSON with slots in place of the numbers at ``slots``.
 
-    ``slots`` are ``(path, format)``: a dotted path into ``message`` (list items by index),
-    ``"d"`` (integer) or ``"f"`` (6 decimals) or ``"q"`` (9 decimals). Returns the template and
-    the slots in the order they appear in it.
+    ``slots`` are dotted paths into ``message`` (list items by index). Returns the
+    :class:`~.numbers.Template` (the JSON around the slots) and the slots in the order they
+    appear in it (indexes into ``slots``).
     """
     marked = json.loads(json.dumps(message))
-    for k, (path, _) in enumerate(slots):
+    for k, path in enumerate(slots):
         node: Any = marked
         *parents, leaf = path.split(".")
         for part in parents:
             node = node[int(part)] if isinstance(node, list) else node[part]
         key: Any = int(leaf) if isinstance(node, list) else leaf
         node[key] = _SLOT - k
-    text = json.dumps(marked, allow_nan=False, separators=(",", ":")).replace("%", "%%")
-    order = []
-    for k, (_, fmt) in enumerate(slots):
-        marker = repr(_SLOT - k)
-        position = text.index(marker)
-        order.append((position, k))
-        text = text.replace(marker, {"d": "%d", "f": "%.6f", "q": "%.9f"}[fmt], 1)
-    # Slots are filled in the order they appear in the text.
-    return text, [k for _, k in sorted(order)]
+    text = json.dumps(marked, allow_nan=False, separators=(",", ":"))
+    found = sorted((text.index(repr(_SLOT - k)), k) for k in range(len(slots)))
+    pieces, position = [], 0
+    for start, k in found:
+        pieces.append(text[position:start].encode())
+        position = start + len(repr(_SLOT - k))
+    pieces.append(text[position:].encode())
+    return numbers.Template(pieces), [k for _, k in found]
 
 
-def bulk_format(template: str, order: list[int], columns: Sequence[np.ndarray]) -> list[bytes]:
-    """One message per row: ``template`` filled with row ``i`` of each column (one ``%`` call
-    for all rows)."""
-    n = len(columns[0])
-    if n == 0:
-        return []
-    table = np.empty((n, len(order)), dtype=object)
-    for j, k in enumerate(order):
-        table[:, j] = columns[k].tolist()
-    text = "\n".join([template] * n) % tuple(table.ravel().tolist())
-    return [m.encode() for m in text.split("\n")]
+def fill(template: numbers.Template, order: list[int], fields: Sequence[np.ndarray]) -> np.ndarray:
+    """One message per row: ``template`` filled with ``fields[k]`` (an ``(N, width)`` field
+    array, :mod:`.numbers`) at slot ``k``; an ``(N, length)`` byte array."""
+    return template.fill([fields[k] for k in order])

@@ -26,6 +26,8 @@ zstd-compressed chunk holds the messages in log-time order (:mod:`.pack`).
 
 State values are written with ``significant_digits`` (default 10, the integrator's relative
 tolerance) significant digits, except ``t_s``; non-finite values are written as ``null``.
+Numbers are right-aligned in fixed-width fields (leading spaces), so that a channel's messages
+have one length and are formatted together (:mod:`.numbers`).
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ import functools
 import json
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,15 +55,17 @@ from ..scene import (
     body_positions,
     local_frame_quaternions,
     release_of,
+    release_orbit,
     scene_indices,
     trajectory_columns,
 )
+from . import numbers
 from .pack import McapBuilder
 from .scene import (
     bodies_message,
-    bulk_format,
     dumps_with_points,
     entity,
+    fill,
     frame_transform,
     line,
     rgba,
@@ -91,15 +94,31 @@ class McapContent:
 
     #: ``topic -> (schema name, schema JSON)``, in channel order.
     schemas: dict[str, tuple[str, bytes]] = field(default_factory=dict)
-    #: ``topic -> (log times in ns, JSON payloads)``.
-    messages: dict[str, tuple[list[int], list[bytes]]] = field(default_factory=dict)
+    #: ``topic -> (log times in ns, payloads)``: the payloads are the rows of an ``(N, length)``
+    #: byte array (a channel's messages have one length: :mod:`.numbers`).
+    messages: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     #: ``(name, {key: value})`` metadata records.
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
 
-    def add(self, topic: str, times_ns: Sequence[int], payloads: list[bytes]) -> None:
-        known_times, known = self.messages.setdefault(topic, ([], []))
-        known_times.extend(int(t) for t in times_ns)
-        known.extend(payloads)
+    def add(self, topic: str, times_ns: Any, payloads: np.ndarray | bytes) -> None:
+        """A channel's messages, all at once: their log times and payloads (an ``(N,
+        length)`` byte array, or one message's bytes)."""
+        if topic in self.messages:
+            raise ValueError(f"the messages of {topic} are added at once")
+        if isinstance(payloads, bytes):
+            payloads = np.frombuffer(payloads, dtype=np.uint8)[None, :]
+        times = np.asarray(times_ns, dtype=np.int64).reshape(-1)
+        if payloads.ndim != 2 or payloads.shape[0] != times.size:
+            raise ValueError(f"{topic}: {times.size} log times for {payloads.shape} payloads")
+        self.messages[topic] = (times, payloads)
+
+    def payloads(self, topic: str) -> list[bytes]:
+        """The messages of ``topic``, one ``bytes`` each."""
+        if topic not in self.messages:
+            return []
+        rows = self.messages[topic][1]
+        data, width = rows.tobytes(), rows.shape[1]
+        return [data[i : i + width] for i in range(0, rows.shape[0] * width, width)]
 
 
 @functools.lru_cache(maxsize=16)
@@ -121,47 +140,49 @@ def _channels(state_fields: tuple[str, ...] = STATE_FIELDS) -> dict[str, tuple[s
 
 
 @functools.cache
-def _bodies_template(body: float) -> tuple[str, list[int]]:
-    """``/scene/bodies`` with slots for the time (sec, nsec, three times: one per entity)
-    and the two ends' coordinates."""
+def _bodies_template(body: float) -> tuple[Any, list[int]]:
+    """``/scene/bodies`` with slots for each entity's time (sec, nsec) and the two ends'
+    coordinates (the spheres' centres, then the tether's ends)."""
     zero = (0.0, 0.0, 0.0)
     message = bodies_message(0, zero, zero, body)
     slots = []
-    for i in range(3):  # time first, for each entity: columns 0, 1
-        slots += [(f"entities.{i}.timestamp.sec", "d"), (f"entities.{i}.timestamp.nsec", "d")]
-    for i in (0, 1):  # orbiter, payload
-        slots += [(f"entities.{i}.spheres.0.pose.position.{a}", "f") for a in "xyz"]
-    slots += [(f"entities.2.lines.0.points.{j}.{a}", "f") for j in range(2) for a in "xyz"]
+    for i in range(3):  # time first, for each entity: slots 0-5
+        slots += [f"entities.{i}.timestamp.sec", f"entities.{i}.timestamp.nsec"]
+    for i in (0, 1):  # orbiter, payload: slots 6-11
+        slots += [f"entities.{i}.spheres.0.pose.position.{a}" for a in "xyz"]
+    slots += [f"entities.2.lines.0.points.{j}.{a}" for j in range(2) for a in "xyz"]  # 12-17
     return template_of(message, slots)
 
 
 @functools.cache
-def _transform_template() -> tuple[str, list[int]]:
+def _transform_template() -> tuple[Any, list[int]]:
+    """``/tf`` with slots for the time (0, 1), the translation (2-4) and the rotation (5-8)."""
     message = frame_transform(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-    slots = [("timestamp.sec", "d"), ("timestamp.nsec", "d")]
-    slots += [(f"translation.{a}", "f") for a in "xyz"]
-    slots += [(f"rotation.{a}", "q") for a in "xyzw"]
+    slots = ["timestamp.sec", "timestamp.nsec", *(f"translation.{a}" for a in "xyz"),
+             *(f"rotation.{a}" for a in "xyzw")]  # fmt: skip
     return template_of(message, slots)
 
 
-_NON_FINITE = re.compile(r":-?(?:nan|inf)(?=[,}])")
+@functools.lru_cache(maxsize=16)
+def _state_template(fields: tuple[str, ...]) -> numbers.Template:
+    pieces = [b'{"' + fields[0].encode() + b'":']
+    pieces += [b',"' + name.encode() + b'":' for name in fields[1:]]
+    return numbers.Template([*pieces, b"}"])
 
 
-def _state_messages(columns: dict[str, np.ndarray], significant_digits: int | None) -> list[bytes]:
-    """One JSON object per sample, every :data:`STATE_FIELDS` (one ``%`` call for all)."""
-    number = "%r" if significant_digits is None else f"%.{significant_digits}g"
-    fields = list(columns)  # every field of the trajectory, in declaration order
-    template = "{" + ",".join(f'"{k}":{"%r" if k == "t_s" else number}' for k in fields) + "}"
-    table = np.column_stack([columns[name] for name in fields])
-    n = table.shape[0]
-    text = "\n".join([template] * n) % tuple(table.ravel().tolist())
-    if not np.isfinite(table).all():
-        text = _NON_FINITE.sub(":null", text)
-    return [m.encode() for m in text.split("\n")]
-
-
-def _time_columns(times_ns: np.ndarray) -> list[np.ndarray]:
-    return [times_ns // 1_000_000_000, times_ns % 1_000_000_000]
+def _state_messages(columns: dict[str, np.ndarray], significant_digits: int | None) -> np.ndarray:
+    """One JSON object per sample, every field of the trajectory (formatted in bulk)."""
+    names = tuple(columns)  # every field of the trajectory, in declaration order
+    others = [name for name in names if name != "t_s"]
+    table = np.column_stack([columns[name] for name in others])
+    if significant_digits is None:
+        values = numbers.exact(table)
+    else:
+        values = numbers.significant(table, significant_digits)
+    values = values.reshape(table.shape[0], len(others), -1)
+    fields = {name: values[:, i] for i, name in enumerate(others)}
+    fields["t_s"] = numbers.exact(columns["t_s"])
+    return _state_template(names).fill([fields[name] for name in names])
 
 
 def run_content(
@@ -195,7 +216,7 @@ def run_content(
 
     def emit(topic: str, time_ns: int, message: Mapping[str, Any]) -> None:
         data = json.dumps(message, allow_nan=False, separators=(",", ":")).encode()
-        content.add(topic, [time_ns], [data])
+        content.add(topic, [time_ns], data)
 
     earth_radius = EARTH_RADIUS_KM / SCENE_UNIT_KM
     t0 = int(log_ns[0])
@@ -203,22 +224,24 @@ def run_content(
         entity(t0, "earth", spheres=[sphere((0, 0, 0), 2 * earth_radius, rgba(EARTH))]),
         entity(t0, "cm_track", lines=[line([], rgba(TRACK), 1.0)]),
     )
-    content.add(SCENE_STATIC_TOPIC, [t0], [dumps_with_points(static, xyz["cm"][frames])])
-    content.add(STATE_TOPIC, log_ns.tolist(), _state_messages(columns, significant_digits))
+    content.add(SCENE_STATIC_TOPIC, [t0], dumps_with_points(static, xyz["cm"][frames]))
+    content.add(STATE_TOPIC, log_ns, _state_messages(columns, significant_digits))
 
+    # The per-frame messages: each number formatted once, used wherever it appears.
     frame_ns = log_ns[frames]
-    orbiter, payload = xyz["orbiter"][frames], xyz["payload"][frames]
-    sec, nsec = _time_columns(frame_ns)
+    n = frame_ns.size
+    sec, nsec = np.divmod(frame_ns, 1_000_000_000)
+    sec, nsec = numbers.integers(sec), numbers.integers(nsec)
+    orbiter = numbers.fixed(xyz["orbiter"][frames], 6).reshape(n, 3, -1)
+    payload = numbers.fixed(xyz["payload"][frames], 6).reshape(n, 3, -1)
+    rotation = numbers.fixed(local_frame_quaternions(columns["theta_rad"][frames]), 9)
+    rotation = rotation.reshape(n, 4, -1)
+    ends = [*(orbiter[:, a] for a in range(3)), *(payload[:, a] for a in range(3))]
     template, order = _bodies_template(body)
-    coords = [orbiter[:, 0], orbiter[:, 1], orbiter[:, 2], payload[:, 0], payload[:, 1],
-              payload[:, 2]]  # fmt: skip
-    body_columns = [sec, nsec] * 3 + coords + coords
-    content.add(SCENE_BODIES_TOPIC, frame_ns.tolist(), bulk_format(template, order, body_columns))
-
-    rotation = local_frame_quaternions(columns["theta_rad"][frames])
+    content.add(SCENE_BODIES_TOPIC, frame_ns, fill(template, order, [sec, nsec] * 3 + ends * 2))
     template, order = _transform_template()
-    transform_columns = [sec, nsec, *orbiter.T, *rotation.T]
-    content.add(TRANSFORM_TOPIC, frame_ns.tolist(), bulk_format(template, order, transform_columns))
+    transform = [sec, nsec, *ends[:3], *(rotation[:, a] for a in range(4))]
+    content.add(TRANSFORM_TOPIC, frame_ns, fill(template, order, transform))
 
     if release is not None:
         t_ns = _ns(float(release["release_time_s"]))
@@ -231,10 +254,10 @@ def run_content(
             velocity_kms=[_finite(v, None) for v in velocity],
         )
         emit(RELEASE_TOPIC, t_ns, message)
-        conic = tl.conic_points_km(position, velocity, tl.MU_EARTH_KM3_S2) / SCENE_UNIT_KM
+        conic = release_orbit(release)
         orbit = entity(t_ns, "release_orbit", lines=[line([], rgba(PAYLOAD), 1.5)])
         content.add(
-            SCENE_RELEASE_ORBIT_TOPIC, [t_ns], [dumps_with_points(scene_update(orbit), conic)]
+            SCENE_RELEASE_ORBIT_TOPIC, [t_ns], dumps_with_points(scene_update(orbit), conic)
         )
 
     run = {"run_id": run_id, "status": status, "status_reason": status_reason}
@@ -278,7 +301,8 @@ def write_run(writer: Any, trajectory: tl.Trajectory, system: tl.TetherSystem, *
         channel = writer.register_channel(
             topic=topic, message_encoding="json", schema_id=schema_ids[title]
         )
-        times, payloads = content.messages.get(topic, ([], []))
+        times = content.messages[topic][0].tolist() if topic in content.messages else []
+        payloads = content.payloads(topic)
         for sequence, (time_ns, data) in enumerate(zip(times, payloads, strict=True)):
             writer.add_message(channel, time_ns, data, time_ns, sequence)
     for name, metadata in content.metadata:
