@@ -14,6 +14,7 @@ from mcap.writer import Writer
 import tetherlift as tl
 from pipeline.sinks import SINKS, scene
 from pipeline.sinks.mcap import (
+    numbers,
     pack,
     read_release,
     read_state_series,
@@ -386,3 +387,61 @@ def test_a_damaged_file_is_told_from_a_whole_one(mcap_path, tmp_path):
                           ("foreign", b"PAR1" + data[4:])):  # fmt: skip
         (tmp_path / name).write_bytes(damaged)
         assert not sink.is_complete(tmp_path / name), name
+
+
+# --- the numbers' formatting (fixed-width fields written in bulk) ------------------------------
+
+_EDGE_VALUES = [
+    0.0, -0.0, 1.0, -1.0, 0.5e-6, 1.5e-6, -0.0000001, 0.0078125, 2.5, 0.125, 1234567.5,
+    9.9999999999, 9.99999999995, 0.00099999999999, 1e-4, 1e-5, 1e10, 9999999999.5, 7516.0,
+    123456789012345.0, 1e300, -1e-300, 5e-324, 1e-99, 1e99, math.pi, -math.e,
+]  # fmt: skip
+
+
+def _values(seed: int = 7, n: int = 5000) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    spread = rng.standard_normal(n) * 10.0 ** rng.integers(-12, 12, n)
+    return np.concatenate([spread, _EDGE_VALUES])
+
+
+def _fields_text(fields) -> list[str]:
+    return [bytes(row).decode().strip() for row in fields]
+
+
+@pytest.mark.parametrize("decimals", [6, 9])
+def test_fixed_fields_are_what_percent_writes(decimals):
+    values = _values()
+    values = values[np.abs(values) < 1e12]
+    expected = [f"{v:.{decimals}f}" for v in values.tolist()]  # what "%.6f" % v writes
+    assert _fields_text(numbers.fixed(values, decimals)) == expected
+
+
+def test_significant_fields_hold_the_values_percent_g_writes():
+    """``%.10g``'s value (the same decimal, so the same float read back), in exponent form."""
+    values = _values(seed=11)
+    got = [float(t) for t in _fields_text(numbers.significant(values, 10))]
+    expected = [float(f"{v:.10g}") for v in values.tolist()]  # what "%.10g" % v writes
+    assert got == expected
+    assert [math.copysign(1, g) for g in got] == [math.copysign(1, e) for e in expected]
+
+
+def test_integer_and_exact_fields():
+    ints = np.array([0, 7, -7, 10**12, -(10**15), 10**17, -(10**17)])
+    assert _fields_text(numbers.integers(ints)) == [f"{v:d}" for v in ints.tolist()]
+    times = np.array([0.0, 20.0, 9346.40157792528, 0.1, -0.0, 1e17, 1e-7])
+    assert _fields_text(numbers.exact(times)) == [repr(v) for v in times.tolist()]
+
+
+def test_non_finite_fields_are_null():
+    values = np.array([1.0, math.nan, math.inf, -math.inf])
+    for fields in (numbers.fixed(values, 6), numbers.significant(values, 10),
+                   numbers.exact(values)):  # fmt: skip
+        assert _fields_text(fields)[1:] == ["null"] * 3
+
+
+def test_a_channels_messages_are_rows_of_one_length(mcap_path):
+    """Fixed-width fields: every message of a channel has one length (the padding is white
+    space, which JSON allows)."""
+    for topic in ("/tether/state", "/scene/bodies", TRANSFORM_TOPIC):
+        lengths = {len(m.data) for _, m in _messages(mcap_path, topic)}
+        assert len(lengths) == 1, topic

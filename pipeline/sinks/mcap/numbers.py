@@ -97,7 +97,7 @@ def integers(values: np.ndarray) -> np.ndarray:
     """``"%d" % v`` of integers, as ``(N, width)`` fields."""
     flat = np.asarray(values, dtype=np.int64).reshape(-1)
     magnitude = np.abs(flat)
-    big = magnitude >= 10**_MAX_DIGITS
+    big = magnitude >= 10 ** (_MAX_DIGITS - 1)  # with a sign, more than 16 characters: by %
     magnitude = np.where(big, 0, magnitude)
     digits = _count_digits(magnitude)
     negative = (flat < 0) & ~big

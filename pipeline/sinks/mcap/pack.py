@@ -59,23 +59,27 @@ class _Messages:
     payloads: np.ndarray  #: (N, length) bytes, one message a row
 
 
-def _prefix(schemas: Sequence[Schema], channels: Sequence[Channel]) -> bytes:
-    """The schema and channel records that open the chunk (the same for every run: made once)."""
+def _prefix(schemas: Sequence[Schema], channels: Sequence[Channel]) -> tuple[bytes, bytes]:
+    """The schema records and the channel records (the same for every run: made once); the
+    chunk opens with them and the summary repeats them."""
     key = (tuple((s.id, s.name, s.encoding, s.data) for s in schemas),
            tuple((c.id, c.topic, c.message_encoding, c.schema_id, tuple(c.metadata.items()))
                  for c in channels))  # fmt: skip
     prefix = _PREFIXES.get(key)
     if prefix is None:
-        builder = RecordBuilder()
-        for record in (*schemas, *channels):
-            record.write(builder)
-        prefix = _PREFIXES[key] = builder.end()
+        parts = []
+        for records in (schemas, channels):
+            builder = RecordBuilder()
+            for record in records:
+                record.write(builder)
+            parts.append(builder.end())
+        prefix = _PREFIXES[key] = (parts[0], parts[1])
         if len(_PREFIXES) > 16:
             _PREFIXES.pop(next(iter(_PREFIXES)))
     return prefix
 
 
-_PREFIXES: dict[tuple, bytes] = {}
+_PREFIXES: dict[tuple, tuple[bytes, bytes]] = {}
 
 
 @dataclass
@@ -127,7 +131,7 @@ class McapBuilder:
     def _chunk_records(self) -> tuple[bytes, dict[int, np.ndarray], int, int]:
         """The chunk's uncompressed records (schemas, channels, then every message in log-time
         order), the message index of each channel, and the first and last log times."""
-        head = _prefix(self._schemas, self._channels)
+        head = b"".join(_prefix(self._schemas, self._channels))
         if not self._messages:
             return head, {}, 0, 0
         width = _MESSAGE_HEADER.itemsize
@@ -222,6 +226,13 @@ class McapBuilder:
         summary_start = position
         summary = RecordBuilder()
         groups: list[SummaryOffset] = []
+        # The schemas and channels as the chunk has them (serialised once), then the rest.
+        schema_records, channel_records = _prefix(self._schemas, self._channels)
+        for opcode, records in ((Opcode.SCHEMA, schema_records),
+                                (Opcode.CHANNEL, channel_records)):  # fmt: skip
+            if records:
+                groups.append(SummaryOffset(opcode, summary_start + summary.count, len(records)))
+                summary.write(records)
 
         def group(opcode: int, records: Sequence) -> None:
             if not records:
@@ -254,8 +265,6 @@ class McapBuilder:
             compressed_size=len(compressed),
             uncompressed_size=len(records),
         )
-        group(Opcode.SCHEMA, self._schemas)
-        group(Opcode.CHANNEL, self._channels)
         group(Opcode.STATISTICS, [statistics])
         group(Opcode.CHUNK_INDEX, [chunk_index])
         group(Opcode.METADATA_INDEX, metadata_indexes)
