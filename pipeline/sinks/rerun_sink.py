@@ -37,9 +37,10 @@ Recording properties: ``run`` (run id, study, status, status reason, even when e
 ``parameters`` (the run config, dotted names) and ``metrics``; the recording name is
 :func:`pipeline.sinks.scene.recording_name` (study and the values that tell the run apart).
 
-Everything is built as :class:`rerun.chunk.Chunk` columns and encoded in one pass with a
-blueprint reused across runs of the same layout (:mod:`.rerun_compat`): no per-sample log
-call, and no recording stream kept open.
+Everything is built as :class:`rerun.chunk.Chunk` columns from Arrow arrays (no per-sample
+log call, no archetype conversion of the data), one chunk per entity and kind of data (30 a
+run; a moving or one-row entity carries its style in its first row), and encoded without a
+recording stream, with a blueprint encoded once per layout (:mod:`.rerun_compat`).
 """
 
 from __future__ import annotations
