@@ -101,16 +101,37 @@ def trajectory_columns(trajectory: tl.Trajectory) -> dict[str, np.ndarray]:
 
 
 def body_positions(columns: dict[str, np.ndarray], system: tl.TetherSystem) -> dict:
-    """C.m., orbiter and payload positions (N, 3) in scene units."""
-    bodies = tl.body_positions_km(
-        columns["R_km"],
-        columns["theta_rad"],
-        columns["alpha_rad"],
-        columns["gamma_rad"],
-        columns["length_km"],
-        system,
-    )
-    return {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
+    """C.m., orbiter and payload positions (N, 3) in scene units.
+
+    Both sinks draw the same run: the last result is kept, so the second sink to ask for the
+    same trajectory's positions gets them without computing them again."""
+    names = ("R_km", "theta_rad", "alpha_rad", "gamma_rad", "length_km")
+    key = (*(columns[name] for name in names), system)
+    if _last_bodies and all(a is b for a, b in zip(_last_bodies[0], key, strict=True)):
+        return _last_bodies[1]
+    bodies = tl.body_positions_km(*key)
+    result = {name: xyz / SCENE_UNIT_KM for name, xyz in bodies.items()}
+    _last_bodies[:] = [key, result]
+    return result
+
+
+_last_bodies: list = []
+
+
+def release_orbit(release: Mapping[str, Any]) -> np.ndarray:
+    """The payload's orbit after the release (``tl.conic_points_km``), in scene units; the
+    last one is kept (both sinks draw it)."""
+    position = np.asarray(release["position_km"], dtype=float)
+    velocity = np.asarray(release["velocity_kms"], dtype=float)
+    key = position.tobytes() + velocity.tobytes()
+    if not _last_orbit or _last_orbit[0] != key:
+        conic = tl.conic_points_km(position, velocity, tl.MU_EARTH_KM3_S2) / SCENE_UNIT_KM
+        conic.flags.writeable = False
+        _last_orbit[:] = [key, conic]
+    return _last_orbit[1]
+
+
+_last_orbit: list = []
 
 
 def scene_indices(n: int, max_frames: int) -> np.ndarray:
@@ -203,16 +224,16 @@ def kepler_positions_km(
     Kepler's equation ``M = E - e sin(E)`` solved by Newton's method on all times at once.
     """
     r0, v0 = np.asarray(position_km, dtype=float), np.asarray(velocity_kms, dtype=float)
-    r, v2 = float(np.linalg.norm(r0)), float(v0 @ v0)
+    r, v2 = math.sqrt(float(r0 @ r0)), float(v0 @ v0)
     energy = 0.5 * v2 - mu_km3_s2 / r
     if not energy < 0:
         return None
     a = -mu_km3_s2 / (2.0 * energy)
-    h = np.cross(r0, v0)
-    e_vec = np.cross(v0, h) / mu_km3_s2 - r0 / r
-    e = float(np.linalg.norm(e_vec))
+    h = _cross(r0, v0)
+    e_vec = _cross(v0, h) / mu_km3_s2 - r0 / r
+    e = math.sqrt(float(e_vec @ e_vec))
     p_hat = e_vec / e if e > 1e-12 else r0 / r
-    q_hat = np.cross(h / np.linalg.norm(h), p_hat)
+    q_hat = _cross(h / math.sqrt(float(h @ h)), p_hat)
     # The anomalies of the initial state.
     nu0 = math.atan2(float(r0 @ q_hat), float(r0 @ p_hat))
     E0 = 2.0 * math.atan2(
@@ -228,6 +249,13 @@ def kepler_positions_km(
     x = a * (np.cos(E) - e)
     y = a * math.sqrt(1.0 - e * e) * np.sin(E)
     return x[:, None] * p_hat + y[:, None] * q_hat
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` of two 3-vectors (``np.cross`` costs ten times more on one pair)."""
+    return np.array(
+        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    )
 
 
 @dataclass(frozen=True)
@@ -258,9 +286,9 @@ def motion_after_release(
         return None
     period_s = 2.0 * math.pi * math.sqrt((-mu / (2.0 * energy)) ** 3 / mu)
     dt = np.linspace(0.0, fraction * period_s, frames + 1)[1:]
-    bodies = body_positions(columns, system)
+    names = ("R_km", "theta_rad", "alpha_rad", "gamma_rad", "length_km")
+    orbiter_km = tl.body_positions_km(*(columns[n][-1:] for n in names), system)["orbiter"][-1]
     velocities = body_velocities_kms(columns, system)
-    orbiter_km = bodies["orbiter"][-1] * SCENE_UNIT_KM
     payload = kepler_positions_km(position, velocity, dt, mu)
     orbiter = kepler_positions_km(orbiter_km, velocities["orbiter"], dt, mu)
     if payload is None or orbiter is None:
