@@ -401,36 +401,39 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 
 
 class _StepBuffer:
-    """Steps of one order: recorded as copies of the integrator's arrays (the cheapest thing
-    to do inside the integration loop), then laid out in chunks for the evaluation
-    (coefficients ``(order + 1, 6, CHUNK)``; a chunk stays in the cache)."""
+    """Steps of one order and lane count: recorded as copies of the integrator's arrays (the
+    cheapest thing to do inside the integration loop), then laid out in chunks for the
+    evaluation (coefficients ``(order + 1, 6, steps)``; a chunk stays in the cache)."""
 
-    CHUNK = 4096  # steps per chunk (a multiple of every lane count)
+    CHUNK = 4096  # steps per chunk, about
 
-    def __init__(self, terms: int) -> None:
-        self.terms, self.size = terms, 0
-        self.piece, self.start, self.h, self.raw = [], [], [], []
+    def __init__(self, terms: int, lanes: int) -> None:
+        self.terms, self.lanes, self.size = terms, lanes, 0
+        self.piece, self.start, self.h = [], [], []
+        self.raw: list[np.ndarray] = []  # (6, order + 1, lanes) per step: _TENSION_ROWS
         self._chunks: list[np.ndarray] = []
+        self._bounds = np.zeros(1, dtype=int)  # chunk c holds steps bounds[c]:bounds[c + 1]
         self._laid_out = 0  # records already in chunks
 
     def append(self, piece, start, h, tc) -> None:
-        """Steps ``(pieces (L,), starts (L,), lengths (L,), tc (8, order + 1, L))``."""
+        """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
+        lanes); copied."""
         self.piece.append(np.array(piece, dtype=int))
         self.start.append(np.array(start, dtype=float))
         self.h.append(np.array(h, dtype=float))
-        self.raw.append(np.array(tc, dtype=float))
-        self.size += self.piece[-1].size
+        self.raw.append(np.asarray(tc, dtype=float)[_TENSION_ROWS])  # a copy of 6 rows
+        self.size += self.lanes
 
     @property
     def chunks(self) -> list[np.ndarray]:
-        """The coefficients of every step, ``CHUNK`` steps per array (the last one partly)."""
+        """The coefficients of every step, about ``CHUNK`` steps per array."""
         if self._laid_out != len(self.raw):
-            lanes = self.raw[0].shape[2]
-            per = max(self.CHUNK // lanes, 1)  # records per chunk
+            per = max(self.CHUNK // self.lanes, 1)  # records per chunk
             self._chunks = []
             for lo in range(0, len(self.raw), per):
-                block = np.stack(self.raw[lo : lo + per])[:, _TENSION_ROWS]  # (B, 6, P, L)
+                block = np.stack(self.raw[lo : lo + per])  # (B, 6, P, lanes)
                 self._chunks.append(block.transpose(2, 1, 0, 3).reshape(self.terms, 6, -1))
+            self._bounds = np.cumsum([0] + [c.shape[2] for c in self._chunks])
             self._laid_out = len(self.raw)
         return self._chunks
 
@@ -438,18 +441,18 @@ class _StepBuffer:
         """``(order + 1, 6, M)``: the coefficients of steps ``flat`` (recording order)."""
         out = np.empty((self.terms, len(_TENSION_ROWS), flat.size))
         chunks = self.chunks
-        chunk, offset = np.divmod(flat, self.CHUNK)
+        chunk = np.searchsorted(self._bounds, flat, side="right") - 1
         for c in np.unique(chunk):
             mine = np.flatnonzero(chunk == c)
-            out[:, :, mine] = np.take(chunks[c], offset[mine], axis=2)
+            out[:, :, mine] = np.take(chunks[c], flat[mine] - self._bounds[c], axis=2)
         return out
 
     def evaluate_all(self, dt: np.ndarray) -> np.ndarray:
         """States ``(6, points, size)`` at ``dt`` (points, size) into every step recorded."""
         out = np.empty((len(_TENSION_ROWS), dt.shape[0], self.size))
         for c, chunk in enumerate(self.chunks):
-            lo, hi = c * self.CHUNK, min((c + 1) * self.CHUNK, self.size)
-            out[:, :, lo:hi] = _horner(chunk[:, :, : hi - lo], dt[:, lo:hi])
+            lo, hi = self._bounds[c], self._bounds[c + 1]
+            out[:, :, lo:hi] = _horner(chunk, dt[:, lo:hi])
         return out
 
 
@@ -481,9 +484,9 @@ class TaylorPieces:
         return len(self._pieces) - 1
 
     def _buffer(self, tc: np.ndarray) -> _StepBuffer:
-        shape = tc.shape[1:]  # (order + 1, lanes)
+        shape = tc.shape[-2:]  # (order + 1, lanes)
         if shape not in self._buffers:
-            self._buffers[shape] = _StepBuffer(shape[0])
+            self._buffers[shape] = _StepBuffer(*shape)
         return self._buffers[shape]
 
     def add_step(self, piece: int, start: float, h: float, tc: np.ndarray) -> None:
