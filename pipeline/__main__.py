@@ -282,8 +282,10 @@ def study_command(argv: list[str]) -> int:
 def _hydra_info(flags: Flags, overrides: list[str]) -> int:
     """Hand ``--cfg``/``--info``/... to Hydra's own entry point: it prints, runs nothing."""
     import hydra
+    from hydra.core.global_hydra import GlobalHydra
 
     register_plugin_configs()
+    GlobalHydra.instance().clear()  # composing for the checks initialized it
 
     @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
     def task(cfg) -> None:
@@ -311,8 +313,15 @@ def plans_of(overrides: list[str]) -> list[Any]:
     if not includes:
         plans = [plan_study(container)]
     else:
+        # The overrides were checked with the job; only the study changes.
         rest = [o for o in overrides if not o.lstrip("+~").startswith("study")]
-        plans = [plan_study(compose_plain(f"+study={name}", *rest)) for name in includes]
+        plans = []
+        for name in includes:
+            try:
+                cfg = compose(normalize_overrides([f"+study={name}", *rest]))
+            except hydra_errors() as exc:
+                raise ConfigError(one_line(exc)) from None
+            plans.append(plan_study(OmegaConf.to_container(cfg, resolve=True)))
     if _writes_report(plans):
         refuse_committed_reports(plans[0].reports_dir)
     return plans
@@ -435,7 +444,7 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
 
 def show_runs(plan: Any) -> None:
     """Print each run of a (small) study with its result, and how to replay it."""
-    from .sinks import SINKS
+    from .sinks import sink_files
     from .study import results
 
     frame = results(plan)
@@ -443,7 +452,7 @@ def show_runs(plan: Any) -> None:
     for _, row in frame.iterrows():
         # The run's directory, not its id: the same run may be in other studies too.
         run_dir = plan.study_dir / "runs" / row["run_id"]
-        target = str(run_dir) if (run_dir / SINKS["rerun"].file_name).is_file() else None
+        target = str(run_dir) if (run_dir / sink_files(["rerun"])[0]).is_file() else None
         print(run_summary(row, target))
 
 

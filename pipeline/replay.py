@@ -42,8 +42,9 @@ from pathlib import Path
 from typing import Any
 
 from .errors import EXIT_BAD_INPUT
+from .sinks import BUILTIN_FILES
 
-RECORDING_NAME = "recording.rrd"
+RECORDING_NAME = BUILTIN_FILES["rerun"]
 DEFAULT_WEB_PORT = 9090
 #: At most this many runs in one comparison recording.
 MAX_COMPARED = 12
@@ -88,11 +89,11 @@ def find_run(target: str, data_dir: Path, study: str | None = None) -> RunRef:
     """
     if "/" in target and study is None:
         study, _, target = target.partition("/")
-    import pyarrow.parquet as pq
+    from .store import read_table
 
     found = []
     for table in _tables(data_dir, study):
-        ids = pq.read_table(table, columns=["run_id"]).column(0).to_pylist()
+        ids = read_table(table, columns=["run_id"]).column(0).to_pylist()
         if target in ids:
             found.append(RunRef(table.parent.name, target, table.parent))
     if not found:  # a run directory without a table (a sweep in progress): its recording

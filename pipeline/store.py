@@ -20,12 +20,14 @@ import uuid
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 import tetherlift as tl
 
@@ -81,9 +83,16 @@ def atomic_parquet(path: Path, schema: pa.Schema) -> Iterator[pq.ParquetWriter]:
             yield writer
 
 
+def read_table(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """One Parquet file (``columns`` of it), read without pyarrow's dataset layer (which
+    loads pandas: a cached study's check stays light)."""
+    with pq.ParquetFile(path) as file:
+        return file.read(columns=columns)
+
+
 def write_table(path: Path, table: pa.Table | pd.DataFrame, metadata: dict[bytes, bytes]) -> None:
     """Write ``table`` (Arrow or pandas) as one Parquet file, atomically."""
-    if isinstance(table, pd.DataFrame):
+    if not isinstance(table, pa.Table):  # a pandas DataFrame
         table = pa.Table.from_pandas(table, preserve_index=False)
     table = table.replace_schema_metadata(metadata)
     with atomic_parquet(path, table.schema) as writer:
@@ -152,8 +161,8 @@ class Journal:
     def _keys(self, part: Path) -> np.ndarray:
         names = self._schema(part).names
         if "run_key" in names:
-            return pq.read_table(part, columns=["run_key"]).column(0).to_numpy().astype(np.uint64)
-        ids = pq.read_table(part, columns=["run_id"]).column(0).to_pylist()
+            return read_table(part, columns=["run_key"]).column(0).to_numpy().astype(np.uint64)
+        ids = read_table(part, columns=["run_id"]).column(0).to_pylist()
         return np.array([int(r, 16) for r in ids], dtype=np.uint64)
 
     def _schema(self, part: Path) -> pa.Schema:
@@ -168,7 +177,7 @@ class Journal:
         for part in self.parts():
             names = self._schema(part).names
             wanted = ["status", *(c for c in ("transient", "files") if c in names)]
-            cols = pq.read_table(part, columns=wanted)
+            cols = read_table(part, columns=wanted)
             k = self._keys(part)
             keys.append(k)
             failed.append(pc_equal(cols["status"], "failed"))
@@ -247,7 +256,7 @@ class Journal:
                 pieces, where = [], []
                 for i in np.unique(parts_here).tolist():
                     if i not in loaded:
-                        loaded[i] = _conform(pq.read_table(parts[i]), schema)
+                        loaded[i] = _conform(read_table(parts[i]), schema)
                     mine = np.flatnonzero(parts_here == i)
                     pieces.append(loaded[i].take(pa.array(rows_here[mine])))
                     where.append(mine)
@@ -260,6 +269,8 @@ class Journal:
     def frame(self, run_ids: list[str]) -> pd.DataFrame:
         """The rows of ``run_ids``, in that order, one per run (the last written wins); for
         small plans and tests."""
+        import pandas as pd
+
         keys = np.array([int(r, 16) for r in run_ids], dtype=np.uint64)
         part_of, row_of, parts = self._winners(keys)
         tables = {}
@@ -268,7 +279,7 @@ class Journal:
             if i < 0:
                 raise KeyError("a run of the plan is not in the journal")
             if i not in tables:
-                tables[i] = pq.read_table(parts[i]).to_pandas()
+                tables[i] = read_table(parts[i]).to_pandas()
             rows.append(tables[i].iloc[r])
         frame = pd.DataFrame(rows).reset_index(drop=True)
         return frame.drop(columns=[c for c in JOURNAL_ONLY if c in frame.columns])
@@ -298,7 +309,7 @@ class Journal:
                 mask = keep[offset : offset + len(k)]
                 offset += len(k)
                 if mask.any():
-                    table = _conform(pq.read_table(part), schema)
+                    table = _conform(read_table(part), schema)
                     writer.write_table(table.filter(pa.array(mask)))
         self._schemas[target] = schema
         for part in old:

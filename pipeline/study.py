@@ -18,11 +18,14 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 import tetherlift as tl
 
@@ -34,7 +37,14 @@ from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable
 from .runner import BACKENDS, Progress, backend_options, make_executor
 from .sinks import SINKS, sink_files
-from .store import DoneIndex, Journal, columns_to_table, provenance, read_provenance
+from .store import (
+    DoneIndex,
+    Journal,
+    columns_to_table,
+    provenance,
+    read_provenance,
+    read_table,
+)
 from .sweep import run_table
 
 log = logging.getLogger("pipeline")
@@ -371,15 +381,15 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
                 "run the same command to resume",
                 exc.exit_status - 128,
             ) from None
-        frame = pd.read_parquet(plan.table_path, columns=["status"])
-    failed = int((frame["status"] == "failed").sum())
+        status = read_table(plan.table_path, columns=["status"]).column(0)
+    failed = int(pc.sum(pc.equal(status, "failed")).as_py() or 0)
     stats = {
         "study": plan.name,
-        "runs": len(frame),
+        "runs": len(status),
         "computed": counts["computed"],
-        "cached": len(frame) - counts["computed"],
+        "cached": len(status) - counts["computed"],
         "failed": failed,
-        "released": int((frame["status"] == "released").sum()),
+        "released": int(pc.sum(pc.equal(status, "released")).as_py() or 0),
         "wall_s": time.perf_counter() - started,
         "rewritten": rewritten,
     }
@@ -471,6 +481,8 @@ def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
 def _extrema_trajectories(plan: StudyPlan) -> None:
     """``outputs.trajectories=extrema:COLUMN``: recompute the runs at the local extrema of
     COLUMN along the first swept key, with their trajectory files."""
+    import pandas as pd
+
     from .report.analysis import local_extrema  # the report's definition of an extremum
 
     if not plan.swept:
@@ -485,16 +497,32 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
         for extremum in local_extrema(finite[first], finite[plan.policy.column]):
             chosen.append(finite["run_id"].iloc[extremum.index])
     wanted = set(chosen)
+    missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
     for chunk in plan.runs.chunks():
-        picks = [i for i, rid in enumerate(chunk.run_ids) if rid in wanted]
-        missing = [i for i in picks if not all(
-            (plan.runs_dir / chunk.run_ids[i] / name).is_file() for name in sink_files(plan.sinks)
-        )]  # fmt: skip
-        if missing:
-            task = Task(plan.name, [chunk.run_ids[i] for i in missing],
-                        [chunk.cases[i] for i in missing], [True] * len(missing),
-                        str(plan.runs_dir), plan.sample_dt_s, plan.sinks)  # fmt: skip
-            execute_task(task)
+        for i, rid in enumerate(chunk.run_ids):
+            if rid in wanted and not all(
+                (plan.runs_dir / rid / name).is_file() for name in sink_files(plan.sinks)
+            ):
+                missing.append((rid, chunk.cases[i]))
+    if not missing:
+        return
+    executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
+    per = max(1, -(-len(missing) // (4 * max(plan.workers or os.cpu_count() or 1, 1))))
+    tasks = [
+        Task(plan.name, [r for r, _ in part], [c for _, c in part], [True] * len(part),
+             str(plan.runs_dir), plan.sample_dt_s, plan.sinks)
+        for part in (missing[k : k + per] for k in range(0, len(missing), per))
+    ]  # fmt: skip
+    clean = False
+    try:
+        for _ in executor.map_unordered(execute_task, iter(tasks)):
+            pass  # the metrics are journaled already; the files are what these runs add
+        clean = True
+    finally:
+        if clean:
+            executor.close()
+        else:
+            executor.terminate()
 
 
 def plan_tasks(plan: StudyPlan) -> list[Task]:
@@ -510,6 +538,8 @@ def run_ids(plan: StudyPlan) -> list[str]:
 
 def results(plan: StudyPlan) -> pd.DataFrame:
     """The metrics rows of the plan's runs, in plan order (after :func:`run_plan`)."""
+    import pandas as pd
+
     frame = pd.read_parquet(plan.table_path)
     if plan.accumulate:
         frame = frame.iloc[: len(plan.keys)]

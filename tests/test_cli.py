@@ -158,7 +158,7 @@ def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
     args = [
         "+study=fig5", "study.sweep.deployment.rate_mps={start: 2, stop: 30, step: 1}",
         "study.sweep.initial.roll_deg=[0, 10]", "runner.workers=2", "runner.batch_size=1",
-        "outputs.sample_dt_s=30", "paths.data=d", "paths.reports=r",
+        "outputs.sample_dt_s=30", "outputs.trajectories=all", "paths.data=d", "paths.reports=r",
     ]  # fmt: skip
     journal = tmp_path / "d/fig5/.journal"
     proc = subprocess.Popen(

@@ -116,6 +116,7 @@ TRAJECTORY_SWEEP = (
     "runner.workers=2",
     "runner.batch_size=2",
     "outputs.sample_dt_s=30",
+    "outputs.trajectories=all",
     "paths.data=d",
     "paths.reports=r",
 )  # 162 runs with trajectory files, about 20 ms each
@@ -281,6 +282,46 @@ def test_a_signal_keeps_finished_runs_stops_the_workers_and_says_one_line(
     assert not [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")]
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(entry.name))
+    return out
+
+
+def _pool_workers(pid: int) -> list[int]:
+    """The process pool's workers of the command ``pid``: the forkserver's children."""
+    workers = []
+    for child in _children(pid):
+        with contextlib.suppress(OSError):
+            if b"forkserver" in Path(f"/proc/{child}/cmdline").read_bytes():
+                workers += _children(child)
+    return workers
+
+
+def test_a_lost_worker_process_loses_no_run(tmp_path, cli):
+    """A worker of the process pool killed (SIGKILL, as the kernel's OOM killer does) in the
+    middle of a sweep: the pool is restarted, the tasks it held run again, the sweep ends
+    with every run once and exit status 0."""
+    proc = start(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    wait_for(lambda: journaled(tmp_path) >= 4 and len(_pool_workers(proc.pid)) == 2)
+    victim = _pool_workers(proc.pid)[0]
+    os.kill(victim, signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    assert "a worker process died; restarting the pool" in stderr
+    assert "Traceback" not in stderr
+    frame = table(tmp_path)
+    assert len(frame) == 162 and frame["run_id"].is_unique and (frame["status"] != "failed").all()
+    run_dirs = {p.name for p in (tmp_path / "d/fig5/runs").iterdir()}
+    assert run_dirs == set(frame["run_id"])
+    again = cli(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    assert again.returncode == 0 and computed(again.stderr) == 0, again.stderr
+
+
 @pytest.mark.parametrize(
     ("setup", "override", "message"),
     [
@@ -325,7 +366,7 @@ def small_disk(tmp_path):
 def test_a_full_disk_ends_with_one_line_and_resumes(small_disk, cli):
     out = cli(*TRAJECTORY_SWEEP, cwd=small_disk)
     assert out.returncode in (3, 4), out.stderr  # runs failed for the environment, or the journal
-    assert "Traceback" not in out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
     if out.returncode == 4:
         (line,) = [ln for ln in lines(out.stderr) if ln.startswith("error: ")]
         assert "No space left on device (errno 28)" in line

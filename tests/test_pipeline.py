@@ -172,6 +172,7 @@ def test_study_writes_metrics_with_provenance_and_caches(tmp_path):
         "study.sweep.initial.roll_deg=[0, 30]",
         "runner.backend=serial",
         "outputs.sample_dt_s=60",
+        "outputs.trajectories=all",
     )
     stats = run_plan(plan)
     assert stats == {**stats, "runs": 4, "computed": 4, "cached": 0, "failed": 0}
@@ -198,6 +199,7 @@ def test_study_writes_metrics_with_provenance_and_caches(tmp_path):
     again = run_plan(_plan(
         tmp_path, "+study=fig5", "study.sweep.deployment.rate_mps=[10, 15]",
         "study.sweep.initial.roll_deg=[0, 30]", "runner.backend=serial", "outputs.sample_dt_s=60",
+        "outputs.trajectories=all",
     ))  # fmt: skip
     assert again["computed"] == 0 and again["cached"] == 4
     assert mtimes == {p: p.stat().st_mtime_ns for p in (tmp_path / "data/fig5/runs").rglob("*.*")}

@@ -316,6 +316,50 @@ def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
         assert result.tension_min_N <= dense.min_N + 1e-9 * result.tension_max_N
 
 
+def test_a_peak_between_samples_is_not_lost_to_a_lower_one_sampled_at_its_top():
+    """Two parabolic peaks: A (1.0) halfway between samples reads 0.975; B (0.99) has a
+    sample at its top. The candidates are ranked by the parabola through each sample and its
+    neighbours, which is exact here: A is refined, B is not within 1e-3 of it."""
+    from tetherlift.tension import _near_best_extremes
+
+    t = np.arange(0.0, 4.01, 0.1)
+    values = np.maximum(1.0 - 10 * (t - 1.05) ** 2, 0.99 - 10 * (t - 3.0) ** 2)
+    a_samples = {int(np.argmin(np.abs(t - 1.0))), int(np.argmin(np.abs(t - 1.1)))}
+    assert values.max() == pytest.approx(0.99)  # the raw samples favour B
+    chosen = _near_best_extremes(values, np.zeros(t.size, int), t, np.zeros(t.size, int))
+    assert set(chosen.tolist()) <= a_samples and len(chosen) == 1
+
+
+def test_batch_extremes_match_dense_sampling_on_random_runs(monkeypatch):
+    """Sixty random runs (every scheme, masses, orbits, attitudes; slack ones among them) in
+    one batch: the extremes from the default sampling against 128 points per step on the same
+    Taylor coefficients. A peak sampled low must not lose to a lower one sampled high."""
+    from test_engines import _random_runs
+
+    from tetherlift import tension
+
+    tables = []
+    original = tension.TaylorPieces.tension
+
+    def spy(table, points_per_step=tension.POINTS_PER_STEP):
+        tables.append(table)
+        return original(table, points_per_step)
+
+    monkeypatch.setattr(tension.TaylorPieces, "tension", spy)
+    runs = _random_runs(60, seed=3)
+    results = tl.ENGINES["heyoka_batch"].simulate_batch(runs, tl.HeyokaBatchOptions())
+    dense = [r for table in tables for r in original(table, 128)]
+    compared = 0
+    for got, want in zip(results, dense, strict=True):
+        if math.isnan(want.max_N):
+            continue
+        scale = max(abs(want.max_N), 1.0)
+        assert abs(got.tension_max_N - want.max_N) <= 1e-9 * scale
+        assert abs(got.tension_min_N - want.min_N) <= 1e-9 * scale
+        compared += 1
+    assert compared > 50 and any(r.taut is False for r in results)
+
+
 def test_slack_runs_are_flagged_and_keep_their_numbers(circular_system):
     """Fig. 3b (25 m/s, roll 60): the tether goes slack; the status stays, the reason says so."""
     result = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(roll_deg=60), tl.Uniform(25))

@@ -54,8 +54,10 @@ import numpy as np
 from .deployment import NUMPY_OPS, DeploymentScheme, LengthLaw, Span
 from .params import InitialOrbit, TetherSystem
 
-#: Points per integrator step at which the run's tension is evaluated before refinement.
-POINTS_PER_STEP = 4
+#: Points per integrator step at which the run's tension is evaluated before refinement
+#: (2: measured against 128 and 256 per step on 200 random runs, within 1e-10; 4 costs a
+#: quarter more of a run's time and finds nothing more).
+POINTS_PER_STEP = 2
 
 
 class TensionAlongTether(NamedTuple):
@@ -237,8 +239,9 @@ NEAR_BEST = 1e-3
 #: At most this many candidate extremes are refined per run and sign (the largest).
 MAX_CANDIDATES = 4
 #: The refinement: this many stages, each this many points between the previous stage's
-#: best sample's neighbours (the last stage is 256 times finer than an integrator step).
-ZOOM_STAGES, ZOOM_POINTS = 3, 9
+#: best sample's neighbours (with 2 samples a step, the last stage's points are 1/512 of a
+#: step apart).
+ZOOM_STAGES, ZOOM_POINTS = 4, 9
 
 
 def _starts(group: np.ndarray) -> np.ndarray:
@@ -246,27 +249,47 @@ def _starts(group: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
 
 
-def _near_best_extremes(scored: np.ndarray, group: np.ndarray) -> np.ndarray:
+def _near_best_extremes(
+    scored: np.ndarray, group: np.ndarray, tau: np.ndarray, piece: np.ndarray
+) -> np.ndarray:
     """Indices of the samples to refine: in each group (``group`` sorted), the local maxima
-    of ``scored`` within :data:`NEAR_BEST` of the group's largest, at most
-    :data:`MAX_CANDIDATES` of them (the largest first). The first of a plateau counts."""
+    of ``scored`` whose peak, estimated by the parabola through the sample and its neighbours
+    in the same piece, is within :data:`NEAR_BEST` of the group's highest estimate; at most
+    :data:`MAX_CANDIDATES` of them (the highest first). The first of a plateau counts.
+
+    The estimate, not the sample, ranks them: a peak that falls between samples is sampled
+    low by an amount that depends on where the samples land, and must not lose to a lower
+    peak that happened to be sampled near its top."""
     if scored.size == 0:
         return np.zeros(0, dtype=int)
     first = np.r_[True, group[1:] != group[:-1]]
     last = np.r_[group[1:] != group[:-1], True]
     left = np.where(first, -np.inf, np.r_[-np.inf, scored[:-1]])
     right = np.where(last, -np.inf, np.r_[scored[1:], -np.inf])
-    starts = np.flatnonzero(first)
-    best = np.repeat(np.maximum.reduceat(scored, starts), np.diff(np.r_[starts, scored.size]))
     with np.errstate(invalid="ignore"):
-        near = scored >= best - NEAR_BEST * np.maximum(np.abs(best), 1.0)
-        chosen = np.flatnonzero((scored > left) & (scored >= right) & near)
-    if chosen.size == 0:
-        return chosen
-    chosen = chosen[np.lexsort((-scored[chosen], group[chosen]))]
-    firsts = _starts(group[chosen])
-    rank = np.arange(chosen.size) - np.repeat(firsts, np.diff(np.r_[firsts, chosen.size]))
-    return chosen[rank < MAX_CANDIDATES]
+        peaks = np.flatnonzero((scored > left) & (scored >= right))
+    if peaks.size == 0:
+        return peaks
+    lo, hi = _windows(piece, peaks)
+    inner = (lo < peaks) & (peaks < hi)
+    estimate = scored[peaks].copy()
+    if inner.any():
+        p = peaks[inner]
+        three = np.stack([p - 1, p, p + 1], axis=1)
+        estimate[inner] = np.fmax(
+            estimate[inner], _vertices(tau[three], scored[three], np.ones(p.size, dtype=int))
+        )
+    groups = group[peaks]
+    starts = _starts(groups)
+    best = np.repeat(np.maximum.reduceat(estimate, starts), np.diff(np.r_[starts, peaks.size]))
+    with np.errstate(invalid="ignore"):
+        near = estimate >= best - NEAR_BEST * np.maximum(np.abs(best), 1.0)
+    peaks, estimate, groups = peaks[near], estimate[near], groups[near]
+    order = np.lexsort((-estimate, groups))
+    peaks, groups = peaks[order], groups[order]
+    firsts = _starts(groups)
+    rank = np.arange(peaks.size) - np.repeat(firsts, np.diff(np.r_[firsts, peaks.size]))
+    return peaks[rank < MAX_CANDIDATES]
 
 
 def _windows(piece: np.ndarray, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -335,7 +358,7 @@ def _extremes(tau, piece, run, sampled, evaluate, runs: int) -> tuple[np.ndarray
     for sign, out, field in ((-1.0, least, "least_N"), (1.0, greatest, "greatest_N")):
         scored = sign * getattr(sampled, field)
         out[run[starts]] = sign * np.maximum.reduceat(scored, starts)
-        chosen = _near_best_extremes(scored, run)
+        chosen = _near_best_extremes(scored, run, tau, piece)
         chosen_all.append(chosen)
         signs.append(np.full(chosen.size, sign))
     chosen, sign = np.concatenate(chosen_all), np.concatenate(signs)
@@ -361,12 +384,13 @@ def run_tension(
     """The tension's extremes over a run integrated as ``pieces`` (the scipy engine's).
 
     The least and greatest tension along the tether are evaluated at ``points_per_step``
-    points of every integrator step, from the integrator's own dense output; the extremes
-    (and any local extreme within :data:`NEAR_BEST` of them) are then refined on the dense
-    output, down to 1/256 of a step, and a parabola through the finest samples. A slack
-    interval shorter than a fraction of a step is therefore not missed (the step is what the
-    integrator needs to resolve the motion at its tolerance), and the extremes are exact to
-    about 1e-9 relative (``tests/test_tension.py`` compares them with far finer sampling).
+    points of every integrator step, from the integrator's own dense output; each sampled
+    local extreme whose peak (the parabola through it and its neighbours) is within
+    :data:`NEAR_BEST` of the best is then refined on the dense output (:func:`_zoom`, down to
+    1/512 of a step, then a parabola). The step is what the integrator needs to resolve the
+    motion at its tolerance: on it the tension is a smooth, nearly polynomial function, and
+    two samples a step, ranked by their parabolas, find every candidate peak; the extremes
+    agree with 128 and 512 points per step to about 1e-10 relative (``tests/test_tension.py``).
 
     At a kink of the length law (the start and end of deployment, a switch of rate) each side
     is evaluated with its own law: an instantaneous stop of the reel is an impulse, not a
@@ -410,18 +434,19 @@ class _StepBuffer:
     def __init__(self, terms: int, lanes: int) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
         self.piece, self.start, self.h = [], [], []
-        self.raw: list[np.ndarray] = []  # (6, order + 1, lanes) per step: _TENSION_ROWS
+        self.raw: list[np.ndarray] = []  # (8, order + 1, lanes) per step
         self._chunks: list[np.ndarray] = []
         self._bounds = np.zeros(1, dtype=int)  # chunk c holds steps bounds[c]:bounds[c + 1]
         self._laid_out = 0  # records already in chunks
 
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
-        lanes); copied."""
-        self.piece.append(np.array(piece, dtype=int))
-        self.start.append(np.array(start, dtype=float))
-        self.h.append(np.array(h, dtype=float))
-        self.raw.append(np.asarray(tc, dtype=float)[_TENSION_ROWS])  # a copy of 6 rows
+        lanes). ``pieces`` and ``tc`` are copied; ``start`` and ``h`` are kept as given (the
+        callers pass arrays of their own). Called after every integrator step: kept cheap."""
+        self.piece.append(np.array(piece))
+        self.start.append(start)
+        self.h.append(h)
+        self.raw.append(np.array(tc))
         self.size += self.lanes
 
     @property
@@ -431,7 +456,7 @@ class _StepBuffer:
             per = max(self.CHUNK // self.lanes, 1)  # records per chunk
             self._chunks = []
             for lo in range(0, len(self.raw), per):
-                block = np.stack(self.raw[lo : lo + per])  # (B, 6, P, lanes)
+                block = np.stack(self.raw[lo : lo + per])[:, _TENSION_ROWS]  # (B, 6, P, lanes)
                 self._chunks.append(block.transpose(2, 1, 0, 3).reshape(self.terms, 6, -1))
             self._bounds = np.cumsum([0] + [c.shape[2] for c in self._chunks])
             self._laid_out = len(self.raw)
@@ -492,13 +517,14 @@ class TaylorPieces:
     def add_step(self, piece: int, start: float, h: float, tc: np.ndarray) -> None:
         """One step of one run: ``tc`` (8, order + 1), copied."""
         if h > 0.0:
-            tc = np.asarray(tc, dtype=float)
-            self._buffer(tc[:, :, None]).append((piece,), (start,), (h,), tc[:, :, None])
+            tc = np.asarray(tc, dtype=float)[:, :, None]
+            self._buffer(tc).append((piece,), np.array([start]), np.array([h]), tc)
             self._stepped.add(self._pieces[piece][0])
 
     def add_steps(self, pieces: np.ndarray, start: np.ndarray, h: np.ndarray, tc) -> None:
-        """One step of every lane of a batch integrator: ``tc`` (8, order + 1, lanes), copied;
-        a lane whose piece is negative, or whose step is empty, is not recorded."""
+        """One step of every lane of a batch integrator: ``tc`` (8, order + 1, lanes) and
+        ``pieces`` copied, ``start`` and ``h`` kept (fresh arrays); a lane whose piece is
+        negative, or whose step is empty, is not recorded."""
         self._buffer(tc).append(pieces, start, h, tc)
 
     def add_point(self, run: int, law, parameters, tau: float, y: np.ndarray) -> None:
@@ -506,7 +532,7 @@ class TaylorPieces:
         (a "step" of length 0 with one coefficient)."""
         piece = self.add_piece(run, law, parameters)
         y = np.asarray(y, dtype=float)[:, None, None]
-        self._buffer(y).append((piece,), (tau,), (0.0,), y)
+        self._buffer(y).append((piece,), np.array([tau]), np.array([0.0]), y)
         self.end_piece(piece, tau)
 
     def has_steps(self, run: int) -> bool:

@@ -8,9 +8,22 @@ it never runs a simulation. ``run_report_cli`` is the body of
 ``python -m pipeline report [STUDY ...]``.
 """
 
-from .build import MODULES, MissingStudyData, build_report, run_report_cli
+from importlib import import_module
+from typing import Any
+
 from .claims import DEVIATES, NOT_REPRODUCIBLE, REPRODUCED, VERDICTS
-from .data import STUDIES
+from .studies import STUDIES
+
+# The figure modules load matplotlib: imported when a report is built, not when a study
+# only asks whether its report is up to date.
+_BUILD = ("MODULES", "MissingStudyData", "build_report", "run_report_cli")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _BUILD:
+        return getattr(import_module(".build", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DEVIATES",

@@ -19,14 +19,10 @@ import pandas as pd
 
 import tetherlift as tl
 
+from .studies import STUDIES
+
 log = logging.getLogger(__name__)
 
-#: The studies that have a report artefact, in report order (``dispersion`` and the design
-#: studies of docs/design-studies.md: not the paper's).
-STUDIES = (
-    "fig3", "fig4", "fig5", "fig6", "fig7", "table1", "dispersion",
-    "sensitivity", "optimize", "elliptic",
-)  # fmt: skip
 
 ReadState = Callable[[Path], dict]
 
@@ -155,9 +151,12 @@ def deployment_end_s(row) -> float:
 
 
 def most_common_row(df: pd.DataFrame, columns: list[str]) -> pd.Series:
-    """A row carrying the most frequent combination of ``columns`` (the study's system)."""
-    keys = df[columns].round(9).astype(str).agg("|".join, axis=1)
-    return df.loc[keys == keys.value_counts().index[0]].iloc[0]
+    """The first row carrying the most frequent combination of ``columns`` (the study's
+    system; of equally frequent ones, the first to appear). Vectorised: a million rows in a
+    fraction of a second."""
+    codes = df[columns].round(9).groupby(columns, dropna=False, sort=False).ngroup().to_numpy()
+    best = int(np.bincount(codes).argmax())
+    return df.iloc[int(np.flatnonzero(codes == best)[0])]
 
 
 SYSTEM_COLUMNS = [

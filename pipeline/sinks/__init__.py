@@ -56,6 +56,10 @@ SINKS: Registry[Sink] = Registry("sink", "tetherlift.sinks")
 DEFAULT_SINKS = ("mcap", "rerun")
 
 
+#: The built-in sinks' files, known without importing the sinks: planning a study (and
+#: finding it cached) never loads mcap or the Rerun SDK.
+BUILTIN_FILES = {"mcap": "trajectory.mcap", "rerun": "recording.rrd"}
+
 # Imported when first used: a sweep without trajectories never loads mcap or the Rerun SDK.
 SINKS.register_lazy("mcap", "pipeline.sinks.mcap:McapSink", instance=True)
 SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink", instance=True)
@@ -63,4 +67,4 @@ SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink", instance=Tru
 
 def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
     """The file names the sinks ``names`` write in a run's directory."""
-    return [SINKS[name].file_name for name in names]
+    return [BUILTIN_FILES.get(name) or SINKS[name].file_name for name in names]

@@ -64,7 +64,7 @@ from rerun.chunk import Chunk
 import tetherlift as tl
 
 from ..files import atomic_write_bytes
-from . import rerun_compat
+from . import BUILTIN_FILES, rerun_compat
 from .scene import (
     EARTH,
     EARTH_RADIUS_KM,
@@ -793,7 +793,7 @@ class RerunSink:
     """``outputs.sinks: [rerun]``: ``recording.rrd``, for the Rerun viewer."""
 
     name = "rerun"
-    file_name = "recording.rrd"
+    file_name = BUILTIN_FILES["rerun"]
 
     def write(self, path: Path, record) -> None:
         write_rrd_file(

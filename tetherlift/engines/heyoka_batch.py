@@ -143,6 +143,10 @@ class _Run:
         return self.failed is None
 
 
+#: Runs integrated together by one call of the batched engine (see ``simulate_batch``).
+RUNS_AT_ONCE = 128
+
+
 class HeyokaBatchEngine:
     """The batched fast engine (``integrator.engine=heyoka_batch``)."""
 
@@ -175,7 +179,18 @@ class HeyokaBatchEngine:
         options: HeyokaBatchOptions,
         sample_dt_s: float | None = None,
     ) -> list[RunResult]:
-        """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order."""
+        """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order.
+
+        Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps every step's Taylor
+        coefficients until the end (about 0.25 MB a run), so memory stays flat however many
+        runs are given; more at once would not fill the lanes better.
+        """
+        out: list[RunResult] = []
+        for start in range(0, len(runs), RUNS_AT_ONCE):
+            out += self._simulate_batch(runs[start : start + RUNS_AT_ONCE], options, sample_dt_s)
+        return out
+
+    def _simulate_batch(self, runs, options, sample_dt_s) -> list[RunResult]:
         width = lanes()
         states = []
         steps_of = TaylorPieces()  # every step's Taylor coefficients, for the tension

@@ -11,6 +11,7 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+from .. import BUILTIN_FILES
 from .reader import read_release, read_state_series
 from .schema import STATE_FIELDS
 from .writer import write_mcap_file, write_run
@@ -20,7 +21,7 @@ class McapSink:
     """``outputs.sinks: [mcap]``: ``trajectory.mcap``, for Foxglove and the report."""
 
     name = "mcap"
-    file_name = "trajectory.mcap"
+    file_name = BUILTIN_FILES["mcap"]
 
     def write(self, path: Path, record) -> None:
         from ..scene import SCENE_FRAMES
