@@ -56,24 +56,52 @@ def has_data(data_dir: Path, study: str) -> bool:
     return metrics_path(data_dir, study).is_file()
 
 
-def load_metrics(data_dir: Path, study: str) -> pd.DataFrame | None:
-    """The study's metrics table, or ``None`` when the study has no data (or no rows)."""
+def has_rows(data_dir: Path, study: str) -> bool:
+    """Whether the study's metrics table exists and has a row (from its footer: nothing of the
+    table is read)."""
+    import pyarrow.parquet as pq
+
+    path = metrics_path(data_dir, study)
+    if not path.is_file():
+        return False
+    try:
+        return pq.ParquetFile(path).metadata.num_rows > 0
+    except (OSError, ValueError):  # damaged: load_metrics says why
+        return True
+
+
+def load_metrics(
+    data_dir: Path, study: str, columns: list[str] | None = None
+) -> pd.DataFrame | None:
+    """The study's metrics table (only ``columns`` of it, those it has, when given), or
+    ``None`` when the study has no data (or no rows)."""
+    import pyarrow.parquet as pq
+
     path = metrics_path(data_dir, study)
     if not path.is_file():
         return None
-    df = pd.read_parquet(path)
-    if df.empty:
-        return None
-    for column in df.columns:
-        if column in _TEXT_COLUMNS:
-            df[column] = df[column].fillna("").astype(str)
-        elif df[column].dtype == object:
-            converted = pd.to_numeric(df[column], errors="coerce")
-            if converted.notna().sum() == df[column].notna().sum():
-                df[column] = converted
-    if "status_reason" not in df.columns:
+    with pq.ParquetFile(path) as file:
+        if file.metadata.num_rows == 0:
+            return None
+        names = file.schema_arrow.names
+        wanted = names if columns is None else [c for c in columns if c in names]
+        # Column by column, each kept as its own block (no consolidating copy): the peak is
+        # the frame once, not the frame and its Arrow table.
+        df = pd.DataFrame({c: _column(file, c) for c in wanted}, copy=False)
+    if columns is None and "status_reason" not in df.columns:
         df["status_reason"] = ""
-    return df.reset_index(drop=True)
+    return df
+
+
+def _column(file, name: str) -> pd.Series:
+    column = file.read(columns=[name]).column(0).to_pandas()
+    if name in _TEXT_COLUMNS:
+        return column.fillna("").astype(str)
+    if column.dtype == object:
+        converted = pd.to_numeric(column, errors="coerce")
+        if converted.notna().sum() == column.notna().sum():
+            return converted
+    return column
 
 
 def default_read_state(path: Path) -> dict:
@@ -86,7 +114,10 @@ def default_read_state(path: Path) -> dict:
 
 
 def released(df: pd.DataFrame) -> pd.DataFrame:
-    return df[df["status"] == tl.RELEASED]
+    """The released runs of ``df`` (``df`` itself when all are: a million-row table is not
+    copied to be read; callers do not modify what they are given)."""
+    mask = (df["status"] == tl.RELEASED).to_numpy()
+    return df if mask.all() else df[mask]
 
 
 def orbit_of(row) -> tl.InitialOrbit:
@@ -179,15 +210,27 @@ class ReportData:
     _metrics: dict = field(default_factory=dict)
     _trajectories: dict = field(default_factory=dict)
     _differences: dict = field(default_factory=dict)
+    _memo: dict = field(default_factory=dict)
     trajectory_problems: list[str] = field(default_factory=list)
 
-    def metrics(self, study: str) -> pd.DataFrame | None:
+    def metrics(self, study: str, columns: list[str] | None = None) -> pd.DataFrame | None:
+        """The study's metrics table, or ``None`` (no data, or no rows). With ``columns``,
+        only those of them the table has: a figure of a million-row sweep reads the dozen
+        columns it plots, not the forty the table holds. Each column is read once."""
         if study not in self._metrics:
-            self._metrics[study] = load_metrics(self.data_dir, study)
-        return self._metrics[study]
+            self._metrics[study] = _Columns.open(self.data_dir, study)
+        table = self._metrics[study]
+        return None if table is None else table.frame(columns)
 
     def studies_with_data(self) -> list[str]:
-        return [s for s in STUDIES if self.metrics(s) is not None]
+        return [s for s in STUDIES if has_rows(self.data_dir, s)]
+
+    def memo(self, key: Any, compute: Callable[[], Any]) -> Any:
+        """``compute()``, once per ``key`` for this build (a figure's measurements serve both
+        its render and its claims)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
 
     def configuration_differences(self, study: str) -> list[tuple[str, Any, Any]] | None:
         """``(key, value here, value in the paper's study)`` for every key that decides the
@@ -220,6 +263,38 @@ class ReportData:
         if message not in self.trajectory_problems:
             self.trajectory_problems.append(message)
             log.warning(message)
+
+
+@dataclass
+class _Columns:
+    """A study's metrics table, read a column at a time as figures ask for them."""
+
+    data_dir: Path
+    study: str
+    names: list[str]
+    read: dict[str, pd.Series] = field(default_factory=dict)
+
+    @classmethod
+    def open(cls, data_dir: Path, study: str) -> _Columns | None:
+        import pyarrow.parquet as pq
+
+        path = metrics_path(data_dir, study)
+        if not path.is_file():
+            return None
+        with pq.ParquetFile(path) as file:
+            if file.metadata.num_rows == 0:
+                return None
+            return cls(data_dir, study, file.schema_arrow.names)
+
+    def frame(self, columns: list[str] | None) -> pd.DataFrame:
+        wanted = self.names if columns is None else [c for c in columns if c in self.names]
+        missing = [c for c in wanted if c not in self.read]
+        if missing:
+            self.read.update(load_metrics(self.data_dir, self.study, missing).items())
+        df = pd.DataFrame({c: self.read[c] for c in wanted}, copy=False)
+        if "status_reason" not in self.names and (columns is None or "status_reason" in columns):
+            df["status_reason"] = ""
+        return df
 
 
 #: ``configuration`` of a claim whose study data were computed with the paper's study config.

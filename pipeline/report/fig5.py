@@ -36,26 +36,65 @@ SCALING_TOL = 0.1
 EQ26_RATIO_TOL = 0.1
 
 
+#: The columns the figure and its claims read (a million-row table is narrowed to them
+#: before it is grouped and sorted).
+CURVE_COLUMNS = [
+    "status",
+    "initial.roll_deg",
+    "deployment.rate_mps",
+    "apogee_gain_km",
+    "rule_7_4delta_km",
+    "eq26_apogee_gain_km",
+    "r2_km",
+    "delta",
+    "orbit.perigee_radius_km",
+]
+#: Every column of the table this module reads.
+COLUMNS = [
+    *CURVE_COLUMNS,
+    *SYSTEM_COLUMNS,
+    "deployment.scheme",
+    "initial.roll_rate",
+    "taut",
+]
+
+
 def measure(data: ReportData) -> dict | None:
-    df = data.metrics(STUDY)
-    if df is None:
+    """The curves (per initial roll, sorted by rate), their extrema and the k marks; computed
+    once per build."""
+    return data.memo((STUDY, "measure"), lambda: _measure(data))
+
+
+def _measure(data: ReportData) -> dict | None:
+    full = data.metrics(STUDY, COLUMNS)
+    if full is None:
         return None
-    df = df[df["deployment.scheme"] == "uniform"]
-    if df.empty:
+    uniform = (full["deployment.scheme"] == "uniform").to_numpy()
+    if not uniform.any():
         return None
-    ref = most_common_row(df, SYSTEM_COLUMNS)
+    ref = most_common_row(full[uniform] if not uniform.all() else full, SYSTEM_COLUMNS)
     n = mean_motion(ref)
     lmax_m = float(ref["system.max_length_km"]) * 1e3
+    # One stable sort by (roll, rate) and one copy; each curve is then a slice of it.
+    roll_deg = full["initial.roll_deg"].to_numpy(float)
+    rate_mps = full["deployment.rate_mps"].to_numpy(float)
+    rows = np.flatnonzero(uniform & ~np.isnan(roll_deg))
+    if rows.size == 0:
+        return None
+    rows = rows[np.lexsort((rate_mps[rows], roll_deg[rows]))]
+    df = full[[c for c in CURVE_COLUMNS if c in full.columns]].take(rows)
+    sorted_rolls = roll_deg[rows]
+    starts = np.flatnonzero(np.r_[True, sorted_rolls[1:] != sorted_rolls[:-1]])
     curves = {}
-    for roll, group in df.groupby("initial.roll_deg", sort=True):
-        group = group.sort_values("deployment.rate_mps", kind="stable")
+    for start, stop in zip(starts, [*starts[1:], rows.size], strict=True):
+        group = df.iloc[start:stop]
         rel = released(group)
-        curves[float(roll)] = {
+        curves[float(sorted_rolls[start])] = {
             "all": group,
             "rel": rel,
             "extrema": local_extrema(rel["deployment.rate_mps"], rel["apogee_gain_km"]),
         }
-    rates = np.sort(df["deployment.rate_mps"].unique())
+    rates = np.unique(rate_mps[rows])
     step = float(np.median(np.diff(rates))) if rates.size > 1 else 1.0
     marks = []
     k = 1
@@ -71,13 +110,20 @@ def measure(data: ReportData) -> dict | None:
 
 
 def _planar(data: ReportData) -> pd.DataFrame | None:
-    df = data.metrics(STUDY)
+    df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return None
-    rel = released(df)
-    roll_rate = rel.get("initial.roll_rate", pd.Series(0.0, index=rel.index)).fillna(0.0)
-    ecc = rel.get("orbit.eccentricity", pd.Series(0.0, index=rel.index)).fillna(0.0)
-    rel = rel[(rel["initial.roll_deg"] == 0) & (roll_rate == 0) & (ecc == 0)]
+    zero = pd.Series(0.0, index=df.index)
+    roll_rate = df.get("initial.roll_rate", zero).fillna(0.0)
+    ecc = df.get("orbit.eccentricity", zero).fillna(0.0)
+    planar = (
+        (df["status"] == tl.RELEASED)
+        & (df["initial.roll_deg"] == 0)
+        & (roll_rate == 0)
+        & (ecc == 0)
+    )
+    columns = [c for c in CURVE_COLUMNS if c in df.columns]
+    rel = df.loc[planar.to_numpy(), columns]
     return None if rel.empty else rel
 
 
@@ -174,8 +220,8 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         for i, (roll, curve) in enumerate(m["curves"].items()):
             rel = curve["rel"]
             ax.plot(
-                rel["deployment.rate_mps"], rel["apogee_gain_km"], color=colors[roll],
-                label=rf"$\gamma_0$ = {roll:g}°",
+                *style.thin(rel["deployment.rate_mps"], rel["apogee_gain_km"]),
+                color=colors[roll], label=rf"$\gamma_0$ = {roll:g}°",
             )  # fmt: skip
             if strip is not None:
                 style.mark_no_release(
@@ -185,15 +231,15 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         if planar is not None:
             rel = planar["rel"]
             ax.plot(
-                rel["deployment.rate_mps"], rel["rule_7_4delta_km"], color="0.35", ls="--",
-                lw=0.7, label=r"$(7 + 4\delta)\,r_2$, $\gamma_0$ = 0",
+                *style.thin(rel["deployment.rate_mps"], rel["rule_7_4delta_km"]), color="0.35",
+                ls="--", lw=0.7, label=r"$(7 + 4\delta)\,r_2$, $\gamma_0$ = 0",
             )  # fmt: skip
         span = float(m["rates"].max() - m["rates"].min()) or 1.0
         _label_k_marks(ax, m["marks"], span, everyone=False)
         window = _zoom_window(m)
         if window is not None:
             ax.axvspan(*window, color="0.9", lw=0, zorder=0, label="range of (b)")
-        style.mark_slack(ax, data.metrics(STUDY), "deployment.rate_mps", "apogee_gain_km")
+        style.mark_slack(ax, data.metrics(STUDY, COLUMNS), "deployment.rate_mps", "apogee_gain_km")
         ax.set_ylabel(r"apogee gain $\Delta R_{a2} = R_{a2} - R_a$, km")
         ax.set_title(r"(a) gain vs rate; dotted: $\sqrt{3}\,n\,\ell_{max}/(\pi k)$", pad=10)
         ax.legend(loc="lower right", fontsize=5.5)
@@ -203,7 +249,8 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             rel = planar["rel"]
             inside = rel[rel["deployment.rate_mps"].between(*window)]
             zx.plot(
-                inside["deployment.rate_mps"], inside["apogee_gain_km"], ".-", ms=2, lw=0.8,
+                *style.thin(inside["deployment.rate_mps"], inside["apogee_gain_km"]), ".-",
+                ms=2, lw=0.8,
                 color=colors[0.0], label=r"$\gamma_0$ = 0°, numerical (runs)",
             )  # fmt: skip
             seen = set()
@@ -232,7 +279,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                     continue
                 gain = curve["rel"].set_index("deployment.rate_mps")["apogee_gain_km"]
                 diff = (gain - base).dropna()
-                dx.plot(diff.index, diff.to_numpy(), color=colors[roll],
+                dx.plot(*style.thin(diff.index, diff.to_numpy()), color=colors[roll],
                         label=rf"$\gamma_0$ = {roll:g}°")  # fmt: skip
             dx.axhline(0.0, color="0.5", lw=0.6)
             dx.legend(loc="upper right", fontsize=5.5)
@@ -248,15 +295,17 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             r_hat = rel["r2_km"] / rel["orbit.perigee_radius_km"]
             d = rel["delta"]
             bx.plot(
-                x, (rel["apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                *style.thin(x, (rel["apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"]),
                 color="C0", label="numerical − rule",
             )  # fmt: skip
             bx.plot(
-                x, (rel["eq26_apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"],
+                *style.thin(
+                    x, (rel["eq26_apogee_gain_km"] - rel["rule_7_4delta_km"]) / rel["r2_km"]
+                ),
                 color="C1", ls="--", label="Eq. (26) − rule",
             )  # fmt: skip
             bx.plot(
-                x, (30 + 36 * d + 10 * d * d) * r_hat, color="k", ls=":",
+                *style.thin(x, (30 + 36 * d + 10 * d * d) * r_hat), color="k", ls=":",
                 label=r"$(30 + 36\delta + 10\delta^2)\,\hat r_2$",
             )  # fmt: skip
             bx.legend(loc="lower right", fontsize=5.5)
@@ -359,16 +408,10 @@ def _rule_claims(data: ReportData) -> list[dict]:
     ratio_num = (gain - rule) / second
     ratio_eq26 = (eq26 - rule) / second
 
-    def err(r2_value, R_value, delta):
-        exact = float(tl.eq26_apogee_radius_km(R_value, r2_value, delta)) - R_value
-        return exact - float(tl.rule_7_4delta_gain_km(r2_value, delta))
+    def err(r2_value):  # the rule's error against Eq. (26) at each run's R and delta
+        return tl.eq26_apogee_radius_km(R, r2_value, d) - R - tl.rule_7_4delta_gain_km(r2_value, d)
 
-    slopes = np.array(
-        [
-            scaling_exponent(lambda x, Ri=Ri, di=di: err(x, Ri, di), r2i)
-            for Ri, r2i, di in zip(R, r2, d, strict=True)
-        ]
-    )
+    slopes = scaling_exponent(err, r2)
     r_hat = float(np.median(r2 / R))
     ok_rule = bool(
         np.all(np.abs(ratio_num - 1) <= RULE_RATIO_TOL)

@@ -176,5 +176,10 @@ def claims(data: ReportData) -> list[dict]:
     df = _table(data)
     if df is None:
         return []
-    out = [_roll_claim(df), _fourteen_claim(df, data.metrics("fig5"))]
+    out = [
+        _roll_claim(df),
+        _fourteen_claim(
+            df, data.metrics("fig5", ["status", "rule_7_4delta_km", "r2_km", "apogee_gain_km"])
+        ),
+    ]
     return [c for c in out if c is not None]

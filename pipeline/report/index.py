@@ -142,7 +142,7 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
             ]
             out += _claims_table([c for c in claims if c["artefact"] == module.ARTEFACT])
             continue
-        df = data.metrics(study)
+        df = data.metrics(study, ["status"])
         status = ", ".join(f"{n} {s}" for s, n in df["status"].value_counts().items())
         if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
             out += module.index_lines(data, reports_dir)

@@ -44,10 +44,20 @@ def _load(data: ReportData) -> tuple[dict, pd.DataFrame] | None:
     return best, trials
 
 
+FIG5_COLUMNS = [
+    "status",
+    "initial.roll_deg",
+    "deployment.rate_mps",
+    "apogee_gain_km",
+    "deployment_end_s",
+    "taut",
+]
+
+
 def fig5_best_uniform(data: ReportData, max_rate_mps: float) -> dict | None:
     """The best released, taut uniform rate of the Fig. 5 grid at zero roll, up to
     ``max_rate_mps``."""
-    df = data.metrics("fig5")
+    df = data.metrics("fig5", FIG5_COLUMNS)
     if df is None:
         return None
     rel = released(df)

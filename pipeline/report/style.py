@@ -31,6 +31,31 @@ STYLE = {
 }
 
 
+#: Most points a plotted curve keeps; a longer one is thinned to its envelope (:func:`thin`).
+MAX_CURVE_POINTS = 4000
+
+
+def thin(x, y, max_points: int = MAX_CURVE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` of a curve sorted by ``x``, or, when it has more than ``max_points`` points,
+    its envelope: the lowest and the highest point of each of ``max_points / 2`` runs of
+    consecutive samples, in order. At a figure's resolution (a few hundred pixels across)
+    the drawn line is the same, peaks and valleys included; a million-run sweep then plots in
+    milliseconds and its SVG stays small. Curves up to ``max_points`` are returned whole."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = x.size
+    if n <= max_points:
+        return x, y
+    bins = max_points // 2
+    per_bin = -(-n // bins)
+    padded = np.concatenate([y, np.full(bins * per_bin - n, y[-1])]).reshape(bins, per_bin)
+    start = np.arange(bins) * per_bin
+    lowest, highest = start + padded.argmin(axis=1), start + padded.argmax(axis=1)
+    keep = np.concatenate([lowest, highest, [0, n - 1]])
+    keep = np.unique(np.minimum(keep, n - 1))
+    return x[keep], y[keep]
+
+
 @contextlib.contextmanager
 def journal_style():
     with mpl.rc_context(STYLE):
