@@ -385,7 +385,33 @@ def _tell(study, trial, spec, rows: pd.DataFrame, objective: str) -> None:
     study.tell(trial, told)
 
 
-def optimize_design(evaluator: _Evaluator, name: str, design, objective: str, storage) -> None:
+#: What an Optuna study's trials do not depend on: how many there are (more trials extend the
+#: same study) and how many are asked at once.
+_NOT_IN_KEY = ("trials", "robust_trials", "batch")
+
+
+def study_key(spec: Mapping[str, Any], name: str, nominal_run_ids: list[str]) -> str:
+    """A digest of everything a design's trial values depend on: the spec (but its trial
+    counts), the design, and the study's nominal run ids, which carry the base configuration
+    and the model's fingerprint. It names the design's Optuna studies, so trials computed with
+    other physics or another spec are never resumed (they stay in the database, unused)."""
+    import hashlib
+
+    def strip(mapping):
+        return {k: v for k, v in mapping.items() if k not in _NOT_IN_KEY}
+
+    content = {
+        "spec": strip({k: v for k, v in spec.items() if k != "designs"}),
+        "design": strip(spec["designs"][name]),
+        "nominal": list(nominal_run_ids),
+    }
+    text = json.dumps(content, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def optimize_design(
+    evaluator: _Evaluator, name: str, design, objective: str, storage, key: str
+) -> None:
     """Run (or resume) the Optuna study of one design and objective to its trial count."""
     import optuna
     from optuna.trial import TrialState
@@ -394,7 +420,7 @@ def optimize_design(evaluator: _Evaluator, name: str, design, objective: str, st
     trials = design["trials"] if objective == "nominal" else design["robust_trials"]
     if trials == 0:
         return
-    study_name = f"{name}-{objective}"
+    study_name = f"{name}-{objective}@{key}"
     study = optuna.create_study(
         study_name=study_name, storage=storage, direction="maximize", load_if_exists=True
     )
@@ -421,14 +447,16 @@ def optimize_design(evaluator: _Evaluator, name: str, design, objective: str, st
         log.info("optimize %s: %d/%d trials", study_name, done + size, trials)
 
 
-def trials_frame(storage, spec) -> pd.DataFrame:
-    """One row per trial of every design and objective."""
+def trials_frame(storage, spec, keys: Mapping[str, str]) -> pd.DataFrame:
+    """One row per trial of every design (``keys``: each design's :func:`study_key`) and
+    objective."""
     import optuna
 
     rows = []
     for summary in optuna.get_all_study_summaries(storage):
-        design, _, objective = summary.study_name.rpartition("-")
-        if design not in spec["designs"] or objective not in OBJECTIVES:
+        label, _, key = summary.study_name.partition("@")
+        design, _, objective = label.rpartition("-")
+        if design not in spec["designs"] or objective not in OBJECTIVES or keys[design] != key:
             continue
         study = optuna.load_study(study_name=summary.study_name, storage=storage)
         for t in study.get_trials(deepcopy=False):
@@ -478,7 +506,7 @@ def run_optimization(plan) -> dict[str, Any]:
     import optuna
 
     from .store import provenance, write_table
-    from .study import run_plan
+    from .study import run_ids, run_plan
 
     started = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -489,10 +517,12 @@ def run_optimization(plan) -> dict[str, Any]:
     spec = validate_spec(config["study"]["optimize"], run_sections(config))
     storage = _storage(plan.study_dir)
     evaluator = _Evaluator(plan, spec)
+    nominal_ids = run_ids(plan)
+    keys = {name: study_key(spec, name, nominal_ids) for name in spec["designs"]}
     for name, design in spec["designs"].items():
         for objective in OBJECTIVES:
-            optimize_design(evaluator, name, design, objective, storage)
-    trials = trials_frame(storage, spec)
+            optimize_design(evaluator, name, design, objective, storage, keys[name])
+    trials = trials_frame(storage, spec, keys)
     bounds = {
         k: [b if math.isfinite(b) else None for b in v] for k, v in spec["constraints"].items()
     }

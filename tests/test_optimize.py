@@ -214,3 +214,29 @@ def test_resume_after_sigkill_loses_nothing_and_recomputes_nothing(tmp_path):
 def test_the_default_study_plans_one_nominal_run(tmp_path):
     plan = plan_study(compose_plain("+study=optimize", f"paths.data={tmp_path}"))
     assert len(plan.runs) == 1 and not (tmp_path / "optimize").exists()
+
+
+def test_trials_of_other_physics_or_another_spec_are_never_resumed(tmp_path):
+    """The study run again in the same data directory after a change that moves every value
+    (the payload's mass) gives exactly the trials of a fresh directory: the database's trials
+    of the first configuration are not resumed, nor reported, nor asked for in the journal."""
+    fewer = [
+        "study.optimize.designs.profile.trials=6",
+        "study.optimize.designs.profile.robust_trials=0",
+    ]
+    changed = [*fewer, "system.payload_mass_kg=600"]
+    for name, extra in (("same", fewer), ("same", changed), ("fresh", changed)):
+        proc = _run(tmp_path, name, extra)
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    study, fresh = tmp_path / "same/d/optimize", tmp_path / "fresh/d/optimize"
+    trials, ref = (pd.read_parquet(d / "trials.parquet") for d in (study, fresh))
+    assert len(trials) == len(ref) == 12  # 6 per design, the first configuration's not among them
+    columns = ["design", "objective", "trial", "value", "run_ids"]
+    pd.testing.assert_frame_equal(
+        trials.sort_values(columns[:3])[columns].reset_index(drop=True),
+        ref.sort_values(columns[:3])[columns].reset_index(drop=True),
+    )
+    best, ref_best = (json.loads((d / "best.json").read_text()) for d in (study, fresh))
+    assert best == ref_best
+    assert set(pd.read_parquet(study / "metrics.parquet")["system.payload_mass_kg"]) == {600.0}
