@@ -174,9 +174,11 @@ def main(argv: list[str] | None = None) -> None:
     repeats = 1 if args.quick else args.repeats
     small, large = (20, 2020) if args.quick else (20, 20020)
     small_t, large_t = (10, 110) if args.quick else (20, 220)
-    estimate = (40 if args.quick else 60 + 130 * repeats) + args.big * 1.6e-4
-    print(f"cores: {os.cpu_count()}   repeats: {repeats} (medians)   "
-          f"this takes about {estimate / 60:.0f} min here")  # fmt: skip
+    # Measured on 2 cores at a load of about 1 (a busy machine takes up to twice as long).
+    estimate_s = (15 if args.quick else 20 + 25 * repeats) + args.big * 2.3e-4
+    when = f"{estimate_s:.0f} s" if estimate_s < 90 else f"{estimate_s / 60:.0f} min"
+    print(f"cores: {os.cpu_count()}   repeats: {repeats} (medians)   this takes about "
+          f"{when} on an idle 2-core machine, twice that on a busy one")  # fmt: skip
     sys.stdout.flush()
 
     raw = raw_per_run_s(repeats, 64 if args.quick else 256)

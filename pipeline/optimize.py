@@ -598,9 +598,11 @@ def run_optimization(plan) -> dict[str, Any]:
         "rewritten": True,
     }
     plan.stats = stats
-    log.info("study optimize: %d trials, %d runs (%d computed), %.1f s -> %s",
-             len(trials), final, stats["computed"], stats["wall_s"],
-             study_dir / "best.json")  # fmt: skip
+    # A best's run is computed again when its trajectory is written: computations can
+    # outnumber the distinct runs.
+    log.info("study optimize: %d trials, %d distinct runs, %d run computations (a best's "
+             "again for its trajectory), %.1f s -> %s", len(trials), final, stats["computed"],
+             stats["wall_s"], study_dir / "best.json")  # fmt: skip
     return stats
 
 

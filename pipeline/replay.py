@@ -6,7 +6,7 @@
     python -m pipeline replay RUN_ID --web [--port N] serve the web viewer; print its URL
     python -m pipeline replay FILE.rrd | RUN_DIR      a recording file
     python -m pipeline replay STUDY --runs ID ID ...  compare runs in one recording
-    python -m pipeline replay STUDY --where deployment.rate_mps=13.3,17.8 [--where K=V,...]
+    python -m pipeline replay STUDY --where deployment.rate_mps=13.25,17.75 [--where K=V,...]
 
 Every run of every study can be replayed: a run whose recording was not kept
 (``outputs.trajectories=false``) is recomputed from its row in ``metrics.parquet`` (its
@@ -239,7 +239,16 @@ def select_runs(frame, run_ids: Sequence[str], where: Mapping[str, list[Any]]):
         hit = np.zeros(len(frame), dtype=bool)
         for value in values:
             if isinstance(value, float) and column.dtype.kind in "fiu":
-                hit |= np.isclose(column.to_numpy(dtype=float), value, rtol=1e-9, atol=1e-12)
+                numbers = column.to_numpy(dtype=float)
+                this = np.isclose(numbers, value, rtol=1e-9, atol=1e-12)
+                if not this.any() and np.isfinite(numbers).any():
+                    present = np.unique(numbers[np.isfinite(numbers)])
+                    near = present[np.argsort(np.abs(present - value), kind="stable")[:2]]
+                    raise ReplayError(
+                        f"--where {key}={value:g}: no run has it (no run matches); nearest "
+                        f"in this study: {', '.join(f'{v:g}' for v in np.sort(near))}"
+                    )
+                hit |= this
             else:
                 hit |= (column.astype(str) == str(value)).to_numpy()
         mask &= hit

@@ -156,7 +156,10 @@ def test_comparison_by_run_ids_and_a_filter_that_matches_nothing(not_kept, capsy
     assert capsys.readouterr().out.strip().endswith(".rrd")
     assert replay_module.main(["fig5", "--where", "deployment.rate_mps=99", "--print",
                                "--data-dir", str(data)]) == 2  # fmt: skip
-    assert "no run matches" in capsys.readouterr().err
+    assert "nearest in this study: 13.3, 17.8" in capsys.readouterr().err
+    assert replay_module.main(["fig5", "--where", "deployment.rate_mps=13.3,17.5", "--print",
+                               "--data-dir", str(data)]) == 2  # fmt: skip
+    assert "rate_mps=17.5: no run has it (no run matches); nearest" in capsys.readouterr().err
     assert replay_module.main(["fig5", "--where", "deployment.rat=1", "--print",
                                "--data-dir", str(data)]) == 2  # fmt: skip
     assert "did you mean deployment.rate_mps" in capsys.readouterr().err
