@@ -52,21 +52,24 @@ def study_config(data_dir: Path, study: str) -> dict:
         return {}
 
 
-def has_data(data_dir: Path, study: str) -> bool:
-    return metrics_path(data_dir, study).is_file()
-
-
-def has_rows(data_dir: Path, study: str) -> bool:
-    """Whether the study's metrics table exists and has a row (from its footer: nothing of the
-    table is read)."""
+def column_names(data_dir: Path, study: str) -> list[str] | None:
+    """The columns of the study's metrics table, from its footer (nothing of the table is
+    read); ``None`` when there is no table or it has no rows."""
     import pyarrow.parquet as pq
 
     path = metrics_path(data_dir, study)
     if not path.is_file():
-        return False
+        return None
+    with pq.ParquetFile(path) as file:
+        return file.schema_arrow.names if file.metadata.num_rows else None
+
+
+def has_rows(data_dir: Path, study: str) -> bool:
+    """Whether the study's metrics table exists and has a row (a damaged one counts: reading
+    it says why)."""
     try:
-        return pq.ParquetFile(path).metadata.num_rows > 0
-    except (OSError, ValueError):  # damaged: load_metrics says why
+        return column_names(data_dir, study) is not None
+    except (OSError, ValueError):
         return True
 
 
@@ -77,14 +80,11 @@ def load_metrics(
     ``None`` when the study has no data (or no rows)."""
     import pyarrow.parquet as pq
 
-    path = metrics_path(data_dir, study)
-    if not path.is_file():
+    names = column_names(data_dir, study)
+    if names is None:
         return None
-    with pq.ParquetFile(path) as file:
-        if file.metadata.num_rows == 0:
-            return None
-        names = file.schema_arrow.names
-        wanted = names if columns is None else [c for c in columns if c in names]
+    wanted = names if columns is None else [c for c in columns if c in names]
+    with pq.ParquetFile(metrics_path(data_dir, study)) as file:
         # Column by column, each kept as its own block (no consolidating copy): the peak is
         # the frame once, not the frame and its Arrow table.
         df = pd.DataFrame({c: _column(file, c) for c in wanted}, copy=False)
@@ -276,15 +276,8 @@ class _Columns:
 
     @classmethod
     def open(cls, data_dir: Path, study: str) -> _Columns | None:
-        import pyarrow.parquet as pq
-
-        path = metrics_path(data_dir, study)
-        if not path.is_file():
-            return None
-        with pq.ParquetFile(path) as file:
-            if file.metadata.num_rows == 0:
-                return None
-            return cls(data_dir, study, file.schema_arrow.names)
+        names = column_names(data_dir, study)
+        return None if names is None else cls(data_dir, study, names)
 
     def frame(self, columns: list[str] | None) -> pd.DataFrame:
         wanted = self.names if columns is None else [c for c in columns if c in self.names]
