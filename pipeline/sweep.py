@@ -55,7 +55,7 @@ def _sobol_cases():
 
 
 def _optimizer_cases():
-    from .optimize import planned_cases
+    from .optimize_spec import planned_cases
 
     return planned_cases
 
