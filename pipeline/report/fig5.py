@@ -97,11 +97,14 @@ def _measure(data: ReportData) -> dict | None:
     rates = np.unique(rate_mps[rows])
     step = float(np.median(np.diff(rates))) if rates.size > 1 else 1.0
     marks = []
+    # k marks while they are two samples apart and, on a fine sweep, half a percent of the
+    # range apart (a million-run sweep would otherwise draw fifty lines into 1-3 m/s)
+    closest = max(2.0 * step, 0.005 * float(rates.max() - rates.min()))
     k = 1
     while True:
         rk = float(tl.uniform_extremum_rates_mps(n, lmax_m, k))
         spacing = rk - float(tl.uniform_extremum_rates_mps(n, lmax_m, k + 1))
-        if rk < rates.min() or spacing < 2.0 * step:
+        if rk < rates.min() or spacing < closest:
             break
         if rk <= rates.max():
             marks.append((k, rk))
