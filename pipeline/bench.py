@@ -139,16 +139,18 @@ def sweep_args(n_runs: int, trajectories: bool, data: Path) -> list[str]:
     ]
 
 
-def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> float:
-    """Median slope of a command's wall time between a ``small`` and a ``large`` sweep."""
-    slopes = []
+def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> tuple[float, float]:
+    """Median slope of a command's wall time between a ``small`` and a ``large`` sweep, and
+    the largest memory of the large sweep's process tree, MB."""
+    slopes, peaks = [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
             t_small = command(sweep_args(small, trajectories, tmp / "a"), tmp)[0]
-            t_large = command(sweep_args(large, trajectories, tmp / "b"), tmp)[0]
+            t_large, peak, _ = command(sweep_args(large, trajectories, tmp / "b"), tmp, True)
         slopes.append((t_large - t_small) / (large - small))
-    return statistics.median(slopes)
+        peaks.append(peak)
+    return statistics.median(slopes), max(peaks)
 
 
 def study_all_s(repeats: int) -> tuple[float, float]:
@@ -191,13 +193,15 @@ def main(argv: list[str] | None = None) -> None:
     sys.stdout.flush()
 
     print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time):")
-    plain = marginal_s(small, large, False, repeats)
+    plain, plain_mb = marginal_s(small, large, False, repeats)
     print(f"   no trajectories ({small} -> {large})      {plain * 1e3:8.3f} ms   "
-          f"{plain / raw['heyoka_batch']:5.2f}x the batched raw cost")  # fmt: skip
+          f"{plain / raw['heyoka_batch']:5.2f}x the batched raw cost   "
+          f"peak memory of the process tree {plain_mb:.0f} MB")  # fmt: skip
     sys.stdout.flush()
-    recorded = marginal_s(small_t, large_t, True, repeats)
+    recorded, recorded_mb = marginal_s(small_t, large_t, True, repeats)
     print(f"   MCAP + Rerun     ({small_t} -> {large_t})        {recorded * 1e3:8.3f} ms   "
-          f"{recorded / raw['heyoka_batch']:5.1f}x the batched raw cost")  # fmt: skip
+          f"{recorded / raw['heyoka_batch']:5.1f}x the batched raw cost   "
+          f"peak memory of the process tree {recorded_mb:.0f} MB")  # fmt: skip
     sys.stdout.flush()
 
     if not args.quick:
