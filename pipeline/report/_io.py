@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import json
 import math
 from pathlib import Path
 
@@ -11,7 +12,15 @@ import numpy as np
 
 from ..files import atomic_write_bytes, atomic_write_text
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "jsonable", "save_figure"]
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "jsonable",
+    "read_summary",
+    "save_figure",
+    "section_head",
+    "write_summary",
+]
 
 
 def save_figure(fig, reports_dir: Path, stem: str) -> list[Path]:
@@ -41,3 +50,40 @@ def jsonable(value, digits: int = 6):
             return None
         return float(f"{value:.{digits}g}")
     return value
+
+
+def write_summary(reports_dir: Path, name: str, summary, digits: int = 6) -> Path:
+    """``summary`` as strict, indented JSON in ``reports_dir/name`` (floats to ``digits``
+    significant digits), atomically."""
+    text = json.dumps(jsonable(summary, digits=digits), indent=2, allow_nan=False) + "\n"
+    return atomic_write_text(Path(reports_dir) / name, text)
+
+
+def read_summary(reports_dir: Path, name: str) -> dict | None:
+    """The summary a study's ``render`` wrote, or ``None`` when it has not been built here."""
+    path = Path(reports_dir) / name
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+#: A study section's text when its summary is not in the report directory.
+NOT_BUILT = ["*Not built in this directory yet.*", ""]
+
+
+def section_head(
+    reports_dir: Path, title: str | None, alt: str, artefact: str, summary: str, caption: str
+) -> list[str]:
+    """The first lines of a design study's ``index.md`` section: its title (when given), its
+    figure (when drawn), its files and its caption."""
+    stem = Path(artefact).stem
+    out = [title, ""] if title else []
+    if (Path(reports_dir) / artefact).is_file():
+        out += [f"![{alt}]({artefact})", ""]
+    out += [
+        f"Files: [{artefact}]({artefact}), [{stem}.svg]({stem}.svg), [{summary}]({summary}).",
+        "",
+        f"*{caption}*",
+        "",
+    ]
+    return out

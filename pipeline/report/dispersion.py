@@ -8,7 +8,6 @@ resolved study config).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from pathlib import Path
@@ -19,7 +18,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import atomic_write_text, jsonable, save_figure
+from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released
 
 log = logging.getLogger(__name__)
@@ -169,12 +168,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     if summary is None:
         return []
     rel = released(data.metrics(STUDY))
-    paths = [
-        atomic_write_text(
-            Path(reports_dir) / SUMMARY,
-            json.dumps(jsonable(summary, digits=10), indent=2, allow_nan=False) + "\n",
-        )
-    ]
+    paths = [write_summary(reports_dir, SUMMARY, summary, digits=10)]
     if rel.empty:
         return paths
     with style.journal_style():
@@ -206,20 +200,11 @@ def claims(data: ReportData) -> list[dict]:
 
 def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
     """The ``index.md`` section: figure, summary table and the valley probability."""
-    reports_dir = Path(reports_dir)
-    path = reports_dir / SUMMARY
-    if not path.is_file():
-        return ["*Not built in this directory yet.*", ""]
-    s = json.loads(path.read_text(encoding="utf-8"))
-    out = []
-    if (reports_dir / ARTEFACT).is_file():
-        out += [f"![Dispersion]({ARTEFACT})", ""]
+    s = read_summary(reports_dir, SUMMARY)
+    if s is None:
+        return list(NOT_BUILT)
+    out = section_head(reports_dir, None, "Dispersion", ARTEFACT, SUMMARY, CAPTION)
     out += [
-        f"Files: [{ARTEFACT}]({ARTEFACT}), [dispersion.svg](dispersion.svg), "
-        f"[{SUMMARY}]({SUMMARY}).",
-        "",
-        f"*{CAPTION}*",
-        "",
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs "
         f"({s['released']} released), seed {s['seed']}.",
         "",

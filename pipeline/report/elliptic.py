@@ -11,7 +11,6 @@ pitch rate 0.1 of the local orbital rate at perigee), which integrates nothing.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import atomic_write_text, jsonable, save_figure
+from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, system_of
 
 STUDY = "elliptic"
@@ -130,12 +129,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [
-        atomic_write_text(
-            Path(reports_dir) / SUMMARY,
-            json.dumps(jsonable(summary, digits=8), indent=2, allow_nan=False) + "\n",
-        )
-    ]
+    paths = [write_summary(reports_dir, SUMMARY, summary, digits=8)]
     df = _table(data)
     groups = list(df.groupby("orbit.eccentricity", sort=True))
     with style.journal_style():
@@ -175,20 +169,13 @@ def claims(data: ReportData) -> list[dict]:
 
 
 def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    path = Path(reports_dir) / SUMMARY
-    if not path.is_file():
-        return ["*Not built in this directory yet.*", ""]
-    s = json.loads(path.read_text(encoding="utf-8"))
-    out = ["**Where to start deploying on an elliptic orbit** — guide: `docs/design-studies.md`.",
-           ""]  # fmt: skip
-    if (Path(reports_dir) / ARTEFACT).is_file():
-        out += [f"![Elliptic]({ARTEFACT})", ""]
+    s = read_summary(reports_dir, SUMMARY)
+    if s is None:
+        return list(NOT_BUILT)
+    title = "**Where to start deploying on an elliptic orbit** — guide: `docs/design-studies.md`."
+    out = section_head(reports_dir, title, "Elliptic", ARTEFACT, SUMMARY, CAPTION)
     rates = ", ".join(f"{r:g}" for r in s["deployment_rate_mps"])
     out += [
-        f"Files: [{ARTEFACT}]({ARTEFACT}), [elliptic.svg](elliptic.svg), [{SUMMARY}]({SUMMARY}).",
-        "",
-        f"*{CAPTION}*",
-        "",
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs ({s['released']} "
         f"released, {s['slack']} with a slack tether), uniform deployment at {rates} m/s.",
         "",

@@ -19,7 +19,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import atomic_write_text, jsonable, save_figure
+from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, study_config
 
 STUDY = "optimize"
@@ -159,12 +159,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [
-        atomic_write_text(
-            Path(reports_dir) / SUMMARY,
-            json.dumps(jsonable(summary, digits=8), indent=2, allow_nan=False) + "\n",
-        )
-    ]
+    paths = [write_summary(reports_dir, SUMMARY, summary, digits=8)]
     config = study_config(data.data_dir, STUDY)
     span = _span(config)
     styles = {"nominal": "-", "robust": "--"}
@@ -219,19 +214,13 @@ def _fmt(value, digits: int = 1) -> str:
 
 
 def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    path = Path(reports_dir) / SUMMARY
-    if not path.is_file():
-        return ["*Not built in this directory yet.*", ""]
-    s = json.loads(path.read_text(encoding="utf-8"))
+    s = read_summary(reports_dir, SUMMARY)
+    if s is None:
+        return list(NOT_BUILT)
     p = s["percentile"]
-    out = ["**Optimal and robust deployment (Optuna)** — guide: `docs/design-studies.md`.", ""]
-    if (Path(reports_dir) / ARTEFACT).is_file():
-        out += [f"![Optimize]({ARTEFACT})", ""]
+    title = "**Optimal and robust deployment (Optuna)** — guide: `docs/design-studies.md`."
+    out = section_head(reports_dir, title, "Optimize", ARTEFACT, SUMMARY, CAPTION)
     out += [
-        f"Files: [{ARTEFACT}]({ARTEFACT}), [optimize.svg](optimize.svg), [{SUMMARY}]({SUMMARY}).",
-        "",
-        f"*{CAPTION}*",
-        "",
         f"Data: `{metrics_path(data.data_dir, STUDY)}`, `best.json`, `trials.parquet` — "
         f"{s['trial_count']} trials. Robust objective: the p{p:g} of the apogee gain over "
         f"{s['samples']} dispersed samples, a sample not released or slack counting as lost.",

@@ -8,7 +8,6 @@ provenance, the indices from :func:`pipeline.sensitivity.analyze`.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ import numpy as np
 import tetherlift as tl
 
 from . import style
-from ._io import atomic_write_text, jsonable, save_figure
+from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, study_config
 
 STUDY = "sensitivity"
@@ -59,12 +58,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [
-        atomic_write_text(
-            Path(reports_dir) / SUMMARY,
-            json.dumps(jsonable(summary), indent=2, allow_nan=False) + "\n",
-        )
-    ]
+    paths = [write_summary(reports_dir, SUMMARY, summary)]
     outputs = [(m, e) for m, e in summary["outputs"].items() if "ST" in e]
     if not outputs:
         return paths
@@ -95,20 +89,13 @@ def claims(data: ReportData) -> list[dict]:
 
 
 def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    path = Path(reports_dir) / SUMMARY
-    if not path.is_file():
-        return ["*Not built in this directory yet.*", ""]
-    s = json.loads(path.read_text(encoding="utf-8"))
-    out = ["**Global sensitivity (Sobol' indices)** — guide: `docs/design-studies.md`.", ""]
-    if (Path(reports_dir) / ARTEFACT).is_file():
-        out += [f"![Sensitivity]({ARTEFACT})", ""]
+    s = read_summary(reports_dir, SUMMARY)
+    if s is None:
+        return list(NOT_BUILT)
+    title = "**Global sensitivity (Sobol' indices)** — guide: `docs/design-studies.md`."
+    out = section_head(reports_dir, title, "Sensitivity", ARTEFACT, SUMMARY, CAPTION)
     ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in s["bounds"].items())
     out += [
-        f"Files: [{ARTEFACT}]({ARTEFACT}), [sensitivity.svg](sensitivity.svg), "
-        f"[{SUMMARY}]({SUMMARY}).",
-        "",
-        f"*{CAPTION}*",
-        "",
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs (N = {s['n']} base "
         f"samples × (D + 2), D = {len(s['parameters'])}), {s['released']} released"
         + (f", {s['slack_runs']} with a slack tether" if s.get("slack_runs") is not None else "")
