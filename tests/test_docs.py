@@ -23,12 +23,12 @@ def project_files():
 
 
 def test_nothing_refers_to_files_outside_the_project():
-    outside = re.compile(r"NOTES\.md|shared/paper|\.\./shared")
-    this = Path(__file__).resolve()
+    # Built from pieces, so that this file, which is checked too, does not name them itself.
+    names = ("NOTES" + ".md", "shared" + "/paper", ".." + "/shared")
+    outside = re.compile("|".join(re.escape(name) for name in names))
     hits = [
         f"{path.relative_to(REPO)}:{n}"
         for path in project_files()
-        if path.resolve() != this
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1)
         if outside.search(line)
     ]
