@@ -31,6 +31,7 @@ from .compose import (
     normalize_overrides,
     one_line,
     register_plugin_configs,
+    save_compositions,
     study_descriptions,
 )
 from .errors import EXIT_RUN_FAILED, ConfigError
@@ -271,6 +272,7 @@ def study_command(argv: list[str]) -> int:
         return _hydra_info(flags, overrides)
     jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
     planned = [plans_of(normalize_overrides(job)) for job in jobs]  # all checked before any run
+    save_compositions()  # the input is accepted: its compositions may be kept
     code = 0
     for i, (job, plans) in enumerate(zip(jobs, planned, strict=True)):
         if flags.multirun:
@@ -484,6 +486,7 @@ def _paths(overrides: list[str], command: str) -> tuple[Path, Path]:
         cfg = OmegaConf.to_container(compose(overrides), resolve=True)
     except hydra_errors() as exc:
         raise ConfigError(one_line(exc)) from None
+    save_compositions()
     return Path(cfg["paths"]["data"]).expanduser(), Path(cfg["paths"]["reports"]).expanduser()
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import hashlib
 import itertools
 import re
 from collections.abc import Mapping
@@ -32,7 +33,33 @@ CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mod
 
 
 def compose(overrides: list[str]):
-    """The composed config (an OmegaConf node) for ``overrides``, as Hydra composes it."""
+    """The composed config (an OmegaConf node) for ``overrides``, as Hydra composes it.
+
+    Hydra takes about 60 ms per composition, most of a cached command's time, so a
+    composition is kept (unresolved, as JSON) under :func:`compose_cache_dir`, keyed by
+    everything Hydra reads to compose it (:func:`composition_key`): an edit to any file of
+    ``conf/``, a plug-in scheme, a Hydra plug-in or another Hydra composes afresh. Entries
+    are saved only by :func:`save_compositions`, once a command's input has been accepted, so
+    that bad input writes nothing.
+    """
+    from omegaconf import OmegaConf
+
+    key = composition_key(overrides)
+    if key is None:
+        return _hydra_compose(overrides)
+    container = _COMPOSED.get(key)
+    if container is None:
+        container = _read_composition(key)
+    if container is None:
+        container = OmegaConf.to_container(_hydra_compose(overrides), resolve=False)
+        _PENDING[key] = container
+    _COMPOSED[key] = container
+    node = OmegaConf.create(container)
+    OmegaConf.set_struct(node, True)  # as Hydra returns it: no new keys by accident
+    return node
+
+
+def _hydra_compose(overrides: list[str]):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
@@ -43,6 +70,95 @@ def compose(overrides: list[str]):
         # initializing each time); Hydra's own entry point (``--cfg``) clears it first.
         initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3")
     return hydra_compose(config_name="config", overrides=overrides)
+
+
+# -- the composition cache -------------------------------------------------------------------
+
+#: Compositions of this process by key, and those not yet saved.
+_COMPOSED: dict[str, dict] = {}
+_PENDING: dict[str, dict] = {}
+
+
+def compose_cache_dir() -> Path:
+    """``compose/`` in the user's tetherlift cache (``$TETHERLIFT_CACHE``, else
+    ``$XDG_CACHE_HOME/tetherlift``), beside the compiled integrators."""
+    from tetherlift.engines.heyoka_engine import cache_dir
+
+    return cache_dir() / "compose"
+
+
+def composition_key(overrides: list[str]) -> str | None:
+    """A digest of all Hydra reads to compose ``overrides``, or None where it cannot tell.
+
+    It covers the overrides, the bytes and names of every file under ``conf/``, the options
+    this process gives plug-in schemes, the files of every installed Hydra plug-in (a search
+    path plug-in adds configs) and the versions of Hydra and OmegaConf (whose own configs
+    come with them). Overrides of ``hydra.*`` and a config that sets ``hydra.searchpath`` (a
+    search path outside ``conf/``) are composed by Hydra every time.
+    """
+    import importlib.util
+    import json
+
+    import hydra
+    import omegaconf
+
+    if any(o.lstrip("+~").startswith("hydra") for o in overrides):
+        return None
+    digest = hashlib.sha256()
+    for path in sorted(p for p in CONF_DIR.rglob("*") if p.is_file()):
+        data = path.read_bytes()
+        if b"searchpath" in data:
+            return None
+        digest.update(f"{path.relative_to(CONF_DIR)}\0{len(data)}\0".encode())
+        digest.update(data)
+    spec = importlib.util.find_spec("hydra_plugins")
+    for location in sorted(spec.submodule_search_locations or []) if spec else []:
+        for path in sorted(Path(location).rglob("*.py")):
+            st = path.stat()
+            digest.update(f"{path}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
+    extra = [hydra.__version__, omegaconf.__version__, plugin_scheme_nodes(), list(overrides)]
+    digest.update(json.dumps(extra, sort_keys=True, default=repr).encode())
+    return digest.hexdigest()
+
+
+def _read_composition(key: str) -> dict | None:
+    """The saved composition of ``key``, or None (none saved, damaged, or an unsafe cache)."""
+    import json
+
+    from tetherlift.engines.heyoka_engine import unsafe_reason
+
+    directory = compose_cache_dir()
+    if unsafe_reason(directory.parent) or unsafe_reason(directory):
+        return None
+    try:
+        container = json.loads((directory / f"{key}.json").read_text())
+    except (OSError, ValueError):
+        return None  # none yet, or a damaged file: composed again and saved over
+    return container if isinstance(container, dict) else None
+
+
+def save_compositions() -> None:
+    """Save this process's new compositions (called once a command's input is accepted).
+
+    A cache: a read-only or full disk, or an unsafe directory, only means composing again.
+    """
+    import json
+
+    from tetherlift.engines.heyoka_engine import unsafe_reason
+
+    from .files import atomic_write_text
+
+    directory = compose_cache_dir()
+    pending = dict(_PENDING)
+    _PENDING.clear()
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if unsafe_reason(directory.parent) or unsafe_reason(directory):
+            return
+        for key, container in pending.items():
+            atomic_write_text(directory / f"{key}.json", json.dumps(container))
+    except OSError:
+        pass
 
 
 def compose_plain(*overrides: str) -> dict:
@@ -127,15 +243,22 @@ def register_plugin_configs() -> None:
     fields with their defaults (``???`` where it has none)."""
     from hydra.core.config_store import ConfigStore
 
+    store = ConfigStore.instance()
+    for name, node in plugin_scheme_nodes().items():
+        store.store(group="deployment", name=name, node=node)
+
+
+def plugin_scheme_nodes() -> dict[str, dict[str, Any]]:
+    """``{scheme: its deployment option}`` of every plug-in scheme: its fields with their
+    defaults (``???`` where it has none)."""
     import tetherlift as tl
     from tetherlift.validation import field_specs
 
-    store = ConfigStore.instance()
+    nodes = {}
     for name in plugin_schemes():
-        fields = {
-            k: "???" if f.required else f.default for k, f in field_specs(tl.SCHEMES[name]).items()
-        }
-        store.store(group="deployment", name=name, node={"scheme": name, **fields})
+        fields = field_specs(tl.SCHEMES[name]).items()
+        nodes[name] = {"scheme": name, **{k: "???" if f.required else f.default for k, f in fields}}
+    return nodes
 
 
 @functools.cache

@@ -1,0 +1,148 @@
+"""The composition cache (:func:`pipeline.compose.compose`): a kept composition is the one
+Hydra composes, an edit to ``conf/`` is never served stale, and a damaged, unsafe or
+unaccepted entry is never used."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+from omegaconf import OmegaConf
+
+from pipeline import compose as composition
+
+STUDIES = sorted(p.stem for p in (composition.CONF_DIR / "study").glob("*.yaml"))
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A private, empty cache and no compositions held by this process."""
+    monkeypatch.setenv("TETHERLIFT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(composition, "_COMPOSED", {})
+    monkeypatch.setattr(composition, "_PENDING", {})
+    return tmp_path / "cache" / "compose"
+
+
+def resolved(overrides: list[str]) -> dict:
+    return OmegaConf.to_container(composition.compose(overrides), resolve=True)
+
+
+def hydra_composes(overrides: list[str]) -> dict:
+    return OmegaConf.to_container(composition._hydra_compose(overrides), resolve=True)
+
+
+def forbid_hydra(monkeypatch) -> None:
+    def refuse(overrides):
+        raise AssertionError(f"Hydra composed {overrides} although it was kept")
+
+    monkeypatch.setattr(composition, "_hydra_compose", refuse)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [[]]
+    + [[f"+study={s}"] for s in STUDIES]
+    + [
+        ["+study=fig5", "deployment.rate_mps=7", "outputs.trajectories=none"],
+        ["+study=single", "integrator=reference", "orbit=elliptic_paper"],
+        ["+study=single", "paths.data=/tmp/somewhere"],
+    ],
+)
+def test_a_kept_composition_is_the_one_hydra_composes(cache, monkeypatch, overrides):
+    first = resolved(overrides)
+    composition.save_compositions()
+    assert len(list(cache.glob("*.json"))) == 1
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)  # the second composition must come from the file
+    assert resolved(overrides) == first
+    monkeypatch.undo()
+    assert first == hydra_composes(overrides)
+
+
+def test_interpolations_are_resolved_when_read_not_when_kept(cache, monkeypatch):
+    composition.compose(["+study=single", "paths.data=/tmp/a"])
+    composition.save_compositions()
+    (entry,) = cache.glob("*.json")
+    kept = json.loads(entry.read_text())
+    assert kept["paths"]["reports"] == "${paths.data}/reports"
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)
+    assert resolved(["+study=single", "paths.data=/tmp/a"])["paths"]["reports"] == "/tmp/a/reports"
+
+
+@pytest.fixture
+def conf_copy(tmp_path, monkeypatch):
+    """A copy of ``conf/`` that Hydra composes from (as an edited checkout would)."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    copy = tmp_path / "conf"
+    shutil.copytree(composition.CONF_DIR, copy)
+    monkeypatch.setattr(composition, "CONF_DIR", copy)
+    GlobalHydra.instance().clear()
+    yield copy
+    GlobalHydra.instance().clear()  # the next composition initializes with the real conf/
+
+
+def test_an_edit_to_any_config_file_composes_afresh(cache, conf_copy):
+    radius = resolved(["+study=single"])["orbit"]["perigee_radius_km"]
+    composition.save_compositions()
+    orbit = conf_copy / "orbit" / "circular_paper.yaml"
+    orbit.write_text(orbit.read_text().replace(f"{radius}", f"{radius + 100.0}"))
+    composition._COMPOSED.clear()
+    assert resolved(["+study=single"])["orbit"]["perigee_radius_km"] == radius + 100.0
+    # a new file is an input too: a new study composes at once
+    (conf_copy / "study" / "mine.yaml").write_text("# @package _global_\nstudy:\n  name: mine\n")
+    assert resolved(["+study=mine"])["study"]["name"] == "mine"
+
+
+def test_a_damaged_entry_is_composed_again_and_replaced(cache, monkeypatch):
+    expected = resolved(["+study=fig4"])
+    composition.save_compositions()
+    (entry,) = cache.glob("*.json")
+    entry.write_bytes(entry.read_bytes()[:40])  # a torn or truncated file
+    composition._COMPOSED.clear()
+    assert resolved(["+study=fig4"]) == expected
+    composition.save_compositions()
+    json.loads(entry.read_text())  # whole again
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)
+    assert resolved(["+study=fig4"]) == expected
+
+
+def test_an_entry_others_can_write_is_not_read(cache, monkeypatch):
+    expected = resolved(["+study=fig4"])
+    composition.save_compositions()
+    (entry,) = cache.glob("*.json")
+    entry.write_text(entry.read_text().replace('"fig4"', '"planted"'))
+    cache.chmod(0o777)
+    composition._COMPOSED.clear()
+    assert resolved(["+study=fig4"]) == expected  # composed by Hydra, not read
+
+
+def test_hydra_overrides_are_composed_every_time():
+    assert composition.composition_key(["hydra.job.name=x"]) is None
+    assert composition.composition_key(["+study=fig5"]) != composition.composition_key([])
+
+
+def test_bad_input_keeps_no_composition(cli, tmp_path):
+    cache = tmp_path / "cache"
+    env = {"TETHERLIFT_CACHE": str(cache)}
+    bad = cli(
+        "+study=single",
+        "deployment.rate_mps=-5",
+        f"paths.data={tmp_path / 'd'}",
+        cwd=tmp_path,
+        env=env,
+    )
+    assert bad.returncode == 2, bad.stderr
+    assert not cache.exists()
+    good = cli(
+        "+study=single",
+        f"paths.data={tmp_path / 'd'}",
+        "outputs.trajectories=none",
+        cwd=tmp_path,
+        env=env,
+    )
+    assert good.returncode == 0, good.stderr
+    assert list((cache / "compose").glob("*.json"))
