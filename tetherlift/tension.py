@@ -425,60 +425,59 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 
 
 class _StepBuffer:
-    """Steps of one order and lane count: recorded as copies of the integrator's arrays (the
-    cheapest thing to do inside the integration loop), then laid out in chunks for the
-    evaluation (coefficients ``(order + 1, 6, steps)``; a chunk stays in the cache)."""
+    """Steps of one order and lane count: each step's Taylor coefficients, copied whole into
+    one growing array in heyoka's own layout (``(steps, 8, order + 1, lanes)``: one plain
+    copy per step inside the integration loop, no re-layout afterwards; the two rows the
+    tension does not need are dropped when evaluated). Step ``b`` of lane ``j`` is entry
+    ``b * lanes + j``."""
 
-    CHUNK = 4096  # steps per chunk, about
+    BLOCK = 256  # steps evaluated together: their partial sums stay in the CPU's cache
 
     def __init__(self, terms: int, lanes: int) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
         self.piece, self.start, self.h = [], [], []
-        self.raw: list[np.ndarray] = []  # (8, order + 1, lanes) per step
-        self._chunks: list[np.ndarray] = []
-        self._bounds = np.zeros(1, dtype=int)  # chunk c holds steps bounds[c]:bounds[c + 1]
-        self._laid_out = 0  # records already in chunks
+        self._tc = np.empty((64, 8, terms, lanes))
+        self._records = 0
 
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
         lanes). ``pieces`` and ``tc`` are copied; ``start`` and ``h`` are kept as given (the
         callers pass arrays of their own). Called after every integrator step: kept cheap."""
+        if self._records == self._tc.shape[0]:
+            grown = np.empty((2 * self._records, *self._tc.shape[1:]))
+            grown[: self._records] = self._tc
+            self._tc = grown
+        self._tc[self._records] = tc
+        self._records += 1
         self.piece.append(np.array(piece))
         self.start.append(start)
         self.h.append(h)
-        self.raw.append(np.array(tc))
         self.size += self.lanes
-
-    @property
-    def chunks(self) -> list[np.ndarray]:
-        """The coefficients of every step, about ``CHUNK`` steps per array."""
-        if self._laid_out != len(self.raw):
-            per = max(self.CHUNK // self.lanes, 1)  # records per chunk
-            self._chunks = []
-            for lo in range(0, len(self.raw), per):
-                block = np.stack(self.raw[lo : lo + per])[:, _TENSION_ROWS]  # (B, 6, P, lanes)
-                self._chunks.append(block.transpose(2, 1, 0, 3).reshape(self.terms, 6, -1))
-            self._bounds = np.cumsum([0] + [c.shape[2] for c in self._chunks])
-            self._laid_out = len(self.raw)
-        return self._chunks
 
     def coefficients(self, flat: np.ndarray) -> np.ndarray:
         """``(order + 1, 6, M)``: the coefficients of steps ``flat`` (recording order)."""
-        out = np.empty((self.terms, len(_TENSION_ROWS), flat.size))
-        chunks = self.chunks
-        chunk = np.searchsorted(self._bounds, flat, side="right") - 1
-        for c in np.unique(chunk):
-            mine = np.flatnonzero(chunk == c)
-            out[:, :, mine] = np.take(chunks[c], flat[mine] - self._bounds[c], axis=2)
-        return out
+        steps = self._tc[flat // self.lanes, :, :, flat % self.lanes]  # (M, 8, order + 1)
+        return steps[:, _TENSION_ROWS].transpose(2, 1, 0)
 
     def evaluate_all(self, dt: np.ndarray) -> np.ndarray:
         """States ``(6, points, size)`` at ``dt`` (points, size) into every step recorded."""
-        out = np.empty((len(_TENSION_ROWS), dt.shape[0], self.size))
-        for c, chunk in enumerate(self.chunks):
-            lo, hi = self._bounds[c], self._bounds[c + 1]
-            out[:, :, lo:hi] = _horner(chunk, dt[:, lo:hi])
-        return out
+        steps, lanes = self._records, self.lanes
+        out = np.empty((len(_TENSION_ROWS), dt.shape[0], steps, lanes))
+        dt = dt.reshape(dt.shape[0], steps, 1, lanes)
+        for lo in range(0, steps, self.BLOCK):
+            hi = min(lo + self.BLOCK, steps)
+            tc = self._tc[lo:hi]
+            for p in range(dt.shape[0]):
+                x = dt[p, lo:hi]
+                if not x.any():  # at the step's start: the state itself
+                    out[:, p, lo:hi] = tc[:, _TENSION_ROWS, 0, :].transpose(1, 0, 2)
+                    continue
+                acc = tc[:, :, -1, :].copy()
+                for k in range(self.terms - 2, -1, -1):
+                    acc *= x
+                    acc += tc[:, :, k, :]
+                out[:, p, lo:hi] = acc[:, _TENSION_ROWS].transpose(1, 0, 2)
+        return out.reshape(len(_TENSION_ROWS), dt.shape[0], steps * lanes)
 
 
 class TaylorPieces:
@@ -600,6 +599,17 @@ class _Steps(NamedTuple):
                 out[:, :, mine] = _horner(buffer.coefficients(flat), dt[:, mine])
         return out
 
+    def coefficients(self, which: np.ndarray) -> np.ndarray:
+        """``(order + 1, 6, M)``: the coefficients of the steps ``which``, of the highest order
+        recorded (a lower order padded with zeros, which leave Horner's sums exact)."""
+        terms = max(buffer.terms for buffer in self.buffers)
+        out = np.zeros((terms, len(_TENSION_ROWS), which.size))
+        for g, buffer in enumerate(self.buffers):
+            mine = np.flatnonzero(self.group[which] == g)
+            if mine.size:
+                out[: buffer.terms, :, mine] = buffer.coefficients(self.flat[which[mine]])
+        return out
+
 
 def _steps_of(table: TaylorPieces, run_of_piece: np.ndarray) -> _Steps:
     """All steps recorded, sorted."""
@@ -651,13 +661,23 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
     sampled = constants.tension(states, tau, piece)
 
     # A point near sample i lies in its step, or the previous or next step (samples are a
-    # fraction of a step apart, and the windows never leave the piece).
+    # fraction of a step apart, and the windows never leave the piece). The three steps'
+    # coefficients are gathered once for all the refinement's stages.
+    near: dict[str, np.ndarray] = {}
+
     def evaluate(grid, chosen, sign):
-        s = step[chosen][:, None]
-        before, after = np.maximum(s - 1, 0), np.minimum(s + 1, steps.piece.size - 1)
-        at = np.where(grid < steps.start[s], before,
-                      np.where(grid > steps.start[s] + steps.h[s], after, s)).ravel()  # fmt: skip
-        y = steps.at((grid.ravel() - steps.start[at])[None], at)[:, 0]
+        if "steps" not in near:
+            s = step[chosen]
+            three = np.stack([np.maximum(s - 1, 0), s, np.minimum(s + 1, steps.piece.size - 1)])
+            near["steps"], near["coefficients"] = three, steps.coefficients(three.ravel())
+        three, column = near["steps"], np.arange(chosen.size)[:, None]
+        s = three[1][:, None]
+        which = np.where(
+            grid < steps.start[s], 0, np.where(grid > steps.start[s] + steps.h[s], 2, 1)
+        )
+        at = three[which, column].ravel()
+        tc = near["coefficients"][:, :, (which * chosen.size + column).ravel()]
+        y = _horner(tc, (grid.ravel() - steps.start[at])[None])[:, 0]
         local = constants.tension(y, grid.ravel(), np.repeat(piece[chosen], grid.shape[1]))
         return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
 
