@@ -425,48 +425,75 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 
 
 class _StepBuffer:
-    """Steps of one order and lane count: each step's Taylor coefficients, copied whole into
-    one growing array in heyoka's own layout (``(steps, 8, order + 1, lanes)``: one plain
-    copy per step inside the integration loop, no re-layout afterwards; the two rows the
-    tension does not need are dropped when evaluated). Step ``b`` of lane ``j`` is entry
-    ``b * lanes + j``."""
+    """Steps of one order and lane count: each step's Taylor coefficients, copied whole in
+    heyoka's own layout into blocks of :data:`BLOCK` steps (``(BLOCK, 8, order + 1, lanes)``:
+    one plain copy per step inside the integration loop, nothing moved as the record grows;
+    the two rows the tension does not need are dropped when evaluated). Step ``b`` of lane
+    ``j`` is entry ``b * lanes + j``."""
 
-    BLOCK = 256  # steps evaluated together: their partial sums stay in the CPU's cache
+    BLOCK = 256  # steps per block, evaluated together: their partial sums stay in the cache
 
     def __init__(self, terms: int, lanes: int) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
-        self.piece, self.start, self.h = [], [], []
-        self._tc = np.empty((64, 8, terms, lanes))
+        self._tc: list[np.ndarray] = []  # (BLOCK, 8, terms, lanes) each
+        self._pieces: list[np.ndarray] = []  # (BLOCK, lanes)
+        self._times: list[np.ndarray] = []  # (BLOCK, 2, lanes): each step's start and length
         self._records = 0
 
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
-        lanes). ``pieces`` and ``tc`` are copied; ``start`` and ``h`` are kept as given (the
-        callers pass arrays of their own). Called after every integrator step: kept cheap."""
-        if self._records == self._tc.shape[0]:
-            grown = np.empty((2 * self._records, *self._tc.shape[1:]))
-            grown[: self._records] = self._tc
-            self._tc = grown
-        self._tc[self._records] = tc
+        lanes), all copied. Called after every integrator step: kept cheap."""
+        block, i = divmod(self._records, self.BLOCK)
+        if i == 0:
+            self._tc.append(np.empty((self.BLOCK, 8, self.terms, self.lanes)))
+            self._pieces.append(np.empty((self.BLOCK, self.lanes), dtype=np.int64))
+            self._times.append(np.empty((self.BLOCK, 2, self.lanes)))
+        self._tc[block][i] = tc
+        self._pieces[block][i] = piece
+        times = self._times[block]
+        times[i, 0] = start
+        times[i, 1] = h
         self._records += 1
-        self.piece.append(np.array(piece))
-        self.start.append(start)
-        self.h.append(h)
         self.size += self.lanes
+
+    def _column(self, parts: list[np.ndarray]) -> np.ndarray:
+        if not parts:
+            return np.zeros(0)
+        whole = np.concatenate(parts)[: self._records]
+        return whole.ravel()
+
+    @property
+    def piece(self) -> np.ndarray:
+        """Each step's piece (negative: not recorded), in recording order."""
+        return self._column(self._pieces).astype(np.int64, copy=False)
+
+    @property
+    def start(self) -> np.ndarray:
+        return self._column([t[:, 0] for t in self._times])
+
+    @property
+    def h(self) -> np.ndarray:
+        return self._column([t[:, 1] for t in self._times])
 
     def coefficients(self, flat: np.ndarray) -> np.ndarray:
         """``(order + 1, 6, M)``: the coefficients of steps ``flat`` (recording order)."""
-        steps = self._tc[flat // self.lanes, :, :, flat % self.lanes]  # (M, 8, order + 1)
-        return steps[:, _TENSION_ROWS].transpose(2, 1, 0)
+        record, lane = np.divmod(flat, self.lanes)
+        block, row = np.divmod(record, self.BLOCK)
+        out = np.empty((flat.size, 8, self.terms))
+        for b in np.unique(block):
+            mine = np.flatnonzero(block == b)
+            out[mine] = self._tc[b][row[mine], :, :, lane[mine]]
+        return out[:, _TENSION_ROWS].transpose(2, 1, 0)
 
     def evaluate_all(self, dt: np.ndarray) -> np.ndarray:
         """States ``(6, points, size)`` at ``dt`` (points, size) into every step recorded."""
         steps, lanes = self._records, self.lanes
         out = np.empty((len(_TENSION_ROWS), dt.shape[0], steps, lanes))
         dt = dt.reshape(dt.shape[0], steps, 1, lanes)
-        for lo in range(0, steps, self.BLOCK):
+        for b, block in enumerate(self._tc):
+            lo = b * self.BLOCK
             hi = min(lo + self.BLOCK, steps)
-            tc = self._tc[lo:hi]
+            tc = block[: hi - lo]
             for p in range(dt.shape[0]):
                 x = dt[p, lo:hi]
                 if not x.any():  # at the step's start: the state itself
@@ -521,9 +548,9 @@ class TaylorPieces:
             self._stepped.add(self._pieces[piece][0])
 
     def add_steps(self, pieces: np.ndarray, start: np.ndarray, h: np.ndarray, tc) -> None:
-        """One step of every lane of a batch integrator: ``tc`` (8, order + 1, lanes) and
-        ``pieces`` copied, ``start`` and ``h`` kept (fresh arrays); a lane whose piece is
-        negative, or whose step is empty, is not recorded."""
+        """One step of every lane of a batch integrator: ``tc`` (8, order + 1, lanes) and the
+        lanes' ``pieces``, ``start`` and ``h``, all copied; a lane whose piece is negative, or
+        whose step is empty, is not recorded."""
         self._buffer(tc).append(pieces, start, h, tc)
 
     def add_point(self, run: int, law, parameters, tau: float, y: np.ndarray) -> None:
@@ -614,7 +641,7 @@ class _Steps(NamedTuple):
 def _steps_of(table: TaylorPieces, run_of_piece: np.ndarray) -> _Steps:
     """All steps recorded, sorted."""
     buffers = list(table._buffers.values())
-    piece, start, h = (np.concatenate([a for b in buffers for a in getattr(b, name)])
+    piece, start, h = (np.concatenate([getattr(b, name) for b in buffers])
                        for name in ("piece", "start", "h"))  # fmt: skip
     group = np.concatenate([np.full(b.size, g) for g, b in enumerate(buffers)])
     flat = np.concatenate([np.arange(b.size) for b in buffers])

@@ -277,8 +277,8 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
         def record(ta, lane_piece=lane_piece) -> bool:
             """After each step: every lane's step, for the tension (a copy of heyoka's
             Taylor coefficients; a continuous output would cost more: it compiles code)."""
-            h = np.array(ta.last_h)
-            steps_of.add_steps(lane_piece, np.array(ta.time) - h, h, ta.tc)
+            h = ta.last_h
+            steps_of.add_steps(lane_piece, ta.time - h, h, ta.tc)  # copied there
             return True
 
         for lane in range(len(block), width):
