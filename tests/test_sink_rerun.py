@@ -365,8 +365,12 @@ def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
     sink = SINKS["rerun"]
     assert sink.is_complete(rrd_path)
     data = rrd_path.read_bytes()
+    flipped = bytearray(data)
+    flipped[-40] ^= 1  # inside the footer: its checksum no longer matches
     for name, damaged in (("truncated", data[: len(data) // 2]), ("empty", b""),
-                          ("foreign", b"PAR1" + data[4:])):  # fmt: skip
+                          ("foreign", b"PAR1" + data[4:]), ("one byte short", data[:-1]),
+                          ("footer damaged", bytes(flipped)),
+                          ("footer only", data[:12] + data[-200:])):  # fmt: skip
         (tmp_path / name).write_bytes(damaged)
         assert not sink.is_complete(tmp_path / name), name
 

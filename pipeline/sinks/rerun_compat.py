@@ -121,6 +121,37 @@ def encode(
     )
 
 
+def is_whole(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a whole ``.rrd`` as :func:`encode` frames it: the stream header, and
+    at the end the stream footer, whose ``End`` message and checksummed ``RrdFooter`` (with a
+    manifest) sit where it says. Reads the footer only (a truncated, empty or foreign file
+    fails); the tests read every file whole with the SDK."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+            size = fh.seek(0, os.SEEK_END)
+            if head != b"RRF2" or size < _HEADER_BYTES + _MESSAGE_HEADER.size + _FOOTER_BYTES:
+                return False
+            fh.seek(size - _FOOTER_BYTES)
+            tail = fh.read(_FOOTER_BYTES)
+            start, length, crc = _FOOTER_ENTRY.unpack_from(tail)
+            if tail[_FOOTER_ENTRY.size :] != _FOOTER_TAIL or start + length != size - _FOOTER_BYTES:
+                return False
+            if start - _MESSAGE_HEADER.size < _HEADER_BYTES:
+                return False
+            fh.seek(start - _MESSAGE_HEADER.size)
+            kind, stated = _MESSAGE_HEADER.unpack(fh.read(_MESSAGE_HEADER.size))
+            footer = fh.read(length)
+    except OSError:
+        return False
+    if kind != _END or stated != length or xxhash.xxh32_intdigest(footer, _FOOTER_CRC_SEED) != crc:
+        return False
+    try:
+        return any(number == 1 for number, _ in _fields(footer))
+    except (ValueError, IndexError):
+        return False
+
+
 # --- the SDK ---------------------------------------------------------------------------------
 
 _scratch: tempfile.TemporaryDirectory | None = None

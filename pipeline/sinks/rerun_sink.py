@@ -49,7 +49,6 @@ import functools
 import math
 import os
 import uuid
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -807,11 +806,7 @@ class RerunSink:
         )
 
     def is_complete(self, path: Path) -> bool:
-        """A whole recording: its footer and manifest are there (written last) and read."""
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "no footer/manifest": the damage we look for
-                rr.chunk.RrdReader(str(path)).store()
-        except Exception:  # the SDK raises its own errors on truncated or foreign files
-            return False
-        return True
+        """A whole recording: its footer and manifest are there (written last), checksummed
+        (:func:`~pipeline.sinks.rerun_compat.is_whole`; reading the whole file with the SDK
+        cost 1.2 ms a run)."""
+        return rerun_compat.is_whole(path)
