@@ -18,6 +18,7 @@ import difflib
 import functools
 import hashlib
 import itertools
+import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -130,8 +131,10 @@ def _read_composition(key: str) -> dict | None:
     directory = compose_cache_dir()
     if unsafe_reason(directory.parent) or unsafe_reason(directory):
         return None
+    path = directory / f"{key}.json"
     try:
-        container = json.loads((directory / f"{key}.json").read_text())
+        container = json.loads(path.read_text())
+        os.utime(path)  # recently used: kept when the cache is pruned
     except (OSError, ValueError):
         return None  # none yet, or a damaged file: composed again and saved over
     return container if isinstance(container, dict) else None
@@ -157,8 +160,25 @@ def save_compositions() -> None:
             return
         for key, container in pending.items():
             atomic_write_text(directory / f"{key}.json", json.dumps(container))
+        if pending:
+            _prune(directory)
     except OSError:
         pass
+
+
+#: At most this many compositions are kept (a few KB each); the least recently used go.
+MAX_COMPOSITIONS = 1000
+
+
+def _prune(directory: Path) -> None:
+    """Keep the :data:`MAX_COMPOSITIONS` most recently used entries (every distinct command
+    line, e.g. each new ``paths.data``, adds one)."""
+    entries = list(directory.glob("*.json"))
+    if len(entries) <= MAX_COMPOSITIONS:
+        return
+    by_age = sorted(entries, key=lambda p: p.stat().st_mtime_ns)
+    for path in by_age[: len(entries) - MAX_COMPOSITIONS]:
+        path.unlink(missing_ok=True)
 
 
 def compose_plain(*overrides: str) -> dict:

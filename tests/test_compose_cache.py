@@ -5,6 +5,7 @@ unaccepted entry is never used."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import pytest
@@ -146,3 +147,27 @@ def test_bad_input_keeps_no_composition(cli, tmp_path):
     )
     assert good.returncode == 0, good.stderr
     assert list((cache / "compose").glob("*.json"))
+
+
+def test_the_cache_keeps_the_most_recently_used(cache, monkeypatch):
+    monkeypatch.setattr(composition, "MAX_COMPOSITIONS", 3)
+
+    def age_all() -> None:  # every entry a second older than the next one saved or read
+        for entry in cache.glob("*.json"):
+            os.utime(entry, ns=(entry.stat().st_mtime_ns - 10**9,) * 2)
+
+    for study in ["fig3", "fig4", "fig6"]:
+        resolved([f"+study={study}"])
+        composition.save_compositions()
+        age_all()
+    composition._COMPOSED.clear()
+    resolved(["+study=fig3"])  # read from its file: now the most recently used
+    resolved(["+study=fig7"])
+    composition.save_compositions()
+    assert len(list(cache.glob("*.json"))) == 3
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)
+    for study in ["fig3", "fig6", "fig7"]:
+        assert resolved([f"+study={study}"])["study"]["name"] == study
+    with pytest.raises(AssertionError, match="Hydra composed"):
+        resolved(["+study=fig4"])  # the least recently used went
