@@ -400,15 +400,17 @@ def _wait(ta, queue: list[_Run], options, width: int, steps_of) -> None:
         finite = np.isfinite(ta.state).all(axis=0) & np.isfinite(time)
         look = busy & ((time >= stop) | ~finite | (budget <= 0) | late)
         look[list(found)] = True
+        grid_points: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         if sampling:
             look |= busy
+            grid_points = _grid_points_in_step(ta, lane_run, busy, start, time)
         for lane in np.flatnonzero(look):
             run = lane_run[lane]
             at = functools.partial(_dense, ta, lane, time=time)
             released = run.wait.examine(found.get(lane, []), at)
             end = run.wait.release_tau if released else time[lane]
             if sampling and end > start[lane]:
-                _sample_wait(ta, run, lane, start[lane], end, released, time)
+                _sample_wait(ta, run, lane, end, released, time, grid_points[lane])
             if not released:
                 outcome = ta.step_res[lane][0]
                 if not finite[lane]:
@@ -430,16 +432,38 @@ def _wait(ta, queue: list[_Run], options, width: int, steps_of) -> None:
                 _set_lane_time(ta, lane, run.setup.tau_dep)
 
 
-def _sample_wait(ta, run: _Run, lane: int, start: float, end: float, released: bool, time):
-    """The trajectory's grid points in the step just taken (and the release itself)."""
-    g = run.grid
+def _grid_points_in_step(ta, lane_run, busy, start, time) -> dict[int, tuple]:
+    """Each busy lane's trajectory grid points in the step just taken, ``(tau, states)``:
+    the dense output evaluated for every lane at once, one call per point (not per lane and
+    point); a lane's states do not depend on the times asked of the others."""
+    points = {}
+    for lane in np.flatnonzero(busy):
+        g = lane_run[lane].grid
+        points[lane] = g[(g > start[lane]) & (g <= time[lane])]
+    count = max((t.size for t in points.values()), default=0)
+    states = {lane: np.empty((t.size, 8)) for lane, t in points.items()}
+    for k in range(count):
+        times = time.copy()  # a lane with no k-th point stays at its own time
+        for lane, t in points.items():
+            if k < t.size:
+                times[lane] = t[k]
+        out = np.array(ta.update_d_output(times))
+        for lane, t in points.items():
+            if k < t.size:
+                states[lane][k] = out[:, lane]
+    return {lane: (points[lane], states[lane]) for lane in points}
+
+
+def _sample_wait(ta, run: _Run, lane: int, end: float, released: bool, time, in_step) -> None:
+    """The trajectory's grid points in the step just taken up to ``end`` (and the release
+    itself); ``in_step``: the step's grid points and their states."""
+    tau, states = in_step
     if released:
-        points = [*g[(g > start) & (g < end)].tolist(), end]
-    else:
-        points = g[(g > start) & (g <= end)].tolist()
-    if points:
-        rows = [_dense(ta, lane, tau, time) for tau in points]
-        run.samples.append(np.column_stack([points, rows]))
+        keep = tau < end
+        tau = np.append(tau[keep], end)
+        states = np.vstack([states[keep], _dense(ta, lane, end, time)])
+    if tau.size:
+        run.samples.append(np.column_stack([tau, states]))
 
 
 def _set_lane_time(ta, lane: int, tau: float) -> None:
