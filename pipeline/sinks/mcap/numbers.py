@@ -80,10 +80,16 @@ def _patch(fields: np.ndarray, where: np.ndarray, texts: Sequence[bytes]) -> np.
     if not texts:
         return fields
     width = max(fields.shape[1], max(map(len, texts)))
-    wider = np.full((fields.shape[0], width), _SPACE, dtype=np.uint8)
-    wider[:, width - fields.shape[1] :] = fields
-    for index, text in zip(np.flatnonzero(where).tolist(), texts, strict=True):
-        wider[index] = np.frombuffer(text.rjust(width), dtype=np.uint8)
+    if width == fields.shape[1]:
+        wider = fields.copy()
+    else:
+        wider = np.full((fields.shape[0], width), _SPACE, dtype=np.uint8)
+        wider[:, width - fields.shape[1] :] = fields
+    rows = np.flatnonzero(where)
+    if rows.size != len(texts):
+        raise ValueError(f"{len(texts)} texts for {rows.size} rows")
+    joined = b"".join(t.rjust(width) for t in texts)  # all rows at once
+    wider[rows] = np.frombuffer(joined, dtype=np.uint8).reshape(rows.size, width)
     return wider
 
 
@@ -162,7 +168,9 @@ def significant(values: np.ndarray, digits: int) -> np.ndarray:
     out[:, -3] = np.where(exponent < 0, _MINUS, ord("+"))
     out[:, -2:] = _TWO_DIGITS[np.abs(exponent)]
     other = ~good
-    texts = [_exponent_form(v, digits) for v in flat[other].tolist()]
+    # Mostly zeros (a component at rest): written here, not by a call per value.
+    texts = [(b"-0" if math.copysign(1.0, v) < 0 else b"0") if v == 0 else _exponent_form(v, digits)
+             for v in flat[other].tolist()]  # fmt: skip
     return _patch(out, other, texts)
 
 
