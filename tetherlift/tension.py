@@ -45,6 +45,7 @@ Everything here is NumPy on arrays of sampled states, so every engine calls the 
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -424,6 +425,21 @@ def run_tension(
 _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 
 
+#: Blocks of steps no longer in use, by shape, kept for the next record: fresh memory costs
+#: its page faults on first touch (2.4 of the 4 us a step took to record). Scratch memory,
+#: not results: a block is written before it is read.
+_SPARE_BLOCKS: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+#: At most this many per shape (2 MB each with heyoka's order 15 and 8 lanes).
+MAX_SPARE_BLOCKS = 8
+
+
+def _give_back(shape: tuple[int, ...], tc, pieces, times) -> None:
+    spare = _SPARE_BLOCKS.setdefault(shape, [])
+    for block in zip(tc, pieces, times, strict=True):
+        if len(spare) < MAX_SPARE_BLOCKS:
+            spare.append(block)
+
+
 class _StepBuffer:
     """Steps of one order and lane count: each step's Taylor coefficients, copied whole in
     heyoka's own layout into blocks of :data:`BLOCK` steps (``(BLOCK, 8, order + 1, lanes)``:
@@ -439,15 +455,15 @@ class _StepBuffer:
         self._pieces: list[np.ndarray] = []  # (BLOCK, lanes)
         self._times: list[np.ndarray] = []  # (BLOCK, 2, lanes): each step's start and length
         self._records = 0
+        self._shape = (self.BLOCK, terms, lanes)
+        weakref.finalize(self, _give_back, self._shape, self._tc, self._pieces, self._times)
 
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
         lanes), all copied. Called after every integrator step: kept cheap."""
         block, i = divmod(self._records, self.BLOCK)
         if i == 0:
-            self._tc.append(np.empty((self.BLOCK, 8, self.terms, self.lanes)))
-            self._pieces.append(np.empty((self.BLOCK, self.lanes), dtype=np.int64))
-            self._times.append(np.empty((self.BLOCK, 2, self.lanes)))
+            self._new_block()
         self._tc[block][i] = tc
         self._pieces[block][i] = piece
         times = self._times[block]
@@ -455,6 +471,17 @@ class _StepBuffer:
         times[i, 1] = h
         self._records += 1
         self.size += self.lanes
+
+    def _new_block(self) -> None:
+        try:
+            tc, pieces, times = _SPARE_BLOCKS.get(self._shape, []).pop()
+        except IndexError:
+            tc = np.empty((self.BLOCK, 8, self.terms, self.lanes))
+            pieces = np.empty((self.BLOCK, self.lanes), dtype=np.int64)
+            times = np.empty((self.BLOCK, 2, self.lanes))
+        self._tc.append(tc)
+        self._pieces.append(pieces)
+        self._times.append(times)
 
     def _column(self, parts: list[np.ndarray]) -> np.ndarray:
         if not parts:
