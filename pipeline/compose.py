@@ -122,14 +122,20 @@ def composition_key(overrides: list[str]) -> str | None:
     return digest.hexdigest()
 
 
+def _unsafe(directory: Path) -> bool:
+    """Whether the cache ``directory`` or the directory holding it could be written by
+    another user (then nothing is read from it or saved in it)."""
+    from tetherlift.engines.heyoka_engine import unsafe_reason
+
+    return bool(unsafe_reason(directory.parent) or unsafe_reason(directory))
+
+
 def _read_composition(key: str) -> dict | None:
     """The saved composition of ``key``, or None (none saved, damaged, or an unsafe cache)."""
     import json
 
-    from tetherlift.engines.heyoka_engine import unsafe_reason
-
     directory = compose_cache_dir()
-    if unsafe_reason(directory.parent) or unsafe_reason(directory):
+    if _unsafe(directory):
         return None
     path = directory / f"{key}.json"
     try:
@@ -147,8 +153,6 @@ def save_compositions() -> None:
     """
     import json
 
-    from tetherlift.engines.heyoka_engine import unsafe_reason
-
     from .files import atomic_write_text
 
     directory = compose_cache_dir()
@@ -156,7 +160,7 @@ def save_compositions() -> None:
     _PENDING.clear()
     try:
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if unsafe_reason(directory.parent) or unsafe_reason(directory):
+        if _unsafe(directory):
             return
         for key, container in pending.items():
             atomic_write_text(directory / f"{key}.json", json.dumps(container))
