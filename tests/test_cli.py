@@ -17,17 +17,6 @@ from pipeline.compose import study_descriptions
 REPO = Path(__file__).resolve().parent.parent
 
 
-def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-
-
 BAD_INPUT = [
     (["+study=fig9"], r"unknown study 'fig9'"),
     (["+study=single", "system.typo_kg=1"], "system.typo_kg"),
@@ -83,7 +72,7 @@ BAD_INPUT = [
 
 
 @pytest.mark.parametrize(("args", "message"), BAD_INPUT)
-def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, message):
+def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, args, message):
     data = tmp_path / "data"
     out = cli(*args, f"paths.data={data}", f"paths.reports={tmp_path}/reports", cwd=tmp_path)
     assert out.returncode == 2, out.stderr
@@ -93,7 +82,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, message):
     assert list(tmp_path.iterdir()) == []  # not data/, not reports/, no Hydra output
 
 
-def test_study_run_leaves_nothing_outside_data_and_reports(tmp_path):
+def test_study_run_leaves_nothing_outside_data_and_reports(cli, tmp_path):
     out = cli("+study=table1", "paths.data=d", "paths.reports=r", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert {p.name for p in tmp_path.iterdir()} <= {"d", "r"}
@@ -102,7 +91,7 @@ def test_study_run_leaves_nothing_outside_data_and_reports(tmp_path):
     assert "table1: 5 runs (5 computed, 0 cached)" in out.stderr
 
 
-def test_failed_run_gives_exit_status_3(tmp_path):
+def test_failed_run_gives_exit_status_3(cli, tmp_path):
     out = cli(
         "+study=fig5", "study.sweep.deployment.rate_mps=[1, 20]",
         "study.sweep.initial.roll_deg=[0]",
@@ -115,7 +104,7 @@ def test_failed_run_gives_exit_status_3(tmp_path):
     assert sorted(frame["status"]) == ["failed", "released"]
 
 
-def test_multirun_sweeps_whole_studies(tmp_path):
+def test_multirun_sweeps_whole_studies(cli, tmp_path):
     out = cli(
         "--multirun", "+study=table1", "system.payload_mass_kg=500,1000",
         "paths.data=d", "paths.reports=r", cwd=tmp_path,
@@ -128,7 +117,7 @@ def test_multirun_sweeps_whole_studies(tmp_path):
     assert "job 1 of 2: +study=table1 system.payload_mass_kg=500" in out.stderr
 
 
-def test_multirun_jobs_report_apart_and_say_which_is_not_the_papers(tmp_path):
+def test_multirun_jobs_report_apart_and_say_which_is_not_the_papers(cli, tmp_path):
     out = cli(
         "-m", "+study=table1", "system.payload_mass_kg=500,1000",
         "paths.data=data/m${system.payload_mass_kg}", cwd=tmp_path,
@@ -154,7 +143,7 @@ def journaled(journal: Path) -> int:
     return count
 
 
-def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
+def test_sigkill_mid_sweep_resumes_each_run_once(cli, tmp_path):
     args = [
         "+study=fig5", "study.sweep.deployment.rate_mps={start: 2, stop: 30, step: 1}",
         "study.sweep.initial.roll_deg=[0, 10]", "runner.workers=2", "runner.batch_size=1",
@@ -187,7 +176,7 @@ def test_sigkill_mid_sweep_resumes_each_run_once(tmp_path):
     assert [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")] == []
 
 
-def test_replay_finds_a_studys_recording(tmp_path):
+def test_replay_finds_a_studys_recording(cli, tmp_path):
     out = cli("+study=fig3", "paths.data=d", "paths.reports=r", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     rid = pd.read_parquet(tmp_path / "d/fig3/metrics.parquet")["run_id"].iloc[0]
@@ -202,7 +191,7 @@ def test_replay_finds_a_studys_recording(tmp_path):
 
 
 @pytest.mark.parametrize("args", [[], ["--help"], ["-h"], ["help"], ["+study=fig5", "--help"]])
-def test_help_lists_commands_studies_groups_and_an_example(tmp_path, args):
+def test_help_lists_commands_studies_groups_and_an_example(cli, tmp_path, args):
     out = cli(*args, cwd=tmp_path, timeout=60)
     assert out.returncode == 0, out.stderr
     for command in ("+study=NAME", "report", "reproduce", "replay", "bench"):
@@ -216,14 +205,14 @@ def test_help_lists_commands_studies_groups_and_an_example(tmp_path, args):
 
 
 @pytest.mark.parametrize("command", ["report", "reproduce"])
-def test_command_help(tmp_path, command):
+def test_command_help(cli, tmp_path, command):
     out = cli(command, "--help", cwd=tmp_path, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith(f"usage: python -m pipeline {command}")
     assert list(tmp_path.iterdir()) == []
 
 
-def test_version_is_the_package_version(tmp_path):
+def test_version_is_the_package_version(cli, tmp_path):
     out = cli("--version", cwd=tmp_path, timeout=60)
     assert out.returncode == 0 and out.stdout == f"tetherlift {tl.__version__}\n"
     from importlib.metadata import version
@@ -232,7 +221,7 @@ def test_version_is_the_package_version(tmp_path):
 
 
 @pytest.mark.parametrize("form", [["--cfg", "job"], ["--cfg=job"], ["-c", "job"]])
-def test_cfg_job_prints_the_config_and_runs_nothing(tmp_path, form):
+def test_cfg_job_prints_the_config_and_runs_nothing(cli, tmp_path, form):
     out = cli("+study=single", "deployment.rate_mps=15", *form, cwd=tmp_path, timeout=60)
     assert out.returncode == 0, out.stderr
     study = out.stdout.split("\nstudy:\n", 1)[1]
@@ -243,7 +232,7 @@ def test_cfg_job_prints_the_config_and_runs_nothing(tmp_path, form):
 # -- what a run shows ------------------------------------------------------------------------
 
 
-def test_a_single_run_shows_its_result(tmp_path):
+def test_a_single_run_shows_its_result(cli, tmp_path):
     out = cli(
         "+study=single", "deployment.rate_mps=15", "initial.roll_deg=30", "paths.data=d",
         cwd=tmp_path,
@@ -263,7 +252,7 @@ def test_a_single_run_shows_its_result(tmp_path):
     assert (tmp_path / "d/single/runs" / row["run_id"] / "recording.rrd").is_file()
 
 
-def test_a_failed_single_run_shows_its_message(tmp_path):
+def test_a_failed_single_run_shows_its_message(cli, tmp_path):
     out = cli(
         "+study=single", "deployment.rate_mps=1", "integrator=reference",
         "integrator.max_rhs_evaluations=5000", "outputs.trajectories=false", "paths.data=d",
@@ -279,7 +268,7 @@ def test_a_failed_single_run_shows_its_message(tmp_path):
 # -- where reports go ------------------------------------------------------------------------
 
 
-def test_a_study_reports_under_its_data_directory_and_says_where(tmp_path):
+def test_a_study_reports_under_its_data_directory_and_says_where(cli, tmp_path):
     out = cli("+study=table1", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "data/reports/table1.md").is_file()
@@ -298,7 +287,7 @@ def test_a_study_reports_under_its_data_directory_and_says_where(tmp_path):
         ["report", f"paths.reports={REPO / 'reports'}"],
     ],
 )
-def test_exploring_never_writes_the_committed_report(tmp_path, args):
+def test_exploring_never_writes_the_committed_report(cli, tmp_path, args):
     before = {p.name: p.stat().st_mtime_ns for p in (REPO / "reports").iterdir()}
     out = cli(*args, "paths.data=d", cwd=tmp_path, timeout=120)
     assert out.returncode == 2, out.stderr

@@ -131,6 +131,15 @@ def test_shipped_trajectories_are_written_by_the_client(cluster, tmp_path):
     assert not list((tmp_path / "d").rglob("*.tmp"))
 
 
+def _scheduler_address(scheduler: subprocess.Popen, scheduler_file: Path) -> str:
+    """The address a ``dask scheduler`` writes to its scheduler file (within a minute)."""
+    deadline = time.monotonic() + 60
+    while not scheduler_file.is_file() and time.monotonic() < deadline:
+        assert scheduler.poll() is None, "dask scheduler exited"
+        time.sleep(0.1)
+    return json.loads(scheduler_file.read_text())["address"]
+
+
 def _dask(*args: str, cwd: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "dask", *args],
@@ -164,11 +173,7 @@ def test_hand_started_scheduler_and_workers(process_reference, tmp_path, monkeyp
             "--dashboard-address", ":0", "--scheduler-file", str(scheduler_file),
             "--idle-timeout", "300", cwd=tmp_path,
         ))  # fmt: skip
-        deadline = time.monotonic() + 60
-        while not scheduler_file.is_file() and time.monotonic() < deadline:
-            assert procs[0].poll() is None, "dask scheduler exited"
-            time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())["address"]
+        address = _scheduler_address(procs[0], scheduler_file)
         assert address.startswith("tcp://127.0.0.1:")
         procs.append(_dask(
             "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard",
@@ -247,11 +252,7 @@ def test_a_tls_scheduler_runs_a_study_and_refuses_plain_tcp(process_reference, t
             "--no-dashboard", "--dashboard-address", ":0", "--scheduler-file",
             str(scheduler_file), *tls, cwd=tmp_path,
         ))  # fmt: skip
-        deadline = time.monotonic() + 60
-        while not scheduler_file.is_file() and time.monotonic() < deadline:
-            assert procs[0].poll() is None, "dask scheduler exited"
-            time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())["address"]
+        address = _scheduler_address(procs[0], scheduler_file)
         assert address.startswith("tls://127.0.0.1:")
         procs.append(_dask("worker", address, "--nworkers", "2", "--nthreads", "1",
                            "--no-dashboard", *tls, cwd=tmp_path))  # fmt: skip
