@@ -144,8 +144,11 @@ def journaled(journal: Path) -> int:
 
 
 def test_sigkill_mid_sweep_resumes_each_run_once(cli, tmp_path):
+    # Long enough (about 4 s on 2 workers) that the kill lands after the journal's first
+    # flush (1 s) and before the end: a 58-run sweep came to fit inside that first second.
+    runs = 2 * (int((30 - 2) / 0.125) + 1)  # two rolls times the rates (binary-exact step)
     args = [
-        "+study=fig5", "study.sweep.deployment.rate_mps={start: 2, stop: 30, step: 1}",
+        "+study=fig5", "study.sweep.deployment.rate_mps={start: 2, stop: 30, step: 0.125}",
         "study.sweep.initial.roll_deg=[0, 10]", "runner.workers=2", "runner.batch_size=1",
         "outputs.sample_dt_s=30", "outputs.trajectories=all", "paths.data=d", "paths.reports=r",
     ]  # fmt: skip
@@ -163,15 +166,15 @@ def test_sigkill_mid_sweep_resumes_each_run_once(cli, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, without warning
     proc.wait()
     finished_before = journaled(journal)
-    assert 8 <= finished_before < 58, "the kill must land mid-sweep"
+    assert 8 <= finished_before < runs, "the kill must land mid-sweep"
     assert not (tmp_path / "d/fig5/metrics.parquet").exists()
     out = cli(*args, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     frame = pd.read_parquet(tmp_path / "d/fig5/metrics.parquet")
-    assert len(frame) == 58 and frame["run_id"].is_unique
+    assert len(frame) == runs and frame["run_id"].is_unique
     assert (frame["status"] == "released").all()
     computed = int(out.stderr.split("runs (")[1].split(" computed")[0])
-    assert computed <= 58 - finished_before  # finished runs were kept, not recomputed
+    assert computed <= runs - finished_before  # finished runs were kept, not recomputed
     # The killed run's temporary files were swept away; only complete files remain.
     assert [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")] == []
 
