@@ -636,13 +636,14 @@ class _Steps(NamedTuple):
     def at(self, dt: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """States (6, points, S) at ``dt`` (points, S) into every step, or (6, points, M)
         into the steps ``which`` (a few: their coefficients gathered)."""
-        every = which is None
-        which = np.arange(self.piece.size) if every else which
+        if which is not None:
+            return _horner(self.coefficients(which), dt)
+        which = np.arange(self.piece.size)
         out = np.empty((len(_TENSION_ROWS), dt.shape[0], which.size))
         for g, buffer in enumerate(self.buffers):
             mine = np.flatnonzero(self.group[which] == g)
             flat = self.flat[which[mine]]
-            if every and mine.size == which.size and flat.size > buffer.size // 2:
+            if mine.size == which.size and flat.size > buffer.size // 2:
                 # Most steps: evaluate all in place (no gather), then put them in order.
                 grid = np.zeros((dt.shape[0], buffer.size))
                 grid[:, flat] = dt
