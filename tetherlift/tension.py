@@ -429,7 +429,7 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 #: its page faults on first touch (2.4 of the 4 us a step took to record). Scratch memory,
 #: not results: a block is written before it is read.
 _SPARE_BLOCKS: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-#: At most this many per shape (2 MB each with heyoka's order 15 and 8 lanes).
+#: At most this many per shape (4 MB each with heyoka's order 15 and 16 lanes).
 MAX_SPARE_BLOCKS = 8
 
 
@@ -468,6 +468,20 @@ class _StepBuffer:
         self._pieces[block][i] = piece
         times = self._times[block]
         times[i, 0] = start
+        times[i, 1] = h
+        self._records += 1
+        self.size += self.lanes
+
+    def append_live(self, piece, end, h, tc) -> None:
+        """:meth:`append` of a step given by its ``end`` (its start is ``end - h``), from an
+        integrator's own arrays, read as they are now."""
+        block, i = divmod(self._records, self.BLOCK)
+        if i == 0:
+            self._new_block()
+        self._tc[block][i] = tc
+        self._pieces[block][i] = piece
+        times = self._times[block]
+        np.subtract(end, h, out=times[i, 0])
         times[i, 1] = h
         self._records += 1
         self.size += self.lanes
@@ -579,6 +593,22 @@ class TaylorPieces:
         lanes' ``pieces``, ``start`` and ``h``, all copied; a lane whose piece is negative, or
         whose step is empty, is not recorded."""
         self._buffer(tc).append(pieces, start, h, tc)
+
+    def step_recorder(
+        self, pieces: np.ndarray, end: np.ndarray, h: np.ndarray, tc: np.ndarray
+    ) -> Callable[..., bool]:
+        """A callback for a batch integrator's steps: each call records one step of every lane,
+        as :meth:`add_steps` would (start ``end - h``), reading the lanes' ``pieces``, the
+        step's ``end`` and length ``h`` and its coefficients ``tc`` as they are at the call.
+        Given the integrator's own arrays (views it updates in place after each step), a step
+        costs a few copies and no lookups: it runs after every step. Returns True (go on)."""
+        append = self._buffer(tc).append_live
+
+        def record(*_) -> bool:
+            append(pieces, end, h, tc)
+            return True
+
+        return record
 
     def add_point(self, run: int, law, parameters, tau: float, y: np.ndarray) -> None:
         """A run that took no step (released at its first instant): its state at ``tau``
