@@ -211,18 +211,18 @@ def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
 
 @pytest.mark.parametrize("engine", BATCHED)
 def test_results_do_not_depend_on_the_lanes(engine, monkeypatch):
-    """Each lane is its own integration: 4 (AVX2) or 8 (AVX-512) lanes give the same numbers
-    to the bit, whatever runs share the batch; one lane (scalar code, other libm) agrees to
-    round-off."""
+    """Each lane is its own integration: 4, 8 or 16 lanes (one or two SIMD vectors with AVX2
+    or AVX-512) give the same numbers to the bit, whatever runs share the batch; one lane
+    (scalar code, other libm) agrees to round-off."""
     runs = _random_runs(20, seed=11)
     results = {}
-    for width in ("1", "4", "8"):
+    for width in ("1", "4", "16", "8"):
         monkeypatch.setenv("TETHERLIFT_LANES", width)
         batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
         results[width] = [(r.status, r.status_reason, r.apogee_gain_km, r.delta, r.tension_max_N)
                           for r in batch]  # fmt: skip
     alone = [tl.ENGINES[engine].simulate_batch([run], options(engine))[0] for run in runs[:5]]
-    assert results["4"] == results["8"]
+    assert results["4"] == results["8"] == results["16"]
     assert [
         (r.status, r.status_reason, r.apogee_gain_km, r.delta, r.tension_max_N) for r in alone
     ] == results["8"][:5]

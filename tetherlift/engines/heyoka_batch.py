@@ -1,10 +1,10 @@
 """The batched fast engine: many runs at once in the SIMD lanes of heyoka's batch integrators.
 
 The same compiled Eq. (2) and length laws as :mod:`tetherlift.engines.heyoka_engine`, the same
-phases and release rule, integrated :func:`lanes` runs at a time (4 with AVX2, 8 with
-AVX-512). Each lane is an independent integration with its own step sizes, so a run's numbers
-do not depend on the runs beside it or on the number of lanes; they agree with the scalar
-engine to round-off (its steps are the same; only where a step is cut differs).
+phases and release rule, integrated :func:`lanes` runs at a time (two SIMD vectors: 8 with
+AVX2, 16 with AVX-512). Each lane is an independent integration with its own step sizes, so a
+run's numbers do not depend on the runs beside it or on the number of lanes; they agree with
+the scalar engine to round-off (its steps are the same; only where a step is cut differs).
 
 How the two phases use the lanes:
 
@@ -78,16 +78,20 @@ class HeyokaBatchOptions(HeyokaOptions):
 
 
 def lanes() -> int:
-    """Runs per batch integrator: 8 where the CPU has AVX-512, else heyoka's SIMD width.
+    """Runs per batch integrator: two SIMD vectors' worth, 16 where the CPU has AVX-512, else
+    twice heyoka's SIMD width (8 with AVX2).
 
-    ``TETHERLIFT_LANES`` overrides it (the tests run 1, 4 and 8 lanes to show that results do
-    not depend on it).
+    Two vectors, not one: the Python around each step (the tension's record of it, the wait's
+    checks) costs the same for any number of lanes, and 16 lanes took 0.78-0.83x the CPU time
+    a run of 8 (AVX-512, 256 and 512 runs, medians of 8 alternating repeats in one process);
+    32 was no better on mixed runs (idle lanes). ``TETHERLIFT_LANES`` overrides it (the tests
+    run 1, 4 and 8 lanes to show that results do not depend on it).
     """
     if os.environ.get("TETHERLIFT_LANES"):
         return int(os.environ["TETHERLIFT_LANES"])
     import heyoka as hy
 
-    return 8 if _has_avx512() else int(hy.recommended_simd_size())
+    return 2 * (8 if _has_avx512() else int(hy.recommended_simd_size()))
 
 
 def _has_avx512() -> bool:
