@@ -429,7 +429,7 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 #: its page faults on first touch (2.4 of the 4 us a step took to record). Scratch memory,
 #: not results: a block is written before it is read.
 _SPARE_BLOCKS: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-#: At most this many per shape (4 MB each with heyoka's order 15 and 16 lanes).
+#: At most this many per shape (2 MB each with heyoka's order 15).
 MAX_SPARE_BLOCKS = 8
 
 
@@ -442,26 +442,29 @@ def _give_back(shape: tuple[int, ...], tc, pieces, times) -> None:
 
 class _StepBuffer:
     """Steps of one order and lane count: each step's Taylor coefficients, copied whole in
-    heyoka's own layout into blocks of :data:`BLOCK` steps (``(BLOCK, 8, order + 1, lanes)``:
-    one plain copy per step inside the integration loop, nothing moved as the record grows;
-    the two rows the tension does not need are dropped when evaluated). Step ``b`` of lane
-    ``j`` is entry ``b * lanes + j``."""
+    heyoka's own layout into blocks of ``records_per_block`` steps of every lane (``(records,
+    8, order + 1, lanes)``: one plain copy per step inside the integration loop, nothing moved
+    as the record grows; the two rows the tension does not need are dropped when evaluated).
+    Step ``b`` of lane ``j`` is entry ``b * lanes + j``."""
 
-    BLOCK = 256  # steps per block, evaluated together: their partial sums stay in the cache
+    #: Lane-steps per block (2 MB with heyoka's order 15), evaluated together: their partial
+    #: sums stay in the cache. A block holds ``LANE_STEPS // lanes`` records (at most 256).
+    LANE_STEPS = 2048
 
     def __init__(self, terms: int, lanes: int) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
-        self._tc: list[np.ndarray] = []  # (BLOCK, 8, terms, lanes) each
-        self._pieces: list[np.ndarray] = []  # (BLOCK, lanes)
-        self._times: list[np.ndarray] = []  # (BLOCK, 2, lanes): each step's start and length
+        self.records_per_block = max(self.LANE_STEPS // max(lanes, 8), 1)  # records per block
+        self._tc: list[np.ndarray] = []  # (records, 8, terms, lanes) each
+        self._pieces: list[np.ndarray] = []  # (records, lanes)
+        self._times: list[np.ndarray] = []  # (records, 2, lanes): steps' starts, lengths
         self._records = 0
-        self._shape = (self.BLOCK, terms, lanes)
+        self._shape = (self.records_per_block, terms, lanes)
         weakref.finalize(self, _give_back, self._shape, self._tc, self._pieces, self._times)
 
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
         lanes), all copied. Called after every integrator step: kept cheap."""
-        block, i = divmod(self._records, self.BLOCK)
+        block, i = divmod(self._records, self.records_per_block)
         if i == 0:
             self._new_block()
         self._tc[block][i] = tc
@@ -475,7 +478,7 @@ class _StepBuffer:
     def append_live(self, piece, end, h, tc) -> None:
         """:meth:`append` of a step given by its ``end`` (its start is ``end - h``), from an
         integrator's own arrays, read as they are now."""
-        block, i = divmod(self._records, self.BLOCK)
+        block, i = divmod(self._records, self.records_per_block)
         if i == 0:
             self._new_block()
         self._tc[block][i] = tc
@@ -490,9 +493,9 @@ class _StepBuffer:
         try:
             tc, pieces, times = _SPARE_BLOCKS.get(self._shape, []).pop()
         except IndexError:
-            tc = np.empty((self.BLOCK, 8, self.terms, self.lanes))
-            pieces = np.empty((self.BLOCK, self.lanes), dtype=np.int64)
-            times = np.empty((self.BLOCK, 2, self.lanes))
+            tc = np.empty((self.records_per_block, 8, self.terms, self.lanes))
+            pieces = np.empty((self.records_per_block, self.lanes), dtype=np.int64)
+            times = np.empty((self.records_per_block, 2, self.lanes))
         self._tc.append(tc)
         self._pieces.append(pieces)
         self._times.append(times)
@@ -519,7 +522,7 @@ class _StepBuffer:
     def coefficients(self, flat: np.ndarray) -> np.ndarray:
         """``(order + 1, 6, M)``: the coefficients of steps ``flat`` (recording order)."""
         record, lane = np.divmod(flat, self.lanes)
-        block, row = np.divmod(record, self.BLOCK)
+        block, row = np.divmod(record, self.records_per_block)
         out = np.empty((flat.size, 8, self.terms))
         for b in np.unique(block):
             mine = np.flatnonzero(block == b)
@@ -532,8 +535,8 @@ class _StepBuffer:
         out = np.empty((len(_TENSION_ROWS), dt.shape[0], steps, lanes))
         dt = dt.reshape(dt.shape[0], steps, 1, lanes)
         for b, block in enumerate(self._tc):
-            lo = b * self.BLOCK
-            hi = min(lo + self.BLOCK, steps)
+            lo = b * self.records_per_block
+            hi = min(lo + self.records_per_block, steps)
             tc = block[: hi - lo]
             for p in range(dt.shape[0]):
                 x = dt[p, lo:hi]
