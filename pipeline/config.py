@@ -264,7 +264,7 @@ class CaseBuilder:
     def __init__(self) -> None:
         self._sections: dict[tuple, tuple[Any, bytes, dict[str, Any]]] = {}
         self._fingerprints: dict[tuple, bytes] = {}
-        self._derived: dict[tuple, dict[str, float]] = {}
+        self._derived: dict[tuple, tuple[tuple, dict[str, float]]] = {}
 
     def section(self, name: str, base: Mapping[str, Any], overrides: tuple) -> tuple:
         """``(object, JSON fragment, flat columns)`` of section ``name``."""
@@ -328,14 +328,19 @@ class CaseBuilder:
         return fp
 
     def derived(self, case: Case) -> dict[str, float]:
-        """:meth:`Case.derived`, cached by the scheme, system and orbit objects."""
-        key = (id(case.scheme), id(case.system), id(case.orbit))
+        """:meth:`Case.derived`, cached by the scheme, system and orbit objects.
+
+        An entry keeps its three objects alive: an object's ``id`` is reused once it is
+        freed, and a new scheme at a freed one's address must not be given its numbers.
+        """
+        objects = (case.scheme, case.system, case.orbit)
+        key = tuple(map(id, objects))
         hit = self._derived.get(key)
         if hit is None:
             if len(self._derived) >= self.LIMIT:
                 self._derived.clear()
-            hit = self._derived[key] = case.derived()
-        return hit
+            hit = self._derived[key] = (objects, case.derived())
+        return hit[1]
 
 
 def check_key(where: str, dotted: str) -> Spec:

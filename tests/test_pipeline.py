@@ -248,3 +248,27 @@ def test_c_over_n_sets_the_exponential_rate():
     case = build_case(runs[-1])
     assert case.derived()["c_over_n"] == pytest.approx(0.95)
     assert case.derived()["effective_rate_mps"] == pytest.approx(10.0, rel=0.01)
+
+
+def test_derived_columns_follow_the_case_even_when_objects_are_freed():
+    """The planner caches each run's derived columns (``effective_rate_mps``, ``c_over_n``) by
+    its scheme, system and orbit objects. Python reuses a freed object's address (its
+    ``id``) for the next one of its size: a scheme made after another was freed must still
+    get its own numbers (before the cache kept its objects alive, nearly all of these 200
+    runs were given an earlier run's numbers)."""
+    import tetherlift as tl
+    from pipeline.config import Case, CaseBuilder
+
+    builder = CaseBuilder()
+    system, orbit = tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.0)
+    wrong = []
+    for rate in range(5, 205):
+        case = Case(system, orbit, tl.SimulatedRelease(), attitude=tl.InitialAttitude(),
+                    scheme=tl.Uniform(float(rate)), options=tl.HeyokaOptions())  # fmt: skip
+        got = builder.derived(case)
+        want = case.derived()
+        assert want["effective_rate_mps"] == pytest.approx(rate)
+        if got != pytest.approx(want, nan_ok=True):
+            wrong.append(rate)
+        del case  # the scheme is freed unless the cache holds it
+    assert wrong == []
