@@ -278,13 +278,10 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
         for lane, run in enumerate(block):
             lane_piece[lane] = run.piece if run.active else -1
 
-        def record(ta, lane_piece=lane_piece) -> bool:
-            """After each step: every lane's step, for the tension (a copy of heyoka's
-            Taylor coefficients; a continuous output would cost more: it compiles code)."""
-            h = ta.last_h
-            steps_of.add_steps(lane_piece, ta.time - h, h, ta.tc)  # copied there
-            return True
-
+        # After each step, every lane's step for the tension: a copy of heyoka's Taylor
+        # coefficients, read through its own arrays (views it updates in place; a continuous
+        # output would cost more: it compiles code).
+        record = steps_of.step_recorder(lane_piece, ta.time, ta.last_h, ta.tc)
         for lane in range(len(block), width):
             targets[lane] = float(ta.time[lane])  # empty lanes stay put
         while True:
