@@ -464,30 +464,27 @@ class _StepBuffer:
     def append(self, piece, start, h, tc) -> None:
         """One step of every lane: ``pieces, starts, lengths`` (lanes,), ``tc`` (8, order + 1,
         lanes), all copied. Called after every integrator step: kept cheap."""
-        block, i = divmod(self._records, self.records_per_block)
-        if i == 0:
-            self._new_block()
-        self._tc[block][i] = tc
-        self._pieces[block][i] = piece
-        times = self._times[block]
-        times[i, 0] = start
-        times[i, 1] = h
-        self._records += 1
-        self.size += self.lanes
+        times = self._record(piece, tc)
+        times[0] = start
+        times[1] = h
 
     def append_live(self, piece, end, h, tc) -> None:
         """:meth:`append` of a step given by its ``end`` (its start is ``end - h``), from an
         integrator's own arrays, read as they are now."""
+        times = self._record(piece, tc)
+        np.subtract(end, h, out=times[0])
+        times[1] = h
+
+    def _record(self, piece, tc) -> np.ndarray:
+        """A new record with ``piece`` and ``tc`` copied in; its (start, length) row, to fill."""
         block, i = divmod(self._records, self.records_per_block)
         if i == 0:
             self._new_block()
         self._tc[block][i] = tc
         self._pieces[block][i] = piece
-        times = self._times[block]
-        np.subtract(end, h, out=times[i, 0])
-        times[i, 1] = h
         self._records += 1
         self.size += self.lanes
+        return self._times[block][i]
 
     def _new_block(self) -> None:
         try:
