@@ -258,8 +258,11 @@ class CaseBuilder:
     million runs costs a few microseconds a run.
     """
 
-    #: Distinct values kept per section before the cache is cleared (bounded memory).
-    LIMIT = 100_000
+    #: Entries kept before a cache is cleared: memory stays flat (about 1 kB an entry; a
+    #: million-run sweep's planner grew by 80-100 MB with 100,000 and stays level with 10,000,
+    #: 551-576 MB for all processes). The cost: a sweep with more distinct values is validated
+    #: again when its tasks are made (+1.7 us a run planning 100,000 runs of 20,000 rates).
+    LIMIT = 10_000
 
     def __init__(self) -> None:
         self._sections: dict[tuple, tuple[Any, bytes, dict[str, Any]]] = {}

@@ -272,3 +272,22 @@ def test_derived_columns_follow_the_case_even_when_objects_are_freed():
             wrong.append(rate)
         del case  # the scheme is freed unless the cache holds it
     assert wrong == []
+
+
+def test_the_planner_gives_every_run_its_own_id_and_columns_however_small_its_caches(
+    tmp_path, monkeypatch
+):
+    """The planner's caches are cleared every ``CaseBuilder.LIMIT`` entries (flat memory);
+    with a limit of 4 and chunks of 5 runs (clears in mid-chunk, values rebuilt) every run of
+    a 15 x 2 sweep still has the id and derived columns of its config built on its own."""
+    from pipeline.config import CaseBuilder
+
+    args = ["+study=fig5", "study.sweep.deployment.rate_mps={start: 2.0, stop: 30.0, step: 2.0}",
+            "study.sweep.initial.roll_deg=[0.0, 10.0]", f"paths.data={tmp_path}"]  # fmt: skip
+    runs, _ = expand_study(compose_plain(*args))
+    monkeypatch.setattr(CaseBuilder, "LIMIT", 4)
+    chunks = list(plan_study(compose_plain(*args)).runs.chunks(size=5))
+    assert [i for c in chunks for i in c.run_ids] == [_rid(run) for run in runs]
+    rates = [v for c in chunks for v in c.columns["effective_rate_mps"]]
+    assert rates == [build_case(run).derived()["effective_rate_mps"] for run in runs]
+    assert len(set(rates)) == 15
