@@ -260,7 +260,7 @@ class CaseBuilder:
 
     #: Entries kept before a cache is cleared: memory stays flat (about 1 kB an entry; a
     #: million-run sweep's planner grew by 80-100 MB with 100,000 and stays level with 10,000,
-    #: 551-576 MB for all processes). The cost: a sweep with more distinct values is validated
+    #: 551-581 MB for all processes). The cost: a sweep with more distinct values is validated
     #: again when its tasks are made (+1.7 us a run planning 100,000 runs of 20,000 rates).
     LIMIT = 10_000
 

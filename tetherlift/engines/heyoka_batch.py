@@ -85,7 +85,7 @@ def lanes() -> int:
     checks) costs the same for any number of lanes, and 16 lanes took 0.78-0.83x the CPU time
     a run of 8 (AVX-512, 256 and 512 runs, medians of 8 alternating repeats in one process);
     32 was no better on mixed runs (idle lanes). ``TETHERLIFT_LANES`` overrides it (the tests
-    run 1, 4 and 8 lanes to show that results do not depend on it).
+    run 1, 4, 8 and 16 lanes to show that results do not depend on it).
     """
     if os.environ.get("TETHERLIFT_LANES"):
         return int(os.environ["TETHERLIFT_LANES"])
