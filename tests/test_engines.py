@@ -209,6 +209,25 @@ def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
     assert {"released", "no_release"} <= outcomes
 
 
+def test_the_batched_engine_records_steps_only_through_live_views():
+    """The step record reads heyoka's ``time``, ``last_h`` and ``tc`` through views fetched
+    once; this heyoka gives views (the real integrator is accepted), and one that gave copies
+    (each fetch a fresh array) is refused rather than recording every step as the first."""
+    from tetherlift.engines import heyoka_batch
+
+    ta = heyoka_batch._batch_integrator(None, 1e-12, 4)
+    time_view, _, tc_view = heyoka_batch._step_views(ta)
+    assert np.shares_memory(time_view, ta.time) and np.shares_memory(tc_view, ta.tc)
+
+    class Copies:  # a stand-in for an integrator whose properties return copies
+        time = property(lambda self: np.array(ta.time))
+        last_h = property(lambda self: np.array(ta.last_h))
+        tc = property(lambda self: np.array(ta.tc))
+
+    with pytest.raises(RuntimeError, match="copies"):
+        heyoka_batch._step_views(Copies())
+
+
 @pytest.mark.parametrize("engine", BATCHED)
 def test_results_do_not_depend_on_the_lanes(engine, monkeypatch):
     """Each lane is its own integration: 4, 8 or 16 lanes (one or two SIMD vectors with AVX2

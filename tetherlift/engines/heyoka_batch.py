@@ -281,7 +281,7 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
         # After each step, every lane's step for the tension: a copy of heyoka's Taylor
         # coefficients, read through its own arrays (views it updates in place; a continuous
         # output would cost more: it compiles code).
-        record = steps_of.step_recorder(lane_piece, ta.time, ta.last_h, ta.tc)
+        record = steps_of.step_recorder(lane_piece, *_step_views(ta))
         for lane in range(len(block), width):
             targets[lane] = float(ta.time[lane])  # empty lanes stay put
         while True:
@@ -334,6 +334,20 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
     for lane, run in enumerate(block):
         if run.active:
             run.y_dep = np.array(ta.state[:, lane])
+
+
+def _step_views(ta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``ta.time``, ``ta.last_h`` and ``ta.tc``: views of the integrator's own arrays, which
+    it updates in place after each step (heyoka 7.13), so a step's callback reads them without
+    fetching them. A heyoka that returned copies would have every step recorded with the
+    first one's numbers: refused here (two fetches must share their memory)."""
+    views, again = (ta.time, ta.last_h, ta.tc), (ta.time, ta.last_h, ta.tc)
+    if not all(np.may_share_memory(a, b) for a, b in zip(views, again, strict=True)):
+        raise RuntimeError(
+            "this heyoka returns copies of a batch integrator's time, last_h or tc, not views: "
+            "the batched engine cannot record its steps (use integrator.engine=heyoka)"
+        )
+    return views
 
 
 def _wait(ta, queue: list[_Run], options, width: int, steps_of) -> None:
