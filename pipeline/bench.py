@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import platform
 import statistics
 import subprocess
 import sys
@@ -165,6 +166,18 @@ def study_all_s(repeats: int) -> tuple[float, float]:
     return statistics.median(first), statistics.median(second)
 
 
+def _cpu_name() -> str:
+    """The CPU's model name (numbers from different machines are not comparable)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m pipeline.bench", description=__doc__.split("\n\n")[0]
@@ -177,10 +190,13 @@ def main(argv: list[str] | None = None) -> None:
     small, large = (20, 2020) if args.quick else (20, 20020)
     small_t, large_t = (10, 110) if args.quick else (20, 220)
     # Measured on 2 cores at a load of about 1 (a busy machine takes up to twice as long).
-    estimate_s = (15 if args.quick else 20 + 25 * repeats) + args.big * 2.3e-4
+    estimate_s = (15 if args.quick else 20 + 25 * repeats) + args.big * 1.5e-4
     when = f"{estimate_s:.0f} s" if estimate_s < 90 else f"{estimate_s / 60:.0f} min"
-    print(f"cores: {os.cpu_count()}   repeats: {repeats} (medians)   this takes about "
-          f"{when} on an idle 2-core machine, twice that on a busy one")  # fmt: skip
+    from tetherlift.engines.heyoka_batch import lanes
+
+    print(f"cores: {os.cpu_count()} ({_cpu_name()})   batch lanes: {lanes()}   repeats: "
+          f"{repeats} (medians)   this takes about {when} on an idle 2-core machine, twice "
+          "that on a busy one")  # fmt: skip
     sys.stdout.flush()
 
     raw = raw_per_run_s(repeats, 64 if args.quick else 256)
