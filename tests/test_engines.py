@@ -235,7 +235,7 @@ def test_results_do_not_depend_on_the_lanes(engine, monkeypatch):
     (scalar code, other libm) agrees to round-off."""
     runs = _random_runs(20, seed=11)
     results = {}
-    for width in ("1", "4", "16", "8"):
+    for width in ("1", "4", "16", "8"):  # 8 last: ``alone`` below runs with it
         monkeypatch.setenv("TETHERLIFT_LANES", width)
         batch = tl.ENGINES[engine].simulate_batch(runs, options(engine))
         results[width] = [(r.status, r.status_reason, r.apogee_gain_km, r.delta, r.tension_max_N)

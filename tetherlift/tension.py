@@ -453,7 +453,7 @@ class _StepBuffer:
 
     def __init__(self, terms: int, lanes: int) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
-        self.records_per_block = max(self.LANE_STEPS // max(lanes, 8), 1)  # records per block
+        self.records_per_block = max(self.LANE_STEPS // max(lanes, 8), 1)
         self._tc: list[np.ndarray] = []  # (records, 8, terms, lanes) each
         self._pieces: list[np.ndarray] = []  # (records, lanes)
         self._times: list[np.ndarray] = []  # (records, 2, lanes): steps' starts, lengths

@@ -121,6 +121,7 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
     ta = hy.taylor_adaptive_batch(
         system, np.ones((8, width)), tol=tol, pars=np.zeros((n_pars, width)), **extra
     )
+    _step_views(ta)  # the step record relies on them: checked once per integrator
     _INTEGRATORS[key] = ta
     return ta
 
@@ -279,9 +280,9 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
             lane_piece[lane] = run.piece if run.active else -1
 
         # After each step, every lane's step for the tension: a copy of heyoka's Taylor
-        # coefficients, read through its own arrays (views it updates in place; a continuous
-        # output would cost more: it compiles code).
-        record = steps_of.step_recorder(lane_piece, *_step_views(ta))
+        # coefficients, read through its own arrays (views it updates in place, checked when
+        # the integrator was made; a continuous output would cost more: it compiles code).
+        record = steps_of.step_recorder(lane_piece, ta.time, ta.last_h, ta.tc)
         for lane in range(len(block), width):
             targets[lane] = float(ta.time[lane])  # empty lanes stay put
         while True:
@@ -339,8 +340,9 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
 def _step_views(ta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``ta.time``, ``ta.last_h`` and ``ta.tc``: views of the integrator's own arrays, which
     it updates in place after each step (heyoka 7.13), so a step's callback reads them without
-    fetching them. A heyoka that returned copies would have every step recorded with the
-    first one's numbers: refused here (two fetches must share their memory)."""
+    fetching them (:func:`_batch_integrator` checks each integrator it makes). A heyoka that
+    returned copies would have every step recorded with the first one's numbers: refused
+    here (two fetches must share their memory)."""
     views, again = (ta.time, ta.last_h, ta.tc), (ta.time, ta.last_h, ta.tc)
     if not all(np.may_share_memory(a, b) for a, b in zip(views, again, strict=True)):
         raise RuntimeError(
