@@ -131,6 +131,55 @@ def test_the_derivation_by_computer_algebra(symbolic, seed):
     assert float(ours.payload_N) == pytest.approx(newton_payload, abs=1e-9 * scale)
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_compiled_formula_is_the_numpy_formula(seed):
+    """The fast engines' compiled tension (heyoka ``cfunc`` of the same ``tension_terms``) gives
+    NumPy's numbers: at random states (ends and extremes along the tether, slack and taut
+    alike, with and without tether mass), and inside random Taylor steps (Horner's sums)."""
+    from tetherlift.engines.heyoka_tension import COMPILED_TENSION
+    from tetherlift.tension import NUMPY_TENSION
+
+    rng = np.random.default_rng(seed)
+    count = 5000
+    low = [0.95, 0.8, -1.5, -1.0, -1.2, -1.0]
+    high = [1.05, 1.2, 1.5, 1.0, 1.2, 1.0]
+    states = rng.uniform(low, high, (count, 6)).T
+    m = rng.uniform(1e3, 1e5, count)
+    rho = rng.uniform(0.0, 0.03, count) * (rng.random(count) > 0.2)  # a fifth massless
+    kinematics = (rng.uniform(1e3, 1e5, count), rng.uniform(-30, 30, count),
+                  rng.uniform(-0.1, 0.1, count), m, rho, rng.uniform(0.05, 0.5, count) * m,
+                  np.full(count, ORBIT.mean_motion_rad_s))  # fmt: skip
+    tc = rng.uniform(-1.0, 1.0, (16, 6, count)) * 0.3 ** np.arange(16)[:, None, None]
+    tc[0] = states
+    dt = rng.uniform(0.0, 0.5, count)
+    for name, compiled, numpy in (
+        ("states", COMPILED_TENSION.at_states(*states, *kinematics),
+         NUMPY_TENSION.at_states(*states, *kinematics)),
+        ("steps", COMPILED_TENSION.in_steps(tc, dt, *kinematics),
+         NUMPY_TENSION.in_steps(tc, dt, *kinematics)),
+    ):  # fmt: skip
+        # The scale of the terms the tension is a difference of: payload mass x |q2 W| etc.
+        scale = np.abs(numpy.payload_N) + np.abs(numpy.deployer_N) + 1.0
+        for field in ("deployer_N", "payload_N", "least_N", "greatest_N"):
+            ours, theirs = getattr(compiled, field), getattr(numpy, field)
+            assert np.all(np.isfinite(ours)), (name, field)
+            error = np.abs(ours - theirs) / scale
+            assert np.max(error) < 1e-13, (name, field, np.max(error))
+        assert (compiled.least_N < 0).sum() == (numpy.least_N < 0).sum() > 0  # slack ones too
+
+
+def test_the_compiled_formula_runs_on_one_thread():
+    """heyoka would evaluate a large array on several threads; the engines run one per core
+    (the runner's workers), and a second thread made a run slower."""
+    import heyoka as hy
+
+    from tetherlift.engines.heyoka_tension import COMPILED_TENSION
+
+    ones = np.ones(100_000)
+    COMPILED_TENSION.at_states(*[ones] * 6, *[ones] * 7)
+    assert hy.get_nthreads() == 1
+
+
 def _at_rest(system: tl.TetherSystem, length_m: float):
     """Circular orbit, tether on the local vertical, turning with the orbit, fixed length."""
     y = tl.initial_state(ORBIT, tl.InitialAttitude())

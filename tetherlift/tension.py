@@ -39,7 +39,10 @@ order in ``l_t/R``, the c.m. in the original orbital plane); tether paid out (or
 the orbiter; the tension is the along-tether force only (a straight massive tether would also
 need transverse forces, which the rigid model supplies and a real tether bows under).
 
-Everything here is NumPy on arrays of sampled states, so every engine calls the same code.
+Everything here is NumPy on arrays of sampled states, so every engine calls the same code;
+the formula itself (:func:`tension_terms`) is written once for NumPy and for heyoka
+expressions, and the heyoka engines evaluate it compiled
+(:mod:`tetherlift.engines.heyoka_tension`, through :class:`TensionFormula`).
 """
 
 from __future__ import annotations
@@ -121,36 +124,93 @@ def tension_of(
     R, _dR, _th, dth, alpha, dalpha, gamma, dgamma = (
         None if row is None else np.asarray(row, dtype=float) for row in y
     )  # R' and theta do not enter (callers may pass None for them)
-    n = np.asarray(n_rad_s, dtype=float)
-    length = np.asarray(length_m, dtype=float)
-    speed = np.asarray(speed_mps, dtype=float)
-    accel = np.asarray(acceleration_mps2, dtype=float)
-    cg2 = np.cos(gamma) ** 2
-    spin2 = (dth + dalpha) ** 2 * cg2 + dgamma**2  # |e'|^2 / n^2
-    w = n * n * (spin2 + (3.0 * np.cos(alpha) ** 2 * cg2 - 1.0) / R**3)  # W, 1/s^2
-    m = np.asarray(total_mass_kg, dtype=float)
     rho = np.asarray(rho_kg_m, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the vertex where W = 0: not used
+        terms = tension_terms(
+            R, dth, alpha, dalpha, gamma, dgamma,
+            np.asarray(length_m, dtype=float), np.asarray(speed_mps, dtype=float),
+            np.asarray(acceleration_mps2, dtype=float), np.asarray(total_mass_kg, dtype=float),
+            rho, np.asarray(payload_mass_kg, dtype=float), np.asarray(n_rad_s, dtype=float),
+            cos=np.cos,
+        )  # fmt: skip
+        return along_tether(*terms, rho_kg_m=rho)
+
+
+class TensionTerms(NamedTuple):
+    """What the tension along the tether follows from (see the module docstring), N and m:
+    the tension at the deployer and at the payload, at the vertex of the parabola ``T(q)``
+    and where that vertex is (``q_star``, m from the c.m.), and the ends' places ``-q1``
+    and ``q2`` (m)."""
+
+    deployer_N: object
+    payload_N: object
+    vertex_N: object
+    q_star_m: object
+    q1_m: object
+    q2_m: object
+
+
+def tension_terms(R, dth, alpha, dalpha, gamma, dgamma, length, speed, accel, m, rho, m2, n,
+                  cos: Callable) -> TensionTerms:  # fmt: skip
+    """The formula of the tension, written once for NumPy arrays and for heyoka expressions
+    (``cos``: ``np.cos`` or ``heyoka.cos``), so that a compiled evaluation
+    (:func:`tetherlift.engines.heyoka_tension.compiled_tension`) is the same formula.
+
+    ``R, dth, alpha, dalpha, gamma, dgamma``: the states of Eq. (2) that enter (dimensionless);
+    ``length, speed, accel``: ``l_t`` (m), ``l_t'`` (m/s), ``l_t''`` (m/s^2); ``m, rho, m2``:
+    total mass (kg), tether density (kg/m), payload mass (kg); ``n``: mean motion (rad/s).
+    """
+    cg2 = cos(gamma) ** 2
+    spin2 = (dth + dalpha) ** 2 * cg2 + dgamma**2  # |e'|^2 / n^2
+    w = n * n * (spin2 + (3.0 * cos(alpha) ** 2 * cg2 - 1.0) / R**3)  # W, 1/s^2
     mu_t = rho * length / m
-    mu2 = np.asarray(payload_mass_kg, dtype=float) / m
+    mu2 = m2 / m
     mu1 = 1.0 - mu2 - mu_t
     q1 = length * (mu2 + 0.5 * mu_t)  # orbiter's distance from the c.m., m
     q2 = length * (mu1 + 0.5 * mu_t)  # payload's
     qdd = mu1 * accel - rho * speed**2 / m  # q'' of every deployed point, m/s^2
-    payload = payload_mass_kg * (q2 * w - qdd)
+    payload = m2 * (q2 * w - qdd)
 
     def along(q):
         return payload - rho * qdd * (q2 - q) + 0.5 * rho * w * (q2 * q2 - q * q)
 
-    deployer = along(-q1)
+    q_star = qdd / w  # T(q) is a parabola (for a tether with mass): its vertex
+    return TensionTerms(along(-q1), payload, along(q_star), q_star, q1, q2)
+
+
+def along_tether(deployer, payload, vertex, q_star, q1, q2, *, rho_kg_m) -> TensionAlongTether:
+    """The tension's extremes along the tether from its :class:`TensionTerms` (arrays): the
+    two ends, and the vertex where it lies on the tether of a tether with mass."""
     least, greatest = np.minimum(deployer, payload), np.maximum(deployer, payload)
-    # T(q) is a parabola (for a tether with mass): its vertex, where it lies on the tether.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q_star = qdd / w
-    inside = (rho > 0.0) & (q_star > -q1) & (q_star < q2)
+    inside = (rho_kg_m > 0.0) & (q_star > -q1) & (q_star < q2)
     if np.any(inside):
-        vertex = np.where(inside, along(np.where(inside, q_star, 0.0)), deployer)
+        vertex = np.where(inside, vertex, deployer)
         least, greatest = np.minimum(least, vertex), np.maximum(greatest, vertex)
     return TensionAlongTether(deployer, payload, least, greatest)
+
+
+class TensionFormula:
+    """How the tension is evaluated at many points at once, in NumPy (:func:`tension_of`);
+    an engine may give a compiled evaluation of the same formula
+    (:class:`tetherlift.engines.heyoka_tension.CompiledTension`).
+
+    ``kinematics`` stands for ``length, speed, accel, m, rho, m2, n``: (N,) arrays, the rest
+    of :func:`tension_terms`' arguments, one number per point.
+    """
+
+    def at_states(self, R, dth, alpha, dalpha, gamma, dgamma, *kinematics) -> TensionAlongTether:
+        """At the states (the rows of Eq. (2) the tension depends on), (N,) arrays."""
+        length, speed, accel, m, rho, m2, n = kinematics
+        y = (R, None, None, dth, alpha, dalpha, gamma, dgamma)
+        return tension_of(y, length, speed, accel, total_mass_kg=m, rho_kg_m=rho,
+                          payload_mass_kg=m2, n_rad_s=n)  # fmt: skip
+
+    def in_steps(self, tc: np.ndarray, dt: np.ndarray, *kinematics) -> TensionAlongTether:
+        """At ``dt`` (N,) into steps whose Taylor coefficients are ``tc`` (order + 1, 6, N)."""
+        return self.at_states(*_horner(tc, dt[None])[:, 0], *kinematics)
+
+
+NUMPY_TENSION = TensionFormula()
 
 
 Kinematics = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -560,7 +620,8 @@ class TaylorPieces:
     :func:`run_tension`.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, formula: TensionFormula = NUMPY_TENSION) -> None:
+        self.formula = formula  #: how the tension is evaluated at many points
         self._runs: list[tuple[TetherSystem, InitialOrbit]] = []
         self._pieces: list[list] = []  # [run, law or None, parameters, end]
         self._buffers: dict[tuple[int, int], _StepBuffer] = {}  # by (coefficients, lanes)
@@ -762,8 +823,8 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
         )
         at = three[which, column].ravel()
         tc = near["coefficients"][:, :, (which * chosen.size + column).ravel()]
-        y = _horner(tc, (grid.ravel() - steps.start[at])[None])[:, 0]
-        local = constants.tension(y, grid.ravel(), np.repeat(piece[chosen], grid.shape[1]))
+        dt = grid.ravel() - steps.start[at]
+        local = constants.in_steps(tc, dt, grid.ravel(), np.repeat(piece[chosen], grid.shape[1]))
         return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
 
     least, greatest = _extremes(tau, piece, run, sampled, evaluate, count)
@@ -778,6 +839,7 @@ class _RunConstants:
     """Per-run and per-piece numbers of a :class:`TaylorPieces`, as arrays to index."""
 
     def __init__(self, table: TaylorPieces) -> None:
+        self.formula = table.formula
         systems = [s for s, _ in table._runs]
         self.n = np.array([o.mean_motion_rad_s for _, o in table._runs])
         self.m = np.array([s.total_mass_kg for s in systems])
@@ -798,8 +860,8 @@ class _RunConstants:
         for i, p in enumerate(pieces):
             self.parameters[i, : len(p[2])] = p[2]
 
-    def tension(self, states: np.ndarray, tau: np.ndarray, piece: np.ndarray):
-        """The tension at ``states`` (the rows of ``_TENSION_ROWS``, (6, N)), at times ``tau``
+    def kinematics(self, tau: np.ndarray, piece: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``length, speed, accel, m, rho, m2, n`` (:class:`TensionFormula`) at times ``tau``
         (units of 1/n) inside ``piece`` (N,)."""
         run = self.run_of_piece[piece]
         n = self.n[run]
@@ -814,9 +876,14 @@ class _RunConstants:
             length[idx] = law.length(t_s[idx], p, NUMPY_OPS)
             speed[idx] = law.speed(t_s[idx], p, NUMPY_OPS)
             accel[idx] = law.acceleration(t_s[idx], p)
-        R, dth, alpha, dalpha, gamma, dgamma = states
-        y = (R, None, None, dth, alpha, dalpha, gamma, dgamma)
-        return tension_of(
-            y, length, speed, accel, total_mass_kg=self.m[run], rho_kg_m=self.rho[run],
-            payload_mass_kg=self.m2[run], n_rad_s=n,
-        )  # fmt: skip
+        return length, speed, accel, self.m[run], self.rho[run], self.m2[run], n
+
+    def tension(self, states: np.ndarray, tau: np.ndarray, piece: np.ndarray):
+        """The tension at ``states`` (the rows of ``_TENSION_ROWS``, (6, N)), at times ``tau``
+        (units of 1/n) inside ``piece`` (N,)."""
+        return self.formula.at_states(*states, *self.kinematics(tau, piece))
+
+    def in_steps(self, tc: np.ndarray, dt: np.ndarray, tau: np.ndarray, piece: np.ndarray):
+        """The tension at ``dt`` (N,) into steps of coefficients ``tc`` (order + 1, 6, N), at
+        times ``tau`` inside ``piece``."""
+        return self.formula.in_steps(tc, dt, *self.kinematics(tau, piece))

@@ -61,6 +61,7 @@ from .heyoka_engine import (
     _fixed_length_system,
     _use_disk_cache,
 )
+from .heyoka_tension import COMPILED_TENSION
 
 #: Length of a chunk of the wait, in units of 1/n (about a sixth of an orbit): short enough
 #: that a released lane soon takes a new run, long enough that a chunk holds several steps.
@@ -198,7 +199,7 @@ class HeyokaBatchEngine:
     def _simulate_batch(self, runs, options, sample_dt_s) -> list[RunResult]:
         width = lanes()
         states = []
-        steps_of = TaylorPieces()  # every step's Taylor coefficients, for the tension
+        steps_of = TaylorPieces(COMPILED_TENSION)  # every step, for the tension
         for i, (system, orbit, attitude, scheme, release) in enumerate(runs):
             run = _Run(
                 i, system, orbit, prepare(system, orbit, attitude, scheme, release, sample_dt_s)

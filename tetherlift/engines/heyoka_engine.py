@@ -51,6 +51,7 @@ from ..result import trajectory_from_states as _trajectory
 from ..tension import TaylorPieces
 from ..validation import check_fields, param
 from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
+from .heyoka_tension import COMPILED_TENSION
 
 
 @dataclass(frozen=True)
@@ -293,7 +294,7 @@ class HeyokaEngine:
         samples = [np.concatenate([[0.0], s.y0])[None, :]]  # rows: tau, then the state
         if dense:  # the whole grid up front; the integrator fills it as far as it gets
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
-        steps_of = TaylorPieces()  # every step's Taylor coefficients, for the tension
+        steps_of = TaylorPieces(COMPILED_TENSION)  # every step, for the tension
         run = steps_of.add_run(system, orbit)
         steps = 0
 

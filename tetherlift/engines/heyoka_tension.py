@@ -1,0 +1,100 @@
+"""The tension's formula compiled by heyoka: the Taylor engines' evaluation of it.
+
+The fast engines evaluate the tension at two points of every integrator step and then zoom
+in on its extremes (:class:`tetherlift.tension.TaylorPieces`): several hundred evaluations a
+run. In NumPy (about forty array operations, one after the other) the tension took about
+half of a batched run's time (104-118 of 242-254 us). :func:`tetherlift.tension.tension_terms`
+is written once for NumPy arrays and heyoka expressions; here it is compiled (``heyoka.cfunc``:
+SIMD, every term in registers, 5.5 ns a point against NumPy's 56), and for the zoom's points
+with the step's Horner sum inside (:func:`_in_steps`), so that the states are never stored.
+
+It is the same formula, evaluated in another order of operations where heyoka rearranges the
+expression (and with its own cosine): the values agree with NumPy's to rounding, relative to
+the size of the terms the tension is a difference of (``tests/test_tension.py``: 1e-13). On
+200 random runs the tension metrics moved by at most 2.2e-14 relative (the least tension, a
+small number) and nothing else moved at all: far inside the 1e-10 to which the extremes are
+located.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ..tension import TensionAlongTether, TensionFormula, along_tether, tension_terms
+
+#: The states of Eq. (2) the tension depends on, then the rest of its inputs (one row each
+#: of the compiled functions' input arrays, after a step's coefficients for ``in_steps``).
+STATES = ("R", "dth", "alpha", "dalpha", "gamma", "dgamma")
+KINEMATICS = ("length_m", "speed_mps", "accel_mps2", "total_mass_kg", "rho_kg_m",
+              "payload_mass_kg", "n_rad_s")  # fmt: skip
+
+
+def _one_thread() -> None:
+    """heyoka evaluates a compiled function on a large array in several threads (TBB). The
+    engines are single-threaded by design (the runner runs one per core); and here a second
+    thread made a batched run slower, not only dearer: 195-203 us a run against 188-193 on
+    one thread, with 240 us of CPU against 190 (1,024 runs, 2 cores, in one process)."""
+    import heyoka as hy
+
+    hy.set_nthreads(1)
+
+
+@functools.cache
+def _at_states():
+    """The tension's terms from the states and the kinematics."""
+    import heyoka as hy
+
+    _one_thread()
+    # Compiled after the run's integrators, which turn on heyoka's disk cache (or refuse it):
+    # it is kept there with them (and compiled anew, in 0.05 s, where the cache is off).
+    variables = hy.make_vars(*STATES, *KINEMATICS)
+    return hy.cfunc(list(tension_terms(*variables, cos=hy.cos)), list(variables))
+
+
+@functools.cache
+def _in_steps(terms: int):
+    """The tension's terms at ``dt`` into a step of ``terms`` Taylor coefficients per state
+    (inputs: the coefficients, order by order, each the six states; ``dt``; the kinematics):
+    the step's polynomials summed by Horner's rule, as :func:`tetherlift.tension._horner`."""
+    import heyoka as hy
+
+    _one_thread()
+    coefficients = hy.make_vars(*(f"c{k}_{s}" for k in range(terms) for s in STATES))
+    dt, *kinematics = hy.make_vars("dt", *KINEMATICS)
+    states = []
+    for s in range(len(STATES)):
+        acc = coefficients[(terms - 1) * len(STATES) + s]
+        for k in range(terms - 2, -1, -1):
+            acc = acc * dt + coefficients[k * len(STATES) + s]
+        states.append(acc)
+    variables = [*coefficients, dt, *kinematics]
+    return hy.cfunc(list(tension_terms(*states, *kinematics, cos=hy.cos)), variables)
+
+
+class CompiledTension(TensionFormula):
+    """:class:`tetherlift.tension.TensionFormula` compiled by heyoka (the same formula)."""
+
+    def at_states(self, R, dth, alpha, dalpha, gamma, dgamma, *kinematics) -> TensionAlongTether:
+        rows = (R, dth, alpha, dalpha, gamma, dgamma, *kinematics)
+        inputs = np.empty((len(rows), np.size(R)))
+        for row, values in zip(inputs, rows, strict=True):
+            row[...] = values
+        return _along(_at_states()(inputs), inputs[-3])
+
+    def in_steps(self, tc: np.ndarray, dt: np.ndarray, *kinematics) -> TensionAlongTether:
+        terms, count = tc.shape[0] * tc.shape[1], tc.shape[2]
+        inputs = np.empty((terms + 1 + len(kinematics), count))
+        inputs[:terms] = tc.reshape(terms, count)
+        for row, values in zip(inputs[terms:], (dt, *kinematics), strict=True):
+            row[...] = values
+        return _along(_in_steps(tc.shape[0])(inputs), inputs[-3])
+
+
+def _along(terms: np.ndarray, rho_kg_m: np.ndarray) -> TensionAlongTether:
+    with np.errstate(invalid="ignore"):  # the vertex where W = 0 (not on the tether)
+        return along_tether(*terms, rho_kg_m=rho_kg_m)
+
+
+COMPILED_TENSION = CompiledTension()
