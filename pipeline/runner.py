@@ -118,7 +118,10 @@ class ProcessExecutor:
         """A worker died: start a new pool; resubmit every batch that was in flight."""
         lost = broken + [pending.pop(f) for f in list(pending)]
         log.warning("a worker process died; restarting the pool, %d batch(es) again", len(lost))
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        # The others are killed, not only asked to stop: the dead one may have held a lock of
+        # the pool's queues, and a worker waiting on it never comes back (seen once in the
+        # test suite: a sweep kept waiting, a worker blocked on a queue's lock).
+        terminate_pool(self._pool)
         self._pool = self._new_pool()
         for batch, tries in lost:
             if tries >= self.MAX_TRIES and hasattr(fn, "given_up"):

@@ -151,12 +151,14 @@ def test_the_compiled_formula_is_the_numpy_formula(seed):
                   np.full(count, ORBIT.mean_motion_rad_s))  # fmt: skip
     tc = rng.uniform(-1.0, 1.0, (16, 6, count)) * 0.3 ** np.arange(16)[:, None, None]
     tc[0] = states
+    which = rng.permutation(count)  # the points' steps, in another order
+    tc[0, :, which] = states.T
     dt = rng.uniform(0.0, 0.5, count)
     for name, compiled, numpy in (
         ("states", COMPILED_TENSION.at_states(*states, *kinematics),
          NUMPY_TENSION.at_states(*states, *kinematics)),
-        ("steps", COMPILED_TENSION.in_steps(tc, dt, *kinematics),
-         NUMPY_TENSION.in_steps(tc, dt, *kinematics)),
+        ("steps", COMPILED_TENSION.in_steps(tc, which, dt, *kinematics),
+         NUMPY_TENSION.in_steps(tc, which, dt, *kinematics)),
     ):  # fmt: skip
         # The scale of the terms the tension is a difference of: payload mass x |q2 W| etc.
         scale = np.abs(numpy.payload_N) + np.abs(numpy.deployer_N) + 1.0

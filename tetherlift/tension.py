@@ -205,9 +205,10 @@ class TensionFormula:
         return tension_of(y, length, speed, accel, total_mass_kg=m, rho_kg_m=rho,
                           payload_mass_kg=m2, n_rad_s=n)  # fmt: skip
 
-    def in_steps(self, tc: np.ndarray, dt: np.ndarray, *kinematics) -> TensionAlongTether:
-        """At ``dt`` (N,) into steps whose Taylor coefficients are ``tc`` (order + 1, 6, N)."""
-        return self.at_states(*_horner(tc, dt[None])[:, 0], *kinematics)
+    def in_steps(self, tc: np.ndarray, which: np.ndarray, dt: np.ndarray, *kinematics):
+        """At ``dt`` (N,) into the steps ``which`` (N,) of Taylor coefficients ``tc``
+        (order + 1, 6, steps), a :class:`TensionAlongTether`."""
+        return self.at_states(*_horner(tc[:, :, which], dt[None])[:, 0], *kinematics)
 
 
 NUMPY_TENSION = TensionFormula()
@@ -822,9 +823,10 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
             grid < steps.start[s], 0, np.where(grid > steps.start[s] + steps.h[s], 2, 1)
         )
         at = three[which, column].ravel()
-        tc = near["coefficients"][:, :, (which * chosen.size + column).ravel()]
         dt = grid.ravel() - steps.start[at]
-        local = constants.in_steps(tc, dt, grid.ravel(), np.repeat(piece[chosen], grid.shape[1]))
+        index = (which * chosen.size + column).ravel()  # into the gathered coefficients
+        owners = np.repeat(piece[chosen], grid.shape[1])
+        local = constants.in_steps(near["coefficients"], index, dt, grid.ravel(), owners)
         return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
 
     least, greatest = _extremes(tau, piece, run, sampled, evaluate, count)
@@ -883,7 +885,7 @@ class _RunConstants:
         (units of 1/n) inside ``piece`` (N,)."""
         return self.formula.at_states(*states, *self.kinematics(tau, piece))
 
-    def in_steps(self, tc: np.ndarray, dt: np.ndarray, tau: np.ndarray, piece: np.ndarray):
-        """The tension at ``dt`` (N,) into steps of coefficients ``tc`` (order + 1, 6, N), at
-        times ``tau`` inside ``piece``."""
-        return self.formula.in_steps(tc, dt, *self.kinematics(tau, piece))
+    def in_steps(self, tc: np.ndarray, which: np.ndarray, dt, tau, piece):
+        """The tension at ``dt`` (N,) into the steps ``which`` (N,) of coefficients ``tc``
+        (order + 1, 6, steps), at times ``tau`` inside ``piece``."""
+        return self.formula.in_steps(tc, which, dt, *self.kinematics(tau, piece))

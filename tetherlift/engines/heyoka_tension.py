@@ -83,10 +83,11 @@ class CompiledTension(TensionFormula):
             row[...] = values
         return _along(_at_states()(inputs), inputs[-3])
 
-    def in_steps(self, tc: np.ndarray, dt: np.ndarray, *kinematics) -> TensionAlongTether:
-        terms, count = tc.shape[0] * tc.shape[1], tc.shape[2]
+    def in_steps(self, tc: np.ndarray, which: np.ndarray, dt: np.ndarray, *kinematics):
+        terms, count = tc.shape[0] * tc.shape[1], np.size(which)
         inputs = np.empty((terms + 1 + len(kinematics), count))
-        inputs[:terms] = tc.reshape(terms, count)
+        # The steps' coefficients gathered straight into the input rows (no second copy).
+        np.take(tc.reshape(terms, -1), which, axis=1, out=inputs[:terms])
         for row, values in zip(inputs[terms:], (dt, *kinematics), strict=True):
             row[...] = values
         return _along(_in_steps(tc.shape[0])(inputs), inputs[-3])
