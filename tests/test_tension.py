@@ -170,16 +170,33 @@ def test_the_compiled_formula_is_the_numpy_formula(seed):
         assert (compiled.least_N < 0).sum() == (numpy.least_N < 0).sum() > 0  # slack ones too
 
 
-def test_the_compiled_formula_runs_on_one_thread():
+def test_the_compiled_formula_runs_on_one_thread(monkeypatch):
     """heyoka would evaluate a large array on several threads; the engines run one per core
-    (the runner's workers), and a second thread made a run slower."""
+    (the runner's workers), and a second thread made a run slower. Each call asks for one
+    thread (the real compiled functions run, watched), and heyoka's own setting is left
+    alone (no process-wide side effect)."""
     import heyoka as hy
 
-    from tetherlift.engines.heyoka_tension import COMPILED_TENSION
+    from tetherlift.engines import heyoka_tension
 
+    threads = hy.get_nthreads()
+    calls = []
+
+    def watched(build):
+        def built(*args):
+            compiled = build(*args)
+            return lambda inputs, **options: calls.append(options) or compiled(inputs, **options)
+
+        return built
+
+    monkeypatch.setattr(heyoka_tension, "_at_states", watched(heyoka_tension._at_states))
+    monkeypatch.setattr(heyoka_tension, "_in_steps", watched(heyoka_tension._in_steps))
     ones = np.ones(100_000)
-    COMPILED_TENSION.at_states(*[ones] * 6, *[ones] * 7)
-    assert hy.get_nthreads() == 1
+    formula = heyoka_tension.COMPILED_TENSION
+    formula.at_states(*[ones] * 6, *[ones] * 7)
+    formula.in_steps(np.ones((16, 6, 10)), np.arange(100_000) % 10, ones, *[ones] * 7)
+    assert calls == [{"batch_parallel": False}] * 2
+    assert hy.get_nthreads() == threads
 
 
 def _at_rest(system: tl.TetherSystem, length_m: float):

@@ -31,14 +31,12 @@ KINEMATICS = ("length_m", "speed_mps", "accel_mps2", "total_mass_kg", "rho_kg_m"
               "payload_mass_kg", "n_rad_s")  # fmt: skip
 
 
-def _one_thread() -> None:
-    """heyoka evaluates a compiled function on a large array in several threads (TBB). The
-    engines are single-threaded by design (the runner runs one per core); and here a second
-    thread made a batched run slower, not only dearer: 195-203 us a run against 188-193 on
-    one thread, with 240 us of CPU against 190 (1,024 runs, 2 cores, in one process)."""
-    import heyoka as hy
-
-    hy.set_nthreads(1)
+#: heyoka evaluates a compiled function on a large array in several threads (TBB) unless told
+#: not to (``batch_parallel``, heyoka 7.8). The engines are single-threaded by design (the
+#: runner runs one per core), and a second thread made a batched run slower, not only dearer:
+#: 195-203 us a run against 188-193 on one thread, with 240 us of CPU against 190 (1,024 runs,
+#: 2 cores, one process).
+ONE_THREAD = {"batch_parallel": False}
 
 
 @functools.cache
@@ -46,7 +44,6 @@ def _at_states():
     """The tension's terms from the states and the kinematics."""
     import heyoka as hy
 
-    _one_thread()
     # Compiled after the run's integrators, which turn on heyoka's disk cache (or refuse it):
     # it is kept there with them (and compiled anew, in 0.05 s, where the cache is off).
     variables = hy.make_vars(*STATES, *KINEMATICS)
@@ -60,7 +57,6 @@ def _in_steps(terms: int):
     the step's polynomials summed by Horner's rule, as :func:`tetherlift.tension._horner`."""
     import heyoka as hy
 
-    _one_thread()
     coefficients = hy.make_vars(*(f"c{k}_{s}" for k in range(terms) for s in STATES))
     dt, *kinematics = hy.make_vars("dt", *KINEMATICS)
     states = []
@@ -81,7 +77,7 @@ class CompiledTension(TensionFormula):
         inputs = np.empty((len(rows), np.size(R)))
         for row, values in zip(inputs, rows, strict=True):
             row[...] = values
-        return _along(_at_states()(inputs), inputs[-3])
+        return _along(_at_states()(inputs, **ONE_THREAD), inputs[-3])
 
     def in_steps(self, tc: np.ndarray, which: np.ndarray, dt: np.ndarray, *kinematics):
         terms, count = tc.shape[0] * tc.shape[1], np.size(which)
@@ -90,7 +86,7 @@ class CompiledTension(TensionFormula):
         np.take(tc.reshape(terms, -1), which, axis=1, out=inputs[:terms])
         for row, values in zip(inputs[terms:], (dt, *kinematics), strict=True):
             row[...] = values
-        return _along(_in_steps(tc.shape[0])(inputs), inputs[-3])
+        return _along(_in_steps(tc.shape[0])(inputs, **ONE_THREAD), inputs[-3])
 
 
 def _along(terms: np.ndarray, rho_kg_m: np.ndarray) -> TensionAlongTether:
