@@ -59,6 +59,9 @@ class RunTable:
     builder: CaseBuilder = field(default_factory=CaseBuilder)
     #: Plan positions of runs that repeat an earlier one (found by the planner; skipped).
     duplicates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: The run keys of the runs in plan order, duplicates skipped, once the planner has
+    #: hashed them all: later passes take the ids from here instead of hashing again.
+    known_keys: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self._shape = tuple(len(v) for v in self.axes.values())
@@ -78,15 +81,19 @@ class RunTable:
     def chunks(self, size: int = CHUNK_RUNS, columns: bool = True) -> Iterator[Chunk]:
         """The runs in plan order, ``size`` at a time (repeated runs skipped); without the
         parameter columns if ``columns`` is false (planning needs only the ids)."""
-        total = len(self)
+        total, taken = len(self), 0
         for start in range(0, total, size):
             positions = np.arange(start, min(start + size, total), dtype=np.int64)
             if len(self.duplicates):
                 positions = positions[~np.isin(positions, self.duplicates)]
             if len(positions):
-                yield self._chunk(positions, columns)
+                keys = None
+                if self.known_keys is not None:
+                    keys = self.known_keys[taken : taken + len(positions)]
+                    taken += len(positions)
+                yield self._chunk(positions, columns, keys)
 
-    def _chunk(self, positions: np.ndarray, columns: bool = True) -> Chunk:
+    def _chunk(self, positions: np.ndarray, columns: bool = True, keys=None) -> Chunk:
         per_case = math.prod(self._shape)
         case_of = positions // per_case
         index = np.unravel_index(positions % per_case, self._shape) if self._shape else ()
@@ -115,11 +122,16 @@ class RunTable:
             else:
                 case = Case(by["system"][0], by["orbit"][0], release)
                 used = prescribed_order
-            fragments = b",".join(by[name][1] for name in used)
-            text = b'{"model":"' + self.builder.fingerprint(case) + b'","run":{' + fragments + b"}}"
             cases.append(case)
-            ids.append(sha256(text).hexdigest()[:16])
-        keys = np.array([int(r, 16) for r in ids], dtype=np.uint64)
+            if keys is None:
+                fragments = b",".join(by[name][1] for name in used)
+                text = (b'{"model":"' + self.builder.fingerprint(case) + b'","run":{'
+                        + fragments + b"}}")  # fmt: skip
+                ids.append(sha256(text).hexdigest()[:16])
+        if keys is None:
+            keys = np.array([int(r, 16) for r in ids], dtype=np.uint64)
+        else:  # hashed by an earlier pass: the id is the key's 16 hex digits
+            ids = [f"{key:016x}" for key in keys.tolist()]
         return Chunk(positions, cases, ids, keys, self._columns(parts, cases) if columns else {})
 
     def _section(self, name: str, case_of, index, positions) -> tuple[list, np.ndarray]:

@@ -241,7 +241,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         first.sort()
         plan.runs.duplicates = np.setdiff1d(np.arange(len(keys)), first)
         keys = keys[first]
-    plan.keys = keys
+    plan.keys = plan.runs.known_keys = keys
     return plan
 
 

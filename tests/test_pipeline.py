@@ -274,6 +274,21 @@ def test_derived_columns_follow_the_case_even_when_objects_are_freed():
     assert wrong == []
 
 
+def test_later_passes_take_the_planners_ids_even_past_repeated_runs(tmp_path):
+    """The planner hashes every run once; the task pass takes the ids from those keys. With a
+    run repeated (the same rate twice: computed once, skipped after) and chunks that end
+    between the copies, every run still gets the id its own config hashes to."""
+    args = ["+study=fig5", "study.sweep.deployment.rate_mps=[5.0, 7.0, 5.0, 9.0, 7.0, 11.0]",
+            "study.sweep.initial.roll_deg=[0.0, 10.0]", f"paths.data={tmp_path}"]  # fmt: skip
+    runs, _ = expand_study(compose_plain(*args))
+    plan = plan_study(compose_plain(*args))
+    assert plan.runs.known_keys is not None and len(plan.keys) == 8 < len(runs) == 12
+    chunks = list(plan.runs.chunks(size=5))
+    ids = [i for c in chunks for i in c.run_ids]
+    assert ids == list(dict.fromkeys(_rid(run) for run in runs))  # first copies, in order
+    assert [int(i, 16) for i in ids] == [int(k) for c in chunks for k in c.keys]
+
+
 def test_the_planner_gives_every_run_its_own_id_and_columns_however_small_its_caches(
     tmp_path, monkeypatch
 ):
