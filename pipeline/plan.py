@@ -93,7 +93,9 @@ class RunTable:
                     taken += len(positions)
                 yield self._chunk(positions, columns, keys)
 
-    def _chunk(self, positions: np.ndarray, columns: bool = True, keys=None) -> Chunk:
+    def _chunk(
+        self, positions: np.ndarray, columns: bool = True, keys: np.ndarray | None = None
+    ) -> Chunk:
         per_case = math.prod(self._shape)
         case_of = positions // per_case
         index = np.unravel_index(positions % per_case, self._shape) if self._shape else ()

@@ -150,7 +150,6 @@ def test_the_compiled_formula_is_the_numpy_formula(seed):
                   rng.uniform(-0.1, 0.1, count), m, rho, rng.uniform(0.05, 0.5, count) * m,
                   np.full(count, ORBIT.mean_motion_rad_s))  # fmt: skip
     tc = rng.uniform(-1.0, 1.0, (16, 6, count)) * 0.3 ** np.arange(16)[:, None, None]
-    tc[0] = states
     which = rng.permutation(count)  # the points' steps, in another order
     tc[0, :, which] = states.T
     dt = rng.uniform(0.0, 0.5, count)

@@ -154,7 +154,7 @@ def tension_terms(R, dth, alpha, dalpha, gamma, dgamma, length, speed, accel, m,
                   cos: Callable) -> TensionTerms:  # fmt: skip
     """The formula of the tension, written once for NumPy arrays and for heyoka expressions
     (``cos``: ``np.cos`` or ``heyoka.cos``), so that a compiled evaluation
-    (:func:`tetherlift.engines.heyoka_tension.compiled_tension`) is the same formula.
+    (:class:`tetherlift.engines.heyoka_tension.CompiledTension`) is the same formula.
 
     ``R, dth, alpha, dalpha, gamma, dgamma``: the states of Eq. (2) that enter (dimensionless);
     ``length, speed, accel``: ``l_t`` (m), ``l_t'`` (m/s), ``l_t''`` (m/s^2); ``m, rho, m2``:

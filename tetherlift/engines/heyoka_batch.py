@@ -90,11 +90,19 @@ def lanes() -> int:
     """
     if os.environ.get("TETHERLIFT_LANES"):
         return int(os.environ["TETHERLIFT_LANES"])
+    return 2 * _simd_width()
+
+
+@functools.cache
+def _simd_width() -> int:
+    """The CPU's SIMD width in doubles, found once (every batch asks; reading /proc/cpuinfo
+    and asking heyoka cost about 0.1 ms)."""
     import heyoka as hy
 
-    return 2 * (8 if _has_avx512() else int(hy.recommended_simd_size()))
+    return 8 if _has_avx512() else int(hy.recommended_simd_size())
 
 
+@functools.cache
 def _has_avx512() -> bool:
     try:
         with open("/proc/cpuinfo") as fh:

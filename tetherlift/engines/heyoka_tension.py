@@ -29,6 +29,9 @@ from ..tension import TensionAlongTether, TensionFormula, along_tether, tension_
 STATES = ("R", "dth", "alpha", "dalpha", "gamma", "dgamma")
 KINEMATICS = ("length_m", "speed_mps", "accel_mps2", "total_mass_kg", "rho_kg_m",
               "payload_mass_kg", "n_rad_s")  # fmt: skip
+#: The row of the tether's density, counted from the end of an input array (the kinematics
+#: come last in both compiled functions' inputs).
+_RHO_ROW = KINEMATICS.index("rho_kg_m") - len(KINEMATICS)
 
 
 #: heyoka evaluates a compiled function on a large array in several threads (TBB) unless told
@@ -77,7 +80,7 @@ class CompiledTension(TensionFormula):
         inputs = np.empty((len(rows), np.size(R)))
         for row, values in zip(inputs, rows, strict=True):
             row[...] = values
-        return _along(_at_states()(inputs, **ONE_THREAD), inputs[-3])
+        return _along(_at_states()(inputs, **ONE_THREAD), inputs[_RHO_ROW])
 
     def in_steps(self, tc: np.ndarray, which: np.ndarray, dt: np.ndarray, *kinematics):
         terms, count = tc.shape[0] * tc.shape[1], np.size(which)
@@ -86,7 +89,7 @@ class CompiledTension(TensionFormula):
         np.take(tc.reshape(terms, -1), which, axis=1, out=inputs[:terms])
         for row, values in zip(inputs[terms:], (dt, *kinematics), strict=True):
             row[...] = values
-        return _along(_in_steps(tc.shape[0])(inputs, **ONE_THREAD), inputs[-3])
+        return _along(_in_steps(tc.shape[0])(inputs, **ONE_THREAD), inputs[_RHO_ROW])
 
 
 def _along(terms: np.ndarray, rho_kg_m: np.ndarray) -> TensionAlongTether:
