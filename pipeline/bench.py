@@ -9,7 +9,10 @@ and noisy); ratios are against baselines measured in the same run. It prints:
    engine one run at a time (heyoka, scalar) and many at once (heyoka, SIMD lanes);
 2. the pipeline's marginal cost per run (2 workers): the slope of a whole command's wall time
    between a small and a large sweep, without and with trajectory recordings (MCAP + Rerun),
-   and its ratio to the raw batched cost;
+   and its ratio to the raw batched cost. The small sweep is timed before and after the large
+   one: how much the same command's time varies is shown beside the slope (``±``), and a
+   slope within twice that is said to be no measurement (a 2-core machine shared with others
+   can shift a command by a second);
 3. ``+study=all`` from a clean data directory, and again with every run cached;
 4. with ``--big N``: an N-run sweep without trajectories end to end (report included), its
    peak memory (all processes of the command together) and its memory sampled over time.
@@ -29,6 +32,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -140,18 +144,53 @@ def sweep_args(n_runs: int, trajectories: bool, data: Path) -> list[str]:
     ]
 
 
-def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> tuple[float, float]:
-    """Median slope of a command's wall time between a ``small`` and a ``large`` sweep, and
-    the largest memory of the large sweep's process tree, MB."""
-    slopes, peaks = [], []
+@dataclass(frozen=True)
+class Slope:
+    """The marginal cost per run from a small and a large sweep's wall times, and how far the
+    machine's noise lets it be trusted."""
+
+    per_run_s: float  #: median over repeats of (large - mean of the smalls) / extra runs
+    noise_s: float  #: per run: the median spread of the smalls (one command, run twice)
+    peak_mb: float  #: the largest memory of the large sweep's process tree
+
+    @classmethod
+    def of(cls, extra_runs: int, smalls: list[tuple[float, float]], larges: list[float],
+           peak_mb: float = 0.0) -> Slope:  # fmt: skip
+        """``smalls``: each repeat's small sweep, timed before and after its large one."""
+        pairs = zip(smalls, larges, strict=True)
+        slopes = [(t - 0.5 * (a + b)) / extra_runs for (a, b), t in pairs]
+        spread = [abs(a - b) / extra_runs for a, b in smalls]
+        return cls(statistics.median(slopes), statistics.median(spread), peak_mb)
+
+    @property
+    def measured(self) -> bool:
+        """The slope stands out of the noise: a same command's two times differ by less than
+        half the large sweep's extra time."""
+        return self.per_run_s > 2.0 * self.noise_s
+
+    def describe(self, baseline_s: float, baseline: str) -> str:
+        text = f"{self.per_run_s * 1e3:8.3f} ms ± {self.noise_s * 1e3:.3f}"
+        if not self.measured:
+            return (f"{text}   not a measurement: within twice the noise (the small command "
+                    "timed twice); more --repeats, or a quieter machine")  # fmt: skip
+        return f"{text}   {self.per_run_s / baseline_s:5.2f}x {baseline}"
+
+
+def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slope:
+    """The slope of a command's wall time between a ``small`` and a ``large`` sweep (the small
+    one timed before and after the large one, which also tells the noise), and the largest
+    memory of the large sweep's process tree, MB."""
+    smalls, larges, peaks = [], [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            t_small = command(sweep_args(small, trajectories, tmp / "a"), tmp)[0]
+            before = command(sweep_args(small, trajectories, tmp / "a"), tmp)[0]
             t_large, peak, _ = command(sweep_args(large, trajectories, tmp / "b"), tmp, True)
-        slopes.append((t_large - t_small) / (large - small))
+            after = command(sweep_args(small, trajectories, tmp / "c"), tmp)[0]
+        smalls.append((before, after))
+        larges.append(t_large)
         peaks.append(peak)
-    return statistics.median(slopes), max(peaks)
+    return Slope.of(large - small, smalls, larges, max(peaks))
 
 
 def study_all_s(repeats: int) -> tuple[float, float]:
@@ -187,10 +226,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--big", type=int, default=0, help="also run an N-run sweep end to end")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
-    small, large = (20, 2020) if args.quick else (20, 20020)
-    small_t, large_t = (10, 110) if args.quick else (20, 220)
+    small, large = (20, 10020) if args.quick else (20, 20020)
+    small_t, large_t = (10, 210) if args.quick else (20, 420)
     # Measured on 2 cores at a load of about 1 (a busy machine takes up to twice as long).
-    estimate_s = (15 if args.quick else 20 + 25 * repeats) + args.big * 1.5e-4
+    estimate_s = (40 if args.quick else 20 + 45 * repeats) + args.big * 1.5e-4
     when = f"{estimate_s:.0f} s" if estimate_s < 90 else f"{estimate_s / 60:.0f} min"
     from tetherlift.engines.heyoka_batch import lanes
 
@@ -209,15 +248,16 @@ def main(argv: list[str] | None = None) -> None:
     sys.stdout.flush()
 
     print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time):")
-    plain, plain_mb = marginal_s(small, large, False, repeats)
-    print(f"   no trajectories ({small} -> {large})      {plain * 1e3:8.3f} ms   "
-          f"{plain / raw['heyoka_batch']:5.2f}x the batched raw cost   "
-          f"peak memory of the process tree {plain_mb:.0f} MB")  # fmt: skip
+    plain = marginal_s(small, large, False, repeats)
+    batched = raw["heyoka_batch"]
+    print(f"   no trajectories ({small} -> {large})    "
+          f"{plain.describe(batched, 'the batched raw cost')}   "
+          f"peak memory of the process tree {plain.peak_mb:.0f} MB")  # fmt: skip
     sys.stdout.flush()
-    recorded, recorded_mb = marginal_s(small_t, large_t, True, repeats)
-    print(f"   MCAP + Rerun     ({small_t} -> {large_t})        {recorded * 1e3:8.3f} ms   "
-          f"{recorded / raw['heyoka_batch']:5.1f}x the batched raw cost   "
-          f"peak memory of the process tree {recorded_mb:.0f} MB")  # fmt: skip
+    recorded = marginal_s(small_t, large_t, True, repeats)
+    print(f"   MCAP + Rerun     ({small_t} -> {large_t})      "
+          f"{recorded.describe(batched, 'the batched raw cost')}   "
+          f"peak memory of the process tree {recorded.peak_mb:.0f} MB")  # fmt: skip
     sys.stdout.flush()
 
     if not args.quick:
