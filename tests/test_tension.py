@@ -476,3 +476,42 @@ def test_length_law_accelerations_are_exact():
 def test_no_piece_no_tension():
     assert all(math.isnan(v) for v in run_tension([], tl.TetherSystem(1, 1, 0, 1, 1), ORBIT))
     assert fixed_kinematics(5.0)(np.zeros(3))[0].tolist() == [5.0, 5.0, 5.0]
+
+
+def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
+    """The steps of every run, piece and time in order, as a sort on all three keys orders them:
+    from a real batch (recorded in time order, sorted on run and piece only), and from a table
+    whose steps were recorded out of time order (sorted on all three)."""
+    from test_engines import _random_runs
+
+    from tetherlift import tension
+
+    def lexsorted(table):
+        buffers = list(table._buffers.values())
+        piece, start, h = (np.concatenate([getattr(b, n) for b in buffers])
+                           for n in ("piece", "start", "h"))  # fmt: skip
+        run_of_piece = np.array([p[0] for p in table._pieces])
+        kept = np.flatnonzero((piece >= 0) & (h > 0.0))
+        kept = kept[np.lexsort((start[kept], piece[kept], run_of_piece[piece[kept]]))]
+        return piece[kept], start[kept], run_of_piece
+
+    tables = []
+    original = tension.TaylorPieces.tension
+    monkeypatch.setattr(tension.TaylorPieces, "tension",
+                        lambda table, *a: tables.append(table) or original(table, *a))  # fmt: skip
+    tl.ENGINES["heyoka_batch"].simulate_batch(_random_runs(40, seed=5), tl.HeyokaBatchOptions())
+
+    shuffled = tension.TaylorPieces()
+    for _ in range(2):
+        shuffled.add_run(tl.TetherSystem(86_000, 23_100, 500, 10, 100), ORBIT)
+    pieces = [shuffled.add_piece(run, None, ()) for run in (1, 0, 1)]
+    tc = np.zeros((8, 3))
+    for piece, start in [(0, 2.0), (0, 1.0), (2, 9.0), (1, 5.0), (0, 3.0), (2, 8.0), (1, 4.0)]:
+        shuffled.add_step(pieces[piece], start, 1.0, tc)
+    tables.append(shuffled)
+
+    for table in tables:
+        piece, start, run_of_piece = lexsorted(table)
+        steps = tension._steps_of(table, run_of_piece)
+        assert np.array_equal(steps.piece, piece) and np.array_equal(steps.start, start)
+    assert steps.start.tolist() == [4.0, 5.0, 1.0, 2.0, 3.0, 8.0, 9.0]  # run 0, then run 1

@@ -768,7 +768,14 @@ def _steps_of(table: TaylorPieces, run_of_piece: np.ndarray) -> _Steps:
     point = np.concatenate([np.full(b.size, b.terms == 1) for b in buffers])
     # A step, or a point (a run released at its first instant: h = 0, one coefficient).
     kept = np.flatnonzero((piece >= 0) & ((h > 0.0) | point))
-    kept = kept[np.lexsort((start[kept], piece[kept], run_of_piece[piece[kept]]))]
+    # By run, then piece (a run's pieces are numbered in time order), then time: a piece's
+    # steps are recorded in time order, so a stable sort on (run, piece) is enough (a fifth of
+    # the cost of sorting on time as well, checked here; otherwise sorted on all three).
+    owner = piece[kept]
+    kept = kept[np.argsort(run_of_piece[owner] * len(run_of_piece) + owner, kind="stable")]
+    same_piece = piece[kept[1:]] == piece[kept[:-1]]
+    if np.any(same_piece & (start[kept[1:]] < start[kept[:-1]])):
+        kept = kept[np.lexsort((start[kept], piece[kept], run_of_piece[piece[kept]]))]
     return _Steps(piece[kept], start[kept], h[kept], group[kept], flat[kept], buffers)
 
 
