@@ -25,7 +25,6 @@ The release metrics of all released runs are computed at once
 from __future__ import annotations
 
 import functools
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -306,12 +305,15 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
             )[0]
             time = np.array(ta.time)
             again = False
+            # Fetched once for all lanes (each fetch builds every lane's tuple: 3 us).
+            results = ta.propagate_res
+            finite = (np.isfinite(ta.state).all(axis=0) & np.isfinite(time)).tolist()
             for lane, run in enumerate(block):
                 if not run.active or start[lane] == targets[lane]:
                     continue
-                outcome, _, _, steps = ta.propagate_res[lane]
+                outcome, _, _, steps = results[lane]
                 run.steps += steps
-                if not (np.all(np.isfinite(ta.state[:, lane])) and math.isfinite(time[lane])):
+                if not finite[lane]:
                     run.failed = non_finite("deployment", time[lane], run.setup.n)
                 elif outcome == hy.taylor_outcome.step_limit and run.steps >= options.max_steps:
                     run.failed = f"deployment: more than {options.max_steps} steps"
