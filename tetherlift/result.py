@@ -120,9 +120,9 @@ class RunResult:
     def metrics(self) -> dict[str, float]:
         """The scalar metrics, by :data:`METRIC_NAMES` (``taut`` as 1.0 / 0.0, NaN if unknown:
         one numeric column type in every batch of the metrics table)."""
-        out = {name: float(getattr(self, name)) for name in METRIC_NAMES if name != "taut"}
-        out["taut"] = math.nan if self.taut is None else float(self.taut)
-        return {name: out[name] for name in METRIC_NAMES}
+        taut = math.nan if self.taut is None else float(self.taut)
+        return {name: taut if name == "taut" else float(getattr(self, name))
+                for name in METRIC_NAMES}  # fmt: skip
 
 
 def tension_metrics(tension: RunTension, status: Status, reason: str) -> dict:

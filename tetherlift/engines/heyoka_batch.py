@@ -529,9 +529,11 @@ def _results(states: list[_Run], runs, engine: str, tensions) -> list[RunResult]
             apogee_km=np.array([r.orbit.apogee_radius_km for r in released]),
             perigee_km=np.array([r.orbit.perigee_radius_km for r in released]),
         )
+        # Each metric's array as Python floats once (not one NumPy scalar a run and metric).
+        scalars = {name: values[name].tolist() for name in METRIC_NAMES if name in values}
         for k, run in enumerate(released):
             metrics[run.index] = {
-                **{name: float(values[name][k]) for name in METRIC_NAMES if name in values},
+                **{name: column[k] for name, column in scalars.items()},
                 "release_position_km": values["release_position_km"][k],
                 "release_velocity_kms": values["release_velocity_kms"][k],
             }
