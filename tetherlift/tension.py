@@ -804,7 +804,9 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
     states = np.empty((len(_TENSION_ROWS), steps.piece.size, k + 1))
     states[:, :, :k] = inner.transpose(0, 2, 1)
     states[:, last, k] = ends[:, 0, :]
-    states = states[:, slots]  # (6, N)
+    # (6, N), row by row (a mask across the last two axes would give the rows strided, and
+    # every later use of a row would gather it again).
+    states = np.take(states.reshape(len(_TENSION_ROWS), -1), np.flatnonzero(slots), axis=1)
     times = np.empty((steps.piece.size, k + 1))
     times[:, :k] = steps.start[:, None] + dt
     times[last, k] = end[steps.piece[last]]
