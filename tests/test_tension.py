@@ -169,6 +169,28 @@ def test_the_compiled_formula_is_the_numpy_formula(seed):
         assert (compiled.least_N < 0).sum() == (numpy.least_N < 0).sum() > 0  # slack ones too
 
 
+def test_the_compiled_formula_reuses_its_inputs_never_its_results():
+    """The compiled functions' input arrays are reused from call to call: a result must
+    survive the next call (the least and greatest tension may be the formula's own rows)."""
+    from tetherlift.engines.heyoka_tension import COMPILED_TENSION
+
+    rng = np.random.default_rng(4)
+
+    def call(count):
+        states = rng.uniform([0.95, 0.8, -1.5, -1.0, -1.2, -1.0], [1.05, 1.2, 1.5, 1.0, 1.2, 1.0],
+                             (count, 6)).T  # fmt: skip
+        kinematics = (np.full(count, 2e4), np.full(count, 5.0), np.zeros(count),
+                      np.full(count, 1e5), np.full(count, 0.02), np.full(count, 2e4),
+                      np.full(count, ORBIT.mean_motion_rad_s))  # fmt: skip
+        return COMPILED_TENSION.at_states(*states, *kinematics)
+
+    first = call(3000)
+    kept = [np.array(a) for a in first]
+    call(1000), call(5000)  # a smaller and a larger call after it, through the same inputs
+    for before, now in zip(kept, first, strict=True):
+        assert np.array_equal(before, now)
+
+
 def test_the_compiled_formula_runs_on_one_thread(monkeypatch):
     """heyoka would evaluate a large array on several threads; the engines run one per core
     (the runner's workers), and a second thread made a run slower. Each call asks for one

@@ -19,6 +19,7 @@ located.
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 
@@ -72,19 +73,39 @@ def _in_steps(terms: int):
     return hy.cfunc(list(tension_terms(*states, *kinematics, cos=hy.cos)), variables)
 
 
+class _Scratch(threading.local):
+    """Input arrays reused from call to call, one per compiled function and thread: a fresh
+    array of a few MB is new memory each time, and its page faults cost more than filling
+    it (the states' fill took 9.8 us a run, the compiled formula 2.7). Only inputs: the
+    outputs are returned to the caller (a least or greatest tension may be an output row)."""
+
+    def __init__(self) -> None:
+        self.flat: dict[str, np.ndarray] = {}
+
+    def rows(self, name: str, rows: int, count: int) -> np.ndarray:
+        """A C-contiguous ``(rows, count)`` array (its contents undefined)."""
+        flat = self.flat.get(name)
+        if flat is None or flat.size < rows * count:
+            flat = self.flat[name] = np.empty(max(rows * count, 2 * getattr(flat, "size", 0)))
+        return flat[: rows * count].reshape(rows, count)
+
+
+_SCRATCH = _Scratch()
+
+
 class CompiledTension(TensionFormula):
     """:class:`tetherlift.tension.TensionFormula` compiled by heyoka (the same formula)."""
 
     def at_states(self, R, dth, alpha, dalpha, gamma, dgamma, *kinematics) -> TensionAlongTether:
         rows = (R, dth, alpha, dalpha, gamma, dgamma, *kinematics)
-        inputs = np.empty((len(rows), np.size(R)))
+        inputs = _SCRATCH.rows("at_states", len(rows), np.size(R))
         for row, values in zip(inputs, rows, strict=True):
             row[...] = values
         return _along(_at_states()(inputs, **ONE_THREAD), inputs[_RHO_ROW])
 
     def in_steps(self, tc: np.ndarray, which: np.ndarray, dt: np.ndarray, *kinematics):
         terms, count = tc.shape[0] * tc.shape[1], np.size(which)
-        inputs = np.empty((terms + 1 + len(kinematics), count))
+        inputs = _SCRATCH.rows("in_steps", terms + 1 + len(kinematics), count)
         # The steps' coefficients gathered straight into the input rows (no second copy).
         np.take(tc.reshape(terms, -1), which, axis=1, out=inputs[:terms])
         for row, values in zip(inputs[terms:], (dt, *kinematics), strict=True):
