@@ -86,7 +86,7 @@ class _Scratch(threading.local):
         """A C-contiguous ``(rows, count)`` array (its contents undefined)."""
         flat = self.flat.get(name)
         if flat is None or flat.size < rows * count:
-            flat = self.flat[name] = np.empty(max(rows * count, 2 * getattr(flat, "size", 0)))
+            flat = self.flat[name] = np.empty(rows * count)  # the largest call's size
         return flat[: rows * count].reshape(rows, count)
 
 
