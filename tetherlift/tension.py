@@ -870,6 +870,9 @@ class _RunConstants:
         self.parameters = np.full((len(pieces), max(width, 1)), math.nan)
         for i, p in enumerate(pieces):
             self.parameters[i, : len(p[2])] = p[2]
+        #: One contiguous row per parameter (a law reads each parameter as an array: gathered
+        #: from a row, not as a strided column of the pieces' table).
+        self.parameter_rows = np.ascontiguousarray(self.parameters.T)
 
     def kinematics(self, tau: np.ndarray, piece: np.ndarray) -> tuple[np.ndarray, ...]:
         """``length, speed, accel, m, rho, m2, n`` (:class:`TensionFormula`) at times ``tau``
@@ -883,7 +886,8 @@ class _RunConstants:
             idx = np.flatnonzero(law_of == key)
             if idx.size == 0:
                 continue
-            p = tuple(self.parameters[piece[idx], : law.n_parameters].T)
+            owners = piece[idx]
+            p = tuple(row[owners] for row in self.parameter_rows[: law.n_parameters])
             length[idx] = law.length(t_s[idx], p, NUMPY_OPS)
             speed[idx] = law.speed(t_s[idx], p, NUMPY_OPS)
             accel[idx] = law.acceleration(t_s[idx], p)
