@@ -177,9 +177,9 @@ class Slope:
 
 
 def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slope:
-    """The slope of a command's wall time between a ``small`` and a ``large`` sweep (the small
-    one timed before and after the large one, which also tells the noise), and the largest
-    memory of the large sweep's process tree, MB."""
+    """The :class:`Slope` of a command's wall time between a ``small`` and a ``large`` sweep
+    (the small one timed before and after the large one, which also tells the noise), with the
+    largest memory of the large sweep's process tree, MB."""
     smalls, larges, peaks = [], [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:

@@ -867,12 +867,11 @@ class _RunConstants:
                 self.laws.append(p[1])
         self.law_of_piece = np.array([-1 if p[1] is None else index[id(p[1])] for p in pieces])
         width = max((len(p[2]) for p in pieces), default=0)
-        self.parameters = np.full((len(pieces), max(width, 1)), math.nan)
+        #: One contiguous row per parameter, a column per piece (NaN past a law's count): a
+        #: law reads each parameter as an array, gathered from its row.
+        self.parameter_rows = np.full((max(width, 1), len(pieces)), math.nan)
         for i, p in enumerate(pieces):
-            self.parameters[i, : len(p[2])] = p[2]
-        #: One contiguous row per parameter (a law reads each parameter as an array: gathered
-        #: from a row, not as a strided column of the pieces' table).
-        self.parameter_rows = np.ascontiguousarray(self.parameters.T)
+            self.parameter_rows[: len(p[2]), i] = p[2]
 
     def kinematics(self, tau: np.ndarray, piece: np.ndarray) -> tuple[np.ndarray, ...]:
         """``length, speed, accel, m, rho, m2, n`` (:class:`TensionFormula`) at times ``tau``
