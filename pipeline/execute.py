@@ -25,7 +25,7 @@ import tetherlift as tl
 from tetherlift.engines.base import wall_budget
 
 from .config import Case, flatten
-from .sinks import DEFAULT_SINKS, SINKS, RunRecord
+from .sinks import DEFAULT_SINKS, FORMAT_KEY, SINKS, RunRecord, sink_format
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
@@ -90,9 +90,10 @@ def result_row(
 
 
 def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.RunResult) -> dict:
-    """One file per sink in ``run_dir``, each written atomically; ``{file name: bytes}``."""
+    """One file per sink in ``run_dir``, each written atomically; ``{file name: bytes}``, and
+    under ``FORMAT_KEY`` what wrote them (:func:`pipeline.sinks.sink_format`)."""
     record = RunRecord(spec.run_id, spec.study, spec.run, case.system, result)
-    sizes = {}
+    sizes: dict[str, int | str] = {FORMAT_KEY: sink_format(tuple(spec.sinks))}
     for name in spec.sinks:
         sink = SINKS[name]
         path = run_dir / sink.file_name
@@ -176,7 +177,7 @@ def execute_task(task: Task) -> tuple[int, dict[str, list]]:
     return task.number, columns
 
 
-def _json(sizes: dict[str, int]) -> str:
+def _json(sizes: dict[str, int | str]) -> str:
     import json
 
     return json.dumps(sizes, sort_keys=True, separators=(",", ":"))

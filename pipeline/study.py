@@ -36,7 +36,7 @@ from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import SINKS, sink_files
+from .sinks import FORMAT_KEY, SINKS, sink_files, sink_format
 from .store import (
     DoneIndex,
     Journal,
@@ -284,10 +284,14 @@ def _done(index: DoneIndex, chunk: Chunk, want_files: list[bool], plan: StudyPla
         again = index.transient[hit] | (index.failed[hit] & plan.retry_failed)
         done[np.flatnonzero(done)[again]] = False
     expected = sink_files(plan.sinks)
+    written_by = sink_format(plan.sinks)
     for i in np.flatnonzero(done):
         if not want_files[i] or not chunk.cases[i].simulated or index.failed[at[i]]:
             continue
         recorded = index.files.get(int(chunk.keys[i]), {})
+        if recorded.get(FORMAT_KEY) != written_by:  # written by other sink code: again
+            done[i] = False
+            continue
         run_dir = plan.runs_dir / chunk.run_ids[i]
         for name in expected:  # a missing or truncated file: compute the run again
             try:

@@ -3,6 +3,7 @@
 import importlib.util
 import os
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -59,6 +60,19 @@ def two_rate_installed(tmp_path_factory) -> dict[str, str]:
     )
     (info / "entry_points.txt").write_text("[tetherlift.schemes]\ntwo-rate = two_rate:TwoRate\n")
     return {**os.environ, "PYTHONPATH": str(site)}
+
+
+@pytest.fixture(scope="session")
+def rrd_verify():
+    """``rerun rrd verify PATH`` (the SDK's CLI): every column deserializes as its component
+    (no null instances inside a row), and the footer's manifest is there."""
+
+    def verify(path) -> subprocess.CompletedProcess:
+        rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
+        return subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True,
+                              text=True, timeout=120)  # fmt: skip
+
+    return verify
 
 
 def run_cli(*args: str, cwd: Path, timeout: float = 300, env=None):

@@ -244,6 +244,29 @@ def test_a_truncated_trajectory_file_is_recomputed(tmp_path, cli):
     assert SINKS["mcap"].is_complete(mcap) and (tmp_path / "r/fig3.png").is_file()
 
 
+def test_files_written_by_other_sink_code_are_written_again(tmp_path, cli):
+    """A run's files are journaled with what wrote them (the sinks' code): after a sink is
+    fixed, a cached study rewrites its recordings instead of serving the old ones. The
+    journal is set back to what a tetherlift before the fingerprint wrote (no ``#format``)."""
+    args = ("+study=fig3", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    parts = sorted((tmp_path / "d/fig3/.journal").glob("part-*.parquet"))
+    written = 0
+    for part in parts:
+        journal = pq.read_table(part)
+        old = [None if text is None else {k: v for k, v in json.loads(text).items() if k[0] != "#"}
+               for text in journal.column("files").to_pylist()]  # fmt: skip
+        files = [None if sizes is None else json.dumps(sizes) for sizes in old]
+        written += sum(text is not None for text in files)
+        column = journal.schema.get_field_index("files")
+        pq.write_table(journal.set_column(column, "files", pa.array(files, pa.string())), part)
+    assert written > 0
+    again = cli(*args, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert computed(again.stderr) == written
+    assert computed(cli(*args, cwd=tmp_path).stderr) == 0  # and then cached
+
+
 def _no_processes_in_group(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

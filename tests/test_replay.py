@@ -122,12 +122,14 @@ def test_cli_prints_paths_and_names_bad_targets(two_studies, capsys):
     assert "no run 'nope'" in capsys.readouterr().err
 
 
-def test_comparison_overlays_every_runs_series(not_kept):
+def test_comparison_overlays_every_runs_series(not_kept, rrd_verify):
     data, _ = not_kept
     code = replay_module.main(["fig5", "--where", "deployment.rate_mps=13.3,17.8", "--print",
                                "--data-dir", str(data)])  # fmt: skip
     assert code == 0
     (path,) = (data / "fig5" / "comparisons").glob("*.rrd")
+    verified = rrd_verify(path)
+    assert verified.returncode == 0, verified.stdout + verified.stderr
     chunks = rr.chunk.RrdReader(path).stream().to_chunks()
     entities = {c.entity_path for c in chunks}
     for kind in ("pitch_deg", "roll_deg", "length_km", "pitch_rate_n"):

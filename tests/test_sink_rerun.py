@@ -175,6 +175,23 @@ def test_rrd_print_lists_blueprint_and_properties(rrd_path):
         assert needle in out.stdout, needle
 
 
+def test_rrd_verify_accepts_released_and_unreleased_recordings(rrd_path, run, circular_system,
+                                                               tmp_path, rrd_verify):  # fmt: skip
+    """The released run's tether has a row with no strip (the Clear at the release); it was
+    once written as a null strip inside the list, which the viewer's deserializer rejects."""
+    unreleased = dataclasses.replace(
+        run, status=tl.NO_RELEASE, status_reason="timeout",
+        release_position_km=None, release_velocity_kms=None,
+    )  # fmt: skip
+    for path in (rrd_path, write_rrd_file(tmp_path / "n.rrd", unreleased, circular_system,
+                                          run_id="n")):  # fmt: skip
+        out = rrd_verify(path)
+        assert out.returncode == 0, out.stdout + out.stderr
+    (tether,) = [c for c in chunks_of(rrd_path) if c.entity_path == "/world/tether"]
+    strips = tether.to_record_batch().column("LineStrips3D:strips")
+    assert strips.null_count == 1 and strips.flatten().null_count == 0
+
+
 def test_series_have_one_row_per_sample(chunks, run):
     t = run.trajectory.t_s
     for entity in SERIES:

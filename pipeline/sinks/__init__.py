@@ -4,7 +4,9 @@ A sink is one small class with a ``name`` (its key in ``outputs.sinks``), the ``
 writes in the run's directory (``data/STUDY/runs/RUN_ID/``), ``write(path, record)``, which
 writes that file atomically, and ``is_complete(path)``, which tells a whole file from a
 damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
-cache check, the report and replay ask the sinks for their files.
+cache check, the report and replay ask the sinks for their files. The journal records, beside
+each run's file sizes, what wrote them (:func:`sink_format`, a hash of the sinks' code): a file
+written by a sink since changed is written again, as a missing or truncated one is.
 
 ==========  =====================  ===========================================
 name        file                   for
@@ -16,6 +18,10 @@ rerun       ``recording.rrd``      the Rerun viewer (``python -m pipeline replay
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib.metadata
+import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,3 +74,33 @@ SINKS.register_lazy("rerun", "pipeline.sinks.rerun_sink:RerunSink", instance=Tru
 def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
     """The file names the sinks ``names`` write in a run's directory."""
     return [BUILTIN_FILES.get(name) or SINKS[name].file_name for name in names]
+
+
+#: The key of :func:`sink_format` in a run's journaled ``{file name: bytes}``.
+FORMAT_KEY = "#format"
+
+
+@functools.cache
+def sink_format(names: tuple[str, ...]) -> str:
+    """What the files of the sinks ``names`` are written by: a hash of the sinks' code (for
+    the built-in ones, every module of this package, and the versions of ``mcap`` and
+    ``rerun-sdk``; for another, its module's source).
+
+    The journal records it beside each run's file sizes: a file written by other code (a
+    sink fixed or changed since) is written again, as a missing file is, instead of served.
+    Like the model's fingerprint, it never imports the sinks."""
+    digest = hashlib.sha256()
+    for name in sorted(set(names)):
+        digest.update(name.encode() + b"\0")
+        if name in BUILTIN_FILES:
+            for path in sorted(_PACKAGE_DIR.rglob("*.py")):
+                digest.update(path.read_bytes())
+            for distribution in ("mcap", "rerun-sdk"):
+                digest.update(importlib.metadata.version(distribution).encode())
+        else:
+            source = inspect.getsourcefile(type(SINKS[name])) or ""
+            digest.update(Path(source).read_bytes() if source else name.encode())
+    return digest.hexdigest()[:16]
+
+
+_PACKAGE_DIR = Path(__file__).resolve().parent

@@ -181,9 +181,16 @@ def _unit_offsets(rows: int) -> pa.Array:
 
 
 def _each_row(archetype: type, component: str, values: pa.Array) -> _Column:
-    """One instance of ``values`` per row (a null value: nothing in that row)."""
-    mask = values.is_null() if values.null_count else None
-    array = pa.ListArray.from_arrays(_unit_offsets(len(values)), values, mask=mask)
+    """One instance of ``values`` per row (a null value: nothing in that row).
+
+    A row with nothing is a null list of length zero: the instances themselves are never
+    null (Rerun's components are not nullable; ``rerun rrd verify`` rejects a null inside)."""
+    if not values.null_count:
+        array = pa.ListArray.from_arrays(_unit_offsets(len(values)), values)
+    else:
+        valid = values.is_valid().to_numpy(zero_copy_only=False)
+        offsets = pa.array(np.concatenate([[0], np.cumsum(valid)]).astype(np.int32))
+        array = pa.ListArray.from_arrays(offsets, values.filter(valid), mask=pa.array(~valid))
     return _Column(_descriptor(archetype, component), array)
 
 
