@@ -178,8 +178,12 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(replay_main(argv[1:]))
     if argv and argv[0] == "report":
         raise SystemExit(report_command(argv[1:]))
+    from .runner import kept_executors
+
     if argv and argv[0] == "reproduce":
-        raise SystemExit(reproduce_command(argv[1:]))
+        with kept_executors():  # one pool of workers for all the studies
+            code = reproduce_command(argv[1:])
+        raise SystemExit(code)
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
 
@@ -205,7 +209,9 @@ def main(argv: list[str] | None = None) -> None:
             f"unknown command {argv[0]!r} (commands: {', '.join(COMMANDS[1:-1])}, or "
             f"+study=NAME{hint}; python -m pipeline --help)"
         )
-    raise SystemExit(study_command(argv))
+    with kept_executors():  # one pool of workers for all the studies of the command
+        code = study_command(argv)
+    raise SystemExit(code)
 
 
 # -- study runs ------------------------------------------------------------------------------

@@ -194,9 +194,63 @@ def backend_options(runner: Mapping[str, Any]) -> dict[str, Any]:
 def make_executor(
     backend: str, workers: int | None, runner: Mapping[str, Any] | None = None
 ) -> Executor:
-    """The executor of ``backend`` with the other keys of the ``runner`` section as options."""
+    """The executor of ``backend`` with the other keys of the ``runner`` section as options.
+
+    Inside :func:`kept_executors`, the one already started with the same settings, if any."""
     options = backend_options({**(runner or {}), "backend": backend})
-    return BACKENDS[backend](workers=workers, **options)
+    if _kept is None:
+        return BACKENDS[backend](workers=workers, **options)
+    key = (backend, workers, repr(sorted(options.items())))
+    if key not in _kept:
+        _kept[key] = _Kept(key, BACKENDS[backend](workers=workers, **options))
+    return _kept[key]
+
+
+_kept: dict[tuple, _Kept] | None = None
+
+
+@contextlib.contextmanager
+def kept_executors() -> Iterator[None]:
+    """Within the block, the studies (and the runs a study adds after its sweep) share their
+    executors: one pool of workers per command, not one per study, so ``+study=all`` starts
+    its workers, imports the engine and loads its compiled integrators once. A study's
+    ``close()`` leaves the executor running for the next one; its ``terminate()`` (an
+    interrupt, a failure) stops it for good. At the end of the block every executor still
+    running is closed (terminated if the block raised)."""
+    global _kept
+    if _kept is not None:  # already inside one
+        yield
+        return
+    _kept = {}
+    clean = False
+    try:
+        yield
+        clean = True
+    finally:
+        kept, _kept = _kept, None
+        for executor in kept.values():
+            executor.stop(clean)
+
+
+class _Kept:
+    """An executor kept for the next study (see :func:`kept_executors`)."""
+
+    def __init__(self, key: tuple, executor: Executor) -> None:
+        self.key, self.executor = key, executor
+
+    def map_unordered(self, fn: Callable[[Any], Any], batches: Iterable[Any]) -> Iterator[Any]:
+        return self.executor.map_unordered(fn, batches)
+
+    def close(self) -> None:
+        """The study is done with it: it stays for the next one."""
+
+    def terminate(self) -> None:
+        if _kept is not None and _kept.get(self.key) is self:
+            del _kept[self.key]
+        self.executor.terminate()
+
+    def stop(self, clean: bool) -> None:
+        self.executor.close() if clean else self.executor.terminate()
 
 
 #: tqdm's bar with our ETA (in the postfix) instead of tqdm's own.
