@@ -161,7 +161,7 @@ class Journal:
     def _keys(self, part: Path) -> np.ndarray:
         names = self._schema(part).names
         if "run_key" in names:
-            return read_table(part, columns=["run_key"]).column(0).to_numpy().astype(np.uint64)
+            return column_to_numpy(read_table(part, columns=["run_key"]).column(0), np.uint64)
         ids = read_table(part, columns=["run_id"]).column(0).to_pylist()
         return np.array([int(r, 16) for r in ids], dtype=np.uint64)
 
@@ -182,7 +182,7 @@ class Journal:
             keys.append(k)
             failed.append(pc_equal(cols["status"], "failed"))
             transient.append(
-                cols["transient"].to_numpy(zero_copy_only=False).astype(bool)
+                column_to_numpy(cols["transient"], bool)
                 if "transient" in names
                 else np.zeros(len(k), dtype=bool)
             )
@@ -317,10 +317,55 @@ class Journal:
             self._schemas.pop(part, None)
 
 
-def pc_equal(column: pa.ChunkedArray, value: str) -> np.ndarray:
-    import pyarrow.compute as pc
+def pc_equal(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
+    """Which entries of a string column are ``value`` (a null is not), compared on the
+    column's own buffers: pyarrow would convert ``value`` to an Arrow scalar, and any such
+    conversion imports pandas (0.3 s a command that finds its study cached)."""
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    wanted = np.frombuffer(value.encode(), dtype=np.uint8)
+    parts = [np.zeros(0, dtype=bool)]
+    for chunk in chunks:
+        if not pa.types.is_string(chunk.type):
+            raise TypeError(f"pc_equal takes a string column, got {chunk.type}")
+        _, offsets, data = chunk.buffers()
+        n = len(chunk)
+        if not n:
+            continue
+        starts = np.frombuffer(offsets, dtype=np.int32, count=n + 1, offset=4 * chunk.offset)
+        same = np.diff(starts) == wanted.size
+        if data is not None and wanted.size:
+            text = np.frombuffer(data, dtype=np.uint8)
+            where = starts[:-1][same]
+            match = np.ones(where.size, dtype=bool)
+            for k, byte in enumerate(wanted):
+                match &= text[where + k] == byte
+            same[np.flatnonzero(same)] = match
+        if chunk.null_count:
+            same &= column_to_numpy(chunk.is_valid(), bool)
+        parts.append(same)
+    return np.concatenate(parts)
 
-    return pc.equal(column, value).to_numpy(zero_copy_only=False).astype(bool)
+
+def column_to_numpy(column: pa.ChunkedArray | pa.Array, dtype: Any) -> np.ndarray:
+    """A null-free column of numbers (``dtype``, its width) or booleans as a numpy array,
+    read from its buffers: pyarrow's ``to_numpy`` imports pandas (0.2-0.4 s), and checking
+    that a study is cached should not cost that. A column with nulls goes through pyarrow."""
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    width = 1 if dtype is bool else 8 * np.dtype(dtype).itemsize
+    if any(chunk.null_count or chunk.type.bit_width != width for chunk in chunks):
+        return column.to_numpy(zero_copy_only=False).astype(dtype)
+    parts = [np.empty(0, dtype=dtype)]
+    for chunk in chunks:
+        n, data = len(chunk), chunk.buffers()[1]
+        if not n:
+            continue
+        if dtype is bool:
+            bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8), bitorder="little")
+            parts.append(bits[chunk.offset : chunk.offset + n].astype(bool))
+        else:
+            start = chunk.offset * np.dtype(dtype).itemsize
+            parts.append(np.frombuffer(data, dtype=dtype, count=n, offset=start))
+    return np.concatenate(parts)
 
 
 def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table:

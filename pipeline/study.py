@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -40,7 +40,9 @@ from .sinks import FORMAT_KEY, SINKS, sink_files, sink_format
 from .store import (
     DoneIndex,
     Journal,
+    column_to_numpy,
     columns_to_table,
+    pc_equal,
     provenance,
     read_provenance,
     read_table,
@@ -386,14 +388,14 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
                 exc.exit_status - 128,
             ) from None
         status = read_table(plan.table_path, columns=["status"]).column(0)
-    failed = int(pc.sum(pc.equal(status, "failed")).as_py() or 0)
+    failed = int(pc_equal(status, "failed").sum())
     stats = {
         "study": plan.name,
         "runs": len(status),
         "computed": counts["computed"],
         "cached": len(status) - counts["computed"],
         "failed": failed,
-        "released": int(pc.sum(pc.equal(status, "released")).as_py() or 0),
+        "released": int(pc_equal(status, "released").sum()),
         "wall_s": time.perf_counter() - started,
         "rewritten": rewritten,
     }
@@ -482,25 +484,38 @@ def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
             run_dir.rmdir()
 
 
-def _extrema_trajectories(plan: StudyPlan) -> None:
-    """``outputs.trajectories=extrema:COLUMN``: recompute the runs at the local extrema of
-    COLUMN along the first swept key, with their trajectory files."""
-    import pandas as pd
-
+def extrema_run_ids(plan: StudyPlan) -> list[str]:
+    """``outputs.trajectories=extrema:COLUMN``: the runs at the local extrema of COLUMN along
+    the first swept key, for each combination of the other swept keys. (Read with pyarrow and
+    numpy, not pandas: a command that finds its study cached asks this too.)"""
     from .report.analysis import local_extrema  # the report's definition of an extremum
 
     if not plan.swept:
-        return
-    frame = pd.read_parquet(plan.table_path)
-    first, others = plan.swept[0], [k for k in plan.swept[1:] if k in frame.columns]
-    groups = frame.groupby(others) if others else [(None, frame)]
+        return []
+    names = pq.read_schema(plan.table_path).names
+    first, others = plan.swept[0], [k for k in plan.swept[1:] if k in names]
+    table = read_table(plan.table_path, columns=[first, *others, plan.policy.column, "run_id"])
+    x = column_to_numpy(table.column(first), np.float64)
+    y = column_to_numpy(table.column(plan.policy.column), np.float64)
+    run_id = table.column("run_id").to_pylist()
+    groups: dict[tuple, list[int]] = {}  # the runs of each combination of the other keys
+    keys = zip(*(table.column(k).to_pylist() for k in others), strict=True) if others else None
+    for row, key in enumerate(keys or [()] * table.num_rows):
+        groups.setdefault(key, []).append(row)
     chosen = []
-    for _, group in groups:
-        group = group.sort_values(first)
-        finite = group[np.isfinite(group[plan.policy.column].to_numpy(dtype=float))]
-        for extremum in local_extrema(finite[first], finite[plan.policy.column]):
-            chosen.append(finite["run_id"].iloc[extremum.index])
-    wanted = set(chosen)
+    for rows in groups.values():
+        rows = np.asarray(rows)
+        rows = rows[np.argsort(x[rows], kind="stable")]
+        rows = rows[np.isfinite(y[rows])]
+        chosen += [run_id[rows[e.index]] for e in local_extrema(x[rows], y[rows])]
+    return chosen
+
+
+def _extrema_trajectories(plan: StudyPlan) -> None:
+    """Recompute the runs of :func:`extrema_run_ids` that lack their trajectory files."""
+    wanted = set(extrema_run_ids(plan))
+    if not wanted:
+        return
     missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
     for chunk in plan.runs.chunks():
         for i, rid in enumerate(chunk.run_ids):

@@ -1,0 +1,73 @@
+"""Columns read straight from Arrow buffers (no pandas on the cached path), checked against
+pyarrow's own conversions, and the extrema a study keeps, against a pandas reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pytest
+
+from pipeline.__main__ import compose_plain
+from pipeline.report.analysis import local_extrema
+from pipeline.store import column_to_numpy, pc_equal
+from pipeline.study import extrema_run_ids, plan_study, run_plan
+
+TEXT = ["failed", "released", None, "", "failed", "fail", "failedx", "défaillant", "failed"]
+
+
+def chunked(values, type_):
+    """Two chunks, the second a slice (a non-zero offset into its buffers)."""
+    whole = pa.array(values, type=type_)
+    return pa.chunked_array([whole[:3], pa.concat_arrays([whole, whole])[len(whole) + 3 :]])
+
+
+@pytest.mark.parametrize("value", ["failed", "released", "", "défaillant", "absent"])
+def test_pc_equal_is_pyarrows_equality_with_null_as_false(value):
+    column = chunked(TEXT, pa.string())
+    expected = pc.fill_null(pc.equal(column, value), False).to_pylist()
+    assert pc_equal(column, value).tolist() == expected
+
+
+@pytest.mark.parametrize(
+    ("values", "type_", "dtype"),
+    [
+        ([1, 2**63 + 5, 7, 0, 3, 2**64 - 1, 9], pa.uint64(), np.uint64),
+        ([0.5, -1.0, np.inf, 3.25, 1e-300, 2.0, 8.0], pa.float64(), np.float64),
+        ([True, False, True, True, False, False, True, True, False, True], pa.bool_(), bool),
+        ([1.0, None, 3.0, 4.0], pa.float64(), np.float64),  # nulls: through pyarrow
+    ],
+)
+def test_column_to_numpy_is_pyarrows_to_numpy(values, type_, dtype):
+    column = chunked(values, type_)
+    expected = column.to_numpy(zero_copy_only=False).astype(dtype)
+    got = column_to_numpy(column, dtype)
+    assert got.dtype == np.dtype(dtype)
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_the_extrema_kept_are_those_of_each_curve(tmp_path):
+    cfg = compose_plain("+study=fig5", "study.sweep.deployment.rate_mps.step=1.0",
+                        f"paths.data={tmp_path}")  # fmt: skip
+    plan = plan_study(cfg)
+    run_plan(plan)
+    chosen = extrema_run_ids(plan)
+    frame = pd.read_parquet(plan.table_path)
+    reference = []
+    for _, curve in frame.groupby("initial.roll_deg"):
+        curve = curve.sort_values("deployment.rate_mps")
+        curve = curve[np.isfinite(curve["apogee_gain_km"])]
+        x, y = curve["deployment.rate_mps"], curve["apogee_gain_km"]
+        reference += [curve["run_id"].iloc[e.index] for e in local_extrema(x, y)]
+    assert sorted(chosen) == sorted(reference) and len(chosen) >= 9  # 3 or more a curve
+    for rid in chosen:  # and the sweep kept their trajectories
+        assert (plan.runs_dir / rid / "trajectory.mcap").is_file()
+    # And each is a sample above or below both its neighbours on its own curve.
+    for rid in chosen:
+        row = frame.set_index("run_id").loc[rid]
+        curve = frame[frame["initial.roll_deg"] == row["initial.roll_deg"]]
+        curve = curve.sort_values("deployment.rate_mps").reset_index(drop=True)
+        i = int(np.flatnonzero(curve["run_id"] == rid)[0])
+        gain = curve["apogee_gain_km"]
+        assert (gain[i] - gain[i - 1]) * (gain[i] - gain[i + 1]) > 0
