@@ -123,6 +123,32 @@ def test_state_series_round_trip(mcap_path, run):
         np.testing.assert_allclose(series[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
 
 
+def test_state_series_of_a_file_written_elsewhere(tmp_path):
+    """Another writer's file, with the mcap library: two chunks, messages out of log-time
+    order, ``null``, and a field that only the later samples have. Read back in log-time
+    order (ties in file order), one value a sample in every column, NaN where there is none."""
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream, chunk_size=64)  # a few messages a chunk
+        writer.start()
+        schema_id = writer.register_schema("s", "jsonschema", b"{}")
+        channel = writer.register_channel("/tether/state", "json", schema_id)
+        other = writer.register_channel("/elsewhere", "json", schema_id)
+        samples = [(3, {"t_s": 3.0, "R_km": None, "extra": 30.0}), (1, {"t_s": 1.0, "R_km": 7.0}),
+                   (2, {"t_s": 2.0, "R_km": 8.0}), (3, {"t_s": 3.5, "extra": 35.0})]  # fmt: skip
+        for log_time, sample in samples:
+            data = json.dumps(sample).encode()
+            writer.add_message(channel, log_time, data, log_time)
+            writer.add_message(other, log_time, b'{"t_s": -1}', log_time)
+        writer.finish()
+    series = read_state_series(path)
+    np.testing.assert_array_equal(series["t_s"], [1.0, 2.0, 3.0, 3.5])
+    np.testing.assert_array_equal(series["R_km"], [7.0, 8.0, np.nan, np.nan])
+    np.testing.assert_array_equal(series["extra"], [np.nan, np.nan, 30.0, 35.0])
+    assert list(series)[: len(schema.STATE_FIELDS)] == list(schema.STATE_FIELDS)
+    assert all(v.shape == (4,) for v in series.values())
+
+
 def test_exact_state_values_when_asked(run, circular_system, tmp_path):
     path = write_mcap_file(
         tmp_path / "exact.mcap", run, circular_system, run_id="r", significant_digits=None

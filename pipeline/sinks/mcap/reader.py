@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -27,14 +26,12 @@ def read_state_series(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     dict of str to numpy.ndarray
         By :data:`STATE_FIELDS` and any other field the file has, in sample order.
     """
-    values: dict[str, list[float]] = {name: [] for name in STATE_FIELDS}
-    for sample in _json_messages(path, STATE_TOPIC):
-        for name in sample:  # a file may have fields this version's trajectory has not
-            values.setdefault(name, [])
-        for name, column in values.items():
-            value = sample.get(name)
-            column.append(math.nan if value is None else value)
-    return {name: np.asarray(v, dtype=float) for name, v in values.items()}
+    samples = _json_messages(path, STATE_TOPIC)
+    names = dict.fromkeys(STATE_FIELDS)
+    for sample in samples:  # a file may have fields this version's trajectory has not
+        names.update(dict.fromkeys(sample))
+    # One list a field, then one conversion: None (``null``, or a field a sample lacks) is NaN.
+    return {name: np.array([s.get(name) for s in samples], dtype=float) for name in names}
 
 
 def read_release(path: str | os.PathLike[str]) -> dict[str, Any] | None:
@@ -59,11 +56,17 @@ def read_release(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     return None
 
 
-def _json_messages(path: str | os.PathLike[str], topic: str) -> Iterator[dict[str, Any]]:
-    """The decoded JSON messages of ``topic``, in log-time order."""
+def _json_messages(path: str | os.PathLike[str], topic: str) -> list[dict[str, Any]]:
+    """The decoded JSON messages of ``topic``, in log-time order (ties in file order).
+
+    Read in file order and sorted here (the reader's own log-time order merges the messages
+    one by one through a heap: twice the time), and decoded as one JSON array."""
     with open(path, "rb") as stream:
-        for _, _, message in make_reader(stream).iter_messages(topics=[topic]):
-            yield json.loads(message.data)
+        reader = make_reader(stream)
+        messages = [(m.log_time, m.data) for _, _, m in
+                    reader.iter_messages(topics=[topic], log_time_order=False)]  # fmt: skip
+    messages.sort(key=lambda entry: entry[0])  # stable: ties keep their order in the file
+    return json.loads(b"[" + b",".join(data for _, data in messages) + b"]")
 
 
 def is_complete(path: str | os.PathLike[str]) -> bool:
