@@ -15,6 +15,7 @@ import os
 import shlex
 import sys
 import traceback
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -178,12 +179,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(replay_main(argv[1:]))
     if argv and argv[0] == "report":
         raise SystemExit(report_command(argv[1:]))
-    from .runner import kept_executors
-
     if argv and argv[0] == "reproduce":
-        with kept_executors():  # one pool of workers for all the studies
-            code = reproduce_command(argv[1:])
-        raise SystemExit(code)
+        raise SystemExit(reproduce_command(argv[1:]))
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
 
@@ -209,9 +206,7 @@ def main(argv: list[str] | None = None) -> None:
             f"unknown command {argv[0]!r} (commands: {', '.join(COMMANDS[1:-1])}, or "
             f"+study=NAME{hint}; python -m pipeline --help)"
         )
-    with kept_executors():  # one pool of workers for all the studies of the command
-        code = study_command(argv)
-    raise SystemExit(code)
+    raise SystemExit(study_command(argv))
 
 
 # -- study runs ------------------------------------------------------------------------------
@@ -359,18 +354,29 @@ def execute(plan: Any) -> dict[str, Any]:
     """Run a plan: its runs, or (a study with ``study.optimize``) the optimizer's loop."""
     if (plan.config.get("study") or {}).get("optimize") is not None:
         from .optimize import run_optimization
+        from .runner import kept_executors
 
-        return run_optimization(plan)
+        with kept_executors():  # each batch of trials is a plan: one pool of workers for all
+            return run_optimization(plan)
     from .study import run_plan
 
     return run_plan(plan)
 
 
+def shared_workers(plans: list[Any]) -> AbstractContextManager:
+    """Where ``plans`` run: with several, one pool of workers for them all
+    (:func:`pipeline.runner.kept_executors`: ``+study=all`` starts its workers once, not once
+    a study), closed before the report. A single study closes its own as before: idle
+    workers keep the memory of a big sweep (350 MB after a million runs)."""
+    from .runner import kept_executors
+
+    return kept_executors() if len(plans) > 1 else nullcontext()
+
+
 def run_job(plans: list[Any]) -> int:
     """Run a job's plans, then rebuild its report (or show a single run's result)."""
-    failed = 0
-    for plan in plans:
-        failed += execute(plan)["failed"]
+    with shared_workers(plans):
+        failed = sum(execute(plan)["failed"] for plan in plans)
     data_dir = plans[0].study_dir.parent
     if _writes_report(plans):
         if _report_is_current(plans, plans[0].reports_dir):
@@ -531,7 +537,8 @@ def reproduce_command(args: list[str]) -> int:
     if not any(o.startswith("paths.reports=") for o in overrides):
         overrides = [*overrides, f"paths.reports={COMMITTED_REPORTS}"]
     plans = [plan_study(compose_plain(f"+study={s}", *overrides)) for s in STUDIES]
-    failed = sum(execute(plan)["failed"] for plan in plans)
+    with shared_workers(plans):
+        failed = sum(execute(plan)["failed"] for plan in plans)
     data_dir, reports_dir = plans[0].study_dir.parent, plans[0].reports_dir
     written = build_report(data_dir, reports_dir, list(STUDIES))
     where = "reports/ (committed)" if _is_committed_reports(reports_dir) else str(reports_dir)

@@ -180,7 +180,7 @@ class Journal:
             cols = read_table(part, columns=wanted)
             k = self._keys(part)
             keys.append(k)
-            failed.append(pc_equal(cols["status"], "failed"))
+            failed.append(text_equals(cols["status"], "failed"))
             transient.append(
                 column_to_numpy(cols["transient"], bool)
                 if "transient" in names
@@ -317,7 +317,7 @@ class Journal:
             self._schemas.pop(part, None)
 
 
-def pc_equal(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
+def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
     """Which entries of a string column are ``value`` (a null is not), compared on the
     column's own buffers: pyarrow would convert ``value`` to an Arrow scalar, and any such
     conversion imports pandas (0.3 s a command that finds its study cached)."""
@@ -326,7 +326,7 @@ def pc_equal(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
     parts = [np.zeros(0, dtype=bool)]
     for chunk in chunks:
         if not pa.types.is_string(chunk.type):
-            raise TypeError(f"pc_equal takes a string column, got {chunk.type}")
+            raise TypeError(f"text_equals takes a string column, got {chunk.type}")
         _, offsets, data = chunk.buffers()
         n = len(chunk)
         if not n:

@@ -42,10 +42,10 @@ from .store import (
     Journal,
     column_to_numpy,
     columns_to_table,
-    pc_equal,
     provenance,
     read_provenance,
     read_table,
+    text_equals,
 )
 from .sweep import run_table
 
@@ -388,14 +388,14 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
                 exc.exit_status - 128,
             ) from None
         status = read_table(plan.table_path, columns=["status"]).column(0)
-    failed = int(pc_equal(status, "failed").sum())
+    failed = int(text_equals(status, "failed").sum())
     stats = {
         "study": plan.name,
         "runs": len(status),
         "computed": counts["computed"],
         "cached": len(status) - counts["computed"],
         "failed": failed,
-        "released": int(pc_equal(status, "released").sum()),
+        "released": int(text_equals(status, "released").sum()),
         "wall_s": time.perf_counter() - started,
         "rewritten": rewritten,
     }

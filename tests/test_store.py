@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.__main__ import compose_plain
 from pipeline.report.analysis import local_extrema
-from pipeline.store import column_to_numpy, pc_equal
+from pipeline.store import column_to_numpy, text_equals
 from pipeline.study import extrema_run_ids, plan_study, run_plan
 
 TEXT = ["failed", "released", None, "", "failed", "fail", "failedx", "défaillant", "failed"]
@@ -27,7 +27,7 @@ def chunked(values, type_):
 def test_pc_equal_is_pyarrows_equality_with_null_as_false(value):
     column = chunked(TEXT, pa.string())
     expected = pc.fill_null(pc.equal(column, value), False).to_pylist()
-    assert pc_equal(column, value).tolist() == expected
+    assert text_equals(column, value).tolist() == expected
 
 
 @pytest.mark.parametrize(
