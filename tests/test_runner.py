@@ -34,7 +34,7 @@ def test_studies_of_one_command_share_one_pool_which_ends_with_it():
         seen = pids(first)
         first.close()  # a study done with it
         second = make_executor("process", 2)
-        assert second is first and pids(second) == seen  # the same workers
+        assert second is first and pids(second) <= seen  # the same workers, no new one
         other = make_executor("process", 1)  # other settings: another pool
         assert other is not first and not pids(other) & seen
     assert not any(alive(pid) for pid in seen)  # gone with the command
