@@ -25,7 +25,8 @@ import tetherlift as tl
 from tetherlift.engines.base import wall_budget
 
 from .config import Case, flatten
-from .sinks import DEFAULT_SINKS, FORMAT_KEY, SINKS, RunRecord, sink_format
+from .files import atomic_write_text
+from .sinks import DEFAULT_SINKS, FORMAT_FILE, FORMAT_KEY, SINKS, RunRecord, sink_format
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
@@ -101,6 +102,7 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
         if not sink.is_complete(path):  # a writer thread that met a full disk stays silent
             raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
         sizes[sink.file_name] = path.stat().st_size
+    atomic_write_text(run_dir / FORMAT_FILE, f"{sizes[FORMAT_KEY]}\n")
     return sizes
 
 

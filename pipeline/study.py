@@ -36,7 +36,7 @@ from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import FORMAT_KEY, SINKS, sink_files, sink_format
+from .sinks import FORMAT_KEY, SINKS, sink_files, sink_format, written_by
 from .store import (
     DoneIndex,
     Journal,
@@ -516,11 +516,13 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
     wanted = set(extrema_run_ids(plan))
     if not wanted:
         return
+    names, current = sink_files(plan.sinks), sink_format(plan.sinks)
     missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
     for chunk in plan.runs.chunks():
         for i, rid in enumerate(chunk.run_ids):
-            if rid in wanted and not all(
-                (plan.runs_dir / rid / name).is_file() for name in sink_files(plan.sinks)
+            run_dir = plan.runs_dir / rid
+            if rid in wanted and not (  # missing, or written by other sink code
+                all((run_dir / name).is_file() for name in names) and written_by(run_dir) == current
             ):
                 missing.append((rid, chunk.cases[i]))
     if not missing:

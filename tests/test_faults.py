@@ -267,6 +267,27 @@ def test_files_written_by_other_sink_code_are_written_again(tmp_path, cli):
     assert computed(cli(*args, cwd=tmp_path).stderr) == 0  # and then cached
 
 
+def test_extrema_recordings_written_by_other_sink_code_are_written_again(tmp_path, cli):
+    """The extrema a study keeps after its sweep are not journaled with their files: what
+    wrote them is beside them (``.written_by``). An older tetherlift wrote none."""
+    args = ("+study=fig5", "study.sweep.deployment.rate_mps.step=2.0", "paths.data=d",
+            "paths.reports=r")  # fmt: skip
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    stamps = sorted((tmp_path / "d/fig5/runs").glob("*/.written_by"))
+    assert len(stamps) >= 6  # the extrema of three curves
+    rrds = [stamp.parent / "recording.rrd" for stamp in stamps]
+    for stamp in stamps[:2]:
+        stamp.unlink()
+    before = {rrd: rrd.stat().st_mtime_ns for rrd in rrds}
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    rewritten = {rrd for rrd in rrds if rrd.stat().st_mtime_ns != before[rrd]}
+    assert rewritten == {stamp.parent / "recording.rrd" for stamp in stamps[:2]}
+    assert all(stamp.is_file() for stamp in stamps)
+    after = {rrd: rrd.stat().st_mtime_ns for rrd in rrds}
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    assert {rrd: rrd.stat().st_mtime_ns for rrd in rrds} == after  # and then left alone
+
+
 def _no_processes_in_group(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

@@ -5,8 +5,9 @@ writes in the run's directory (``data/STUDY/runs/RUN_ID/``), ``write(path, recor
 writes that file atomically, and ``is_complete(path)``, which tells a whole file from a
 damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
 cache check, the report and replay ask the sinks for their files. The journal records, beside
-each run's file sizes, what wrote them (:func:`sink_format`, a hash of the sinks' code): a file
-written by a sink since changed is written again, as a missing or truncated one is.
+each run's file sizes, what wrote them (:func:`sink_format`, a hash of the sinks' code), and
+so does a ``.written_by`` file beside them: a file written by a sink since changed is written
+again, as a missing or truncated one is.
 
 ==========  =====================  ===========================================
 name        file                   for
@@ -78,6 +79,18 @@ def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
 
 #: The key of :func:`sink_format` in a run's journaled ``{file name: bytes}``.
 FORMAT_KEY = "#format"
+#: The same, beside the files in the run's directory (for the runs a study adds after its
+#: sweep, e.g. the extrema of ``outputs.trajectories=extrema:COLUMN``, which the journal
+#: does not list).
+FORMAT_FILE = ".written_by"
+
+
+def written_by(run_dir: Path) -> str | None:
+    """The :func:`sink_format` that wrote the files of ``run_dir`` (None: not known)."""
+    try:
+        return (Path(run_dir) / FORMAT_FILE).read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
 
 
 @functools.cache
