@@ -347,12 +347,13 @@ def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
 
 
 def column_to_numpy(column: pa.ChunkedArray | pa.Array, dtype: Any) -> np.ndarray:
-    """A null-free column of numbers (``dtype``, its width) or booleans as a numpy array,
-    read from its buffers: pyarrow's ``to_numpy`` imports pandas (0.2-0.4 s), and checking
-    that a study is cached should not cost that. A column with nulls goes through pyarrow."""
+    """A column as a numpy array of ``dtype``. Read from its buffers when it holds exactly that
+    type (numbers, or booleans) and no null: pyarrow's ``to_numpy`` imports pandas (0.2-0.4 s),
+    and checking that a study is cached should not cost that. Any other column (another type,
+    nulls) is converted by pyarrow."""
     chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
-    width = 1 if dtype is bool else 8 * np.dtype(dtype).itemsize
-    if any(chunk.null_count or chunk.type.bit_width != width for chunk in chunks):
+    arrow_type = pa.bool_() if dtype is bool else pa.from_numpy_dtype(dtype)
+    if any(chunk.null_count or chunk.type != arrow_type for chunk in chunks):  # converted
         return column.to_numpy(zero_copy_only=False).astype(dtype)
     parts = [np.empty(0, dtype=dtype)]
     for chunk in chunks:

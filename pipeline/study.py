@@ -286,12 +286,12 @@ def _done(index: DoneIndex, chunk: Chunk, want_files: list[bool], plan: StudyPla
         again = index.transient[hit] | (index.failed[hit] & plan.retry_failed)
         done[np.flatnonzero(done)[again]] = False
     expected = sink_files(plan.sinks)
-    written_by = sink_format(plan.sinks)
+    current = sink_format(plan.sinks)
     for i in np.flatnonzero(done):
         if not want_files[i] or not chunk.cases[i].simulated or index.failed[at[i]]:
             continue
         recorded = index.files.get(int(chunk.keys[i]), {})
-        if recorded.get(FORMAT_KEY) != written_by:  # written by other sink code: again
+        if recorded.get(FORMAT_KEY) != current:  # written by other sink code: again
             done[i] = False
             continue
         run_dir = plan.runs_dir / chunk.run_ids[i]

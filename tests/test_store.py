@@ -37,6 +37,8 @@ def test_pc_equal_is_pyarrows_equality_with_null_as_false(value):
         ([0.5, -1.0, np.inf, 3.25, 1e-300, 2.0, 8.0], pa.float64(), np.float64),
         ([True, False, True, True, False, False, True, True, False, True], pa.bool_(), bool),
         ([1.0, None, 3.0, 4.0], pa.float64(), np.float64),  # nulls: through pyarrow
+        ([3, -2, 7, 2**40, 0], pa.int64(), np.float64),  # another type: converted
+        ([1, 2, 3, 4], pa.uint64(), np.int64),
     ],
 )
 def test_column_to_numpy_is_pyarrows_to_numpy(values, type_, dtype):
