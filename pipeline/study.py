@@ -518,11 +518,13 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
         return
     names, current = sink_files(plan.sinks), sink_format(plan.sinks)
     missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
-    for chunk in plan.runs.chunks():
+    for chunk in plan.runs.chunks(columns=False):  # the cases, not the parameter columns
         for i, rid in enumerate(chunk.run_ids):
+            if rid not in wanted:
+                continue
             run_dir = plan.runs_dir / rid
-            if rid in wanted and not (  # missing, or written by other sink code
-                all((run_dir / name).is_file() for name in names) and written_by(run_dir) == current
+            if not all((run_dir / name).is_file() for name in names) or (
+                written_by(run_dir) != current  # written by other sink code
             ):
                 missing.append((rid, chunk.cases[i]))
     if not missing:
