@@ -12,7 +12,11 @@ and noisy); ratios are against baselines measured in the same run. It prints:
    and its ratio to the raw batched cost. The small sweep is timed before and after the large
    one: how much the same command's time varies is shown beside the slope (``±``), and a
    slope within twice that is said to be no measurement (a 2-core machine shared with others
-   can shift a command by a second);
+   can shift a command by a second). Beside it, the same slope of the CPU time, of the main
+   process and of its workers: their sum over the number of cores is the least wall time a run
+   of a long sweep can take however well the work is spread, which says whether a goal is
+   within reach (the wall slope of a short sweep can be lower: its extra runs fill a core that
+   the small command leaves idle);
 3. ``+study=all`` from a clean data directory, and again with every run cached;
 4. with ``--big N``: an N-run sweep without trajectories end to end (report included), its
    peak memory (all processes of the command together) and its memory sampled over time.
@@ -24,6 +28,7 @@ a minute here.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -38,30 +43,38 @@ from pathlib import Path
 import numpy as np
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
+TICKS = os.sysconf("SC_CLK_TCK")
 
 
 class TreeMemory:
-    """Samples the resident memory of a process and all its descendants (Linux ``/proc``)."""
+    """Samples the resident memory of a process and all its descendants (Linux ``/proc``), and
+    the CPU time each of them has used itself (the largest seen: what a process does in its
+    last ``every_s`` is not seen; a slope between two commands cancels it, and the pool's
+    workers are idle by then). A sample costs about 2 ms of CPU."""
 
-    def __init__(self, pid: int, every_s: float = 0.25) -> None:
+    def __init__(self, pid: int, every_s: float = 0.2) -> None:
         self.pid, self.every_s = pid, every_s
         self.samples: list[tuple[float, float]] = []  # (s since start, MB)
+        self.cpu_s: dict[int, float] = {}  # pid -> its own user + system CPU, s
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._start = time.monotonic()
         self._thread.start()
 
-    def _tree_mb(self) -> float:
+    def _sample(self) -> float:
+        """The tree's memory now, MB; records its descendants' CPU times."""
         children: dict[int, list[int]] = {}
+        cpu: dict[int, float] = {}
         for entry in os.listdir("/proc"):
             if not entry.isdigit():
                 continue
             try:
                 with open(f"/proc/{entry}/stat") as fh:
-                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
                 continue
-            children.setdefault(ppid, []).append(int(entry))
+            children.setdefault(int(fields[1]), []).append(int(entry))
+            cpu[int(entry)] = (int(fields[11]) + int(fields[12])) / TICKS
         total, todo = 0, [self.pid]
         while todo:
             pid = todo.pop()
@@ -70,12 +83,14 @@ class TreeMemory:
                     total += int(fh.read().split()[1]) * PAGE
             except OSError:
                 pass
+            if pid in cpu:
+                self.cpu_s[pid] = max(self.cpu_s.get(pid, 0.0), cpu[pid])
             todo += children.get(pid, [])
         return total / 2**20
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.samples.append((time.monotonic() - self._start, self._tree_mb()))
+            self.samples.append((time.monotonic() - self._start, self._sample()))
             self._stop.wait(self.every_s)
 
     def stop(self) -> float:
@@ -85,23 +100,41 @@ class TreeMemory:
         return max((mb for _, mb in self.samples), default=0.0)
 
 
-def command(args: list[str], cwd: Path, memory: bool = False):
-    """Wall time of ``python -m pipeline ARGS`` (and its process tree's memory samples)."""
+@dataclass(frozen=True)
+class Run:
+    """One command: its wall time, the CPU time of its main process and of the processes it
+    started (the pool's workers), s, and its process tree's memory (peak and samples, MB)."""
+
+    wall_s: float
+    main_cpu_s: float
+    workers_cpu_s: float
+    peak_mb: float
+    samples: list[tuple[float, float]]
+
+
+def command(args: list[str], cwd: Path) -> Run:
+    """Run ``python -m pipeline ARGS``: its :class:`Run`."""
+    return run_python(["-m", "pipeline", *args], cwd)
+
+
+def run_python(argv: list[str], cwd: Path) -> Run:
+    """Run ``python ARGV`` in ``cwd``: its :class:`Run`."""
     start = time.perf_counter()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline", *args],
+        [sys.executable, *argv],
         cwd=cwd,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
-    tree = TreeMemory(proc.pid) if memory else None
+    tree = TreeMemory(proc.pid)
     _, err = proc.communicate()
     elapsed = time.perf_counter() - start
-    peak = tree.stop() if tree else 0.0
+    peak = tree.stop()
     if proc.returncode != 0:
-        raise RuntimeError(f"pipeline {' '.join(args)} failed:\n{err}")
-    return elapsed, peak, (tree.samples if tree else [])
+        raise RuntimeError(f"python {' '.join(argv)} failed:\n{err}")
+    main_cpu = tree.cpu_s.pop(proc.pid, 0.0)
+    return Run(elapsed, main_cpu, sum(tree.cpu_s.values()), peak, tree.samples)
 
 
 def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
@@ -152,15 +185,29 @@ class Slope:
     per_run_s: float  #: median over repeats of (large - mean of the smalls) / extra runs
     noise_s: float  #: per run: the median spread of the smalls (one command, run twice)
     peak_mb: float  #: the largest memory of the large sweep's process tree
+    #: CPU per run, s, the same slope of the CPU time: of the main process, of its workers
+    main_cpu_s: float = math.nan
+    workers_cpu_s: float = math.nan
 
     @classmethod
     def of(cls, extra_runs: int, smalls: list[tuple[float, float]], larges: list[float],
-           peak_mb: float = 0.0) -> Slope:  # fmt: skip
-        """``smalls``: each repeat's small sweep, timed before and after its large one."""
-        pairs = zip(smalls, larges, strict=True)
-        slopes = [(t - 0.5 * (a + b)) / extra_runs for (a, b), t in pairs]
+           peak_mb: float = 0.0, cpu: tuple[float, float] = (math.nan, math.nan),
+           ) -> Slope:  # fmt: skip
+        """``smalls``: each repeat's small sweep, timed before and after its large one;
+        ``cpu``: the CPU slopes (main process, workers), s a run."""
+        slopes = [_slope(extra_runs, pair, t) for pair, t in zip(smalls, larges, strict=True)]
         spread = [abs(a - b) / extra_runs for a, b in smalls]
-        return cls(statistics.median(slopes), statistics.median(spread), peak_mb)
+        return cls(statistics.median(slopes), statistics.median(spread), peak_mb, *cpu)
+
+    def describe_cpu(self, cores: int) -> str:
+        """Where the run's time goes: the CPU a run takes in all processes together, and the
+        least wall time a run of a long sweep can take on ``cores`` cores however well the work
+        is spread. The wall slope can be lower than that: the extra runs of the large sweep
+        also fill a core that the small command leaves idle (its start, its report)."""
+        total = self.main_cpu_s + self.workers_cpu_s
+        return (f"{total * 1e3:8.3f} ms of CPU (main process {self.main_cpu_s * 1e3:.3f}, "
+                f"workers {self.workers_cpu_s * 1e3:.3f}): a long sweep on {cores} cores takes "
+                f"no less than {total / cores * 1e3:.3f} ms a run")  # fmt: skip
 
     @property
     def measured(self) -> bool:
@@ -180,17 +227,28 @@ def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slop
     """The :class:`Slope` of a command's wall time between a ``small`` and a ``large`` sweep
     (the small one timed before and after the large one, which also tells the noise), with the
     largest memory of the large sweep's process tree, MB."""
-    smalls, larges, peaks = [], [], []
+    extra = large - small
+    smalls, larges, peaks, main_cpu, workers_cpu = [], [], [], [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            before = command(sweep_args(small, trajectories, tmp / "a"), tmp)[0]
-            t_large, peak, _ = command(sweep_args(large, trajectories, tmp / "b"), tmp, True)
-            after = command(sweep_args(small, trajectories, tmp / "c"), tmp)[0]
-        smalls.append((before, after))
-        larges.append(t_large)
-        peaks.append(peak)
-    return Slope.of(large - small, smalls, larges, max(peaks))
+            before = command(sweep_args(small, trajectories, tmp / "a"), tmp)
+            big = command(sweep_args(large, trajectories, tmp / "b"), tmp)
+            after = command(sweep_args(small, trajectories, tmp / "c"), tmp)
+        smalls.append((before.wall_s, after.wall_s))
+        larges.append(big.wall_s)
+        peaks.append(big.peak_mb)
+        main_cpu.append(_slope(extra, (before.main_cpu_s, after.main_cpu_s), big.main_cpu_s))
+        workers_cpu.append(
+            _slope(extra, (before.workers_cpu_s, after.workers_cpu_s), big.workers_cpu_s)
+        )
+    cpu = (statistics.median(main_cpu), statistics.median(workers_cpu))
+    return Slope.of(extra, smalls, larges, max(peaks), cpu)
+
+
+def _slope(extra_runs: int, smalls: tuple[float, float], large: float) -> float:
+    """The extra of ``large`` over the mean of the two ``smalls``, per extra run."""
+    return (large - 0.5 * (smalls[0] + smalls[1])) / extra_runs
 
 
 def study_all_s(repeats: int) -> tuple[float, float]:
@@ -200,8 +258,8 @@ def study_all_s(repeats: int) -> tuple[float, float]:
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
             args = ["+study=all", f"paths.data={tmp / 'data'}", f"paths.reports={tmp / 'r'}"]
-            first.append(command(args, tmp)[0])
-            second.append(command(args, tmp)[0])
+            first.append(command(args, tmp).wall_s)
+            second.append(command(args, tmp).wall_s)
     return statistics.median(first), statistics.median(second)
 
 
@@ -247,17 +305,21 @@ def main(argv: list[str] | None = None) -> None:
           f"{raw['heyoka'] / raw['heyoka_batch']:6.1f}x scalar")  # fmt: skip
     sys.stdout.flush()
 
-    print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time):")
+    print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time, and of")
+    print("   the CPU time of all its processes together):")
+    cores = os.cpu_count() or 1
     plain = marginal_s(small, large, False, repeats)
     batched = raw["heyoka_batch"]
     print(f"   no trajectories ({small} -> {large})    "
           f"{plain.describe(batched, 'the batched raw cost')}   "
           f"peak memory of the process tree {plain.peak_mb:.0f} MB")  # fmt: skip
+    print(f"   {'':28}{plain.describe_cpu(cores)}")
     sys.stdout.flush()
     recorded = marginal_s(small_t, large_t, True, repeats)
     print(f"   MCAP + Rerun     ({small_t} -> {large_t})      "
           f"{recorded.describe(batched, 'the batched raw cost')}   "
           f"peak memory of the process tree {recorded.peak_mb:.0f} MB")  # fmt: skip
+    print(f"   {'':28}{recorded.describe_cpu(cores)}")
     sys.stdout.flush()
 
     if not args.quick:
@@ -267,10 +329,14 @@ def main(argv: list[str] | None = None) -> None:
         )
     if args.big:
         with tempfile.TemporaryDirectory() as tmp:
-            wall, peak, samples = command(sweep_args(args.big, False, Path(tmp)), Path(tmp), True)
+            big = command(sweep_args(args.big, False, Path(tmp)), Path(tmp))
+        wall, peak, samples = big.wall_s, big.peak_mb, big.samples
         print(f"\n4. {args.big:,}-run sweep, no trajectories, report included: {wall:6.1f} s, "
               f"{wall / args.big * 1e3:.3f} ms a run; peak memory of all its processes "
               f"{peak:.0f} MB")  # fmt: skip
+        cpu = big.main_cpu_s + big.workers_cpu_s
+        print(f"   CPU: {cpu:.1f} s, {cpu / args.big * 1e3:.3f} ms a run (main process "
+              f"{big.main_cpu_s:.1f} s, workers {big.workers_cpu_s:.1f} s)")  # fmt: skip
         step = max(1, len(samples) // 20)
         print("   memory over time (s: MB): " + ", ".join(
             f"{t:.0f}: {mb:.0f}" for t, mb in samples[::step]))  # fmt: skip

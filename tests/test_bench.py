@@ -3,6 +3,7 @@ noise is not reported as a number (``python -m pipeline.bench`` itself is run by
 
 import pytest
 
+from pipeline import bench
 from pipeline.bench import Slope
 
 
@@ -28,3 +29,32 @@ def test_a_slope_inside_the_noise_is_not_a_measurement(larges):
     assert not slope.measured
     text = slope.describe(2.0e-4, "the raw cost")
     assert "not a measurement" in text and "x the raw cost" not in text
+
+
+def test_cpu_per_run_bounds_the_wall_time_on_the_cores():
+    # 45 us of CPU a run in the main process and 232 us in the workers: 0.277 ms of CPU, so on
+    # 2 cores no less than 0.1385 ms of wall a run.
+    slope = Slope.of(90_000, [(5.0, 5.2)], [19.0], cpu=(45e-6, 232e-6))
+    text = slope.describe_cpu(2)
+    assert "0.277 ms of CPU (main process 0.045, workers 0.232)" in text
+    assert "takes no less than 0.139 ms a run" in text
+
+
+def test_a_command_reports_the_cpu_of_its_main_process_and_its_workers(tmp_path):
+    """A real command: a process pool of two workers, each busy for a while, under a main
+    process that is itself busy. Its CPU is seen in the right process, and adds up."""
+    script = tmp_path / "busy.py"
+    script.write_text(
+        "import time, concurrent.futures as cf\n"
+        "def spin(s):\n"
+        "    end = time.process_time() + s\n"
+        "    while time.process_time() < end: pass\n"
+        "if __name__ == '__main__':\n"
+        "    spin(0.6)\n"
+        "    with cf.ProcessPoolExecutor(2) as pool: list(pool.map(spin, [1.0, 1.0]))\n"
+        "    spin(0.6)\n"
+    )  # what a process does in its last sampling interval is not seen: the bounds allow it
+    run = bench.run_python([str(script)], tmp_path)
+    assert 0.7 < run.main_cpu_s < 1.6  # its own 1.2 s, without its reaped workers' 2 s
+    assert 1.3 < run.workers_cpu_s < 2.4
+    assert run.peak_mb > 0
