@@ -271,14 +271,17 @@ def study_command(argv: list[str]) -> int:
     check_overrides(overrides, multirun=flags.multirun)
     if flags.hydra:
         return _hydra_info(flags, overrides)
+    from .runner import fewer_collections
+
     jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
-    planned = [plans_of(normalize_overrides(job)) for job in jobs]  # all checked before any run
-    save_compositions()  # the input is accepted: its compositions may be kept
-    code = 0
-    for i, (job, plans) in enumerate(zip(jobs, planned, strict=True)):
-        if flags.multirun:
-            log.info("job %d of %d: %s", i + 1, len(jobs), shlex.join(job))
-        code = max(code, run_job(plans))
+    with fewer_collections():
+        planned = [plans_of(normalize_overrides(job)) for job in jobs]  # all checked first
+        save_compositions()  # the input is accepted: its compositions may be kept
+        code = 0
+        for i, (job, plans) in enumerate(zip(jobs, planned, strict=True)):
+            if flags.multirun:
+                log.info("job %d of %d: %s", i + 1, len(jobs), shlex.join(job))
+            code = max(code, run_job(plans))
     return code
 
 

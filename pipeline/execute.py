@@ -26,6 +26,7 @@ from tetherlift.engines.base import wall_budget
 
 from .config import Case, flatten
 from .files import atomic_write_text
+from .runner import fewer_collections
 from .sinks import DEFAULT_SINKS, FORMAT_FILE, FORMAT_KEY, SINKS, RunRecord, sink_format
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
@@ -144,6 +145,11 @@ def _one(case: Case, sample_dt_s: float | None) -> tuple[tl.RunResult | None, st
 
 def execute_task(task: Task) -> tuple[int, dict[str, list]]:
     """Run a task; ``(task number, result columns)``, one entry per run in task order."""
+    with fewer_collections():
+        return _execute_task(task)
+
+
+def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
     columns: dict[str, list] = {name: [] for name in (*RESULT_COLUMNS, *tl.METRIC_NAMES)}
     with wall_budget(task.max_run_s):
         outcomes = _simulate_all(task)

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import gc
 import logging
 import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -24,6 +26,52 @@ from typing import Any, Protocol
 from tetherlift.registry import Registry
 
 log = logging.getLogger("pipeline")
+
+#: The youngest generation's threshold inside :func:`fewer_collections` (Python's: 700).
+YOUNG_COLLECTION_THRESHOLD = 50_000
+_collections_lock = threading.Lock()
+_collections_depth = 0  # entries not yet left (nested, or in several threads)
+_collections_saved = gc.get_threshold()  # the settings to restore when the last one leaves
+_collections_froze = False  # whether the first entry froze (and the last exit thaws)
+
+
+@contextlib.contextmanager
+def fewer_collections() -> Iterator[None]:
+    """Python's cycle collector, told what a sweep is: the objects that exist on entry (the
+    imported modules, the configs, the compiled integrators) are frozen (never traversed
+    again), and the youngest generation is collected every 50,000 allocations instead of 700,
+    so that the many short-lived objects of a batch rarely reach the older, costly
+    generations. Around a study command (the main process) and a batch of runs (a worker);
+    nested or in several threads, the first entry sets it and the last exit restores it.
+
+    Time spent collecting, measured with ``gc.callbacks``:
+
+    - the main process of a 100,005-run fig5 sweep: 1.2-1.3 s of its 6.5-7.7 s of CPU with
+      Python's settings (9 full collections: 0.7-0.8 s); frozen, 0.79 s with a threshold of
+      2,000, 0.62 s with 10,000, 0.44 s with 50,000 (no full collection);
+    - the batched engine, 3 x 1,280 runs in one process: 17 us a run (60 collections) of about
+      300, and none with this.
+    """
+    global _collections_depth, _collections_saved, _collections_froze
+    with _collections_lock:
+        if _collections_depth == 0:
+            _collections_saved = gc.get_threshold()
+            # Thawing thaws everything: objects someone else froze are left to them.
+            _collections_froze = gc.get_freeze_count() == 0
+            if _collections_froze:
+                gc.freeze()
+            gc.set_threshold(max(YOUNG_COLLECTION_THRESHOLD, _collections_saved[0]),
+                             *_collections_saved[1:])  # fmt: skip
+        _collections_depth += 1
+    try:
+        yield
+    finally:
+        with _collections_lock:
+            _collections_depth -= 1
+            if _collections_depth == 0:
+                gc.set_threshold(*_collections_saved)
+                if _collections_froze:
+                    gc.unfreeze()
 
 
 class Executor(Protocol):
@@ -319,16 +367,17 @@ class Progress:
         )  # fmt: skip
         return ", ".join(p for p in (f"{self.failed} failed", left) if p)
 
-    def update(self, rows: list[dict]) -> None:
+    def update(self, done: int, failed: int = 0) -> None:
+        """``done`` more runs have finished, ``failed`` of them failed."""
         now = self._clock()
-        self.done += len(rows)
-        self.failed += sum(1 for r in rows if r["status"] == "failed")
+        self.done += done
+        self.failed += failed
         if self._first is None:
             self._first = (now, self.done)
         eta = self.eta_s(now)
         if self._bar is not None:
             self._bar.set_postfix_str(self._status(eta), refresh=False)
-            self._bar.update(len(rows))
+            self._bar.update(done)
             return
         if now - self._last >= self.every_s or self.done == self.total:
             self._last = now

@@ -436,9 +436,10 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
         for number, results in executor.map_unordered(execute_task, _chain(first, tasks)):
             table = _journal_table(plan, pending.pop(number).columns, results)
             buffer.append(table)
+            failed = results["status"].count("failed")
             counts["computed"] += table.num_rows
-            counts["failed"] += results["status"].count("failed")
-            progress.update([{"status": s} for s in results["status"]])
+            counts["failed"] += failed
+            progress.update(table.num_rows, failed)
             if time.monotonic() - last_flush >= JOURNAL_EVERY_S:
                 flush()
         clean = True

@@ -18,10 +18,6 @@ class Clock:
         return self.t
 
 
-def released(n: int) -> list[dict]:
-    return [{"status": "released"}] * n
-
-
 def test_the_first_eta_is_not_thrown_off_by_start_up(caplog):
     """10 s of start-up (workers, compilation), then 10 runs a second: the ETA is the time
     really left as soon as it is shown, where counting from the start made it 4 times too
@@ -31,12 +27,12 @@ def test_the_first_eta_is_not_thrown_off_by_start_up(caplog):
     stream = io.StringIO()  # not a terminal: log lines
     progress = Progress(100, "sweep", every_s=0.0, min_span_s=2.0, clock=clock, stream=stream)
     clock.t = 10.0
-    progress.update(released(10))
+    progress.update(10)
     assert progress.eta_s() is None  # one point: no rate yet
     shown = []
     for second in range(1, 10):
         clock.t = 10.0 + second
-        progress.update(released(10))
+        progress.update(10)
         shown.append((clock.t, progress.done, progress.eta_s()))
     t, done, eta = next(item for item in shown if item[2] is not None)
     assert t == 12.0  # after min_span_s of results
@@ -50,7 +46,7 @@ def test_the_first_eta_is_not_thrown_off_by_start_up(caplog):
 
 def test_failures_are_counted():
     progress = Progress(3, "sweep", stream=io.StringIO())
-    progress.update([{"status": "failed"}, {"status": "released"}])
+    progress.update(2, failed=1)
     assert (progress.done, progress.failed) == (2, 1)
 
 
@@ -60,7 +56,7 @@ def test_a_terminal_that_reports_no_width_still_shows_the_bar():
         assert os.get_terminal_size(slave).columns == 0
         with os.fdopen(os.dup(slave), "w") as stream:
             progress = Progress(4, "fig5", stream=stream)
-            progress.update(released(2))
+            progress.update(2)
             progress.close()
             stream.flush()
         output = b""
