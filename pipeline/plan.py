@@ -103,33 +103,43 @@ class RunTable:
         for name in self._sections:
             parts[name] = self._section(name, case_of, index, positions)
         order = sorted(parts)
-        simulated_order = order
-        prescribed_order = [name for name in order if name not in SIMULATION_ONLY]
-        columns_of = {name: [parts[name][0][j] for j in parts[name][1].tolist()] for name in order}
-        cases, ids = [], []
-        sha256 = hashlib.sha256
-        for row in zip(*(columns_of[name] for name in order), strict=True):
-            by = dict(zip(order, row, strict=True))
-            release = by["release"][0]
-            if isinstance(release, tl.SimulatedRelease):
-                case = Case(
-                    by["system"][0],
-                    by["orbit"][0],
-                    release,
-                    attitude=by["initial"][0],
-                    scheme=by["deployment"][0],
-                    options=by["integrator"][0],
-                )
-                used = simulated_order
+        inverse = {name: parts[name][1].tolist() for name in order}
+
+        def per_run(name: str, what: int, rows: list[int]) -> list[Any]:
+            """Each of ``rows``' section ``name`` object (``what`` 0) or JSON fragment (1)."""
+            picks = [value[what] for value in parts[name][0]]
+            of_run = inverse[name]
+            return [picks[of_run[r]] for r in rows]
+
+        released = [isinstance(v[0], tl.SimulatedRelease) for v in parts["release"][0]]
+        simulated = [released[j] for j in inverse["release"]]
+        everything = range(len(positions))
+        groups = [(list(everything), all(simulated))] if len(set(simulated)) < 2 else [
+            ([r for r in everything if simulated[r]], True),
+            ([r for r in everything if not simulated[r]], False),
+        ]  # fmt: skip
+        cases: list[Any] = [None] * len(positions)
+        ids: list[Any] = [None] * len(positions)
+        for rows, is_simulated in groups:
+            common = [per_run(name, 0, rows) for name in ("system", "orbit", "release")]
+            if is_simulated:
+                more = [per_run(name, 0, rows) for name in ("initial", "deployment", "integrator")]
+                made = list(map(Case, *common, *more))
+                used = order
             else:
-                case = Case(by["system"][0], by["orbit"][0], release)
-                used = prescribed_order
-            cases.append(case)
+                made = list(map(Case, *common))
+                used = [name for name in order if name not in SIMULATION_ONLY]
+            for r, case in zip(rows, made, strict=True):
+                cases[r] = case
             if keys is None:
-                fragments = b",".join(by[name][1] for name in used)
-                text = (b'{"model":"' + self.builder.fingerprint(case) + b'","run":{'
-                        + fragments + b"}}")  # fmt: skip
-                ids.append(sha256(text).hexdigest()[:16])
+                fragments = [per_run(name, 1, rows) for name in used]
+                fingerprint, sha256 = self.builder.fingerprint, hashlib.sha256
+                for r, case, parts_of_run in zip(
+                    rows, made, zip(*fragments, strict=True), strict=True
+                ):
+                    text = (b'{"model":"' + fingerprint(case) + b'","run":{'
+                            + b",".join(parts_of_run) + b"}}")  # fmt: skip
+                    ids[r] = sha256(text).hexdigest()[:16]
         if keys is None:
             keys = np.array([int(r, 16) for r in ids], dtype=np.uint64)
         else:  # hashed by an earlier pass: the id is the key's 16 hex digits
