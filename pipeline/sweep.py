@@ -125,6 +125,11 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
     for i, case in enumerate(cases):
         for dotted in case:
             check_key(f"study.cases[{i}]", dotted)
+            if dotted in axes:  # which of the two would win is not for a run to decide
+                raise ConfigError(
+                    f"study.cases[{i}].{dotted}: {dotted} is also a sweep axis (give it in "
+                    "study.cases or in study.sweep, not both)"
+                )
     count = len(cases) * math.prod(len(v) for v in axes.values())
     if study.get("dispersion") is not None:  # Monte Carlo samples around each case
         from .dispersion import dispersed_cases, validate_spec

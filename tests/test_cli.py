@@ -66,6 +66,11 @@ BAD_INPUT = [
     (["+study=single", "--frobnicate"], "unknown option --frobnicate"),
     (["+study=single", "--cfg"], "--cfg takes one of job, hydra, all"),
     (["reproduce", "deployment.rate_mps=5"], "reproduce runs the paper's studies as configured"),
+    # A key in a case and on a sweep axis: the planner let whichever value sorted last win.
+    (
+        ["+study=fig3", "+study.sweep.deployment.rate_mps=[5.0, 20.0]"],
+        "study.cases[0].deployment.rate_mps: deployment.rate_mps is also a sweep axis",
+    ),
     (["report", "fig9"], "unknown study 'fig9'"),
     (["report", "fig5"], "run python -m pipeline +study=fig5 first"),
 ]

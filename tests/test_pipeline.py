@@ -306,3 +306,23 @@ def test_the_planner_gives_every_run_its_own_id_and_columns_however_small_its_ca
     rates = [v for c in chunks for v in c.columns["effective_rate_mps"]]
     assert rates == [build_case(run).derived()["effective_rate_mps"] for run in runs]
     assert len(set(rates)) == 15
+
+
+def test_a_chunk_mixing_simulated_and_prescribed_runs_gives_each_its_own_case_and_id(tmp_path):
+    """A study whose cases mix release modes: the chunk makes the two kinds' cases and ids
+    apart and puts them back in plan order (chunks of 3: one holds both kinds). Each
+    run's id is the one its own config hashes to, and its case is built from that config."""
+    args = ["+study=fig5", "~release.max_wait_orbits",
+            "+study.cases=[{deployment.rate_mps: 15.0}, {release.mode: prescribed, "
+            "release.pitch_rate: 0.1}, {deployment.rate_mps: 25.0}]",
+            "~study.sweep.deployment.rate_mps", "study.sweep.initial.roll_deg=[0.0, 10.0]",
+            f"paths.data={tmp_path}"]  # fmt: skip
+    runs, _ = expand_study(compose_plain(*args))
+    chunks = list(plan_study(compose_plain(*args)).runs.chunks(size=3))
+    kinds = [type(case.release).__name__ for c in chunks for case in c.cases]
+    assert "PrescribedRelease" in kinds and "SimulatedRelease" in kinds
+    assert any(len({type(case.release) for case in c.cases}) == 2 for c in chunks)
+    unique = list(dict.fromkeys(_rid(run) for run in runs))
+    assert [i for c in chunks for i in c.run_ids] == unique
+    built = {_rid(run): build_case(run) for run in runs}
+    assert [case for c in chunks for case in c.cases] == [built[i] for i in unique]
