@@ -27,7 +27,7 @@ from tetherlift.engines.base import wall_budget
 from .config import Case, flatten
 from .files import atomic_write_text
 from .runner import fewer_collections
-from .sinks import DEFAULT_SINKS, FORMAT_FILE, FORMAT_KEY, SINKS, RunRecord, sink_format
+from .sinks import DEFAULT_SINKS, FORMAT_FILE, FORMAT_KEY, SINKS, RunRecord, files_stamp
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
@@ -93,9 +93,9 @@ def result_row(
 
 def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.RunResult) -> dict:
     """One file per sink in ``run_dir``, each written atomically; ``{file name: bytes}``, and
-    under ``FORMAT_KEY`` what wrote them (:func:`pipeline.sinks.sink_format`)."""
+    under ``FORMAT_KEY`` what they are (:func:`pipeline.sinks.files_stamp`)."""
     record = RunRecord(spec.run_id, spec.study, spec.run, case.system, result)
-    sizes: dict[str, int | str] = {FORMAT_KEY: sink_format(tuple(spec.sinks))}
+    sizes: dict[str, int | str] = {FORMAT_KEY: files_stamp(spec.sinks, spec.sample_dt_s)}
     for name in spec.sinks:
         sink = SINKS[name]
         path = run_dir / sink.file_name

@@ -36,7 +36,7 @@ from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import FORMAT_KEY, SINKS, sink_files, sink_format, written_by
+from .sinks import FORMAT_KEY, SINKS, files_stamp, sink_files, written_by
 from .store import (
     DoneIndex,
     Journal,
@@ -286,12 +286,12 @@ def _done(index: DoneIndex, chunk: Chunk, want_files: list[bool], plan: StudyPla
         again = index.transient[hit] | (index.failed[hit] & plan.retry_failed)
         done[np.flatnonzero(done)[again]] = False
     expected = sink_files(plan.sinks)
-    current = sink_format(plan.sinks)
+    current = files_stamp(plan.sinks, plan.sample_dt_s)
     for i in np.flatnonzero(done):
         if not want_files[i] or not chunk.cases[i].simulated or index.failed[at[i]]:
             continue
         recorded = index.files.get(int(chunk.keys[i]), {})
-        if recorded.get(FORMAT_KEY) != current:  # written by other sink code: again
+        if recorded.get(FORMAT_KEY) != current:  # other sink code, or other sampling: again
             done[i] = False
             continue
         run_dir = plan.runs_dir / chunk.run_ids[i]
@@ -517,7 +517,7 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
     wanted = set(extrema_run_ids(plan))
     if not wanted:
         return
-    names, current = sink_files(plan.sinks), sink_format(plan.sinks)
+    names, current = sink_files(plan.sinks), files_stamp(plan.sinks, plan.sample_dt_s)
     missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
     for chunk in plan.runs.chunks(columns=False):  # the cases, not the parameter columns
         for i, rid in enumerate(chunk.run_ids):
@@ -525,7 +525,7 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
                 continue
             run_dir = plan.runs_dir / rid
             if not all((run_dir / name).is_file() for name in names) or (
-                written_by(run_dir) != current  # written by other sink code
+                written_by(run_dir) != current  # other sink code, or other sampling
             ):
                 missing.append((rid, chunk.cases[i]))
     if not missing:

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -286,6 +287,38 @@ def test_extrema_recordings_written_by_other_sink_code_are_written_again(tmp_pat
     after = {rrd: rrd.stat().st_mtime_ns for rrd in rrds}
     assert cli(*args, cwd=tmp_path).returncode == 0
     assert {rrd: rrd.stat().st_mtime_ns for rrd in rrds} == after  # and then left alone
+
+
+def _sample_spacing_s(mcap: Path) -> float:
+    from pipeline.sinks.mcap.reader import read_state_series
+
+    return float(np.median(np.diff(read_state_series(mcap)["t_s"])))
+
+
+def test_recordings_sampled_otherwise_are_written_again(tmp_path, cli):
+    """The files are stamped with the sampling they were written at: asked for
+    ``outputs.sample_dt_s=10`` after a command at 5 s, the cached runs' trajectories are
+    written again at 10 s (they were served at 5 s), and then left alone."""
+    args = ("+study=fig3", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0  # fig3 samples every 5 s
+    mcaps = sorted((tmp_path / "d/fig3/runs").glob("*/trajectory.mcap"))
+    assert len(mcaps) == 2 and {_sample_spacing_s(m) for m in mcaps} == {5.0}
+    again = cli(*args, "outputs.sample_dt_s=10", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert computed(again.stderr) == 2
+    assert {_sample_spacing_s(m) for m in mcaps} == {10.0}
+    assert computed(cli(*args, "outputs.sample_dt_s=10", cwd=tmp_path).stderr) == 0
+
+
+def test_extrema_recordings_sampled_otherwise_are_written_again(tmp_path, cli):
+    """The same for the extrema a study keeps after its sweep (stamped beside their files)."""
+    args = ("+study=fig5", "study.sweep.deployment.rate_mps.step=4.0", "paths.data=d",
+            "paths.reports=r")  # fmt: skip
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    mcaps = sorted((tmp_path / "d/fig5/runs").glob("*/trajectory.mcap"))
+    assert mcaps and {_sample_spacing_s(m) for m in mcaps} == {20.0}
+    assert cli(*args, "outputs.sample_dt_s=40", cwd=tmp_path).returncode == 0
+    assert {_sample_spacing_s(m) for m in mcaps} == {40.0}
 
 
 def _no_processes_in_group(pgid: int) -> bool:

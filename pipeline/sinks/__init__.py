@@ -5,9 +5,10 @@ writes in the run's directory (``data/STUDY/runs/RUN_ID/``), ``write(path, recor
 writes that file atomically, and ``is_complete(path)``, which tells a whole file from a
 damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
 cache check, the report and replay ask the sinks for their files. The journal records, beside
-each run's file sizes, what wrote them (:func:`sink_format`, a hash of the sinks' code), and
-so does a ``.written_by`` file beside them: a file written by a sink since changed is written
-again, as a missing or truncated one is.
+each run's file sizes, what they are (:func:`files_stamp`: a hash of the sinks' code, and the
+trajectory's sampling), and so does a ``.written_by`` file beside them: a file written by a
+sink since changed, or sampled at another ``outputs.sample_dt_s``, is written again, as a
+missing or truncated one is.
 
 ==========  =====================  ===========================================
 name        file                   for
@@ -77,7 +78,7 @@ def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
     return [BUILTIN_FILES.get(name) or SINKS[name].file_name for name in names]
 
 
-#: The key of :func:`sink_format` in a run's journaled ``{file name: bytes}``.
+#: The key of :func:`files_stamp` in a run's journaled ``{file name: bytes}``.
 FORMAT_KEY = "#format"
 #: The same, beside the files in the run's directory (for the runs a study adds after its
 #: sweep, e.g. the extrema of ``outputs.trajectories=extrema:COLUMN``, which the journal
@@ -86,7 +87,7 @@ FORMAT_FILE = ".written_by"
 
 
 def written_by(run_dir: Path) -> str | None:
-    """The :func:`sink_format` that wrote the files of ``run_dir`` (None: not known)."""
+    """The :func:`files_stamp` of the files of ``run_dir`` (None: not known)."""
     try:
         return (Path(run_dir) / FORMAT_FILE).read_text(encoding="ascii").strip()
     except (OSError, UnicodeDecodeError):
@@ -114,6 +115,14 @@ def sink_format(names: tuple[str, ...]) -> str:
             source = inspect.getsourcefile(type(SINKS[name])) or ""
             digest.update(Path(source).read_bytes() if source else name.encode())
     return digest.hexdigest()[:16]
+
+
+def files_stamp(names: tuple[str, ...] | list[str], sample_dt_s: float) -> str:
+    """What a run's files are: written by the sinks ``names`` (:func:`sink_format`) from a
+    trajectory sampled every ``sample_dt_s`` seconds. A cached run whose files have another
+    stamp is written again: asked for 1 s samples, a user must not be given the 5 s ones of
+    an earlier command."""
+    return f"{sink_format(tuple(names))}@{float(sample_dt_s)!r}"
 
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
