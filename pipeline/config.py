@@ -17,6 +17,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -370,6 +371,23 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             flat[dotted] = value
     return flat
+
+
+def run_config_of(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's nested run config from its metrics row: the dotted columns of the run sections
+    (``deployment.rate_mps`` -> ``{"deployment": {"rate_mps": ...}}``), missing values (a
+    column another run of the table has) left out."""
+    tree: dict[str, Any] = {}
+    for key, value in row.items():
+        section = str(key).partition(".")[0]
+        if section not in SECTIONS or "." not in str(key):
+            continue
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            continue
+        if hasattr(value, "item"):  # NumPy scalar -> Python
+            value = value.item()
+        set_dotted(tree, str(key), value)
+    return tree
 
 
 def set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import glob
 import hashlib
-import math
 import os
 import shutil
 import signal
@@ -41,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .config import run_config_of
 from .errors import EXIT_BAD_INPUT
 from .sinks import BUILTIN_FILES
 
@@ -122,25 +122,6 @@ def study_rows(study_dir: Path):
     if not table.is_file():
         raise ReplayError(f"no metrics.parquet in {study_dir}")
     return pd.read_parquet(table), read_provenance(table)
-
-
-def run_config_of(row: Mapping[str, Any]) -> dict[str, Any]:
-    """A run's nested run config from its metrics row: the dotted columns of the run sections
-    (``deployment.rate_mps`` -> ``{"deployment": {"rate_mps": ...}}``), missing values (a
-    column another run of the table has) left out."""
-    from .config import SECTIONS, set_dotted
-
-    tree: dict[str, Any] = {}
-    for key, value in row.items():
-        section = str(key).partition(".")[0]
-        if section not in SECTIONS or "." not in str(key):
-            continue
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            continue
-        if hasattr(value, "item"):  # NumPy scalar -> Python
-            value = value.item()
-        set_dotted(tree, str(key), value)
-    return tree
 
 
 def _sampling(provenance: Mapping[str, Any]) -> float:

@@ -29,7 +29,8 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .config import ConfigError
+from .config import ConfigError, build_case, run_config_of
+from .config import run_id as model_run_id
 from .errors import Interrupted
 from .execute import Task, execute_task
 from .files import remove_stale_temps
@@ -461,12 +462,45 @@ def _write_table(plan: StudyPlan, journal: Journal) -> None:
     meta = provenance(plan.config)
     record = json.loads(meta[b"tetherlift"])
     keys = plan.keys
-    if plan.accumulate:  # every run journaled here, in the order first journaled
-        journaled = journal.index().keys
-        keys = np.concatenate([plan.keys, np.setdiff1d(journaled, plan.keys)])
+    if plan.accumulate:  # every run of this model journaled here, the plan's first
+        others = np.setdiff1d(journal.index().keys, plan.keys)
+        current = _this_models_runs(journal, others)
+        if len(current) < len(others):
+            left = len(others) - len(current)
+            log.info(
+                "study %s: %d journaled run%s of another version of the model (or of a config "
+                "it no longer accepts) left out of the table; the journal keeps %s",
+                plan.name, left, "" if left == 1 else "s", "it" if left == 1 else "them",
+            )  # fmt: skip
+        keys = np.concatenate([plan.keys, current])
     record["plan_sha256"] = plan.digest()
     meta = {b"tetherlift": json.dumps(record, default=str).encode()}
     journal.write_table(plan.table_path, keys, meta)
+
+
+def _this_models_runs(journal: Journal, keys: np.ndarray) -> np.ndarray:
+    """Those of the journaled ``keys`` whose parameters the current model gives that run id.
+
+    A table that accumulates every run (``+study=single``) must not show the numbers of an
+    older model as if they were this one's: after an edit to the equations, a run of the same
+    parameters has a new id, and the old row would sit beside it under one provenance. Each
+    row is built again from its parameter columns (a few tens of microseconds a run)."""
+    wanted, kept = set(keys.tolist()), set()
+    for part in journal.parts():
+        in_part = np.isin(journal._keys(part), keys)
+        if not in_part.any():
+            continue
+        rows = read_table(part).filter(pa.array(in_part)).to_pylist()
+        for row in rows:
+            key = int(row["run_id"], 16)
+            if key not in wanted or key in kept:
+                continue
+            try:
+                if model_run_id(build_case(run_config_of(row))) == row["run_id"]:
+                    kept.add(key)
+            except (ConfigError, ValueError):  # a config this code refuses: not its run
+                pass
+    return keys[np.isin(keys, np.fromiter(kept, dtype=np.uint64, count=len(kept)))]
 
 
 def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:

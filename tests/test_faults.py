@@ -321,6 +321,36 @@ def test_extrema_recordings_sampled_otherwise_are_written_again(tmp_path, cli):
     assert {_sample_spacing_s(m) for m in mcaps} == {40.0}
 
 
+def test_an_accumulated_table_leaves_out_the_runs_of_another_model(tmp_path, cli):
+    """``+study=single`` keeps every run journaled in its table, but only this model's: after
+    an edit to the equations, a journaled run of the same parameters has another id, and its
+    row (the old model's numbers) must not sit in the table as if the current model gave it.
+    Injected here by giving the journaled run an id that no config hashes to now."""
+    args = ("+study=single", "paths.data=d", "paths.reports=r")
+    assert cli(*args, "deployment.rate_mps=10", cwd=tmp_path).returncode == 0
+    assert cli(*args, "deployment.rate_mps=11", cwd=tmp_path).returncode == 0
+    older = "0123456789abcdef"  # the rate-10 run, as an older model identified it
+    for part in sorted((tmp_path / "d/single/.journal").glob("part-*.parquet")):
+        journal = pq.read_table(part)
+        rates = journal.column("deployment.rate_mps").to_pylist()
+        given = journal.column("run_id").to_pylist()
+        ids = [older if rate == 10.0 else rid for rate, rid in zip(rates, given, strict=True)]
+        journal = journal.set_column(journal.schema.get_field_index("run_id"), "run_id",
+                                     pa.array(ids, pa.string()))  # fmt: skip
+        keys = pa.array([int(rid, 16) for rid in ids], pa.uint64())
+        journal = journal.set_column(journal.schema.get_field_index("run_key"), "run_key", keys)
+        pq.write_table(journal, part)
+    out = cli(*args, "deployment.rate_mps=12", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "1 journaled run of another version of the model" in out.stderr
+    assert list(table(tmp_path, "single")["deployment.rate_mps"]) == [12.0, 11.0]
+    journaled = pa.concat_tables(
+        pq.read_table(p, columns=["run_id"])
+        for p in (tmp_path / "d/single/.journal").glob("part-*.parquet")
+    )
+    assert older in journaled.column("run_id").to_pylist()  # kept, not deleted
+
+
 def _no_processes_in_group(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)
