@@ -27,7 +27,15 @@ from tetherlift.engines.base import wall_budget
 from .config import Case, flatten
 from .files import atomic_write_text
 from .runner import fewer_collections
-from .sinks import DEFAULT_SINKS, FORMAT_FILE, FORMAT_KEY, SINKS, RunRecord, files_stamp
+from .sinks import (
+    DEFAULT_SINKS,
+    FORMAT_FILE,
+    FORMAT_KEY,
+    SINKS,
+    RunRecord,
+    files_stamp,
+    sink_files,
+)
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
@@ -103,6 +111,10 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
         if not sink.is_complete(path):  # a writer thread that met a full disk stays silent
             raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
         sizes[sink.file_name] = path.stat().st_size
+    # Another sink's file here is an older command's, which the new stamp does not describe
+    # (outputs.sinks has dropped it since): gone, so that nothing reads it as this run's.
+    for name in sink_files([name for name in SINKS if name not in spec.sinks]):
+        (run_dir / name).unlink(missing_ok=True)
     atomic_write_text(run_dir / FORMAT_FILE, f"{sizes[FORMAT_KEY]}\n")
     return sizes
 

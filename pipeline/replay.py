@@ -42,7 +42,7 @@ from typing import Any
 
 from .config import run_config_of
 from .errors import EXIT_BAD_INPUT
-from .sinks import BUILTIN_FILES
+from .sinks import BUILTIN_FILES, SINKS
 
 RECORDING_NAME = BUILTIN_FILES["rerun"]
 DEFAULT_WEB_PORT = 9090
@@ -129,6 +129,14 @@ def _sampling(provenance: Mapping[str, Any]) -> float:
     return float(outputs.get("sample_dt_s", 20.0))
 
 
+def _sinks(provenance: Mapping[str, Any]) -> tuple[str, ...]:
+    """The study's sinks and Rerun's: the run's directory then holds what the study would
+    have written, and the recording (a file of another sink would be removed as stale)."""
+    outputs = (provenance.get("study_config") or {}).get("outputs") or {}
+    known = [name for name in outputs.get("sinks") or [] if name in SINKS]
+    return tuple(dict.fromkeys([*known, "rerun"]))
+
+
 def recompute(ref: RunRef) -> Path:
     """Simulate a run again from its stored config and write its recording (atomically) into
     its run directory; the same file the sweep would have written. Returns the path."""
@@ -151,7 +159,7 @@ def recompute(ref: RunRef) -> Path:
     dt_s = _sampling(provenance)
     result = case.simulate(dt_s)
     spec = RunSpec(ref.run_id, ref.study, case.run_config(), str(ref.study_dir / "runs"),
-                   dt_s, ("rerun",))  # fmt: skip
+                   dt_s, _sinks(provenance))  # fmt: skip
     write_trajectory_files(ref.run_dir, spec, case, result)
     return ref.recording
 

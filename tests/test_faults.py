@@ -321,6 +321,26 @@ def test_extrema_recordings_sampled_otherwise_are_written_again(tmp_path, cli):
     assert {_sample_spacing_s(m) for m in mcaps} == {40.0}
 
 
+def test_a_sink_dropped_since_leaves_no_file_of_an_older_command(tmp_path, cli):
+    """``outputs.sinks`` narrowed to Rerun alone (at another sampling): the runs are written
+    again, and their old ``trajectory.mcap`` (5 s samples, not this command's) is removed,
+    so the report does not draw Fig. 3 from it, nor keep the figure it drew before: it says
+    the trajectories are missing."""
+    args = ("+study=fig3", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    runs = sorted((tmp_path / "d/fig3/runs").iterdir())
+    assert all((run / "trajectory.mcap").is_file() for run in runs)
+    out = cli(*args, "outputs.sinks=[rerun]", "outputs.sample_dt_s=10", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert computed(out.stderr) == 2
+    assert not any((run / "trajectory.mcap").exists() for run in runs)
+    assert all((run / "recording.rrd").is_file() for run in runs)
+    assert "no trajectory" in out.stderr
+    # Nor does the index show the figure an earlier build drew from the old files.
+    assert not (tmp_path / "r/fig3.png").exists() and not (tmp_path / "r/fig3.svg").exists()
+    assert "*Not built (no plottable data" in (tmp_path / "r/index.md").read_text()
+
+
 def test_an_accumulated_table_leaves_out_the_runs_of_another_model(tmp_path, cli):
     """``+study=single`` keeps every run journaled in its table, but only this model's: after
     an edit to the equations, a journaled run of the same parameters has another id, and its

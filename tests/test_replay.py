@@ -17,6 +17,7 @@ import rerun as rr
 
 from pipeline import replay as replay_module
 from pipeline.__main__ import compose_plain
+from pipeline.sinks import files_stamp, written_by
 from pipeline.study import plan_study, plan_tasks, run_ids, run_plan
 
 RATES = [13.3, 17.8]
@@ -80,6 +81,10 @@ def test_the_recomputed_recording_equals_the_sweeps(kept, not_kept):
     assert recomputed.is_file()
     assert _canonical(recomputed) == _canonical(written)
     assert replay_module.recording_for(run_id, data_b) == recomputed  # now kept: found
+    # The directory holds what the study would have written (its sinks: both), stamped so.
+    run_dir = recomputed.parent
+    assert (run_dir / "trajectory.mcap").is_file()
+    assert written_by(run_dir) == files_stamp(("mcap", "rerun"), plan_b.sample_dt_s)
 
 
 def test_run_config_of_a_row_is_the_canonical_config(not_kept):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import glob
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -91,7 +92,10 @@ def build_report(
     with exclusive(reports_dir, f"report {reports_dir}"):
         paths: list[Path] = []
         for study in selected:
-            paths += MODULES[study].render(data, reports_dir)
+            written = MODULES[study].render(data, reports_dir)
+            if not written:  # data, but nothing to draw (no trajectories): an older figure
+                _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)  # is not of this data
+            paths += written
         claims = []
         for study in available:
             note = configuration_note(data, study)
@@ -100,6 +104,16 @@ def build_report(
         paths.append(write_claims(reports_dir / "claims.json", claims + carried))
         paths.append(write_index(data, reports_dir, MODULES, claims + carried))
     return paths
+
+
+def _remove_artefacts(reports_dir: Path, artefact: str) -> None:
+    """A study's files in ``reports_dir`` (``fig3.png``, ``fig3.svg``, ``fig5_extrema.csv``,
+    ...: its artefact's stem, then a dot or an underscore). The index would otherwise show an
+    earlier build's figure as this data's."""
+    stem = glob.escape(Path(artefact).stem)
+    for pattern in (f"{stem}.*", f"{stem}_*"):
+        for old in reports_dir.glob(pattern):
+            old.unlink(missing_ok=True)
 
 
 def _carried_claims(reports_dir: Path, fresh_artefacts: list[str]) -> list[dict]:
