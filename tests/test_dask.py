@@ -275,3 +275,21 @@ def test_a_tls_scheduler_runs_a_study_and_refuses_plain_tcp(process_reference, t
     finally:
         for proc in reversed(procs):
             _stop(proc)
+
+
+def test_shipped_files_replace_those_of_a_sink_dropped_since(cluster, tmp_path):
+    """Shipped to the client, a run's files are all its stamp describes: an older command's
+    ``trajectory.mcap`` in the client's run directory goes when only Rerun is kept now."""
+    local, _ = cluster
+    plan = plan_study(compose_plain(
+        "+study=fig3", "outputs.sample_dt_s=60", "outputs.sinks=[rerun]", "runner=dask",
+        f"runner.address={local.scheduler_address}", "runner.ship_trajectories=true",
+        f"paths.data={tmp_path}/d",
+    ))  # fmt: skip
+    stale = [tmp_path / "d/fig3/runs" / run_id / "trajectory.mcap" for run_id in run_ids(plan)]
+    for path in stale:
+        path.parent.mkdir(parents=True)
+        path.write_bytes(b"an older command's")
+    run_plan(plan)
+    assert not any(path.exists() for path in stale)
+    assert all((path.parent / "recording.rrd").stat().st_size > 0 for path in stale)
