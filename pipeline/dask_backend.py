@@ -116,17 +116,14 @@ def _write_shipped(files: list[tuple[str, bytes]]) -> None:
     """On the client: each shipped file, atomically (temporary name, then rename). In a run
     directory written again, another sink's file (an older command's) is removed, as the
     worker removed it from its scratch copy (:func:`pipeline.execute.write_trajectory_files`)."""
-    from .sinks import SINKS, sink_files
+    from .sinks import remove_other_sinks_files
 
     shipped: dict[Path, set[str]] = {}
     for target, data in files:
         atomic_write_bytes(target, data)
         shipped.setdefault(Path(target).parent, set()).add(Path(target).name)
-    known = sink_files(list(SINKS))
     for run_dir, names in shipped.items():
-        for name in known:
-            if name not in names:
-                (run_dir / name).unlink(missing_ok=True)
+        remove_other_sinks_files(run_dir, names)
 
 
 class DaskExecutor:

@@ -34,6 +34,7 @@ from .sinks import (
     SINKS,
     RunRecord,
     files_stamp,
+    remove_other_sinks_files,
     sink_files,
 )
 
@@ -111,10 +112,7 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
         if not sink.is_complete(path):  # a writer thread that met a full disk stays silent
             raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
         sizes[sink.file_name] = path.stat().st_size
-    # Another sink's file here is an older command's, which the new stamp does not describe
-    # (outputs.sinks has dropped it since): gone, so that nothing reads it as this run's.
-    for name in sink_files([name for name in SINKS if name not in spec.sinks]):
-        (run_dir / name).unlink(missing_ok=True)
+    remove_other_sinks_files(run_dir, sink_files(spec.sinks))
     atomic_write_text(run_dir / FORMAT_FILE, f"{sizes[FORMAT_KEY]}\n")
     return sizes
 

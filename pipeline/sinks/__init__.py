@@ -24,7 +24,7 @@ import functools
 import hashlib
 import importlib.metadata
 import inspect
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -115,6 +115,15 @@ def sink_format(names: tuple[str, ...]) -> str:
             source = inspect.getsourcefile(type(SINKS[name])) or ""
             digest.update(Path(source).read_bytes() if source else name.encode())
     return digest.hexdigest()[:16]
+
+
+def remove_other_sinks_files(run_dir: Path, kept: Collection[str]) -> None:
+    """Remove from ``run_dir`` every sink's file but those ``kept``: another is an older
+    command's (of a sink ``outputs.sinks`` has dropped since), which the run's new stamp does
+    not describe, and nothing may read it as this run's."""
+    for name in sink_files(list(SINKS)):
+        if name not in kept:
+            (Path(run_dir) / name).unlink(missing_ok=True)
 
 
 def files_stamp(names: tuple[str, ...] | list[str], sample_dt_s: float) -> str:
