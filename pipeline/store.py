@@ -242,6 +242,16 @@ class Journal:
             row_of[positions] = np.flatnonzero(hit)
         return part_of, row_of, parts
 
+    def rows(self, keys: np.ndarray) -> list[dict[str, Any]]:
+        """The latest journal row of each of ``keys`` (uint64) that the journal holds, as
+        dicts, part by part (each part read once)."""
+        part_of, row_of, parts = self._winners(keys)
+        out: list[dict[str, Any]] = []
+        for i in np.unique(part_of[part_of >= 0]).tolist():
+            mine = row_of[part_of == i]
+            out += read_table(parts[i]).take(pa.array(mine)).to_pylist()
+        return out
+
     def write_table(self, path: Path, plan_keys: np.ndarray, metadata: dict[bytes, bytes]) -> None:
         """Write the rows of the runs ``plan_keys`` (uint64, plan order) to ``path``,
         streaming: row groups in plan order, each part read once, kept only while needed."""

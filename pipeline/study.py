@@ -485,21 +485,13 @@ def _this_models_runs(journal: Journal, keys: np.ndarray) -> np.ndarray:
     older model as if they were this one's: after an edit to the equations, a run of the same
     parameters has a new id, and the old row would sit beside it under one provenance. Each
     row is built again from its parameter columns (a few tens of microseconds a run)."""
-    wanted, kept = set(keys.tolist()), set()
-    for part in journal.parts():
-        in_part = np.isin(journal._keys(part), keys)
-        if not in_part.any():
-            continue
-        rows = read_table(part).filter(pa.array(in_part)).to_pylist()
-        for row in rows:
-            key = int(row["run_id"], 16)
-            if key not in wanted or key in kept:
-                continue
-            try:
-                if model_run_id(build_case(run_config_of(row))) == row["run_id"]:
-                    kept.add(key)
-            except (ConfigError, ValueError):  # a config this code refuses: not its run
-                pass
+    kept: set[int] = set()
+    for row in journal.rows(keys):
+        try:
+            if model_run_id(build_case(run_config_of(row))) == row["run_id"]:
+                kept.add(int(row["run_id"], 16))
+        except (ConfigError, ValueError):  # a config this code refuses: not its run
+            pass
     return keys[np.isin(keys, np.fromiter(kept, dtype=np.uint64, count=len(kept)))]
 
 
