@@ -46,7 +46,7 @@ PAGE = os.sysconf("SC_PAGE_SIZE")
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
-class TreeMemory:
+class TreeSampler:
     """Samples the resident memory of a process and all its descendants (Linux ``/proc``), and
     the CPU time each of them has used itself (the largest seen: what a process does in its
     last ``every_s`` is not seen; a slope between two commands cancels it, and the pool's
@@ -62,7 +62,7 @@ class TreeMemory:
         self._thread.start()
 
     def _sample(self) -> float:
-        """The tree's memory now, MB; records its descendants' CPU times."""
+        """The tree's memory now, MB; records the CPU time of each of its processes."""
         children: dict[int, list[int]] = {}
         cpu: dict[int, float] = {}
         for entry in os.listdir("/proc"):
@@ -127,7 +127,7 @@ def run_python(argv: list[str], cwd: Path) -> Run:
         stderr=subprocess.PIPE,
         text=True,
     )
-    tree = TreeMemory(proc.pid)
+    tree = TreeSampler(proc.pid)
     _, err = proc.communicate()
     elapsed = time.perf_counter() - start
     peak = tree.stop()
