@@ -38,6 +38,33 @@ def test_release_anomaly_from_keplers_equation_matches_the_simulated_cm(elliptic
     assert true_anomaly_after_deg(30.0, 0.0, 1000.0, 1e-3) == pytest.approx(30 + math.degrees(1))
 
 
+def test_keplers_equation_on_arrays_solves_each_element():
+    """The report solves Kepler's equation for every run at once: each element's true
+    anomaly satisfies it (independently: back to the mean anomaly), and NaN stays NaN."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    nu0 = rng.uniform(0.0, 360.0, 2000)
+    e = rng.choice([0.0, 0.05, 0.3, 0.7, 0.95], nu0.size)
+    t_s, n = rng.uniform(0.0, 2e4, nu0.size), 1e-3
+    t_s[::50] = math.nan  # runs without a release
+    nu = true_anomaly_after_deg(nu0, e, t_s, n)
+
+    def mean_anomaly(nu_deg, e):
+        half = np.radians(nu_deg) / 2
+        big_e = 2.0 * np.arctan2(np.sqrt(1 - e) * np.sin(half), np.sqrt(1 + e) * np.cos(half))
+        return big_e - e * np.sin(big_e)
+
+    done = mean_anomaly(nu, e) - mean_anomaly(nu0, e)  # the mean anomaly swept, mod 2 pi
+    wanted = n * t_s
+    ok = np.isfinite(t_s)
+    assert np.all(np.isnan(nu[~ok])) and np.all((nu[ok] >= 0.0) & (nu[ok] < 360.0))
+    miss = (done[ok] - wanted[ok] + math.pi) % (2 * math.pi) - math.pi
+    assert np.max(np.abs(miss)) < 1e-9
+    one = true_anomaly_after_deg(float(nu0[1]), float(e[1]), float(t_s[1]), n)
+    assert isinstance(one, float) and one == pytest.approx(nu[1], abs=1e-12)
+
+
 def test_small_study_end_to_end(tmp_path):
     args = ["+study=elliptic", "study.sweep.orbit.eccentricity=[0.0, 0.2]",
             "study.sweep.orbit.true_anomaly_deg=[0.0, 90.0, 180.0, 270.0]",

@@ -99,10 +99,9 @@ def max_abs_in_window(t_s, values, t0: float, t1: float) -> float:
     return float(np.max(np.abs(v[sel])))
 
 
-def implied_r2_km(
-    perigee_km: float, e: float, apogee_gain_km: float, a_gain_km: float, from_perigee: bool
-) -> float:
-    """``r2`` implied by a Table 1 row for a release at perigee with the tether vertical.
+def implied_r2_km(perigee_km, e, apogee_gain_km, a_gain_km, from_perigee: bool):
+    """``r2`` implied by a Table 1 row for a release at perigee with the tether vertical
+    (numbers, or arrays of rows).
 
     The release point ``r_p + r2`` is the new perigee, so ``2 a2 = (r_p + r2) + Ra2``:
     ``r2 = 2 (a + da) - Ra2 - r_p`` with ``Ra2 = r_p + gain`` (gain from the perigee radius) or

@@ -91,15 +91,16 @@ def build_report(
     # One writer at a time: two studies finishing together share the index and claims.
     with exclusive(reports_dir, f"report {reports_dir}"):
         paths: list[Path] = []
-        for study in selected:
-            written = MODULES[study].render(data, reports_dir)
-            if not written:  # data, but nothing to draw (no trajectories): an older figure
-                _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)  # is not of this data
-            paths += written
         claims = []
-        for study in available:
+        for study in available:  # a study's figure and claims, then the next study's
+            if study in selected:
+                written = MODULES[study].render(data, reports_dir)
+                if not written:  # data, but nothing to draw (no trajectories): an older
+                    _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)  # figure is not
+                paths += written  # of this data
             note = configuration_note(data, study)
             claims += [{**c, "configuration": note} for c in MODULES[study].claims(data)]
+            data.forget()  # before the next study's columns are read
         carried = _carried_claims(reports_dir, [MODULES[s].ARTEFACT for s in available])
         paths.append(write_claims(reports_dir / "claims.json", claims + carried))
         paths.append(write_index(data, reports_dir, MODULES, claims + carried))

@@ -222,6 +222,14 @@ class ReportData:
         table = self._metrics[study]
         return None if table is None else table.frame(columns)
 
+    def forget(self) -> None:
+        """Let go of every table, trajectory and measurement read so far (they are read again
+        if asked for): the report builds one study at a time, and a million-row study's
+        columns need not stay in memory beside the next one's."""
+        self._metrics.clear()
+        self._trajectories.clear()
+        self._memo.clear()
+
     def studies_with_data(self) -> list[str]:
         return [s for s in STUDIES if has_rows(self.data_dir, s)]
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 import tetherlift as tl
@@ -35,45 +36,57 @@ CAPTION = (
 )
 
 
-def true_anomaly_after_deg(nu0_deg: float, e: float, t_s: float, n: float) -> float:
-    """True anomaly (deg, in [0, 360)) ``t_s`` after ``nu0_deg`` on a Keplerian orbit."""
-    nu0 = math.radians(nu0_deg)
-    big_e0 = 2.0 * math.atan2(
-        math.sqrt(1 - e) * math.sin(nu0 / 2), math.sqrt(1 + e) * math.cos(nu0 / 2)
-    )
-    mean = big_e0 - e * math.sin(big_e0) + n * t_s
-    big_e = mean
-    for _ in range(50):  # Newton on Kepler's equation
-        step = (big_e - e * math.sin(big_e) - mean) / (1 - e * math.cos(big_e))
-        big_e -= step
-        if abs(step) < 1e-14:
+def true_anomaly_after_deg(nu0_deg, e, t_s, n):
+    """True anomaly (deg, in [0, 360)) ``t_s`` after ``nu0_deg`` on a Keplerian orbit of
+    eccentricity ``e`` and mean motion ``n`` (rad/s); numbers or arrays (element-wise)."""
+    scalar = all(np.ndim(v) == 0 for v in (nu0_deg, e, t_s, n))
+    nu0, e, t_s, n = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (nu0_deg, e, t_s, n))
+    nu0 = np.radians(nu0)
+    big_e0 = 2.0 * np.arctan2(np.sqrt(1 - e) * np.sin(nu0 / 2), np.sqrt(1 + e) * np.cos(nu0 / 2))
+    mean = big_e0 - e * np.sin(big_e0) + n * t_s
+    mean, e = np.broadcast_arrays(mean, e)
+    big_e = mean.copy()
+    active = np.flatnonzero(np.isfinite(mean))
+    for _ in range(50):  # Newton on Kepler's equation, each element until its step is tiny
+        if active.size == 0:
             break
-    nu = 2.0 * math.atan2(
-        math.sqrt(1 + e) * math.sin(big_e / 2), math.sqrt(1 - e) * math.cos(big_e / 2)
-    )
-    return math.degrees(nu) % 360.0
+        x, ea = big_e[active], e[active]
+        step = (x - ea * np.sin(x) - mean[active]) / (1 - ea * np.cos(x))
+        big_e[active] = x - step
+        active = active[~(np.abs(step) < 1e-14)]
+    nu = 2.0 * np.arctan2(np.sqrt(1 + e) * np.sin(big_e / 2), np.sqrt(1 - e) * np.cos(big_e / 2))
+    out = np.degrees(nu) % 360.0
+    return float(out[0]) if scalar else out
+
+
+#: The metrics columns the study's report reads (a million-row table is read in these alone).
+COLUMNS = [
+    "status", "taut", "orbit.perigee_radius_km", "orbit.eccentricity", "orbit.true_anomaly_deg",
+    "release_time_s", "deployment.rate_mps", "apogee_gain_from_perigee_km", "apogee_gain_km",
+    "delta", "system.orbiter_mass_kg", "system.payload_mass_kg", "system.tether_mass_kg",
+    "system.initial_length_m", "system.max_length_km",
+]  # fmt: skip
 
 
 def _table(data: ReportData) -> pd.DataFrame | None:
-    df = data.metrics(STUDY)
+    """The runs with their release's true anomaly; once per build (summary and figure)."""
+    return data.memo((STUDY, "table"), lambda: _with_release_anomaly(data))
+
+
+def _with_release_anomaly(data: ReportData) -> pd.DataFrame | None:
+    df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return None
     df = df.copy()
-    nus = []
-    for _, row in df.iterrows():
-        if row["status"] != tl.RELEASED:
-            nus.append(math.nan)
-            continue
-        orbit = tl.InitialOrbit(
-            float(row["orbit.perigee_radius_km"]), float(row["orbit.eccentricity"])
-        )
-        nus.append(
-            true_anomaly_after_deg(
-                float(row["orbit.true_anomaly_deg"]), orbit.eccentricity,
-                float(row["release_time_s"]), orbit.mean_motion_rad_s,
-            )
-        )  # fmt: skip
-    df["release_true_anomaly_deg"] = nus
+    rp, e = df["orbit.perigee_radius_km"].to_numpy(float), df["orbit.eccentricity"].to_numpy(float)
+    # Each distinct orbit's mean motion, as tetherlift computes it (a few orbits, many rows).
+    pairs, which = np.unique(np.stack([rp, e]), axis=1, return_inverse=True)
+    n = np.array([tl.InitialOrbit(float(r), float(x)).mean_motion_rad_s for r, x in pairs.T])
+    nus = true_anomaly_after_deg(
+        df["orbit.true_anomaly_deg"].to_numpy(float), e, df["release_time_s"].to_numpy(float),
+        n[which.ravel()],
+    )  # fmt: skip
+    df["release_true_anomaly_deg"] = np.where(df["status"] == tl.RELEASED, nus, math.nan)
     return df.sort_values(["orbit.eccentricity", "orbit.true_anomaly_deg"], kind="stable")
 
 
@@ -138,13 +151,17 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         for (e, group), color in zip(groups, style.colors(len(groups)), strict=True):
             rel = released(group)
             x = rel["orbit.true_anomaly_deg"]
-            ax.plot(x, rel["apogee_gain_km"], "o-", ms=2, color=color, label=f"e = {e:g}")
-            bx.plot(x, rel["apogee_gain_from_perigee_km"], "o-", ms=2, color=color)
-            cx.plot(x, rel["release_true_anomaly_deg"], "o", ms=2, color=color)
+            style.curve(ax, x, rel["apogee_gain_km"], "o-", ms=2, color=color, label=f"e = {e:g}")
+            style.curve(bx, x, rel["apogee_gain_from_perigee_km"], "o-", ms=2, color=color)
+            anomaly = rel["release_true_anomaly_deg"].to_numpy(float)
+            kept = style.spread_marks(x, anomaly)
+            cx.plot(x.to_numpy(float)[kept], anomaly[kept], "o", ms=2, color=color)
             slack = rel[rel["taut"] == 0]
             for axis, column in ((ax, "apogee_gain_km"), (bx, "apogee_gain_from_perigee_km")):
-                axis.plot(slack["orbit.true_anomaly_deg"], slack[column], "o", ms=4, mfc="none",
-                          color="tab:red", lw=0.6)  # fmt: skip
+                sx = slack["orbit.true_anomaly_deg"].to_numpy(float)
+                sy = slack[column].to_numpy(float)
+                kept = style.spread_marks(sx, sy)
+                axis.plot(sx[kept], sy[kept], "o", ms=4, mfc="none", color="tab:red", lw=0.6)
             style.mark_no_release(ax, group, "orbit.true_anomaly_deg", color)
             prescribed = summary["by_eccentricity"][f"{float(e):g}"]["table1_prescribed"]
             bx.axhline(prescribed["apogee_gain_from_perigee_km"], color=color, ls=":", lw=0.8)

@@ -24,8 +24,18 @@ FOURTEEN_TOL = 0.5
 PENDULUM_TOL = 0.01
 
 
+#: The metrics columns Fig. 6 reads (a million-row table is read in these alone).
+COLUMNS = ["status", "taut", "initial.pitch_deg", "initial.roll_deg", "apogee_gain_km", "delta",
+           "rule_7_4delta_km", "r2_km", "system.max_length_km"]  # fmt: skip
+
+
 def _table(data: ReportData) -> pd.DataFrame | None:
-    df = data.metrics(STUDY)
+    """The runs by pitch and roll amplitude; once per build (the figure and the claims)."""
+    return data.memo((STUDY, "table"), lambda: _sorted_table(data))
+
+
+def _sorted_table(data: ReportData) -> pd.DataFrame | None:
+    df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return None
     df = df.assign(
@@ -50,7 +60,8 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             zip(groups, style.colors(len(groups)), strict=True)
         ):
             rel = released(group)
-            ax.plot(
+            style.curve(
+                ax,
                 rel["gamma_a"],
                 rel["apogee_gain_km"],
                 "o-",

@@ -20,8 +20,12 @@ CAPTION = (
 SMALL_INCLINATION_DEG = 1.0
 
 
+#: The metrics columns Fig. 7 reads (a million-row table is read in these alone).
+COLUMNS = ["status", "taut", "initial.roll_deg", "deployment.rate_mps", "inclination_change_deg"]
+
+
 def render(data: ReportData, reports_dir: Path) -> list[Path]:
-    df = data.metrics(STUDY)
+    df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return []
     groups = list(df.groupby("initial.roll_deg", sort=True))
@@ -35,7 +39,8 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         ):
             group = group.sort_values("deployment.rate_mps", kind="stable")
             rel = released(group)
-            ax.plot(
+            style.curve(
+                ax,
                 rel["deployment.rate_mps"],
                 rel["inclination_change_deg"],
                 "o-",
@@ -55,7 +60,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
 
 
 def claims(data: ReportData) -> list[dict]:
-    df = data.metrics(STUDY)
+    df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return []
     rel = released(df)

@@ -56,6 +56,46 @@ def thin(x, y, max_points: int = MAX_CURVE_POINTS) -> tuple[np.ndarray, np.ndarr
     return x[keep], y[keep]
 
 
+#: A curve of at most this many points is drawn with a marker at each (:func:`curve`); the
+#: markers of a longer one would merge into a band, and it is drawn as a line.
+MAX_MARKED_POINTS = 200
+#: Scattered marks (:func:`spread_marks`) keep one point per cell of a grid this many cells
+#: across each axis: a mark (4-5 pt) is about a fiftieth of a column figure's panel, so marks
+#: closer than that overlap, and thousands of them would hide the curves as one band.
+MARK_CELLS = 60
+
+
+def curve(ax, x, y, fmt: str = "o-", **kwargs) -> None:
+    """Plot the curve ``(x, y)`` (sorted by ``x``) with ``fmt``: whole, markers and all, up to
+    :data:`MAX_MARKED_POINTS` points; a longer one through its :func:`thin` envelope, as a
+    line without ``fmt``'s marker when ``fmt`` has a line, so that a million-run sweep draws
+    in milliseconds."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.size > MAX_MARKED_POINTS:
+        x, y = thin(x, y)
+        fmt = "-" if "-" in fmt else fmt
+        kwargs.pop("ms", None)
+    ax.plot(x, y, fmt, **kwargs)
+
+
+def spread_marks(x, y=None, cells: int = MARK_CELLS) -> np.ndarray:
+    """Indices of the points of ``(x, y)`` to draw as marks: all of at most ``cells`` points;
+    of more, the first point in each cell of a ``cells`` x ``cells`` grid over their range
+    (of ``x`` alone when ``y`` is None), so that every place that has marks keeps one."""
+    x = np.asarray(x, dtype=float)
+    if x.size <= cells:
+        return np.arange(x.size)
+    columns = [x] if y is None else [x, np.asarray(y, dtype=float)]
+    keys = []
+    for v in columns:
+        finite = v[np.isfinite(v)]
+        lo, hi = (finite.min(), finite.max()) if finite.size else (0.0, 0.0)
+        scale = (cells - 1) / (hi - lo) if hi > lo else 0.0
+        keys.append(np.nan_to_num((v - lo) * scale, nan=-1.0).round().astype(np.int64))
+    key = keys[0] if y is None else keys[0] * (cells + 1) + keys[1]
+    return np.sort(np.unique(key, return_index=True)[1])
+
+
 @contextlib.contextmanager
 def journal_style():
     with mpl.rc_context(STYLE):
@@ -122,9 +162,11 @@ def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float 
     if failed.empty:
         return
     kwargs = {} if label is None else {"label": label}
+    x = failed[x_column].to_numpy(float)
+    x = x[spread_marks(x)]
     ax.plot(
-        failed[x_column],
-        np.full(len(failed), y),
+        x,
+        np.full(len(x), y),
         "x",
         color=color,
         transform=ax.get_xaxis_transform(),
@@ -145,7 +187,9 @@ def mark_slack(ax, df, x_column: str, y_column: str) -> int:
     share = f"{len(slack)}/{known} runs"
     shown = slack[slack["status"] == tl.RELEASED]
     if len(slack):
-        ax.plot(shown[x_column], shown[y_column], "o", ms=4.5, mfc="none", mec="tab:red",
+        x, y = shown[x_column].to_numpy(float), shown[y_column].to_numpy(float)
+        kept = spread_marks(x, y)
+        ax.plot(x[kept], y[kept], "o", ms=4.5, mfc="none", mec="tab:red",
                 mew=0.7, label=f"slack, {share}")  # fmt: skip
     else:
         ax.plot([], [], " ", label=f"slack: none, {share}")
