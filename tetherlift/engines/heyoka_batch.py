@@ -13,10 +13,11 @@ How the two phases use the lanes:
    own segment end: one ``propagate_until`` per segment.
 2. *The wait at full length*: in batch mode a terminal event in one lane stops every lane
    (checked on heyoka 7.13), so the release is found with a *non-terminal* event on
-   ``sin alpha`` and the continuous output. Lanes advance in chunks of :data:`CHUNK_TAU`
-   fixed by each run's own start; after a chunk its crossings are examined in time order, the
-   state at the first upward crossing with ``cos alpha > 0`` (dense output) is the release, and
-   a lane whose run has finished takes the next waiting run.
+   ``sin alpha`` and the dense output. The lanes advance one step at a time, each lane's step
+   bounded by its own end of the wait (so that it takes the steps the scalar engine takes);
+   after a step, the crossings it found are examined in time order, the state at the first
+   upward crossing with ``cos alpha > 0`` (dense output) is the release, and a lane whose run
+   has finished takes the next waiting run.
 
 The release metrics of all released runs are computed at once
 (:func:`tetherlift.release.release_metrics_of` on arrays).
@@ -61,10 +62,6 @@ from .heyoka_engine import (
     _use_disk_cache,
 )
 from .heyoka_tension import COMPILED_TENSION
-
-#: Length of a chunk of the wait, in units of 1/n (about a sixth of an orbit): short enough
-#: that a released lane soon takes a new run, long enough that a chunk holds several steps.
-CHUNK_TAU = 1.0
 
 _INTEGRATORS: dict[tuple, object] = {}
 
