@@ -112,16 +112,55 @@ def find_run(target: str, data_dir: Path, study: str | None = None) -> RunRef:
     raise ReplayError(f"no run {target!r} in {where} (a run id, STUDY/RUN_ID, or an .rrd file)")
 
 
-def study_rows(study_dir: Path):
-    """The study's metrics table (pandas) and its provenance record."""
-    import pandas as pd
-
-    from .store import read_provenance
-
+def _table_path(study_dir: Path) -> Path:
     table = study_dir / "metrics.parquet"
     if not table.is_file():
         raise ReplayError(f"no metrics.parquet in {study_dir}")
-    return pd.read_parquet(table), read_provenance(table)
+    return table
+
+
+def study_provenance(study_dir: Path) -> dict[str, Any]:
+    """The provenance record of the study's metrics table (its footer: no row is read)."""
+    from .store import read_provenance
+
+    return read_provenance(_table_path(study_dir))
+
+
+def study_columns(study_dir: Path, columns: Sequence[str]):
+    """Those of ``columns`` the study's metrics table has, for every run (pandas): a search
+    of a million-run table reads a few columns, not its forty."""
+    import pyarrow.parquet as pq
+
+    table = _table_path(study_dir)
+    names = pq.read_schema(table).names
+    return pq.read_table(table, columns=[c for c in columns if c in names]).to_pandas()
+
+
+def study_rows(study_dir: Path, run_ids: Sequence[str]):
+    """The whole rows of the runs ``run_ids`` (pandas, in that order; an id not in the table
+    is left out): only the row groups that hold them are read."""
+    import numpy as np
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(_table_path(study_dir)) as file:
+        ids = file.read(columns=["run_id"]).column(0)
+        wanted = pa.array([str(r) for r in run_ids], type=ids.type)
+        rows = np.flatnonzero(pc.is_in(ids, value_set=wanted).to_numpy(zero_copy_only=False))
+        ends = np.cumsum([file.metadata.row_group(g).num_rows
+                          for g in range(file.metadata.num_row_groups)])  # fmt: skip
+        groups = np.searchsorted(ends, rows, side="right")
+        parts = []
+        for g in np.unique(groups):
+            local = rows[groups == g] - (ends[g - 1] if g else 0)
+            parts.append(file.read_row_group(int(g)).take(pa.array(local)))
+    if not parts:
+        return pd.DataFrame(columns=file.schema_arrow.names)
+    frame = pa.concat_tables(parts).to_pandas()
+    order = {rid: i for i, rid in enumerate(run_ids)}
+    return frame.iloc[np.argsort([order[r] for r in frame["run_id"]], kind="stable")]
 
 
 def _sampling(provenance: Mapping[str, Any]) -> float:
@@ -143,8 +182,8 @@ def recompute(ref: RunRef) -> Path:
     from .config import build_case, run_id
     from .execute import RunSpec, write_trajectory_files
 
-    frame, provenance = study_rows(ref.study_dir)
-    rows = frame[frame["run_id"] == ref.run_id]
+    provenance = study_provenance(ref.study_dir)
+    rows = study_rows(ref.study_dir, [ref.run_id])
     if rows.empty:
         raise ReplayError(f"run {ref.run_id!r} is not in {ref.study_dir / 'metrics.parquet'}")
     case = build_case(run_config_of(rows.iloc[0].to_dict()))
@@ -206,13 +245,23 @@ def parse_where(clauses: Sequence[str]) -> dict[str, list[Any]]:
     return out
 
 
-def select_runs(frame, run_ids: Sequence[str], where: Mapping[str, list[Any]]):
+def _column_names(study_dir: Path) -> list[str]:
+    import pyarrow.parquet as pq
+
+    return pq.read_schema(_table_path(study_dir)).names
+
+
+def select_runs(
+    frame, run_ids: Sequence[str], where: Mapping[str, list[Any]], columns: Sequence[str] = ()
+):
     """The rows of ``run_ids`` (in that order) or those matching every ``where`` clause (a
-    number matches to 1e-9 relative)."""
+    number matches to 1e-9 relative). ``columns``: the table's columns, when ``frame`` holds
+    only some of them (a column asked for and not there is named with the nearest)."""
     import numpy as np
 
     if run_ids:
-        missing = [r for r in run_ids if r not in set(frame["run_id"])]
+        present = set(frame["run_id"])
+        missing = [r for r in run_ids if r not in present]
         if missing:
             raise ReplayError(f"not in this study: {', '.join(missing)}")
         return frame.set_index("run_id").loc[list(run_ids)].reset_index()
@@ -221,7 +270,7 @@ def select_runs(frame, run_ids: Sequence[str], where: Mapping[str, list[Any]]):
         if key not in frame.columns:
             import difflib
 
-            close = difflib.get_close_matches(key, list(frame.columns), n=1)
+            close = difflib.get_close_matches(key, list(columns or frame.columns), n=1)
             hint = f" (did you mean {close[0]}?)" if close else ""
             raise ReplayError(f"--where: no column {key!r} in metrics.parquet{hint}")
         column = frame[key]
@@ -233,9 +282,9 @@ def select_runs(frame, run_ids: Sequence[str], where: Mapping[str, list[Any]]):
                 if not this.any() and np.isfinite(numbers).any():
                     present = np.unique(numbers[np.isfinite(numbers)])
                     near = present[np.argsort(np.abs(present - value), kind="stable")[:2]]
-                    raise ReplayError(
+                    raise ReplayError(  # the nearest as they can be typed back (12 digits)
                         f"--where {key}={value:g}: no run has it (no run matches); nearest "
-                        f"in this study: {', '.join(f'{v:g}' for v in np.sort(near))}"
+                        f"in this study: {', '.join(f'{v:.12g}' for v in np.sort(near))}"
                     )
                 hit |= this
             else:
@@ -270,8 +319,7 @@ def build_comparison(study_dir: Path, rows, out: Path | None = None) -> Path:
         raise ReplayError("no run matches: nothing to compare")
     if len(rows) > MAX_COMPARED:
         raise ReplayError(f"{len(rows)} runs match; compare at most {MAX_COMPARED}")
-    _, provenance = study_rows(study_dir)
-    dt_s = _sampling(provenance)
+    dt_s = _sampling(study_provenance(study_dir))
     records = [r for _, r in rows.iterrows()]
     configs = [run_config_of(r.to_dict()) for r in records]
     labels = _labels(configs)
@@ -435,8 +483,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.runs or args.where:
             study_dir = data_dir / args.target
-            frame, _ = study_rows(study_dir)
-            rows = select_runs(frame, args.runs or [], parse_where(args.where))
+            where = parse_where(args.where)
+            chosen = select_runs(study_columns(study_dir, ["run_id", *where]), args.runs or [],
+                                 where, columns=_column_names(study_dir))  # fmt: skip
+            rows = study_rows(study_dir, chosen["run_id"].tolist())
             path = build_comparison(study_dir, rows)
         else:
             path = recording_for(args.target, data_dir, args.study)

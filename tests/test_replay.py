@@ -250,3 +250,40 @@ def test_parse_where():
     with pytest.raises(replay_module.ReplayError):
         replay_module.parse_where(["nothing"])
     assert np.isclose(13.3, 13.3 + 1e-12)
+
+
+def test_the_nearest_values_named_can_be_typed_back():
+    """A range sweep's values are not round (2 + k * 0.000144); the values a filter that
+    matches nothing names as the nearest, given back, each match their run."""
+    rates = 2.0 + 0.000144 * np.arange(76385, 76395)  # about 13 m/s
+    frame = pd.DataFrame({"run_id": [f"r{i}" for i in range(rates.size)],
+                          "deployment.rate_mps": rates})  # fmt: skip
+    with pytest.raises(replay_module.ReplayError) as error:
+        replay_module.select_runs(frame, [], {"deployment.rate_mps": [13.0]})
+    nearest = str(error.value).rpartition(": ")[2].split(", ")
+    assert len(nearest) == 2
+    for text in nearest:
+        found = replay_module.select_runs(frame, [], {"deployment.rate_mps": [float(text)]})
+        assert len(found) == 1
+
+
+def test_study_rows_reads_the_rows_asked_for_in_their_order(tmp_path):
+    """Whole rows of a few runs, from the row groups that hold them, in the order asked."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    study = tmp_path / "fig5"
+    study.mkdir()
+    n = 50
+    table = pa.table({"run_id": [f"{i:016x}" for i in range(n)],
+                      "deployment.rate_mps": np.linspace(1.0, 60.0, n),
+                      "status": ["released"] * n})  # fmt: skip
+    pq.write_table(table, study / "metrics.parquet", row_group_size=7)  # 8 row groups
+    wanted = [f"{i:016x}" for i in (44, 3, 20, 21, 6)]
+    rows = replay_module.study_rows(study, [*wanted, "not-a-run"])
+    assert rows["run_id"].tolist() == wanted
+    assert rows["deployment.rate_mps"].tolist() == pytest.approx(
+        [float(np.linspace(1.0, 60.0, n)[int(r, 16)]) for r in wanted]
+    )
+    assert list(rows.columns) == table.column_names
+    assert replay_module.study_rows(study, ["not-a-run"]).empty
