@@ -66,6 +66,10 @@ class RunTable:
     def __post_init__(self) -> None:
         self._shape = tuple(len(v) for v in self.axes.values())
         self._names = list(self.axes)
+        # The sections the cases set, found once: each chunk asks for every section, and a
+        # scan of every case for each (a Monte Carlo study is a case per run) made the plan
+        # quadratic: 63 s of a 200,000-run dispersion study's 69.
+        self._cased_sections = {k.partition(".")[0] for case in self.cases for k in case}
         sections = [n for n in SECTIONS if n in self.base or self._axes_of(n) or self._cased(n)]
         self._sections = sections
 
@@ -76,7 +80,7 @@ class RunTable:
         return [i for i, k in enumerate(self._names) if k.partition(".")[0] == section]
 
     def _cased(self, section: str) -> bool:
-        return any(k.partition(".")[0] == section for c in self.cases for k in c)
+        return section in self._cased_sections
 
     def chunks(self, size: int = CHUNK_RUNS, columns: bool = True) -> Iterator[Chunk]:
         """The runs in plan order, ``size`` at a time (repeated runs skipped); without the
