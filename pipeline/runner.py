@@ -115,8 +115,9 @@ def _ignore_sigint() -> None:
 class ProcessExecutor:
     """A pool of worker processes on this machine (``runner.backend=process``).
 
-    A worker lost mid-task (killed, out of memory) breaks the pool: a new pool is started and
-    the batches in flight are resubmitted (runs are pure, files atomic). A batch that breaks
+    A worker lost (killed, out of memory) breaks the pool: a new pool is started and the
+    batches in flight are resubmitted (runs are pure, files atomic); so is the batch being
+    handed to the pool when it finds itself broken. A batch that breaks
     the pool :data:`MAX_TRIES` times is given up: its runs come back ``failed``.
     """
 
@@ -146,7 +147,10 @@ class ProcessExecutor:
                 except StopIteration:
                     exhausted = True
                     break
-                pending[self._pool.submit(fn, batch)] = (batch, 1)
+                try:
+                    pending[self._pool.submit(fn, batch)] = (batch, 1)
+                except BrokenProcessPool:  # a worker died since the last look: the pool
+                    yield from self._recover(fn, pending, [(batch, 0)])  # takes no more work
             if not pending:
                 return
             done, _ = wait(pending, return_when=FIRST_COMPLETED)

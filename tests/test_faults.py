@@ -121,6 +121,21 @@ TRAJECTORY_SWEEP = (
     "paths.data=d",
     "paths.reports=r",
 )  # 162 runs with trajectory files, about 20 ms each
+#: The same, with 402 runs: long enough that a fault injected after its first journal
+#: flush (JOURNAL_EVERY_S, 1 s) or its first files lands mid-sweep on a fast machine too
+#: (162 runs took 1 s of computing at times, and the fault then came after the last run).
+LONG_TRAJECTORY_SWEEP = tuple(
+    "study.sweep.deployment.rate_mps={start: 10, stop: 30, step: 0.1}"
+    if arg.startswith("study.sweep.deployment.rate_mps=")
+    else arg
+    for arg in TRAJECTORY_SWEEP
+)
+LONG_RUNS = 402
+
+
+def recordings(tmp_path: Path, study: str = "fig5") -> int:
+    """Runs whose files a worker has written (before the journal has them)."""
+    return len(list((tmp_path / "d" / study / "runs").glob("*/recording.rrd")))
 
 
 def table(tmp_path: Path, study: str = "fig5") -> pd.DataFrame:
@@ -385,7 +400,7 @@ def test_a_signal_keeps_finished_runs_stops_the_workers_and_says_one_line(
 ):
     """Ctrl-C reaches the whole process group; SIGTERM (e.g. a batch system's) only the
     main process. Either way: every finished run kept, workers gone, one line, 130/143."""
-    proc = start(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    proc = start(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
     wait_for(lambda: journaled(tmp_path) >= 4)
     if signum == signal.SIGINT:
         os.killpg(proc.pid, signal.SIGINT)
@@ -399,11 +414,11 @@ def test_a_signal_keeps_finished_runs_stops_the_workers_and_says_one_line(
     kept = int(last.split("interrupted: ")[1].split(" of ")[0])
     assert kept == journaled(tmp_path) >= 4
     wait_for(lambda: _no_processes_in_group(proc.pid), timeout=15)  # no orphan left behind
-    resumed = cli(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    resumed = cli(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
-    assert computed(resumed.stderr) == 162 - kept
+    assert computed(resumed.stderr) == LONG_RUNS - kept
     frame = table(tmp_path)
-    assert len(frame) == 162 and frame["run_id"].is_unique
+    assert len(frame) == LONG_RUNS and frame["run_id"].is_unique
     run_dirs = {p.name for p in (tmp_path / "d/fig5/runs").iterdir()}
     assert run_dirs == set(frame["run_id"])  # no folder of a lost run left behind
     assert not [p for p in (tmp_path / "d").rglob("*") if p.name.endswith(".tmp")]
@@ -433,8 +448,8 @@ def test_a_lost_worker_process_loses_no_run(tmp_path, cli):
     """A worker of the process pool killed (SIGKILL, as the kernel's OOM killer does) in the
     middle of a sweep: the pool is restarted, the tasks it held run again, the sweep ends
     with every run once and exit status 0."""
-    proc = start(*TRAJECTORY_SWEEP, cwd=tmp_path)
-    wait_for(lambda: journaled(tmp_path) >= 4 and len(_pool_workers(proc.pid)) == 2)
+    proc = start(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
+    wait_for(lambda: recordings(tmp_path) >= 4 and len(_pool_workers(proc.pid)) == 2)
     victim = _pool_workers(proc.pid)[0]
     os.kill(victim, signal.SIGKILL)
     _, stderr = proc.communicate(timeout=300)
@@ -442,10 +457,11 @@ def test_a_lost_worker_process_loses_no_run(tmp_path, cli):
     assert "a worker process died; restarting the pool" in stderr
     assert "Traceback" not in stderr
     frame = table(tmp_path)
-    assert len(frame) == 162 and frame["run_id"].is_unique and (frame["status"] != "failed").all()
+    assert len(frame) == LONG_RUNS and frame["run_id"].is_unique
+    assert (frame["status"] != "failed").all()
     run_dirs = {p.name for p in (tmp_path / "d/fig5/runs").iterdir()}
     assert run_dirs == set(frame["run_id"])
-    again = cli(*TRAJECTORY_SWEEP, cwd=tmp_path)
+    again = cli(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
     assert again.returncode == 0 and computed(again.stderr) == 0, again.stderr
 
 
