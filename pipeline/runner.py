@@ -106,10 +106,43 @@ class SerialExecutor:
         pass
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C reaches the whole process group; the parent handles it and
-    stops the workers, which must not print tracebacks of their own."""
+def _start_worker(command_pid: int) -> None:
+    """Worker initializer. Ctrl-C reaches the whole process group; the parent handles it and
+    stops the workers, which must not print tracebacks of their own. And a worker ends with
+    its command: a command killed outright (``kill -9``, the kernel's OOM killer) cannot stop
+    its workers, which otherwise stayed, each with its memory, blocked writing a result no
+    one would read (seen on a 200,000-run sweep)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    born = _start_time(command_pid)
+    threading.Thread(target=_end_with, args=(command_pid, born), daemon=True,
+                     name="tetherlift-end-with-command").start()  # fmt: skip
+
+
+#: How often a worker looks whether its command is still there, s.
+COMMAND_CHECK_S = 1.0
+
+
+def _start_time(pid: int) -> str | None:
+    """When process ``pid`` started (``/proc``, in clock ticks), or None where unknown: a pid
+    reused by a later process then is not taken for the command."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[19].decode()
+    except (OSError, IndexError):
+        return None
+
+
+def _end_with(command_pid: int, born: str | None) -> None:
+    while True:
+        time.sleep(COMMAND_CHECK_S)
+        try:
+            os.kill(command_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # another user's process has the pid now
+            os._exit(1)
+        if born is not None and _start_time(command_pid) != born:
+            os._exit(1)
 
 
 class ProcessExecutor:
@@ -132,7 +165,10 @@ class ProcessExecutor:
         # forkserver: cheap, clean workers that don't inherit the parent's threads.
         context = multiprocessing.get_context("forkserver")
         return ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=context, initializer=_ignore_sigint
+            max_workers=self.workers,
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(os.getpid(),),
         )
 
     def map_unordered(self, fn, batches):

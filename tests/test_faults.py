@@ -465,6 +465,33 @@ def test_a_lost_worker_process_loses_no_run(tmp_path, cli):
     assert again.returncode == 0 and computed(again.stderr) == 0, again.stderr
 
 
+def _alive(pid: int) -> bool:
+    """Process ``pid`` exists and is not a zombie (exited, not yet reaped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_command_killed_outright_leaves_no_worker_behind(tmp_path, cli):
+    """``kill -9`` of the command alone, as the kernel's OOM killer does it (not of its process
+    group, as a terminal's Ctrl-C): nothing in it can stop its workers, which end by
+    themselves within seconds; the next command resumes with every journaled run kept."""
+    proc = start(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
+    wait_for(lambda: recordings(tmp_path) >= 4 and len(_pool_workers(proc.pid)) == 2)
+    workers = _pool_workers(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    wait_for(lambda: not any(_alive(pid) for pid in workers), timeout=20)
+    proc.communicate(timeout=30)  # the workers held its output open too
+    kept = journaled(tmp_path)
+    resumed = cli(*LONG_TRAJECTORY_SWEEP, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert computed(resumed.stderr) == LONG_RUNS - kept
+    frame = table(tmp_path)
+    assert len(frame) == LONG_RUNS and frame["run_id"].is_unique
+
+
 @pytest.mark.parametrize(
     ("setup", "override", "message"),
     [
