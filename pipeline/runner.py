@@ -137,11 +137,9 @@ def _end_with(command_pid: int, born: str | None) -> None:
         time.sleep(COMMAND_CHECK_S)
         try:
             os.kill(command_pid, 0)
-        except ProcessLookupError:
+        except (ProcessLookupError, PermissionError):  # gone, or another user's pid now
             os._exit(1)
-        except PermissionError:  # another user's process has the pid now
-            os._exit(1)
-        if born is not None and _start_time(command_pid) != born:
+        if born is not None and _start_time(command_pid) != born:  # the pid reused since
             os._exit(1)
 
 
@@ -150,8 +148,8 @@ class ProcessExecutor:
 
     A worker lost (killed, out of memory) breaks the pool: a new pool is started and the
     batches in flight are resubmitted (runs are pure, files atomic); so is the batch being
-    handed to the pool when it finds itself broken. A batch that breaks
-    the pool :data:`MAX_TRIES` times is given up: its runs come back ``failed``.
+    handed to the pool when it finds itself broken. A batch that breaks the pool
+    :data:`MAX_TRIES` times is given up: its runs come back ``failed``.
     """
 
     MAX_TRIES = 3
