@@ -131,9 +131,9 @@ def study_columns(study_dir: Path, columns: Sequence[str]):
     of a million-run table reads a few columns, not its forty."""
     import pyarrow.parquet as pq
 
-    table = _table_path(study_dir)
-    names = pq.read_schema(table).names
-    return pq.read_table(table, columns=[c for c in columns if c in names]).to_pandas()
+    names = _column_names(study_dir)
+    wanted = [c for c in columns if c in names]
+    return pq.read_table(_table_path(study_dir), columns=wanted).to_pandas()
 
 
 def study_rows(study_dir: Path, run_ids: Sequence[str]):

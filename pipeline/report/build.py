@@ -95,9 +95,10 @@ def build_report(
         for study in available:  # a study's figure and claims, then the next study's
             if study in selected:
                 written = MODULES[study].render(data, reports_dir)
-                if not written:  # data, but nothing to draw (no trajectories): an older
-                    _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)  # figure is not
-                paths += written  # of this data
+                # Data, but nothing to draw (no trajectories): an older figure is not of it.
+                if not written:
+                    _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)
+                paths += written
             note = configuration_note(data, study)
             claims += [{**c, "configuration": note} for c in MODULES[study].claims(data)]
             data.forget()  # before the next study's columns are read

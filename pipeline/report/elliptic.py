@@ -153,15 +153,11 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             x = rel["orbit.true_anomaly_deg"]
             style.curve(ax, x, rel["apogee_gain_km"], "o-", ms=2, color=color, label=f"e = {e:g}")
             style.curve(bx, x, rel["apogee_gain_from_perigee_km"], "o-", ms=2, color=color)
-            anomaly = rel["release_true_anomaly_deg"].to_numpy(float)
-            kept = style.spread_marks(x, anomaly)
-            cx.plot(x.to_numpy(float)[kept], anomaly[kept], "o", ms=2, color=color)
+            style.marks(cx, x, rel["release_true_anomaly_deg"], "o", ms=2, color=color)
             slack = rel[rel["taut"] == 0]
             for axis, column in ((ax, "apogee_gain_km"), (bx, "apogee_gain_from_perigee_km")):
-                sx = slack["orbit.true_anomaly_deg"].to_numpy(float)
-                sy = slack[column].to_numpy(float)
-                kept = style.spread_marks(sx, sy)
-                axis.plot(sx[kept], sy[kept], "o", ms=4, mfc="none", color="tab:red", lw=0.6)
+                style.marks(axis, slack["orbit.true_anomaly_deg"], slack[column], "o", ms=4,
+                            mfc="none", color="tab:red", lw=0.6)  # fmt: skip
             style.mark_no_release(ax, group, "orbit.true_anomaly_deg", color)
             prescribed = summary["by_eccentricity"][f"{float(e):g}"]["table1_prescribed"]
             bx.axhline(prescribed["apogee_gain_from_perigee_km"], color=color, ls=":", lw=0.8)

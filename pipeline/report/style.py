@@ -96,6 +96,13 @@ def spread_marks(x, y=None, cells: int = MARK_CELLS) -> np.ndarray:
     return np.sort(np.unique(key, return_index=True)[1])
 
 
+def marks(ax, x, y, fmt: str, **kwargs) -> None:
+    """Plot the points ``(x, y)`` as separate marks ``fmt``: their :func:`spread_marks`."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    kept = spread_marks(x, y)
+    ax.plot(x[kept], y[kept], fmt, **kwargs)
+
+
 @contextlib.contextmanager
 def journal_style():
     with mpl.rc_context(STYLE):
@@ -163,16 +170,8 @@ def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float 
         return
     kwargs = {} if label is None else {"label": label}
     x = failed[x_column].to_numpy(float)
-    x = x[spread_marks(x)]
-    ax.plot(
-        x,
-        np.full(len(x), y),
-        "x",
-        color=color,
-        transform=ax.get_xaxis_transform(),
-        ms=ms,
-        **kwargs,
-    )
+    marks(ax, x, np.full(len(x), y), "x", color=color, transform=ax.get_xaxis_transform(),
+          ms=ms, **kwargs)  # fmt: skip
 
 
 def mark_slack(ax, df, x_column: str, y_column: str) -> int:
@@ -187,10 +186,8 @@ def mark_slack(ax, df, x_column: str, y_column: str) -> int:
     share = f"{len(slack)}/{known} runs"
     shown = slack[slack["status"] == tl.RELEASED]
     if len(slack):
-        x, y = shown[x_column].to_numpy(float), shown[y_column].to_numpy(float)
-        kept = spread_marks(x, y)
-        ax.plot(x[kept], y[kept], "o", ms=4.5, mfc="none", mec="tab:red",
-                mew=0.7, label=f"slack, {share}")  # fmt: skip
+        marks(ax, shown[x_column], shown[y_column], "o", ms=4.5, mfc="none", mec="tab:red",
+              mew=0.7, label=f"slack, {share}")  # fmt: skip
     else:
         ax.plot([], [], " ", label=f"slack: none, {share}")
     return len(slack)
