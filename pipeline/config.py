@@ -325,10 +325,16 @@ class CaseBuilder:
 
     def fingerprint(self, case: Case) -> bytes:
         """The model fingerprint of ``case``, cached by engine and scheme type."""
-        key = (case.options.engine if case.simulated else None, type(case.scheme))
+        engine = case.options.engine if case.simulated else None
+        return self.model_fingerprint(engine, None if case.scheme is None else type(case.scheme))
+
+    def model_fingerprint(self, engine: str | None, scheme_type: type | None) -> bytes:
+        """:func:`fingerprint_of` a case of ``engine`` and ``scheme_type`` (None for a
+        prescribed release), cached."""
+        key = (engine, scheme_type)
         fp = self._fingerprints.get(key)
         if fp is None:
-            fp = self._fingerprints[key] = fingerprint_of(case).encode()
+            fp = self._fingerprints[key] = model_fingerprint(engine, scheme_type).encode()
         return fp
 
     def derived(self, case: Case) -> dict[str, float]:

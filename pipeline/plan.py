@@ -39,7 +39,7 @@ class Chunk:
     columns: dict[str, list[Any]]  #: dotted parameter columns, plus the derived ones
 
     def __len__(self) -> int:
-        return len(self.cases)
+        return len(self.positions)
 
 
 def run_key(run_id: str) -> int:
@@ -82,23 +82,50 @@ class RunTable:
     def _cased(self, section: str) -> bool:
         return section in self._cased_sections
 
-    def chunks(self, size: int = CHUNK_RUNS, columns: bool = True) -> Iterator[Chunk]:
+    def chunks(
+        self, size: int = CHUNK_RUNS, columns: bool = True, cases: bool = True
+    ) -> Iterator[Chunk]:
         """The runs in plan order, ``size`` at a time (repeated runs skipped); without the
-        parameter columns if ``columns`` is false (planning needs only the ids)."""
-        total, taken = len(self), 0
+        parameter columns if ``columns`` is false, without the cases (an empty list) if
+        ``cases`` is false (planning needs only the ids)."""
+        if self.known_keys is not None:
+            for positions, keys in self.key_chunks(size):
+                yield self._chunk(positions, columns, keys, cases)
+            return
+        for positions in self._positions(size):
+            yield self._chunk(positions, columns, with_cases=cases)
+
+    def key_chunks(self, size: int = CHUNK_RUNS) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """``(positions, keys)`` of the runs, chunk by chunk as :meth:`chunks` gives them, once
+        the planner has hashed them all: nothing is built (a study whose runs are all
+        journaled needs no more to know it)."""
+        if self.known_keys is None:
+            raise RuntimeError("the runs' keys are known once the study is planned")
+        taken = 0
+        for positions in self._positions(size):
+            yield positions, self.known_keys[taken : taken + len(positions)]
+            taken += len(positions)
+
+    def chunk_of(self, positions: np.ndarray, keys: np.ndarray) -> Chunk:
+        """The runs at ``positions`` (of one chunk of :meth:`key_chunks`, or some of them),
+        with their ``keys``: cases and parameter columns."""
+        return self._chunk(positions, True, keys)
+
+    def _positions(self, size: int) -> Iterator[np.ndarray]:
+        total = len(self)
         for start in range(0, total, size):
             positions = np.arange(start, min(start + size, total), dtype=np.int64)
             if len(self.duplicates):
                 positions = positions[~np.isin(positions, self.duplicates)]
             if len(positions):
-                keys = None
-                if self.known_keys is not None:
-                    keys = self.known_keys[taken : taken + len(positions)]
-                    taken += len(positions)
-                yield self._chunk(positions, columns, keys)
+                yield positions
 
     def _chunk(
-        self, positions: np.ndarray, columns: bool = True, keys: np.ndarray | None = None
+        self,
+        positions: np.ndarray,
+        columns: bool = True,
+        keys: np.ndarray | None = None,
+        with_cases: bool = True,
     ) -> Chunk:
         per_case = math.prod(self._shape)
         case_of = positions // per_case
@@ -122,26 +149,28 @@ class RunTable:
             ([r for r in everything if simulated[r]], True),
             ([r for r in everything if not simulated[r]], False),
         ]  # fmt: skip
-        cases: list[Any] = [None] * len(positions)
+        build_cases = with_cases or columns  # the columns are made from the cases
+        cases: list[Any] = [None] * len(positions) if build_cases else []
         ids: list[Any] = [None] * len(positions)
         for rows, is_simulated in groups:
-            common = [per_run(name, 0, rows) for name in ("system", "orbit", "release")]
-            if is_simulated:
-                more = [per_run(name, 0, rows) for name in ("initial", "deployment", "integrator")]
-                made = list(map(Case, *common, *more))
-                used = order
-            else:
-                made = list(map(Case, *common))
-                used = [name for name in order if name not in SIMULATION_ONLY]
-            for r, case in zip(rows, made, strict=True):
-                cases[r] = case
+            used = order if is_simulated else [n for n in order if n not in SIMULATION_ONLY]
+            if build_cases:
+                common = [per_run(name, 0, rows) for name in ("system", "orbit", "release")]
+                if is_simulated:
+                    more = [per_run(n, 0, rows) for n in ("initial", "deployment", "integrator")]
+                    made = list(map(Case, *common, *more))
+                else:
+                    made = list(map(Case, *common))
+                for r, case in zip(rows, made, strict=True):
+                    cases[r] = case
             if keys is None:
                 fragments = [per_run(name, 1, rows) for name in used]
-                fingerprint, sha256 = self.builder.fingerprint, hashlib.sha256
-                for r, case, parts_of_run in zip(
-                    rows, made, zip(*fragments, strict=True), strict=True
-                ):
-                    text = (b'{"model":"' + fingerprint(case) + b'","run":{'
+                sha256 = hashlib.sha256
+                for r, fingerprint, parts_of_run in zip(
+                    rows, self._fingerprints(parts, inverse, rows, is_simulated),
+                    zip(*fragments, strict=True), strict=True,
+                ):  # fmt: skip
+                    text = (b'{"model":"' + fingerprint + b'","run":{'
                             + b",".join(parts_of_run) + b"}}")  # fmt: skip
                     ids[r] = sha256(text).hexdigest()[:16]
         if keys is None:
@@ -149,6 +178,19 @@ class RunTable:
         else:  # hashed by an earlier pass: the id is the key's 16 hex digits
             ids = [f"{key:016x}" for key in keys.tolist()]
         return Chunk(positions, cases, ids, keys, self._columns(parts, cases) if columns else {})
+
+    def _fingerprints(self, parts, inverse, rows: list[int], simulated: bool) -> list[bytes]:
+        """Each of ``rows``' model fingerprint (its engine and scheme type's), as
+        :meth:`CaseBuilder.fingerprint` gives it for the run's case."""
+        model = self.builder.model_fingerprint
+        if not simulated:
+            return [model(None, None)] * len(rows)
+        engines = [value[0].engine for value in parts["integrator"][0]]
+        schemes = [type(value[0]) for value in parts["deployment"][0]]
+        if len(set(engines)) == 1 and len(set(schemes)) == 1:  # the usual sweep: one model
+            return [model(engines[0], schemes[0])] * len(rows)
+        of_engine, of_scheme = inverse["integrator"], inverse["deployment"]
+        return [model(engines[of_engine[r]], schemes[of_scheme[r]]) for r in rows]
 
     def _section(self, name: str, case_of, index, positions) -> tuple[list, np.ndarray]:
         """The distinct values of section ``name`` in the chunk, and each run's one."""

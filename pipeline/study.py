@@ -10,6 +10,7 @@ keeps every finished run and stops the workers (:class:`~pipeline.errors.Interru
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import logging
@@ -87,9 +88,12 @@ class TrajectoryPolicy:
             return cls("count", count=value) if value else cls("none")
         if isinstance(value, str) and value.startswith("extrema:") and value[8:]:
             column = value[8:]
-            if column not in (*tl.METRIC_NAMES,):
+            if column not in tl.METRIC_NAMES:
+                close = difflib.get_close_matches(column, tl.METRIC_NAMES, n=1)
+                hint = f"; did you mean extrema:{close[0]}?" if close else ""
                 raise ConfigError(
                     f"outputs.trajectories=extrema:COLUMN needs a metric column, got {column!r}"
+                    f"{hint} (the metrics: {', '.join(tl.METRIC_NAMES)})"
                 )
             return cls("extrema", column=column)
         raise ConfigError(
@@ -98,13 +102,13 @@ class TrajectoryPolicy:
         )
 
     def during_sweep(self, total: int) -> Any:
-        """A test ``position -> bool`` for the runs whose files the sweep itself writes."""
+        """A test ``positions -> bool array``: the runs whose files the sweep itself writes."""
         if self.kind == "all":
-            return lambda position: True
+            return lambda positions: np.ones(len(positions), dtype=bool)
         if self.kind == "count":
-            chosen = set(np.unique(np.round(np.linspace(0, total - 1, min(self.count, total)))))
-            return lambda position: position in chosen
-        return lambda position: False
+            chosen = np.unique(np.round(np.linspace(0, total - 1, min(self.count, total))))
+            return lambda positions: np.isin(positions, chosen)
+        return lambda positions: np.zeros(len(positions), dtype=bool)
 
 
 @dataclass
@@ -234,7 +238,8 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     )
     plan.swept = plan.runs.swept
     keys = []
-    for chunk in plan.runs.chunks(columns=plan.trajectories):  # every run validated first
+    # Every run validated first (its cases only to check its trajectory's samples).
+    for chunk in plan.runs.chunks(columns=plan.trajectories, cases=plan.trajectories):
         keys.append(chunk.keys)
         if plan.trajectories:
             _check_samples(chunk, plan, max_samples)
@@ -278,18 +283,26 @@ def _table_holds(plan: StudyPlan) -> bool:
     return same_config and stored.get("plan_sha256") == plan.digest()
 
 
-def _done(index: DoneIndex, chunk: Chunk, want_files: list[bool], plan: StudyPlan) -> np.ndarray:
-    """Which runs of ``chunk`` the journal already holds (with their files where wanted)."""
-    at = index.lookup(chunk.keys)
-    done = at >= 0
-    if done.any():
-        hit = at[done]
+def _held(index: DoneIndex, keys: np.ndarray, plan: StudyPlan) -> np.ndarray:
+    """Which of the runs ``keys`` the journal holds as they are (a transient failure, or a
+    failure with ``study.retry_failed``, is computed again), files aside."""
+    at = index.lookup(keys)
+    held = at >= 0
+    if held.any():
+        hit = at[held]
         again = index.transient[hit] | (index.failed[hit] & plan.retry_failed)
-        done[np.flatnonzero(done)[again]] = False
+        held[np.flatnonzero(held)[again]] = False
+    return held
+
+
+def _done(index: DoneIndex, chunk: Chunk, want_files: np.ndarray, plan: StudyPlan) -> np.ndarray:
+    """Which runs of ``chunk`` the journal already holds (with their files where wanted)."""
+    done = _held(index, chunk.keys, plan)
+    at = index.lookup(chunk.keys)
     expected = sink_files(plan.sinks)
     current = files_stamp(plan.sinks, plan.sample_dt_s)
-    for i in np.flatnonzero(done):
-        if not want_files[i] or not chunk.cases[i].simulated or index.failed[at[i]]:
+    for i in np.flatnonzero(done & want_files):
+        if not chunk.cases[i].simulated or index.failed[at[i]]:
             continue
         recorded = index.files.get(int(chunk.keys[i]), {})
         if recorded.get(FORMAT_KEY) != current:  # other sink code, or other sampling: again
@@ -319,11 +332,18 @@ def _tasks(
     keep = plan.policy.during_sweep(len(plan.runs))
     runs_dir = str(plan.runs_dir)
     number = 0
-    for chunk in plan.runs.chunks():
-        want = [keep(int(p)) for p in chunk.positions]
+    for positions, keys in plan.runs.key_chunks():
+        want = keep(positions)
+        held = _held(index, keys, plan)
+        if not (held & want).any():  # no files to check: the chunk's cached runs are known
+            counts["cached"] += int(held.sum())
+            if held.all():
+                continue  # nothing to build: a cached sweep costs a lookup a chunk
+            positions, keys, want = positions[~held], keys[~held], want[~held]
+        chunk = plan.runs.chunk_of(positions, keys)
         todo = np.flatnonzero(~_done(index, chunk, want, plan))
         counts["cached"] += len(chunk) - len(todo)
-        size = plan.batch_size or (TASK_RUNS_TRAJECTORIES if any(want) else TASK_RUNS)
+        size = plan.batch_size or (TASK_RUNS_TRAJECTORIES if want.any() else TASK_RUNS)
         for start in range(0, len(todo), size):
             picks = todo[start : start + size].tolist()
             number += 1
@@ -333,7 +353,7 @@ def _tasks(
                 study=plan.name,
                 run_ids=[chunk.run_ids[i] for i in picks],
                 cases=[chunk.cases[i] for i in picks],
-                trajectory=[want[i] for i in picks],
+                trajectory=want[picks].tolist(),
                 runs_dir=runs_dir,
                 sample_dt_s=plan.sample_dt_s,
                 sinks=plan.sinks,

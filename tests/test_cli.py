@@ -45,6 +45,10 @@ BAD_INPUT = [
         "orbit.eccentricity must be in [0, 1), got 1.2",
     ),
     (["+study=single", "outputs.trajectories=maybe"], "outputs.trajectories must be true or false"),
+    (
+        ["+study=fig5", "outputs.trajectories=extrema:delta_r_km"],
+        "needs a metric column, got 'delta_r_km'; did you mean extrema:delta?",
+    ),
     (["+study=single", "runner.workers=0"], "runner.workers must be a positive integer"),
     (["deployment.rate_mps=3"], "no study given"),
     (["frobnicate"], "unknown command 'frobnicate'"),

@@ -326,3 +326,38 @@ def test_a_chunk_mixing_simulated_and_prescribed_runs_gives_each_its_own_case_an
     assert [i for c in chunks for i in c.run_ids] == unique
     built = {_rid(run): build_case(run) for run in runs}
     assert [case for c in chunks for case in c.cases] == [built[i] for i in unique]
+
+
+def test_a_cached_sweep_builds_no_run_and_a_grown_one_only_the_runs_it_adds(tmp_path, monkeypatch):
+    """Once the journal holds a chunk's runs (and no trajectory file is to be checked), the
+    sweep builds none of their cases or columns: re-running a cached million-run sweep cost
+    11-13 s of building what it then skipped. A sweep grown by new values builds exactly the
+    new runs, and journals them beside the old ones."""
+    from pipeline.plan import RunTable
+
+    def sweep(rates):
+        return compose_plain("+study=fig5", f"study.sweep.deployment.rate_mps={rates}",
+                             "study.sweep.initial.roll_deg=[0.0]", "outputs.trajectories=false",
+                             f"paths.data={tmp_path}/data")  # fmt: skip
+
+    run_plan(plan_study(sweep([5.0, 7.0, 9.0])))
+    built: list[list[float]] = []
+    original = RunTable._chunk
+
+    def watched(self, positions, *args, **kwargs):
+        chunk = original(self, positions, *args, **kwargs)
+        built.append(sorted(c.scheme.rate_mps for c in chunk.cases))
+        return chunk
+
+    plan = plan_study(sweep([5.0, 7.0, 9.0]))  # planning hashes every run (not counted)
+    monkeypatch.setattr(RunTable, "_chunk", watched)
+    stats = run_plan(plan)
+    assert built == [] and stats["cached"] == 3 and stats["computed"] == 0
+    monkeypatch.setattr(RunTable, "_chunk", original)
+    grown = plan_study(sweep([4.0, 5.0, 7.0, 9.0, 11.0]))
+    monkeypatch.setattr(RunTable, "_chunk", watched)
+    stats = run_plan(grown)
+    assert built == [[4.0, 11.0]]
+    assert (stats["cached"], stats["computed"]) == (3, 2)
+    table = pd.read_parquet(tmp_path / "data" / "fig5" / "metrics.parquet")
+    assert sorted(table["deployment.rate_mps"]) == [4.0, 5.0, 7.0, 9.0, 11.0]
