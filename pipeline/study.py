@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 if TYPE_CHECKING:
@@ -534,7 +535,8 @@ def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
 def extrema_run_ids(plan: StudyPlan) -> list[str]:
     """``outputs.trajectories=extrema:COLUMN``: the runs at the local extrema of COLUMN along
     the first swept key, for each combination of the other swept keys. (Read with pyarrow and
-    numpy, not pandas: a command that finds its study cached asks this too.)"""
+    numpy, not pandas, and on columns, not rows: a command that finds its study cached asks
+    this too, of a million rows as of thirty.)"""
     from .report.analysis import local_extrema  # the report's definition of an extremum
 
     if not plan.swept:
@@ -544,36 +546,38 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     table = read_table(plan.table_path, columns=[first, *others, plan.policy.column, "run_id"])
     x = column_to_numpy(table.column(first), np.float64)
     y = column_to_numpy(table.column(plan.policy.column), np.float64)
-    run_id = table.column("run_id").to_pylist()
-    groups: dict[tuple, list[int]] = {}  # the runs of each combination of the other keys
-    keys = zip(*(table.column(k).to_pylist() for k in others), strict=True) if others else None
-    for row, key in enumerate(keys or [()] * table.num_rows):
-        groups.setdefault(key, []).append(row)
+    # Each row's combination of the other keys, as one integer (nulls a value of their own).
+    group = np.zeros(table.num_rows, dtype=np.int64)
+    for name in others:
+        encoded = pc.dictionary_encode(table.column(name), null_encoding="encode").combine_chunks()
+        group = group * len(encoded.dictionary) + column_to_numpy(encoded.indices, np.int64)
+    order = np.lexsort((x, group))  # by combination, then along the first key (stable)
+    order = order[np.isfinite(y[order])]
+    starts = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1]])
     chosen = []
-    for rows in groups.values():
-        rows = np.asarray(rows)
-        rows = rows[np.argsort(x[rows], kind="stable")]
-        rows = rows[np.isfinite(y[rows])]
-        chosen += [run_id[rows[e.index]] for e in local_extrema(x[rows], y[rows])]
-    return chosen
+    for rows in np.split(order, starts[1:]) if order.size else []:
+        chosen += [rows[e.index] for e in local_extrema(x[rows], y[rows])]
+    return table.column("run_id").take(pa.array(chosen, type=pa.int64())).to_pylist()
 
 
 def _extrema_trajectories(plan: StudyPlan) -> None:
     """Recompute the runs of :func:`extrema_run_ids` that lack their trajectory files."""
-    wanted = set(extrema_run_ids(plan))
-    if not wanted:
+    wanted = np.array([int(r, 16) for r in extrema_run_ids(plan)], dtype=np.uint64)
+    if not wanted.size:
         return
     names, current = sink_files(plan.sinks), files_stamp(plan.sinks, plan.sample_dt_s)
     missing: list[tuple[str, Any]] = []  # (run id, case) of the extrema without their files
-    for chunk in plan.runs.chunks(columns=False):  # the cases, not the parameter columns
-        for i, rid in enumerate(chunk.run_ids):
-            if rid not in wanted:
-                continue
+    for positions, keys in plan.runs.key_chunks():
+        mine = np.isin(keys, wanted)
+        if not mine.any():
+            continue  # no extremum here: nothing built
+        chunk = plan.runs.chunk_of(positions[mine], keys[mine])
+        for rid, case in zip(chunk.run_ids, chunk.cases, strict=True):
             run_dir = plan.runs_dir / rid
             if not all((run_dir / name).is_file() for name in names) or (
                 written_by(run_dir) != current  # other sink code, or other sampling
             ):
-                missing.append((rid, chunk.cases[i]))
+                missing.append((rid, case))
     if not missing:
         return
     executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))

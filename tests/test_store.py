@@ -49,15 +49,24 @@ def test_column_to_numpy_is_pyarrows_to_numpy(values, type_, dtype):
     np.testing.assert_array_equal(got, expected)
 
 
-def test_the_extrema_kept_are_those_of_each_curve(tmp_path):
-    cfg = compose_plain("+study=fig5", "study.sweep.deployment.rate_mps.step=1.0",
-                        f"paths.data={tmp_path}")  # fmt: skip
+@pytest.mark.parametrize(
+    "sweep",
+    [
+        ["study.sweep.deployment.rate_mps.step=1.0"],
+        # Two other keys: a curve per (roll, pitch) pair.
+        ["study.sweep.deployment.rate_mps={start: 2.0, stop: 40.0, step: 2.0}",
+         "study.sweep.initial.roll_deg=[0.0, 20.0]", "+study.sweep.initial.pitch_deg=[0.0, 8.0]"],
+    ],
+)  # fmt: skip
+def test_the_extrema_kept_are_those_of_each_curve(tmp_path, sweep):
+    cfg = compose_plain("+study=fig5", *sweep, f"paths.data={tmp_path}")
     plan = plan_study(cfg)
     run_plan(plan)
     chosen = extrema_run_ids(plan)
     frame = pd.read_parquet(plan.table_path)
     reference = []
-    for _, curve in frame.groupby("initial.roll_deg"):
+    others = list(plan.swept[1:])
+    for _, curve in frame.groupby(others):
         curve = curve.sort_values("deployment.rate_mps")
         curve = curve[np.isfinite(curve["apogee_gain_km"])]
         x, y = curve["deployment.rate_mps"], curve["apogee_gain_km"]
@@ -68,7 +77,7 @@ def test_the_extrema_kept_are_those_of_each_curve(tmp_path):
     # And each is a sample above or below both its neighbours on its own curve.
     for rid in chosen:
         row = frame.set_index("run_id").loc[rid]
-        curve = frame[frame["initial.roll_deg"] == row["initial.roll_deg"]]
+        curve = frame[(frame[others] == row[others]).all(axis=1)]
         curve = curve.sort_values("deployment.rate_mps").reset_index(drop=True)
         i = int(np.flatnonzero(curve["run_id"] == rid)[0])
         gain = curve["apogee_gain_km"]
