@@ -546,11 +546,13 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     table = read_table(plan.table_path, columns=[first, *others, plan.policy.column, "run_id"])
     x = column_to_numpy(table.column(first), np.float64)
     y = column_to_numpy(table.column(plan.policy.column), np.float64)
-    # Each row's combination of the other keys, as one integer (nulls a value of their own).
+    # Each row's combination of the other keys, as one integer (nulls a value of their own),
+    # numbered afresh after each key so that it stays below the number of rows.
     group = np.zeros(table.num_rows, dtype=np.int64)
     for name in others:
         encoded = pc.dictionary_encode(table.column(name), null_encoding="encode").combine_chunks()
-        group = group * len(encoded.dictionary) + column_to_numpy(encoded.indices, np.int64)
+        code = group * len(encoded.dictionary) + column_to_numpy(encoded.indices, np.int64)
+        group = np.unique(code, return_inverse=True)[1].reshape(-1)
     order = np.lexsort((x, group))  # by combination, then along the first key (stable)
     order = order[np.isfinite(y[order])]
     starts = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1]])
