@@ -551,7 +551,8 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     group = np.zeros(table.num_rows, dtype=np.int64)
     for name in others:
         encoded = pc.dictionary_encode(table.column(name), null_encoding="encode").combine_chunks()
-        code = group * len(encoded.dictionary) + column_to_numpy(encoded.indices, np.int64)
+        indices = column_to_numpy(encoded.indices, np.int32).astype(np.int64)  # no pandas
+        code = group * len(encoded.dictionary) + indices
         group = np.unique(code, return_inverse=True)[1].reshape(-1)
     order = np.lexsort((x, group))  # by combination, then along the first key (stable)
     order = order[np.isfinite(y[order])]
@@ -559,7 +560,11 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     chosen = []
     for rows in np.split(order, starts[1:]) if order.size else []:
         chosen += [rows[e.index] for e in local_extrema(x[rows], y[rows])]
-    return table.column("run_id").take(pa.array(chosen, type=pa.int64())).to_pylist()
+    # The row numbers as an Arrow array from their buffer: pa.array() imports pandas (0.2-0.4 s
+    # on a command that finds its study cached), whatever it is given.
+    rows = np.asarray(chosen, dtype=np.int64)
+    rows = pa.Array.from_buffers(pa.int64(), len(rows), [None, pa.py_buffer(rows)])
+    return table.column("run_id").take(rows).to_pylist()
 
 
 def _extrema_trajectories(plan: StudyPlan) -> None:

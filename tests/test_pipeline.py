@@ -361,3 +361,28 @@ def test_a_cached_sweep_builds_no_run_and_a_grown_one_only_the_runs_it_adds(tmp_
     assert (stats["cached"], stats["computed"]) == (3, 2)
     table = pd.read_parquet(tmp_path / "data" / "fig5" / "metrics.parquet")
     assert sorted(table["deployment.rate_mps"]) == [4.0, 5.0, 7.0, 9.0, 11.0]
+
+
+def test_a_cached_study_with_extrema_trajectories_does_not_load_pandas(tmp_path):
+    """A command that finds its study cached stays light: with the extrema policy it finds the
+    extrema again (on columns) and checks their files, without importing pandas (0.2-0.4 s of
+    a cached ``+study=all`` that takes under a second; pyarrow's ``pa.array`` imports it)."""
+    import subprocess
+    import sys
+
+    args = ["+study=fig5", "study.sweep.deployment.rate_mps.step=2.0",
+            "outputs.trajectories=extrema:apogee_gain_km", f"paths.data={tmp_path}/data",
+            f"paths.reports={tmp_path}/reports"]  # fmt: skip
+    first = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+                           text=True, cwd=tmp_path)  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    script = (
+        "import runpy, sys; sys.argv = ['pipeline', *sys.argv[1:]]\n"
+        "try:\n    runpy.run_module('pipeline', run_name='__main__')\n"
+        "except SystemExit as exc:\n    assert not exc.code, exc.code\n"
+        "print('pandas loaded' if 'pandas' in sys.modules else 'no pandas')"
+    )
+    again = subprocess.run([sys.executable, "-c", script, *args], capture_output=True,
+                           text=True, cwd=tmp_path)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "all cached" in again.stderr and again.stdout.split() == ["no", "pandas"]
