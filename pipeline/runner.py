@@ -422,6 +422,14 @@ class Progress:
             log.info("%s: %d/%d runs done, %s", self.label, self.done, self.total,
                      self._status(eta))  # fmt: skip
 
+    def grow(self, total: int) -> None:
+        """The runs to do are at least ``total`` (more found as the sweep goes)."""
+        if total > self.total:
+            self.total = total
+            if self._bar is not None:
+                self._bar.total = total
+                self._bar.refresh()
+
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()

@@ -254,7 +254,9 @@ class Journal:
 
     def write_table(self, path: Path, plan_keys: np.ndarray, metadata: dict[bytes, bytes]) -> None:
         """Write the rows of the runs ``plan_keys`` (uint64, plan order) to ``path``,
-        streaming: row groups in plan order, each part read once, kept only while needed."""
+        streaming: row groups in plan order, each row group of each part read once, kept only
+        while needed (a compacted journal is one part of a million rows: read whole, it held
+        the whole table in memory, 0.85 GB, to add ten runs to it)."""
         part_of, row_of, parts = self._winners(plan_keys)
         if (part_of < 0).any():
             missing = int((part_of < 0).sum())
@@ -264,24 +266,47 @@ class Journal:
             [self._schema(parts[i]) for i in used], promote_options="permissive"
         )
         schema = pa.schema([f for f in schema if f.name not in JOURNAL_ONLY], metadata=metadata)
-        last_use = {i: int(np.flatnonzero(part_of == i).max()) for i in used}
+        # Each run's row group in its part, and its row there: a (part, group) is a unit.
+        group_of = np.zeros(len(plan_keys), dtype=np.int64)
+        starts: dict[int, np.ndarray] = {}
+        for i in used:
+            meta = pq.read_metadata(parts[i])
+            sizes = [meta.row_group(g).num_rows for g in range(meta.num_row_groups)]
+            starts[i] = np.concatenate([[0], np.cumsum(sizes)])
+            mine = part_of == i
+            group_of[mine] = np.searchsorted(starts[i], row_of[mine], side="right") - 1
+        unit = part_of.astype(np.int64) * (1 + int(group_of.max(initial=0))) + group_of
+        last_use = {u: int(np.flatnonzero(unit == u).max()) for u in np.unique(unit).tolist()}
+        units_left = {i: int(np.unique(unit[part_of == i]).size) for i in used}
         loaded: dict[int, pa.Table] = {}
-        with atomic_parquet(path, schema) as writer:
-            for start in range(0, len(plan_keys), ROW_GROUP):
-                parts_here = part_of[start : start + ROW_GROUP]
-                rows_here = row_of[start : start + ROW_GROUP]
-                pieces, where = [], []
-                for i in np.unique(parts_here).tolist():
-                    if i not in loaded:
-                        loaded[i] = _conform(read_table(parts[i]), schema)
-                    mine = np.flatnonzero(parts_here == i)
-                    pieces.append(loaded[i].take(pa.array(rows_here[mine])))
-                    where.append(mine)
-                chunk = pa.concat_tables(pieces).take(pa.array(np.argsort(np.concatenate(where))))
-                writer.write_table(chunk.replace_schema_metadata(metadata))
-                for i in [i for i, last in last_use.items() if last < start + ROW_GROUP]:
-                    loaded.pop(i, None)
-                    last_use.pop(i)
+        files: dict[int, pq.ParquetFile] = {}  # open while a unit of the part is to be read
+        try:
+            with atomic_parquet(path, schema) as writer:
+                for start in range(0, len(plan_keys), ROW_GROUP):
+                    units_here = unit[start : start + ROW_GROUP]
+                    pieces, where = [], []
+                    for u in np.unique(units_here).tolist():
+                        mine = np.flatnonzero(units_here == u)
+                        i, g = int(part_of[start + mine[0]]), int(group_of[start + mine[0]])
+                        if u not in loaded:
+                            if i not in files:
+                                files[i] = pq.ParquetFile(parts[i])
+                            loaded[u] = _conform(files[i].read_row_group(g), schema)
+                            units_left[i] -= 1
+                            if not units_left[i]:
+                                files.pop(i).close()
+                        rows = row_of[start : start + ROW_GROUP][mine] - starts[i][g]
+                        pieces.append(loaded[u].take(pa.array(rows)))
+                        where.append(mine)
+                    order = np.argsort(np.concatenate(where))
+                    chunk = pa.concat_tables(pieces).take(pa.array(order))
+                    writer.write_table(chunk.replace_schema_metadata(metadata))
+                    for u in [u for u, last in last_use.items() if last < start + ROW_GROUP]:
+                        loaded.pop(u, None)
+                        last_use.pop(u)
+        finally:
+            for file in files.values():
+                file.close()
 
     def frame(self, run_ids: list[str]) -> pd.DataFrame:
         """The rows of ``run_ids``, in that order, one per run (the last written wins); for

@@ -445,14 +445,19 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
                 buffer.clear()
         last_flush = time.monotonic()
 
-    tasks = _tasks(plan, journal.index(), pending, counts)
+    index = journal.index()
+    tasks = _tasks(plan, index, pending, counts)
     first = next(tasks, None)
     if first is None:
         log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
         return
-    log.info("study %s: %d runs, %d cached", plan.name, len(plan.keys), counts["cached"])
+    # The runs to do, from every key at once (the tasks are made chunk by chunk: the count
+    # so far told a sweep of 12 new runs in a million that 918,086 were to do). A journaled
+    # run whose trajectory files are missing is found as its chunk is made: the total grows.
+    held = int(_held(index, plan.keys, plan).sum())
+    log.info("study %s: %d runs, %d cached", plan.name, len(plan.keys), held)
     executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
-    progress = Progress(len(plan.keys) - counts["cached"], plan.name)
+    progress = Progress(max(len(plan.keys) - held, counts["submitted"]), plan.name)
     clean = False
     try:
         for number, results in executor.map_unordered(execute_task, _chain(first, tasks)):
@@ -461,6 +466,7 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
             failed = results["status"].count("failed")
             counts["computed"] += table.num_rows
             counts["failed"] += failed
+            progress.grow(counts["submitted"])
             progress.update(table.num_rows, failed)
             if time.monotonic() - last_flush >= JOURNAL_EVERY_S:
                 flush()

@@ -386,3 +386,27 @@ def test_a_cached_study_with_extrema_trajectories_does_not_load_pandas(tmp_path)
                            text=True, cwd=tmp_path)  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert "all cached" in again.stderr and again.stdout.split() == ["no", "pandas"]
+
+
+def test_the_progress_of_a_sweep_counts_only_the_runs_it_computes(tmp_path, monkeypatch, caplog):
+    """The runs to do are counted from the whole plan's keys before the first result, not from
+    the chunks made so far: a sweep adding 12 runs to a cached million was told 918,086 were
+    to do (and an ETA of days). Chunks of 2 here, the new run in the first."""
+    import logging
+
+    from pipeline.plan import RunTable
+
+    def sweep(rates):
+        return compose_plain("+study=fig5", f"study.sweep.deployment.rate_mps={rates}",
+                             "study.sweep.initial.roll_deg=[0.0]", "outputs.trajectories=false",
+                             f"paths.data={tmp_path}/data")  # fmt: skip
+
+    run_plan(plan_study(sweep([5.0, 7.0, 9.0, 11.0, 13.0, 15.0])))
+    original = RunTable.key_chunks
+    monkeypatch.setattr(RunTable, "key_chunks", lambda self, size=2: original(self, 2))
+    with caplog.at_level(logging.INFO, logger="pipeline"):
+        stats = run_plan(plan_study(sweep([4.0, 5.0, 7.0, 9.0, 11.0, 13.0, 15.0])))
+    assert (stats["computed"], stats["cached"]) == (1, 6)
+    lines = [r.getMessage() for r in caplog.records]
+    assert "study fig5: 7 runs, 6 cached" in lines
+    assert "fig5: 1/1 runs done, 0 failed" in lines, lines

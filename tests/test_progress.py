@@ -44,6 +44,20 @@ def test_the_first_eta_is_not_thrown_off_by_start_up(caplog):
     assert "ETA estimating" in caplog.text and "ETA 7 s" in caplog.text
 
 
+def test_the_total_grows_when_more_runs_are_found_to_do(caplog):
+    """A journaled run whose trajectory files are missing is found as its chunk is made: the
+    total grows (never shrinks), and the last line counts what was really done."""
+    caplog.set_level(logging.INFO, logger="pipeline")
+    progress = Progress(2, "sweep", every_s=1e9, stream=io.StringIO())
+    progress.update(1)
+    progress.grow(3)
+    progress.grow(1)  # a smaller count: kept at 3
+    progress.update(2)
+    assert progress.total == 3
+    assert "sweep: 3/3 runs done, 0 failed" in caplog.text
+    assert "2/2" not in caplog.text
+
+
 def test_failures_are_counted():
     progress = Progress(3, "sweep", stream=io.StringIO())
     progress.update(2, failed=1)

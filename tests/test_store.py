@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.parquet as pq
 import pytest
 
 from pipeline.__main__ import compose_plain
@@ -82,3 +83,45 @@ def test_the_extrema_kept_are_those_of_each_curve(tmp_path, sweep):
         i = int(np.flatnonzero(curve["run_id"] == rid)[0])
         gain = curve["apogee_gain_km"]
         assert (gain[i] - gain[i - 1]) * (gain[i] - gain[i + 1]) > 0
+
+
+def test_the_table_is_written_row_group_by_row_group_from_a_compacted_journal(
+    tmp_path, monkeypatch
+):
+    """A compacted journal is one part (a row group per part merged into it): the table is
+    written from its row groups one at a time, never from the part read whole (a million-row
+    part held the whole table in memory, 0.85 GB, to add ten runs), in plan order, the last
+    row of a run winning, with the journal's own columns left out."""
+    from pipeline.store import Journal
+
+    journal = Journal(tmp_path)
+    journal.dir.mkdir(parents=True)
+    written = {}
+    for part in range(4):  # 4 parts of 5 runs; run 7 written again in the last part
+        keys = [part * 5 + k for k in range(5)] + ([7] if part == 3 else [])
+        values = [100.0 * part + k for k in keys]
+        for key, value in zip(keys, values, strict=True):
+            written[key] = value
+        journal.append(pa.table({
+            "run_id": [f"{k:016x}" for k in keys], "value": values,
+            "run_key": pa.array(keys, type=pa.uint64()), "transient": [False] * len(keys),
+            "files": pa.array([None] * len(keys), type=pa.string()),
+        }))  # fmt: skip
+    journal.compact()
+    (part,) = journal.parts()
+    assert pq.ParquetFile(part).num_row_groups == 4
+
+    read = pq.ParquetFile.read
+
+    def whole(self, columns=None, **kwargs):  # the keys' column alone is read as before
+        assert columns is not None, "a journal part read whole"
+        return read(self, columns=columns, **kwargs)
+
+    monkeypatch.setattr(pq.ParquetFile, "read", whole)
+    plan_keys = np.array([19, 3, 7, 12, 0, 8, 15, 4], dtype=np.uint64)
+    journal.write_table(tmp_path / "table.parquet", plan_keys, {b"k": b"v"})
+    table = pq.read_table(tmp_path / "table.parquet")
+    assert table.column_names == ["run_id", "value"]
+    assert table.column("run_id").to_pylist() == [f"{k:016x}" for k in plan_keys.tolist()]
+    assert table.column("value").to_pylist() == [written[k] for k in plan_keys.tolist()]
+    assert written[7] == 307.0  # the later row of run 7
