@@ -336,11 +336,13 @@ def _tasks(
     for positions, keys in plan.runs.key_chunks():
         want = keep(positions)
         held = _held(index, keys, plan)
-        if not (held & want).any():  # no files to check: the chunk's cached runs are known
-            counts["cached"] += int(held.sum())
-            if held.all():
-                continue  # nothing to build: a cached sweep costs a lookup a chunk
-            positions, keys, want = positions[~held], keys[~held], want[~held]
+        # Built: the runs to compute, and the journaled ones whose files are to be checked;
+        # a journaled run that keeps no files is known cached by its key alone.
+        need = ~held | want
+        counts["cached"] += int((held & ~want).sum())
+        if not need.any():
+            continue  # nothing to build: a cached sweep costs a lookup a chunk
+        positions, keys, want = positions[need], keys[need], want[need]
         chunk = plan.runs.chunk_of(positions, keys)
         todo = np.flatnonzero(~_done(index, chunk, want, plan))
         counts["cached"] += len(chunk) - len(todo)
@@ -455,7 +457,8 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
     # so far told a sweep of 12 new runs in a million that 918,086 were to do). A journaled
     # run whose trajectory files are missing is found as its chunk is made: the total grows.
     held = int(_held(index, plan.keys, plan).sum())
-    log.info("study %s: %d runs, %d cached", plan.name, len(plan.keys), held)
+    # "journaled", not "cached": a journaled run whose files are missing is computed again.
+    log.info("study %s: %d runs, %d journaled", plan.name, len(plan.keys), held)
     executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
     progress = Progress(max(len(plan.keys) - held, counts["submitted"]), plan.name)
     clean = False

@@ -408,5 +408,5 @@ def test_the_progress_of_a_sweep_counts_only_the_runs_it_computes(tmp_path, monk
         stats = run_plan(plan_study(sweep([4.0, 5.0, 7.0, 9.0, 11.0, 13.0, 15.0])))
     assert (stats["computed"], stats["cached"]) == (1, 6)
     lines = [r.getMessage() for r in caplog.records]
-    assert "study fig5: 7 runs, 6 cached" in lines
+    assert "study fig5: 7 runs, 6 journaled" in lines
     assert "fig5: 1/1 runs done, 0 failed" in lines, lines
