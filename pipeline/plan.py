@@ -106,10 +106,10 @@ class RunTable:
             yield positions, self.known_keys[taken : taken + len(positions)]
             taken += len(positions)
 
-    def chunk_of(self, positions: np.ndarray, keys: np.ndarray) -> Chunk:
+    def chunk_of(self, positions: np.ndarray, keys: np.ndarray, columns: bool = True) -> Chunk:
         """The runs at ``positions`` (of one chunk of :meth:`key_chunks`, or some of them),
-        with their ``keys``: cases and parameter columns."""
-        return self._chunk(positions, True, keys)
+        with their ``keys``: cases, and parameter columns unless ``columns`` is false."""
+        return self._chunk(positions, columns, keys)
 
     def _positions(self, size: int) -> Iterator[np.ndarray]:
         total = len(self)

@@ -296,9 +296,12 @@ def _held(index: DoneIndex, keys: np.ndarray, plan: StudyPlan) -> np.ndarray:
     return held
 
 
-def _done(index: DoneIndex, chunk: Chunk, want_files: np.ndarray, plan: StudyPlan) -> np.ndarray:
-    """Which runs of ``chunk`` the journal already holds (with their files where wanted)."""
-    done = _held(index, chunk.keys, plan)
+def _done(
+    index: DoneIndex, chunk: Chunk, held: np.ndarray, want_files: np.ndarray, plan: StudyPlan
+) -> np.ndarray:
+    """Which runs of ``chunk`` the journal already holds (``held``: by :func:`_held`), with
+    their files where wanted."""
+    done = held.copy()
     at = index.lookup(chunk.keys)
     expected = sink_files(plan.sinks)
     current = files_stamp(plan.sinks, plan.sample_dt_s)
@@ -327,24 +330,30 @@ class _Pending:
 
 
 def _tasks(
-    plan: StudyPlan, index: DoneIndex, pending: dict[int, _Pending], counts: dict[str, int]
+    plan: StudyPlan,
+    index: DoneIndex,
+    held_all: np.ndarray,
+    pending: dict[int, _Pending],
+    counts: dict[str, int],
 ) -> Iterator[Task]:
-    """The tasks of the runs still to compute, built chunk by chunk as the executor asks."""
+    """The tasks of the runs still to compute, built chunk by chunk as the executor asks
+    (``held_all``: :func:`_held` of every key of the plan, in plan order)."""
     keep = plan.policy.during_sweep(len(plan.runs))
     runs_dir = str(plan.runs_dir)
-    number = 0
+    number, taken = 0, 0
     for positions, keys in plan.runs.key_chunks():
         want = keep(positions)
-        held = _held(index, keys, plan)
+        held = held_all[taken : taken + len(keys)]
+        taken += len(keys)
         # Built: the runs to compute, and the journaled ones whose files are to be checked;
         # a journaled run that keeps no files is known cached by its key alone.
         need = ~held | want
         counts["cached"] += int((held & ~want).sum())
         if not need.any():
-            continue  # nothing to build: a cached sweep costs a lookup a chunk
-        positions, keys, want = positions[need], keys[need], want[need]
+            continue  # nothing to build: a cached sweep costs one lookup of its keys
+        positions, keys, want, held = positions[need], keys[need], want[need], held[need]
         chunk = plan.runs.chunk_of(positions, keys)
-        todo = np.flatnonzero(~_done(index, chunk, want, plan))
+        todo = np.flatnonzero(~_done(index, chunk, held, want, plan))
         counts["cached"] += len(chunk) - len(todo)
         size = plan.batch_size or (TASK_RUNS_TRAJECTORIES if want.any() else TASK_RUNS)
         for start in range(0, len(todo), size):
@@ -448,15 +457,17 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
         last_flush = time.monotonic()
 
     index = journal.index()
-    tasks = _tasks(plan, index, pending, counts)
+    # Looked up once for every key: the tasks slice it chunk by chunk, and the runs to do are
+    # counted from it (the tasks are made lazily: the count of the chunks made so far told a
+    # sweep of 12 new runs in a million that 918,086 were to do). A journaled run whose
+    # trajectory files are missing is found as its chunk is made: the total grows.
+    held_all = _held(index, plan.keys, plan)
+    tasks = _tasks(plan, index, held_all, pending, counts)
     first = next(tasks, None)
     if first is None:
         log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
         return
-    # The runs to do, from every key at once (the tasks are made chunk by chunk: the count
-    # so far told a sweep of 12 new runs in a million that 918,086 were to do). A journaled
-    # run whose trajectory files are missing is found as its chunk is made: the total grows.
-    held = int(_held(index, plan.keys, plan).sum())
+    held = int(held_all.sum())
     # "journaled", not "cached": a journaled run whose files are missing is computed again.
     log.info("study %s: %d runs, %d journaled", plan.name, len(plan.keys), held)
     executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
@@ -587,7 +598,7 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
         mine = np.isin(keys, wanted)
         if not mine.any():
             continue  # no extremum here: nothing built
-        chunk = plan.runs.chunk_of(positions[mine], keys[mine])
+        chunk = plan.runs.chunk_of(positions[mine], keys[mine], columns=False)
         for rid, case in zip(chunk.run_ids, chunk.cases, strict=True):
             run_dir = plan.runs_dir / rid
             if not all((run_dir / name).is_file() for name in names) or (
@@ -618,7 +629,7 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
 def plan_tasks(plan: StudyPlan) -> list[Task]:
     """Every run of a (small) plan as the tasks a study would send, journal not consulted."""
     counts = {"cached": 0, "submitted": 0}
-    return list(_tasks(plan, DoneIndex(), {}, counts))
+    return list(_tasks(plan, DoneIndex(), np.zeros(len(plan.keys), dtype=bool), {}, counts))
 
 
 def run_ids(plan: StudyPlan) -> list[str]:
