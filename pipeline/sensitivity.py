@@ -13,7 +13,8 @@ A spec is a mapping::
       initial.roll_deg: [-20.0, 20.0]
 
 SALib draws the samples (Saltelli's scheme on a scrambled Sobol' sequence, first and total
-order) and computes the indices with bootstrap intervals. Each sample is an ordinary run of
+order) and gives the estimators; the bootstrap intervals are SALib's, computed in bounded memory
+(:func:`sobol_indices`). Each sample is an ordinary run of
 the study (cached, resumable, executed by the runner); the analysis reads the metrics table
 back and matches rows to samples by their parameter values. A sample whose run gives no
 value (not released) drops its whole Saltelli group (the estimator needs all of it); the
@@ -175,6 +176,107 @@ def outputs_in_sample_order(spec: Mapping[str, Any], frame: pd.DataFrame) -> pd.
     return samples.merge(table, on=names, how="left", validate="many_to_one")
 
 
+#: Values gathered at once by the bootstrap (about 32 MB of float64).
+_GATHER_VALUES = 4_000_000
+
+
+def sobol_indices(
+    y: np.ndarray, d: int, resamples: int, confidence: float, seed: int
+) -> dict[str, np.ndarray]:
+    """First-order and total Sobol' indices of ``y`` with bootstrap half-widths: what SALib's
+    ``sobol.analyze(..., calc_second_order=False)`` returns (``S1``, ``S1_conf``, ``ST``,
+    ``ST_conf``), bit for bit, in memory that does not grow with the study.
+
+    SALib draws an ``(N, resamples)`` index matrix and gathers the sample arrays through it
+    about ``12 d`` times, each a new array of that size: 25 s and 1.5 GB for N = 16,384 groups
+    and 1,000 resamples, growing with N. Here the same indices (the same generator, drawn a
+    block of rows at a time, gives the same numbers) gather each sum's terms a block at a time,
+    summed row after row as NumPy sums an axis, so every sum, index and interval is SALib's
+    (``tests/test_sensitivity.py`` compares them exactly); ``y``'s variance over a resample is
+    shared by the parameters, so it is summed once, not ``2 d`` times.
+
+    Parameters
+    ----------
+    y : numpy.ndarray
+        The outputs of ``N`` whole Saltelli groups in SALib's sample order, ``N (d + 2)``.
+    d : int
+        Number of parameters.
+    resamples : int
+        Bootstrap resamples.
+    confidence : float
+        Confidence level of the half-widths, in (0, 1).
+    seed : int
+        The bootstrap's seed (SALib draws from NumPy's global state when it is 0; here 0 is a
+        seed like any other).
+    """
+    from SALib.analyze.sobol import first_order, total_order
+    from scipy.stats import norm
+
+    y = np.asarray(y, dtype=float)
+    step = d + 2
+    if y.ndim != 1 or y.size == 0 or y.size % step:
+        raise ValueError(f"y must hold whole groups of {step} outputs, got shape {y.shape}")
+    n = y.size // step
+    y = (y - y.mean()) / y.std()
+    a, b = y[0::step], y[step - 1 :: step]
+    ab = np.stack([y[j + 1 :: step] for j in range(d)], axis=1)  # (n, d)
+    out = {"S1": np.array([first_order(a, ab[:, j], b) for j in range(d)]),
+           "ST": np.array([total_order(a, ab[:, j], b) for j in range(d)])}  # fmt: skip
+
+    # The terms the estimators sum over a resample's rows: A (for the variance of [A; B]),
+    # B (AB_j - A) (first order) and (A - AB_j)^2 (total), one row per sample group.
+    terms = np.column_stack([a, b[:, None] * (ab - a[:, None]), (a[:, None] - ab) ** 2])
+    rows_at_once = min(n, max(1, _GATHER_VALUES // (resamples * terms.shape[1])))
+
+    def summed(source, total=None, then=None):
+        """``source`` at every block's rows of the index matrix (``then`` applied in place),
+        summed along the rows one after another (continuing ``total``), as NumPy reduces
+        axis 0; the block is gathered after ``total`` in one buffer (no copy)."""
+        draw = np.random.default_rng(seed).integers
+        shape = (resamples, *source.shape[1:])
+        buffer = np.empty((rows_at_once + 1, *shape))
+        for start in range(0, n, rows_at_once):
+            rows = draw(n, size=(min(rows_at_once, n - start), resamples))
+            first = 0 if total is None else 1
+            block = buffer[: first + len(rows)]
+            if first:
+                block[0] = total
+            np.take(source, rows, axis=0, out=block[first:])
+            if then is not None:
+                then(block[first:])
+            total = np.add.reduce(block, axis=0)
+        return total
+
+    lows, highs = [], []
+
+    def spread(values):
+        lows.append(values.min())
+        highs.append(values.max())
+
+    def deviation_squared(values):  # (x - mean)^2, as ** 2 computes it
+        np.subtract(values, mean_y, out=values)
+        np.square(values, out=values)
+
+    sums = summed(terms, then=lambda block: spread(block[..., 0]))  # (resamples, 1 + 2 d)
+    sum_y = summed(b, sums[:, 0], then=spread)  # np.r_[A[r], B[r]]: A's rows, then B's
+    mean_y = sum_y / (2 * n)
+    squares = summed(a, then=deviation_squared)
+    var_y = summed(b, squares, then=deviation_squared) / (2 * n)
+    tiny = np.finfo(float).eps
+    value_range = max(highs) - min(lows)  # of np.r_[A[r], B[r]]
+    z = norm.ppf(0.5 + confidence / 2)
+    for name, column, scale in (("S1", 1, 1.0), ("ST", 1 + d, 0.5)):
+        half_widths = []
+        for j in range(d):
+            estimates = np.zeros_like(var_y)  # SALib's, where y is constant or has no variance
+            if value_range > tiny:
+                np.divide(scale * (sums[:, column + j] / n), var_y, out=estimates,
+                          where=var_y > tiny)  # fmt: skip
+            half_widths.append(z * estimates.std(ddof=1) if value_range != 0.0 else 0.0)
+        out[f"{name}_conf"] = np.array(half_widths)
+    return out
+
+
 def analyze(spec: Mapping[str, Any], frame: pd.DataFrame) -> dict[str, Any]:
     """First-order and total Sobol' indices with bootstrap intervals, per output.
 
@@ -186,8 +288,6 @@ def analyze(spec: Mapping[str, Any], frame: pd.DataFrame) -> dict[str, Any]:
         "groups_dropped": j}}}``; the intervals are half-widths at ``confidence``.
     """
     import warnings
-
-    from SALib.analyze import sobol
 
     checked = validate_spec(spec)
     names = list(checked["parameters"])
@@ -212,14 +312,10 @@ def analyze(spec: Mapping[str, Any], frame: pd.DataFrame) -> dict[str, Any]:
         if keep.sum() >= 2 and np.ptp(y[keep]) > 0:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                si = sobol.analyze(
-                    problem(checked),
-                    y[keep].ravel(),
-                    calc_second_order=False,
-                    num_resamples=checked["bootstrap"],
-                    conf_level=checked["confidence"],
-                    seed=checked["seed"],
-                )
+                si = sobol_indices(
+                    y[keep].ravel(), d, checked["bootstrap"], checked["confidence"],
+                    checked["seed"],
+                )  # fmt: skip
             entry.update({k: [float(v) for v in si[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")})
         result["outputs"][metric] = entry
     return result

@@ -12,9 +12,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import pipeline.sensitivity as sensitivity
 from pipeline.__main__ import compose_plain
 from pipeline.config import ConfigError
-from pipeline.sensitivity import analyze, sample_matrix, validate_spec
+from pipeline.sensitivity import analyze, sample_matrix, sobol_indices, validate_spec
 from pipeline.sweep import expand_study
 
 SMALL = ["+study=sensitivity", "study.sensitivity.n=8", "study.sensitivity.bootstrap=50"]
@@ -78,6 +79,84 @@ def test_indices_of_an_additive_model_match_the_closed_form():
     frame.loc[7, "status"] = "no_release"
     dropped = analyze(spec, frame)["outputs"]["apogee_gain_km"]
     assert dropped["groups_dropped"] == 1 and dropped["groups_used"] == 1023
+
+
+def _ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
+    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
+
+
+def _ishigami_samples(n: int, seed: int) -> tuple[dict, np.ndarray]:
+    import warnings
+
+    from SALib.sample import sobol as saltelli
+
+    problem = {"num_vars": 3, "names": ["x1", "x2", "x3"], "bounds": [[-np.pi, np.pi]] * 3}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        x = saltelli.sample(problem, n, calc_second_order=False, seed=seed)
+    return problem, x
+
+
+def test_indices_of_the_ishigami_function_match_its_closed_form():
+    """Ishigami's function (a = 7, b = 0.1, inputs uniform on [-pi, pi]): the variance and
+    its parts are known in closed form, x3 acting only through its interaction with x1."""
+    a, b = 7.0, 0.1
+    _, x = _ishigami_samples(8192, seed=11)
+    v1 = b * np.pi**4 / 5 + b**2 * np.pi**8 / 50 + 0.5
+    v2 = a**2 / 8
+    v13 = 8 * b**2 * np.pi**8 / 225
+    total = v1 + v2 + v13
+    si = sobol_indices(_ishigami(x, a, b), 3, resamples=100, confidence=0.95, seed=5)
+    np.testing.assert_allclose(si["S1"], [v1 / total, v2 / total, 0.0], atol=0.02)
+    np.testing.assert_allclose(si["ST"], [(v1 + v13) / total, v2 / total, v13 / total], atol=0.02)
+    assert np.all(si["S1_conf"] > 0) and np.all(si["S1_conf"] < 0.05)
+
+
+@pytest.mark.parametrize("values_at_once", [None, 7, 1000])
+def test_the_bootstrap_is_salibs_bit_for_bit(monkeypatch, values_at_once):
+    """The indices and their intervals are exactly what SALib's ``sobol.analyze`` gives on the
+    same outputs and seed, however many rows are gathered at once (one, some, all)."""
+    import warnings
+
+    from SALib.analyze import sobol
+
+    if values_at_once is not None:
+        monkeypatch.setattr(sensitivity, "_GATHER_VALUES", values_at_once)
+    problem, x = _ishigami_samples(256, seed=2)
+    for y in (_ishigami(x), np.where(x[:, 0] > 0, 1.0, 0.0), np.full(len(x), 3.0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            theirs = sobol.analyze(problem, y, calc_second_order=False, num_resamples=40,
+                                   conf_level=0.9, seed=20241214)  # fmt: skip
+            ours = sobol_indices(y, 3, resamples=40, confidence=0.9, seed=20241214)
+        for key in ("S1", "S1_conf", "ST", "ST_conf"):
+            np.testing.assert_array_equal(ours[key], np.asarray(theirs[key]), err_msg=key)
+
+
+def test_the_bootstrap_holds_a_block_not_the_resample_matrix(monkeypatch):
+    """Memory: SALib holds (N, resamples) arrays (16 MB each here); the bootstrap holds a
+    block of a few MB, whatever N (numpy's allocations, traced)."""
+    import tracemalloc
+    import warnings
+
+    from SALib.analyze import sobol
+
+    monkeypatch.setattr(sensitivity, "_GATHER_VALUES", 200_000)  # 1.6 MB of float64
+    problem, x = _ishigami_samples(4096, seed=3)
+    y = _ishigami(x)
+    peaks = []
+    for analysis in (
+        lambda: sobol_indices(y, 3, resamples=500, confidence=0.95, seed=1),
+        lambda: sobol.analyze(problem, y, calc_second_order=False, num_resamples=500, seed=1),
+    ):
+        tracemalloc.start()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            analysis()
+        peaks.append(tracemalloc.get_traced_memory()[1] / 1e6)
+        tracemalloc.stop()
+    ours_mb, salib_mb = peaks
+    assert ours_mb < 8 < salib_mb, peaks
 
 
 def test_small_study_end_to_end(tmp_path):
