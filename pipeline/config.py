@@ -241,8 +241,13 @@ def fingerprint_of(case: Case) -> str:
     return model_fingerprint(engine, type(case.scheme) if case.scheme is not None else None)
 
 
+#: What ``json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True)`` uses,
+#: made once: dumps makes an encoder a call, a third of a section's serialisation.
+_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
 def _dumps(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return _ENCODER.encode(value)
 
 
 def run_id_of(run: Mapping[str, Any], fingerprint: str) -> str:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from .config import ConfigError, build_case, check_key, flatten, set_dotted
+from .plan import CaseColumns
 
 WHERE = "study.dispersion"
 SPEC_KEYS = ("n", "seed", "valley_threshold_km", "distributions")
@@ -165,14 +166,22 @@ def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[d
         ``[{"deployment.rate_mps": 13.31, "initial.pitch_deg": 0.42, ...}, ...]``, keys in
         sorted order, values rounded to 12 significant digits.
     """
+    columns = sample_columns(spec, base_run)
+    rows = zip(*(c.tolist() for c in columns.values()), strict=True)
+    return [dict(zip(columns, row, strict=True)) for row in rows]
+
+
+def sample_columns(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The samples of :func:`sample_cases` as columns: dotted key -> ``n`` values (float64)."""
     n, seed, dists = validate_spec(spec)
     nominal = flatten(base_run)
     columns = {}
     for dotted in sorted(dists):
         where = f"{WHERE}.distributions.{dotted}"
         values = _draw(where, dists[dotted], nominal.get(dotted), n, _key_stream(seed, dotted))
-        columns[dotted] = [_round(float(v)) for v in values]
-    return [{key: columns[key][i] for key in columns} for i in range(n)]
+        rounded = [_round(v) for v in np.asarray(values, dtype=float).tolist()]
+        columns[dotted] = np.array(rounded, dtype=np.float64)
+    return columns
 
 
 def dispersed_cases(
@@ -180,20 +189,21 @@ def dispersed_cases(
     base: Mapping[str, Any],
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
-) -> list[dict[str, Any]]:
+) -> CaseColumns:
     """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
     base config alone) is a nominal with its ``n`` samples, sampled values overriding the
-    case's. The same seed serves every nominal (common random numbers)."""
+    case's, as :class:`~pipeline.plan.CaseColumns` (no dict per run). The same seed serves
+    every nominal (common random numbers)."""
     dists = validate_spec(spec)[2]
     clash = [k for k in sweep_keys if k in dists]
     if clash:
         raise ConfigError(f"{WHERE}.distributions.{clash[0]}: {clash[0]} is also a sweep axis")
-    out = []
+    blocks = []
     for i, case in enumerate(cases):
         tree = {section: dict(values) for section, values in base.items()}
         for dotted, value in case.items():
             check_key(f"study.cases[{i}]", dotted)
             set_dotted(tree, dotted, value)
         nominal = build_case(tree).run_config()
-        out += [{**case, **sample} for sample in sample_cases(spec, nominal)]
-    return out
+        blocks.append((case, sample_columns(spec, nominal)))
+    return CaseColumns(blocks)

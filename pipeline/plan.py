@@ -12,9 +12,10 @@ share one validated tether system; a run id is one hash of cached fragments.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +43,82 @@ class Chunk:
         return len(self.positions)
 
 
+class CaseColumns(Sequence):
+    """Cases held as columns: ``study.cases`` of a sampled study (a Monte Carlo or Saltelli
+    sample, a case per run) without a dict per run (a million-run dispersion study's cases
+    took 370 MB as dicts, 40 MB as columns).
+
+    ``blocks`` are ``(shared, columns)`` pairs: each row of ``columns`` (dotted key -> a 1-D
+    array, all of one length) is a case, ``shared`` (dotted key -> value) updated with that
+    row's values; the cases are the blocks' rows in order. A case is built as a dict when asked
+    for (``cases[i]``), its values Python scalars.
+    """
+
+    def __init__(self, blocks: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]]):
+        self._blocks = []
+        starts = [0]
+        for shared, columns in blocks:
+            arrays = {k: np.asarray(v) for k, v in columns.items()}
+            sizes = {len(a) for a in arrays.values()}
+            if len(sizes) > 1 or any(a.ndim != 1 for a in arrays.values()):
+                raise ValueError("a block's columns must be 1-D arrays of one length")
+            self._blocks.append((dict(shared), arrays))
+            starts.append(starts[-1] + (sizes.pop() if sizes else 1))
+        self._starts = starts
+        self._of_section: dict[tuple[int, str], tuple[list, list]] = {}
+
+    def __len__(self) -> int:
+        return self._starts[-1]
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        b = bisect.bisect_right(self._starts, i) - 1
+        shared, arrays = self._blocks[b]
+        row = i - self._starts[b]
+        return {**shared, **{k: a.item(row) for k, a in arrays.items()}}
+
+    def section_items(self, i: int, section: str) -> list[tuple[str, Any]]:
+        """``(leaf, value)`` of every key of case ``i`` in ``section`` (e.g. ``("rate_mps",
+        13.1)`` for ``deployment.rate_mps``), in no particular order: what the planner asks of
+        each case, without making its dict."""
+        b = bisect.bisect_right(self._starts, i) - 1
+        shared, arrays = self._of_section.get((b, section)) or self._split(b, section)
+        row = i - self._starts[b]
+        return [*shared, *((leaf, a.item(row)) for leaf, a in arrays)]
+
+    def _split(self, b: int, section: str) -> tuple[list, list]:
+        shared, arrays = self._blocks[b]
+        leaf = {
+            k: k.partition(".")[2] for k in [*shared, *arrays] if k.partition(".")[0] == section
+        }
+        parts = (
+            [(leaf[k], v) for k, v in shared.items() if k in leaf and k not in arrays],
+            [(leaf[k], a) for k, a in arrays.items() if k in leaf],
+        )
+        self._of_section[(b, section)] = parts
+        return parts
+
+    def keys(self) -> list[str]:
+        """Every key a case sets, in the order a case's dict has them."""
+        out: dict[str, None] = {}
+        for shared, arrays in self._blocks:
+            out.update(dict.fromkeys(shared))
+            out.update(dict.fromkeys(arrays))
+        return list(out)
+
+
+def case_keys(cases: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Every dotted key the cases set, in order of appearance."""
+    if isinstance(cases, CaseColumns):
+        return cases.keys()
+    return list(dict.fromkeys(k for case in cases for k in case))
+
+
 def run_key(run_id: str) -> int:
     """The 16-hex-digit run id as an unsigned 64-bit integer."""
     return int(run_id, 16)
@@ -53,7 +130,7 @@ class RunTable:
     ``axes`` (dotted key -> values, the last varying fastest), on ``base`` (run sections)."""
 
     base: dict[str, dict[str, Any]]
-    cases: list[dict[str, Any]]
+    cases: Sequence[Mapping[str, Any]]  #: dicts, or :class:`CaseColumns`
     axes: dict[str, Any]
     swept: list[str]
     builder: CaseBuilder = field(default_factory=CaseBuilder)
@@ -69,7 +146,7 @@ class RunTable:
         # The sections the cases set, found once: each chunk asks for every section, and a
         # scan of every case for each (a Monte Carlo study is a case per run) made the plan
         # quadratic: 63 s of a 200,000-run dispersion study's 69.
-        self._cased_sections = {k.partition(".")[0] for case in self.cases for k in case}
+        self._cased_sections = {k.partition(".")[0] for k in case_keys(self.cases)}
         sections = [n for n in SECTIONS if n in self.base or self._axes_of(n) or self._cased(n)]
         self._sections = sections
 
@@ -208,7 +285,9 @@ class RunTable:
             c, rest = divmod(value, math.prod(sub_shape)) if cased else (0, value)
             at = np.unravel_index(rest, sub_shape) if axes else ()
             overrides = []
-            if cased:
+            if cased and isinstance(self.cases, CaseColumns):
+                overrides += self.cases.section_items(c, name)
+            elif cased:
                 overrides += [
                     (k.partition(".")[2], v)
                     for k, v in self.cases[c].items()
@@ -254,4 +333,4 @@ class RunTable:
         return columns
 
 
-__all__ = ["CHUNK_RUNS", "Chunk", "RunTable", "run_key"]
+__all__ = ["CHUNK_RUNS", "CaseColumns", "Chunk", "RunTable", "case_keys", "run_key"]

@@ -34,6 +34,7 @@ import tetherlift as tl
 
 from .config import ConfigError, build_case, check_key, set_dotted
 from .dispersion import _round
+from .plan import CaseColumns
 
 WHERE = "study.sensitivity"
 SPEC_KEYS = ("n", "seed", "bootstrap", "confidence", "outputs", "parameters")
@@ -141,7 +142,7 @@ def sobol_cases(
     base: Mapping[str, Any],
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
-) -> list[dict[str, Any]]:
+) -> CaseColumns:
     """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
     base config alone) with the Sobol' samples over it (sampled values override the case's)."""
     checked = validate_spec(spec)
@@ -149,16 +150,17 @@ def sobol_cases(
     if clash:
         raise ConfigError(f"{WHERE}.parameters.{clash[0]}: {clash[0]} is also a sweep axis")
     names = list(checked["parameters"])
-    samples = [dict(zip(names, row, strict=True)) for row in sample_matrix(checked).tolist()]
-    out = []
+    x = sample_matrix(checked)
+    samples = {name: x[:, j].copy() for j, name in enumerate(names)}
+    blocks = []
     for i, case in enumerate(cases):
         tree = {section: dict(values) for section, values in base.items()}
         for dotted, value in case.items():
             check_key(f"study.cases[{i}]", dotted)
             set_dotted(tree, dotted, value)
         build_case(tree)  # the case itself is valid
-        out += [{**case, **sample} for sample in samples]
-    return out
+        blocks.append((case, samples))
+    return CaseColumns(blocks)
 
 
 def outputs_in_sample_order(spec: Mapping[str, Any], frame: pd.DataFrame) -> pd.DataFrame:

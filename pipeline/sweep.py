@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .config import ConfigError, check_key, run_sections, set_dotted
-from .plan import RunTable
+from .plan import CaseColumns, RunTable, case_keys
 
 RANGE_KEYS = {"start", "stop", "step"}
 
@@ -142,12 +142,10 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
             cases = hook()(study[key], base, cases, sweep_keys=axes)
             count = len(cases) * math.prod(len(v) for v in axes.values())
     _refuse_beyond(count, max_runs)
-    case_keys: list[str] = []
-    for case in cases:
-        for dotted in case:
-            if dotted not in case_keys and dotted not in axes:
-                case_keys.append(dotted)
-    return RunTable(base, [dict(c) for c in cases], dict(axes), [*axes, *case_keys])
+    swept = [*axes, *(k for k in case_keys(cases) if k not in axes)]
+    if not isinstance(cases, CaseColumns):
+        cases = [dict(c) for c in cases]
+    return RunTable(base, cases, dict(axes), swept)
 
 
 def _refuse_beyond(count: int, max_runs: int | None) -> None:

@@ -186,6 +186,38 @@ def test_cases_are_nominals_with_common_samples(config):
     assert [r["initial"] for r in low] == [r["initial"] for r in high]
 
 
+def test_a_large_sample_is_held_as_columns(config, base_run):
+    """The run table holds the samples as columns (a case per run as a dict took 370 MB for a
+    million runs): case by case what sample_cases gives, nominal cases' keys included, in
+    far less memory than the dicts."""
+    import tracemalloc
+
+    from pipeline.plan import CaseColumns
+    from pipeline.sweep import run_table
+
+    n = 20_000
+    cfg = compose_plain("+study=dispersion", f"study.dispersion.n={n}")
+    cfg["study"]["cases"] = [{"orbit.eccentricity": 0.01}, {"orbit.eccentricity": 0.02}]
+    tracemalloc.start()
+    table = run_table(cfg)
+    held_mb = tracemalloc.get_traced_memory()[0] / 1e6
+    tracemalloc.stop()
+    assert isinstance(table.cases, CaseColumns) and len(table) == len(table.cases) == 2 * n
+    first = build_case({**cfg, "orbit": {**cfg["orbit"], "eccentricity": 0.01}}).run_config()
+    samples = sample_cases(cfg["study"]["dispersion"], first)
+    assert table.cases[:3] == [{"orbit.eccentricity": 0.01, **c} for c in samples[:3]]
+    assert table.cases[n - 1] == {"orbit.eccentricity": 0.01, **samples[-1]}
+    assert table.cases[n]["orbit.eccentricity"] == table.cases[-1]["orbit.eccentricity"] == 0.02
+    assert all(type(v) is float for v in table.cases[-1].values())
+    with pytest.raises(IndexError):
+        table.cases[2 * n]
+    tracemalloc.start()
+    as_dicts = list(table.cases)
+    dicts_mb = tracemalloc.get_traced_memory()[0] / 1e6
+    tracemalloc.stop()
+    assert len(as_dicts) == 2 * n and held_mb < dicts_mb / 3, (held_mb, dicts_mb)
+
+
 def test_small_study_end_to_end(tmp_path):
     """N = 50 through the command line: cached runs, the Parquet columns, the summary, the
     figure and the index section; then a second time, nothing is computed."""

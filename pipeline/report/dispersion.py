@@ -78,12 +78,14 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 def summarize(data: ReportData) -> dict | None:
     """The numbers of ``dispersion_summary.json``, or ``None`` without data."""
-    df = data.metrics(STUDY)
-    if df is None:
+    if data.metrics(STUDY, ["status"]) is None:
         return None
     config = _study_config(data)
     spec = (config.get("study") or {}).get("dispersion") or {}
     threshold = spec.get("valley_threshold_km", DEFAULT_THRESHOLD_KM)  # null: no threshold
+    # The columns summarised, not the whole table: a million-run study's forty columns and
+    # their released rows' copy took 1.16 GB.
+    df = data.metrics(STUDY, ["status", "status_reason", *_dispersed_columns(spec), *METRICS])
     rel = released(df)
     dispersed = [c for c in _dispersed_columns(spec) if c in df.columns]
     nominal = {}
@@ -167,7 +169,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    rel = released(data.metrics(STUDY))
+    rel = released(data.metrics(STUDY, ["status", *METRICS]))
     paths = [write_summary(reports_dir, SUMMARY, summary, digits=10)]
     if rel.empty:
         return paths

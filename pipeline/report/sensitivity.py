@@ -36,14 +36,15 @@ LABELS = {
 
 
 def summarize(data: ReportData) -> dict | None:
-    df = data.metrics(STUDY)
-    if df is None:
+    if data.metrics(STUDY, ["status"]) is None:
         return None
     spec = (study_config(data.data_dir, STUDY).get("study") or {}).get("sensitivity")
     if not spec:
         return None
-    from pipeline.sensitivity import analyze, dominance_sentence
+    from pipeline.sensitivity import analyze, dominance_sentence, validate_spec
 
+    checked = validate_spec(spec)  # the columns it reads, not the table's forty
+    df = data.metrics(STUDY, ["status", "taut", *checked["parameters"], *checked["outputs"]])
     result = analyze(spec, df)
     result["released"] = int((df["status"] == tl.RELEASED).sum())
     result["slack_runs"] = int((df["taut"] == 0).sum()) if "taut" in df.columns else None
