@@ -149,6 +149,52 @@ def _round(value: float) -> float:
     return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
 
 
+def round_significant(values: np.ndarray) -> np.ndarray:
+    """``float(f"{v:.12g}")`` of every value (:data:`SIGNIFICANT_DIGITS`), exactly, without a
+    Python call per value (a million-run study's samples took 6-7 s that way).
+
+    With ``k = 11 - floor(log10 |v|)``, the 12-digit mantissa is ``m = rint(v 10^k)`` and the
+    value ``m / 10^k``: ``m`` and ``10^k`` are exact (``k <= 22``), so the division rounds as
+    parsing the decimal string does. Only ``v 10^k`` is rounded, by less than a thousandth
+    of a unit of ``m``: where that could change ``m`` (within 10^-3 of a half), where the
+    exponent may be off by one (``m`` outside [10^11, 10^12)), and for 0, non-finite values
+    or ``k`` beyond 0..22, the value is formatted and parsed as :func:`_round` does.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    out = np.empty_like(v)
+    flat, result = v.reshape(-1), out.reshape(-1)
+    for start in range(0, flat.size, _ROUND_BLOCK):  # a block at a time: temporaries stay small
+        result[start : start + _ROUND_BLOCK] = _round_block(flat[start : start + _ROUND_BLOCK])
+    return out
+
+
+#: Values rounded at once by :func:`round_significant` (its temporaries: a few MB each).
+_ROUND_BLOCK = 1 << 18
+
+
+def _round_block(flat: np.ndarray) -> np.ndarray:
+    result = np.empty_like(flat)
+    finite = np.isfinite(flat) & (flat != 0.0)
+    k = np.zeros(flat.shape, dtype=np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k[finite] = (
+            SIGNIFICANT_DIGITS - 1 - np.floor(np.log10(np.abs(flat[finite]))).astype(np.int64)
+        )
+    fast = finite & (k >= 0) & (k <= 22)
+    scale = 10.0 ** k[fast]
+    scaled = flat[fast] * scale
+    m = np.rint(scaled)
+    low, high = 10.0 ** (SIGNIFICANT_DIGITS - 1), 10.0**SIGNIFICANT_DIGITS
+    safe = (np.abs(np.abs(scaled - np.trunc(scaled)) - 0.5) > 1e-3) & (np.abs(m) >= low)
+    safe &= np.abs(m) < high
+    at = np.flatnonzero(fast)
+    result[at[safe]] = m[safe] / scale[safe]
+    slow = np.ones(flat.shape, dtype=bool)
+    slow[at[safe]] = False
+    result[slow] = [_round(x) for x in flat[slow].tolist()]
+    return result
+
+
 def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[dict[str, float]]:
     """``n`` sampled cases around ``base_run``: one dict of dotted-key overrides per sample.
 
@@ -179,8 +225,7 @@ def sample_columns(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> dict
     for dotted in sorted(dists):
         where = f"{WHERE}.distributions.{dotted}"
         values = _draw(where, dists[dotted], nominal.get(dotted), n, _key_stream(seed, dotted))
-        rounded = [_round(v) for v in np.asarray(values, dtype=float).tolist()]
-        columns[dotted] = np.array(rounded, dtype=np.float64)
+        columns[dotted] = round_significant(values)
     return columns
 
 

@@ -33,7 +33,7 @@ import pandas as pd
 import tetherlift as tl
 
 from .config import ConfigError, build_case, check_key, set_dotted
-from .dispersion import _round
+from .dispersion import round_significant
 from .plan import CaseColumns
 
 WHERE = "study.sensitivity"
@@ -134,7 +134,7 @@ def sample_matrix(spec: Mapping[str, Any]) -> np.ndarray:
     with warnings.catch_warnings():  # SALib warns about its own convergence properties
         warnings.simplefilter("ignore")
         x = sobol.sample(problem(spec), spec["n"], calc_second_order=False, seed=spec["seed"])
-    return np.vectorize(_round)(x)
+    return round_significant(x)
 
 
 def sobol_cases(
@@ -167,15 +167,29 @@ def outputs_in_sample_order(spec: Mapping[str, Any], frame: pd.DataFrame) -> pd.
     """The metrics of the spec's samples, row by row in SALib's order, matched on the
     parameter columns of the metrics table (NaN where a sample has no row or no value)."""
     checked = validate_spec(spec)
-    names = list(checked["parameters"])
-    samples = pd.DataFrame(sample_matrix(checked), columns=names)
+    names, outputs = list(checked["parameters"]), checked["outputs"]
+    samples = sample_matrix(checked)
     missing = [c for c in names if c not in frame.columns]
     if missing:
         raise ValueError(f"the metrics table has no column {missing[0]!r}")
-    table = frame[[*names, *checked["outputs"]]].copy()
-    table.loc[frame["status"] != tl.RELEASED, checked["outputs"]] = np.nan
-    table = table.drop_duplicates(names)
-    return samples.merge(table, on=names, how="left", validate="many_to_one")
+    # A row's parameter values as one key of their bytes (-0.0 made 0.0, as validation does):
+    # a sort and a binary search, not a merge on D float columns (0.9 GB for 655,360 rows).
+    width = np.dtype((np.void, 8 * len(names)))
+
+    def keys(values: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(values + 0.0, dtype=np.float64).view(width).reshape(-1)
+
+    table_keys = keys(frame[names].to_numpy(dtype=np.float64))
+    order = np.argsort(table_keys, kind="stable")  # equal keys: the first row first
+    ordered = table_keys[order]
+    wanted = keys(samples)
+    at = np.minimum(np.searchsorted(ordered, wanted), max(len(ordered) - 1, 0))
+    found = ordered[at] == wanted if len(ordered) else np.zeros(len(wanted), dtype=bool)
+    values = frame[outputs].to_numpy(dtype=np.float64, copy=True, na_value=np.nan)
+    values[(frame["status"] != tl.RELEASED).to_numpy()] = np.nan
+    matched = np.full((len(samples), len(outputs)), np.nan)
+    matched[found] = values[order[at[found]]]
+    return pd.DataFrame(np.column_stack([samples, matched]), columns=[*names, *outputs])
 
 
 #: Values gathered at once by the bootstrap (about 32 MB of float64).

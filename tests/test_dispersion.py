@@ -14,7 +14,7 @@ import pytest
 
 from pipeline.__main__ import compose_plain
 from pipeline.config import ConfigError, build_case, run_id
-from pipeline.dispersion import sample_cases
+from pipeline.dispersion import _round, round_significant, sample_cases
 from pipeline.study import plan_study, run_plan
 from pipeline.sweep import expand_study
 
@@ -216,6 +216,30 @@ def test_a_large_sample_is_held_as_columns(config, base_run):
     dicts_mb = tracemalloc.get_traced_memory()[0] / 1e6
     tracemalloc.stop()
     assert len(as_dicts) == 2 * n and held_mb < dicts_mb / 3, (held_mb, dicts_mb)
+
+
+def test_rounding_in_bulk_is_the_formatted_rounding_bit_for_bit():
+    """round_significant is float(f"{v:.12g}") on every value, to the bit: sampled values of
+    every magnitude, decimal half-way cases at the 13th digit (the arithmetic path is never
+    trusted near a half), powers of ten, signed zeros, subnormals and non-finite values."""
+    rng = np.random.default_rng(4)
+    mantissas, exponents = rng.integers(10**11, 10**12, 20_000), rng.integers(-20, 10, 20_000)
+    halfway = [float(f"{m}5e{e}") for m, e in zip(mantissas, exponents, strict=True)]
+    values = np.concatenate([
+        rng.normal(13.3, 0.3, 50_000), rng.uniform(-0.1, 0.1, 50_000),
+        10.0 ** rng.uniform(-40, 40, 50_000) * rng.choice([-1.0, 1.0], 50_000), halfway,
+        [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 1e-310, 1.7976931348623157e308,
+         999999999999.5, 9.999999999995, 1e22, 1e23, 1e-22, 0.1, 0.3, 2.5, -2.5],
+    ])  # fmt: skip
+    expected = np.array([_round(v) for v in values.tolist()])
+    got = round_significant(values)
+    square = round_significant(values[:170_016].reshape(-1, 8))  # any shape
+    assert square.shape == (21_252, 8) and np.array_equal(
+        square.reshape(-1), got[:170_016], equal_nan=True
+    )
+    assert np.array_equal(got.view(np.int64)[~np.isnan(got)],
+                          expected.view(np.int64)[~np.isnan(expected)])  # fmt: skip
+    assert np.array_equal(np.isnan(got), np.isnan(expected))
 
 
 def test_small_study_end_to_end(tmp_path):
