@@ -113,6 +113,12 @@ def validate_spec(spec: Any) -> dict[str, Any]:
     }
 
 
+def runs_per_case(spec: Mapping[str, Any]) -> int:
+    """``N (D + 2)``: the runs the spec samples for each case of the study."""
+    checked = validate_spec(spec)
+    return checked["n"] * (len(checked["parameters"]) + 2)
+
+
 def problem(spec: Mapping[str, Any]) -> dict[str, Any]:
     """SALib's problem definition of a validated spec."""
     bounds = spec["parameters"]

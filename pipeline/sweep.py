@@ -60,8 +60,16 @@ def _optimizer_cases():
     return planned_cases
 
 
+def _sobol_runs_per_case(spec: Mapping[str, Any]) -> int:
+    from .sensitivity import runs_per_case
+
+    return runs_per_case(spec)
+
+
 #: ``study.<key>`` -> the hook that turns the cases into the study's runs (imported on use).
 STUDY_SAMPLERS = {"sensitivity": _sobol_cases, "optimize": _optimizer_cases}
+#: ``study.<key>`` -> its runs per case, counted before any sample is drawn.
+SAMPLER_SIZES = {"sensitivity": _sobol_runs_per_case}
 
 
 def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
@@ -135,10 +143,13 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
         from .dispersion import dispersed_cases, validate_spec
 
         count *= validate_spec(study["dispersion"])[0]
-        _refuse_beyond(count, max_runs)
+        _refuse_beyond(count, max_runs, "study.dispersion.n")
         cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
     for key, hook in STUDY_SAMPLERS.items():  # design studies (docs/design-studies.md)
         if study.get(key) is not None:
+            if key in SAMPLER_SIZES:  # refused before a sample is drawn (SALib: 63 s, 1.5 GB)
+                size = SAMPLER_SIZES[key](study[key])
+                _refuse_beyond(count * size, max_runs, f"study.{key}.n")
             cases = hook()(study[key], base, cases, sweep_keys=axes)
             count = len(cases) * math.prod(len(v) for v in axes.values())
     _refuse_beyond(count, max_runs)
@@ -148,11 +159,13 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
     return RunTable(base, cases, dict(axes), swept)
 
 
-def _refuse_beyond(count: int, max_runs: int | None) -> None:
+def _refuse_beyond(count: int, max_runs: int | None, source: str = "study.sweep") -> None:
+    """One line naming what sets the count (the sweep, or a sampled study's size)."""
     if max_runs is not None and count > max_runs:
+        fewer = "sweep fewer values" if source == "study.sweep" else f"a smaller {source}"
         raise ConfigError(
-            f"study.sweep gives {count:,} runs, more than study.max_runs={max_runs:,} "
-            "(sweep fewer values, or raise study.max_runs)"
+            f"{source} gives {count:,} runs, more than study.max_runs={max_runs:,} "
+            f"({fewer}, or raise study.max_runs)"
         )
 
 

@@ -242,6 +242,19 @@ def test_rounding_in_bulk_is_the_formatted_rounding_bit_for_bit():
     assert np.array_equal(np.isnan(got), np.isnan(expected))
 
 
+def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
+    import pipeline.dispersion as dispersion
+
+    def never(*args, **kwargs):
+        raise AssertionError("samples drawn before the count was checked")
+
+    monkeypatch.setattr(dispersion, "sample_columns", never)
+    cfg = compose_plain("+study=dispersion", "study.dispersion.n=20000000")
+    message = r"^study\.dispersion\.n gives 20,000,000 runs, .* \(a smaller study\.dispersion\.n,"
+    with pytest.raises(ConfigError, match=message):
+        plan_study(cfg)
+
+
 def test_small_study_end_to_end(tmp_path):
     """N = 50 through the command line: cached runs, the Parquet columns, the summary, the
     figure and the index section; then a second time, nothing is computed."""

@@ -159,6 +159,24 @@ def test_the_bootstrap_holds_a_block_not_the_resample_matrix(monkeypatch):
     assert ours_mb < 8 < salib_mb, peaks
 
 
+def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
+    """study.max_runs is checked on N (D + 2) before SALib draws anything (drawing 10 million
+    samples first took a minute and 1.5 GB to say no)."""
+    from pipeline.study import plan_study
+
+    def never(*args, **kwargs):
+        raise AssertionError("samples drawn before the count was checked")
+
+    monkeypatch.setattr(sensitivity, "sample_matrix", never)
+    cfg = compose_plain("+study=sensitivity", "study.sensitivity.n=1048576")
+    message = (
+        r"^study\.sensitivity\.n gives 10,485,760 runs, more than study\.max_runs="
+        r"5,000,000 \(a smaller study\.sensitivity\.n, or raise study\.max_runs\)$"
+    )
+    with pytest.raises(ConfigError, match=message):
+        plan_study(cfg)
+
+
 def test_small_study_end_to_end(tmp_path):
     """N = 8 (80 runs) from the command line: the table, the summary with indices and the
     reading, the figure; a second invocation computes nothing."""
