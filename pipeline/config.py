@@ -242,7 +242,8 @@ def fingerprint_of(case: Case) -> str:
 
 
 #: What ``json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True)`` uses,
-#: made once: dumps makes an encoder a call, a third of a section's serialisation.
+#: made once: dumps makes a new encoder every call (a 5-key section: 9.1 against 5.9 us in a
+#: micro-benchmark; inside the planner the gain was within its noise).
 _ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=True)
 
 

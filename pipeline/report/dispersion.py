@@ -85,9 +85,10 @@ def summarize(data: ReportData) -> dict | None:
     threshold = spec.get("valley_threshold_km", DEFAULT_THRESHOLD_KM)  # null: no threshold
     # The columns summarised, not the whole table: a million-run study's forty columns and
     # their released rows' copy took 1.16 GB.
-    df = data.metrics(STUDY, ["status", "status_reason", *_dispersed_columns(spec), *METRICS])
+    sampled = _dispersed_columns(spec)
+    df = data.metrics(STUDY, ["status", "status_reason", *sampled, *METRICS])
     rel = released(df)
-    dispersed = [c for c in _dispersed_columns(spec) if c in df.columns]
+    dispersed = [c for c in sampled if c in df.columns]
     nominal = {}
     for dotted in dispersed:
         section, _, leaf = dotted.partition(".")
