@@ -102,8 +102,8 @@ examples:
 
 exit status: 0 ok; {e.EXIT_BAD_INPUT} bad input (nothing written); {e.EXIT_RUN_FAILED} a run \
 failed (recorded, the others finished);
-  {e.EXIT_STORAGE} results could not be written; {e.EXIT_BUSY} the study is in use by another \
-command; 130/143 interrupted.
+  {e.EXIT_STORAGE} results could not be written; 130/143 interrupted. A second command on a \
+study in use waits for the first.
 """
 
 

@@ -489,10 +489,11 @@ def _not_in_section(line: str, key: str, base: Mapping[str, Any]) -> str:
     hint = f"; did you mean {close[0]}?" if close else ""
     leaf = key[len(section_name) + 1 :]
     plus = "+" if section_name == "study" else ""  # a study is added with '+'
-    others = [  # the group's other options that have this key
+    given = (base.get("study") or {}).get("name") if section_name == "study" else None
+    others = [  # the group's other options that have this key (not the one given)
         f"{plus}{section_name}={path.stem}"
         for path in sorted((CONF_DIR / section_name).glob("*.yaml"))
-        if leaf in flatten(_yaml_node(path, yaml))
+        if path.stem != given and leaf in flatten(_yaml_node(path, yaml))
     ]
     where = f"; it is a key of {' or '.join(others)}: give that first" if others else ""
     hint = "" if others else hint  # the key exists, in another option: no look-alike

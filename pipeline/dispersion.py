@@ -64,45 +64,75 @@ def _leaves(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def distributions(spec: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
-    """The spec's distributions by dotted run-config key, validated (targets and shapes)."""
+def distributions(spec: Mapping[str, Any], where: str = WHERE) -> dict[str, Mapping[str, Any]]:
+    """The spec's distributions by dotted run-config key, validated (targets, shapes, values)."""
     given = spec.get("distributions")
     if not isinstance(given, Mapping) or not given:
-        raise ConfigError(f"{WHERE}.distributions must be a non-empty mapping, got {given!r}")
+        raise ConfigError(f"{where}.distributions must be a non-empty mapping, got {given!r}")
+    return checked_distributions(f"{where}.distributions", given)
+
+
+def checked_distributions(where: str, given: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    """``given`` (nested like the run config, or dotted keys) by dotted key, each distribution
+    checked: a numeric run-config key, a known distribution with its parameters, and values
+    that need no nominal (a negative ``std``, ``high < low``); ``where`` names ``given``."""
     out = {}
     for dotted, dist in _leaves(given).items():
-        where = f"{WHERE}.distributions.{dotted}"
-        if check_key(where, dotted).kind is not float:
-            raise ConfigError(f"{where}: {dotted} is not a number and cannot be dispersed")
+        here = f"{where}.{dotted}"
+        if check_key(here, dotted).kind is not float:
+            raise ConfigError(f"{here}: {dotted} is not a number and cannot be dispersed")
         if not isinstance(dist, Mapping):
-            raise ConfigError(f"{where} must be a mapping {{dist: ..., ...}}, got {dist!r}")
+            raise ConfigError(f"{here} must be a mapping {{dist: ..., ...}}, got {dist!r}")
         name = dist.get("dist")
         if name not in PARAMS:
-            raise ConfigError(f"{where}.dist must be one of {', '.join(PARAMS)}, got {name!r}")
+            raise ConfigError(f"{here}.dist must be one of {', '.join(PARAMS)}, got {name!r}")
         allowed = PARAMS[name]
         unknown = sorted(set(dist) - allowed - {"dist"})
         if unknown:
             raise ConfigError(
-                f"{where}: unknown parameter {unknown[0]!r} of a {name} distribution "
+                f"{here}: unknown parameter {unknown[0]!r} of a {name} distribution "
                 f"(known: {', '.join(sorted(allowed))})"
             )
+        for parameter in sorted(allowed & set(dist)):
+            _number(f"{here}.{parameter}", dist[parameter])
+        if name == "normal":
+            if ("std" in dist) == ("std_rel" in dist):
+                raise ConfigError(
+                    f"{here}: a normal distribution needs exactly one of std, std_rel"
+                )
+            spread = "std" if "std" in dist else "std_rel"
+            if dist[spread] < 0:
+                raise ConfigError(f"{here}.{spread} must be >= 0, got {dist[spread]!r}")
+        else:
+            absolute, relative = {"low", "high"} & set(dist), {"low_rel", "high_rel"} & set(dist)
+            if len(absolute) + len(relative) != 2 or (absolute and relative):
+                raise ConfigError(
+                    f"{here}: a uniform distribution needs low, high or low_rel, high_rel"
+                )
+            low, high = ("low", "high") if absolute else ("low_rel", "high_rel")
+            if dist[high] < dist[low]:
+                raise ConfigError(
+                    f"{here}.{high} must be >= {low}, got {low}={dist[low]!r} {high}={dist[high]!r}"
+                )
         out[dotted] = dist
     return out
 
 
-def validate_spec(spec: Mapping[str, Any]) -> tuple[int, int, dict[str, Mapping[str, Any]]]:
+def validate_spec(
+    spec: Mapping[str, Any], where: str = WHERE
+) -> tuple[int, int, dict[str, Mapping[str, Any]]]:
     """``(n, seed, distributions)`` of a spec; bad input raises a one-line ConfigError."""
     if not isinstance(spec, Mapping):
-        raise ConfigError(f"{WHERE} must be a mapping, got {spec!r}")
+        raise ConfigError(f"{where} must be a mapping, got {spec!r}")
     unknown = sorted(set(spec) - set(SPEC_KEYS))
     if unknown:
-        raise ConfigError(f"{WHERE}: unknown key {unknown[0]!r} (known: {', '.join(SPEC_KEYS)})")
-    n = _integer(f"{WHERE}.n", spec.get("n"), 1)
-    seed = _integer(f"{WHERE}.seed", spec.get("seed"), 0)
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(SPEC_KEYS)})")
+    n = _integer(f"{where}.n", spec.get("n"), 1)
+    seed = _integer(f"{where}.seed", spec.get("seed"), 0)
     threshold = spec.get("valley_threshold_km")
     if threshold is not None:
-        _number(f"{WHERE}.valley_threshold_km", threshold)
-    return n, seed, distributions(spec)
+        _number(f"{where}.valley_threshold_km", threshold)
+    return n, seed, distributions(spec, where)
 
 
 def _key_stream(seed: int, dotted: str) -> np.random.Generator:
@@ -112,8 +142,7 @@ def _key_stream(seed: int, dotted: str) -> np.random.Generator:
 
 
 def _draw(where: str, dist: Mapping[str, Any], nominal: Any, n: int, rng) -> np.ndarray:
-    def param(name: str) -> float:
-        return _number(f"{where}.{name}", dist[name])
+    """``n`` values of a distribution checked by :func:`checked_distributions`."""
 
     def nominal_value(instead: str) -> float:
         if nominal is None:
@@ -121,27 +150,18 @@ def _draw(where: str, dist: Mapping[str, Any], nominal: Any, n: int, rng) -> np.
         return float(nominal)
 
     if dist["dist"] == "normal":
-        if ("std" in dist) == ("std_rel" in dist):
-            raise ConfigError(f"{where}: a normal distribution needs exactly one of std, std_rel")
-        mean = param("mean") if "mean" in dist else nominal_value("mean")
-        name = "std" if "std" in dist else "std_rel"
-        if param(name) < 0:
-            raise ConfigError(f"{where}.{name} must be >= 0, got {dist[name]!r}")
-        std = param("std") if name == "std" else param("std_rel") * abs(nominal_value("std"))
+        mean = float(dist["mean"]) if "mean" in dist else nominal_value("mean")
+        if "std" in dist:
+            std = float(dist["std"])
+        else:
+            std = float(dist["std_rel"]) * abs(nominal_value("std"))
         return rng.normal(mean, std, size=n)
-    absolute, relative = {"low", "high"} & set(dist), {"low_rel", "high_rel"} & set(dist)
-    if len(absolute) + len(relative) != 2 or (absolute and relative):
-        raise ConfigError(f"{where}: a uniform distribution needs low, high or low_rel, high_rel")
-    names = ("low", "high") if absolute else ("low_rel", "high_rel")
-    low, high = param(names[0]), param(names[1])
-    if high < low:
-        raise ConfigError(
-            f"{where}.{names[1]} must be >= {names[0]}, "
-            f"got {names[0]}={dist[names[0]]!r} {names[1]}={dist[names[1]]!r}"
-        )
-    if relative:
+    if "low" in dist:
+        low, high = float(dist["low"]), float(dist["high"])
+    else:
         base = nominal_value("low, high")
-        low, high = sorted((base * (1 + low), base * (1 + high)))
+        low_rel, high_rel = float(dist["low_rel"]), float(dist["high_rel"])
+        low, high = sorted((base * (1 + low_rel), base * (1 + high_rel)))
     return rng.uniform(low, high, size=n)
 
 
@@ -217,14 +237,17 @@ def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[d
     return [dict(zip(columns, row, strict=True)) for row in rows]
 
 
-def sample_columns(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The samples of :func:`sample_cases` as columns: dotted key -> ``n`` values (float64)."""
-    n, seed, dists = validate_spec(spec)
+def sample_columns(
+    spec: Mapping[str, Any], base_run: Mapping[str, Any], where: str = WHERE
+) -> dict[str, np.ndarray]:
+    """The samples of :func:`sample_cases` as columns: dotted key -> ``n`` values (float64);
+    ``where`` names the spec in an error."""
+    n, seed, dists = validate_spec(spec, where)
     nominal = flatten(base_run)
     columns = {}
     for dotted in sorted(dists):
-        where = f"{WHERE}.distributions.{dotted}"
-        values = _draw(where, dists[dotted], nominal.get(dotted), n, _key_stream(seed, dotted))
+        here = f"{where}.distributions.{dotted}"
+        values = _draw(here, dists[dotted], nominal.get(dotted), n, _key_stream(seed, dotted))
         columns[dotted] = round_significant(values)
     return columns
 

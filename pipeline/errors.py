@@ -8,9 +8,11 @@ exits with the error's ``exit_status``:
 2     bad input (:class:`ConfigError`): nothing was written
 3     a run failed numerically (recorded with ``status=failed``; the others finished)
 4     an I/O error while writing results (:class:`StorageError`); finished runs are kept
-5     the study is in use by another command (:class:`StudyBusy`)
 130   interrupted by Ctrl-C (SIGINT); 143 by SIGTERM (:class:`Interrupted`)
 ====  ===============================================================================
+
+A second command on a study another command is running waits for it (it says so once) and then
+goes on (:func:`pipeline.locks.exclusive`): it neither fails nor corrupts the first one's work.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 3
 EXIT_STORAGE = 4
-EXIT_BUSY = 5
 
 
 class PipelineError(Exception):
@@ -38,12 +39,6 @@ class StorageError(PipelineError, OSError):
     """Results could not be written (disk full, permissions, ...); finished runs are kept."""
 
     exit_status = EXIT_STORAGE
-
-
-class StudyBusy(PipelineError):
-    """Another command holds the study's lock."""
-
-    exit_status = EXIT_BUSY
 
 
 class Interrupted(PipelineError):

@@ -26,11 +26,22 @@ log = logging.getLogger("pipeline")
 LOCK_NAME = ".lock"
 
 
+#: The directories whose lock this process holds, and the thread that took each: within it, a
+#: second :func:`exclusive` of the same directory is already inside (an optimization holds its
+#: study for the whole loop, and each batch of trials runs a plan that takes the same lock).
+_HELD: dict[Path, int] = {}
+
+
 @contextlib.contextmanager
 def exclusive(directory: Path, what: str) -> Iterator[None]:
-    """Hold the lock of ``directory`` (created if needed); wait for it if another holds it."""
+    """Hold the lock of ``directory`` (created if needed); wait for it if another holds it.
+    Re-entrant in the thread that holds it."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    key = directory.resolve()
+    if _HELD.get(key) == threading.get_ident():
+        yield
+        return
     path = directory / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -45,7 +56,11 @@ def exclusive(directory: Path, what: str) -> Iterator[None]:
                      time.monotonic() - started)  # fmt: skip
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
-        yield
+        _HELD[key] = threading.get_ident()
+        try:
+            yield
+        finally:
+            del _HELD[key]
     finally:
         os.close(fd)  # releases the lock
 

@@ -15,7 +15,7 @@ A spec is a mapping (conf/study/optimize.yaml is the commented default)::
     designs:                 # each optimized on its own (an Optuna study per design and objective)
       profile:
         deployment: {scheme: profile, max_rate_mps: 40}   # the design's deployment section
-        parameters: {deployment.rate_0_mps: [1, 40], ...}  # any numeric keys: [low, high]
+        parameters: {deployment: {rate_0_mps: [1, 40], ...}}  # numeric keys: [low, high]
         trials: 160
         robust_trials: 80    # 0: no robust optimization of this design
         dispersion: {...}    # more distributions for this design (its own rate keys)
@@ -27,9 +27,9 @@ lists them (times K dispersed samples for the robust objective: the dispersion h
 in ``DATA/optimize/optuna.db`` (SQLite): a killed study resumes with the trials it had, the
 runs it finished are read from the journal and never recomputed. The sampler is re-seeded
 before each batch from the seed and the number of finished trials, so the trials depend only
-on the seed and the history: a rerun gives the same trials, and so does a resumed one when the
-kill fell between batches (a kill while a batch is being asked, a few milliseconds, leaves a
-short batch whose trials are finished first; the study then goes on from that history).
+on the seed and the history: a rerun gives the same trials, and so does a resumed one (a kill
+while a batch is being asked leaves trials without all their parameters: the whole batch is then
+asked again, see :func:`optimize_design`).
 
 Outputs: ``DATA/optimize/best.json`` (per design and objective: the best parameters, their
 metrics, nominal and under dispersion, and the trial counts), ``DATA/optimize/trials.parquet``
@@ -44,6 +44,7 @@ import logging
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,9 @@ import pandas as pd
 import tetherlift as tl
 
 from .config import ConfigError, build_case, run_id
+from .errors import Interrupted
 from .files import atomic_write_text
+from .locks import exclusive, interruptible
 from .optimize_spec import (
     INFEASIBLE,
     OBJECTIVES,
@@ -141,6 +144,12 @@ def outcome(spec, rows: pd.DataFrame, objective: str) -> tuple[float, float]:
     return value, violation + (float(gone.sum()) if math.isnan(value) else 0.0)
 
 
+#: Where each batch's plan (and the nominal's) writes its metrics table: ``metrics.parquet``
+#: stays the last whole study's until the optimization writes it anew at its end (an
+#: interrupted optimization left it holding one batch of trials, read by the report).
+BATCH_TABLE = ".batch-metrics.parquet"
+
+
 class _Evaluator:
     """Runs the trials of one design as one plan and returns, per trial, the rows of its runs
     (the nominal, or its K dispersed samples; a sample whose values the physics refuses, say
@@ -187,6 +196,7 @@ class _Evaluator:
         frame = pd.DataFrame()
         if valid:
             plan = plan_study(self.config_for(design, valid, trajectories))
+            plan.table_name = BATCH_TABLE
             stats = run_plan(plan)
             for key in ("computed", "cached", "failed", "runs"):
                 self.stats[key] += stats[key]
@@ -268,11 +278,17 @@ def optimize_design(
     if not study.get_trials(deepcopy=False):  # a new study begins with the design's starts
         for point in design["start"]:
             study.enqueue_trial(point)
-    # Trials a killed process asked but never told: closed as failed and asked again with the
-    # same parameters (their runs are in the journal), as the first batch of this process.
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+    # Trials a killed process asked but never told: closed as failed. Asked again with the same
+    # parameters (their runs are in the journal), as the first batch of this process, when all
+    # had their parameters; a kill while the batch was being asked (most of a batch's time
+    # after a few thousand TPE trials) leaves some without: then none is queued, and the batch
+    # is asked again from the same history and seed, which gives the same trials.
+    unfinished = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    whole = all(set(t.params) == set(design["parameters"]) for t in unfinished)
+    for t in unfinished:
         study.tell(t.number, state=TrialState.FAIL)
-        study.enqueue_trial(dict(t.params))
+        if whole:
+            study.enqueue_trial(dict(t.params))
     while True:
         existing = study.get_trials(deepcopy=False)
         done = sum(t.state == TrialState.COMPLETE for t in existing)
@@ -343,7 +359,26 @@ def _params_of(trial_row: pd.Series) -> dict[str, float]:
 
 def run_optimization(plan) -> dict[str, Any]:
     """The optimize study end to end: the nominal, every design's nominal and robust
-    optimization, the bests evaluated both ways (with trajectories), the tables."""
+    optimization, the bests evaluated both ways (with trajectories), the tables.
+
+    The study's lock is held throughout (a second command waits: two Optuna loops on one
+    database would close each other's trials), and SIGINT or SIGTERM anywhere in it, asking
+    Optuna as well as running a batch, stops it with every told trial and finished run kept.
+    """
+    with exclusive(plan.study_dir, f"study {plan.name}"), interruptible():
+        try:
+            stats = _optimize(plan)
+        except Interrupted as exc:
+            raise Interrupted(
+                "interrupted: every trial told and every finished run kept; run the same "
+                "command to resume",
+                exc.exit_status - 128,
+            ) from None
+        (plan.study_dir / BATCH_TABLE).unlink(missing_ok=True)
+    return stats
+
+
+def _optimize(plan) -> dict[str, Any]:
     import optuna
 
     from .store import provenance, write_table
@@ -351,7 +386,7 @@ def run_optimization(plan) -> dict[str, Any]:
 
     started = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    base_stats = run_plan(plan)  # the study's nominal run
+    base_stats = run_plan(replace(plan, table_name=BATCH_TABLE))  # the study's nominal run
     config = plan.config
     from .config import run_sections
 

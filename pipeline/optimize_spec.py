@@ -13,7 +13,7 @@ from typing import Any
 import tetherlift as tl
 
 from .config import ConfigError, build_case
-from .dispersion import validate_spec as validate_dispersion
+from .dispersion import checked_distributions, sample_columns
 from .sensitivity import parameter_bounds
 
 WHERE = "study.optimize"
@@ -36,12 +36,18 @@ def _integer(where: str, value: Any, minimum: int) -> int:
 
 
 def _distributions(where: str, given: Any) -> dict:
+    """A dispersion given to the optimizer (its distributions, nested or dotted, bare or under
+    ``distributions``), checked and by dotted key: a design's own then replace the shared ones
+    key by key."""
     if given is None:
         return {}
     if not isinstance(given, Mapping):
         raise ConfigError(f"{where} must be a mapping of distributions, got {given!r}")
-    given = dict(given)
-    return dict(given.get("distributions", given))
+    if "distributions" in given:
+        where, given = f"{where}.distributions", given["distributions"]
+        if not isinstance(given, Mapping):
+            raise ConfigError(f"{where} must be a mapping of distributions, got {given!r}")
+    return checked_distributions(where, given) if given else {}
 
 
 def validate_spec(spec: Any, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -90,12 +96,17 @@ def validate_spec(spec: Any, base: Mapping[str, Any] | None = None) -> dict[str,
                 **shared, **_distributions(f"{where}.dispersion", design.get("dispersion"))
             },
         }  # fmt: skip
-        if d["robust_trials"]:
-            validate_dispersion(_dispersion(out, d))
+        if d["robust_trials"] and not d["distributions"]:
+            raise ConfigError(
+                f"{where}.robust_trials: a robust optimization needs a dispersion "
+                f"({WHERE}.dispersion or {where}.dispersion)"
+            )
         if base is not None:
             nominal = _midpoint(d)
             try:
-                build_case(_run_sections(base, d, nominal))
+                run = build_case(_run_sections(base, d, nominal)).run_config()
+                if d["robust_trials"]:  # what a nominal of null cannot give (a relative std)
+                    sample_columns({**_dispersion(out, d), "n": 1}, run, f"{where}.dispersion")
             except ConfigError as exc:
                 raise ConfigError(f"{where} (at the middle of its bounds): {exc}") from None
         checked[str(name)] = d

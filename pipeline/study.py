@@ -133,6 +133,9 @@ class StudyPlan:
     accumulate: bool = False  #: the table holds every run ever journaled here (``single``)
     keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint64))
     stats: dict[str, Any] = field(default_factory=dict)
+    #: The plan's metrics table, in ``study_dir``: ``metrics.parquet``, the study's, but for the
+    #: plans an optimization runs for each batch of trials, which must leave it alone.
+    table_name: str = "metrics.parquet"
 
     @property
     def trajectories(self) -> bool:
@@ -144,7 +147,7 @@ class StudyPlan:
 
     @property
     def table_path(self) -> Path:
-        return self.study_dir / "metrics.parquet"
+        return self.study_dir / self.table_name
 
     def digest(self) -> str:
         """sha256 of the plan's run keys, in order (is the table this plan's?)."""

@@ -328,7 +328,6 @@ run(sys.argv[1:])
 @pytest.mark.parametrize(
     ("error", "status", "line"),
     [
-        ('errors.StudyBusy("study table1 is in use by pid 1")', 5, "error: study table1 is in use"),
         ('errors.StorageError("disk full: d/x (errno 28)")', 4, "error: disk full: d/x"),
         ('errors.Interrupted("interrupted: 3 of 5 runs kept", 15)', 143, "interrupted: 3 of 5"),
     ],
@@ -343,12 +342,12 @@ def test_an_expected_failure_is_one_line_with_its_exit_status(tmp_path, error, s
 
 
 def test_debug_shows_the_traceback_of_an_expected_failure(tmp_path):
-    code = INJECT.format(error='errors.StudyBusy("study table1 is in use by pid 1")')
+    code = INJECT.format(error='errors.StorageError("disk full: d/x (errno 28)")')
     args = [sys.executable, "-c", code, "+study=table1", "paths.data=d", "--debug"]
     out = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 5
+    assert out.returncode == 4
     assert "Traceback (most recent call last)" in out.stderr
-    assert out.stderr.strip().splitlines()[-1] == "error: study table1 is in use by pid 1"
+    assert out.stderr.strip().splitlines()[-1] == "error: disk full: d/x (errno 28)"
 
 
 def test_a_bug_shows_its_traceback_and_asks_to_report_it(tmp_path):

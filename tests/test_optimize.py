@@ -100,10 +100,20 @@ def test_bad_specs_are_one_line(change, message):
 def test_a_bad_key_or_bound_stops_before_anything_is_written(tmp_path):
     bad_key = "+study.optimize.designs.uniform.parameters.initial.pich_deg=[0, 1]"
     bad_start = "study.optimize.designs.profile.start=[{deployment.rate_0_mps: 50}]"
+    reversed_bounds = "study.optimize.designs.profile.parameters.deployment.rate_0_mps=[40, 2]"
+    shared = "study.optimize.dispersion.initial.roll_deg.std=-1"
+    own = "study.optimize.designs.uniform.dispersion.deployment.rate_mps.std_rel=-0.1"
     cases = (
         (bad_key, "unknown key initial.pich_deg (did you mean initial.pitch_deg?)"),
         (bad_start, "start[0] must give exactly"),
-    )
+        # Set from the command line (a key written with dots inside the YAML could not be).
+        (reversed_bounds, "profile.parameters.deployment.rate_0_mps: high must be > low"),
+        # Found before the first trial: the robust stage drew its samples only after the
+        # nominal trials had run and written their files.
+        (shared, "error: study.optimize.dispersion.initial.roll_deg.std must be >= 0, got -1"),
+        (own, "error: study.optimize.designs.uniform.dispersion.deployment.rate_mps.std_rel "
+              "must be >= 0, got -0.1"),
+    )  # fmt: skip
     for override, message in cases:
         command = [sys.executable, "-m", "pipeline", "+study=optimize", override]
         out = subprocess.run(
@@ -240,3 +250,101 @@ def test_trials_of_other_physics_or_another_spec_are_never_resumed(tmp_path):
     best, ref_best = (json.loads((d / "best.json").read_text()) for d in (study, fresh))
     assert best == ref_best
     assert set(pd.read_parquet(study / "metrics.parquet")["system.payload_mass_kg"]) == {600.0}
+
+
+def test_two_optimizations_at_once_both_finish_with_the_trials_of_one(tmp_path):
+    """Two commands on one study, the second started while the first asks and runs its
+    trials: the second waits for the first (saying so), both exit 0, no trial is closed as
+    failed (each would close the other's running trials) and the trials are those of a
+    single command."""
+    first = _run(tmp_path, "both")
+    time.sleep(0.5)
+    second = _run(tmp_path, "both")
+    outs = [p.communicate(timeout=300) for p in (first, second)]
+    for proc, (_, err) in zip((first, second), outs, strict=True):
+        assert proc.returncode == 0, err
+        assert "Traceback" not in err
+    assert "is in use by pid" in outs[1][1]
+    trials = pd.read_parquet(tmp_path / "both/d/optimize/trials.parquet")
+    assert (trials["state"] == "COMPLETE").all() and len(trials) == 6 + 18 + 6
+    best = json.loads((tmp_path / "both/d/optimize/best.json").read_text())
+    assert best["retried_trials"] == 0
+
+
+def _study_table(study_dir) -> pd.DataFrame:
+    return pd.read_parquet(study_dir / "metrics.parquet").sort_values("run_id", ignore_index=True)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_optimization_leaves_the_study_table_whole(tmp_path, signum):
+    """A finished study extended by more trials and interrupted (SIGINT or SIGTERM to the
+    process group) while it runs them: one line, exit 130 or 143, and ``metrics.parquet`` still
+    the finished study's, row for row (each batch of trials used to rewrite it with its own
+    few rows, read as the study's by the report); the same command then finishes it."""
+    done = _run(tmp_path, "cut")
+    _, err = done.communicate(timeout=300)
+    assert done.returncode == 0, err
+    study = tmp_path / "cut/d/optimize"
+    before = _study_table(study)
+    more = ["study.optimize.designs.profile.trials=60"]
+    victim = _run(tmp_path, "cut", more)
+    deadline = time.monotonic() + 240
+    journaled = len(_journal_run_ids(study))
+    while time.monotonic() < deadline and len(_journal_run_ids(study)) < journaled + 12:
+        time.sleep(0.005)  # two more batches of trials run
+    os.killpg(victim.pid, signum)
+    _, err = victim.communicate(timeout=60)
+    assert victim.returncode == 128 + signum, err
+    assert err.strip().splitlines()[-1].startswith("interrupted: every trial told"), err
+    pd.testing.assert_frame_equal(_study_table(study), before)
+    resumed = _run(tmp_path, "cut", more)
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    trials = pd.read_parquet(study / "trials.parquet")
+    nominal = trials[(trials["design"] == "profile") & (trials["objective"] == "nominal")]
+    assert (nominal["state"] == "COMPLETE").sum() == 60
+    assert len(_study_table(study)) > len(before)
+    assert not (study / ".batch-metrics.parquet").exists()
+
+
+def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
+    """What a kill leaves while a batch of trials is being asked (after a few thousand TPE
+    trials most of a batch's time): trials asked, one with some of its parameters, one with
+    none. Resumed, the study has the trials of an uninterrupted one (the half-asked batch is
+    asked again from the same history and seed; its trials used to be queued with the
+    parameters they had, the others drawn afresh)."""
+    import optuna
+
+    from pipeline.optimize import _sampler, _storage
+
+    reference = _run(tmp_path, "ref")
+    # 14 = the 2 starts, then 2 batches of 6: the reference's 18 are the same then 4 more.
+    cut = _run(tmp_path, "cut", ["study.optimize.designs.profile.trials=14"])
+    for proc in (reference, cut):
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    study_dir = tmp_path / "cut/d/optimize"
+    storage = _storage(study_dir)
+    (name,) = [s.study_name for s in optuna.get_all_study_summaries(storage)
+               if s.study_name.startswith("profile-nominal@")]  # fmt: skip
+    study = optuna.load_study(study_name=name, storage=storage)
+    spec = compose_plain(*SMALL)["study"]["optimize"]
+    study.sampler = _sampler(spec, (spec["seed"] * 1_000_003 + 14) % 2**32)
+    half = study.ask()
+    half.suggest_float("deployment.rate_0_mps", 2.0, 40.0)  # killed before the other three
+    study.ask()  # asked, no parameter yet
+    storage.engine.dispose()
+    resumed = _run(tmp_path, "cut")
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    trials, ref = (pd.read_parquet(tmp_path / f"{d}/d/optimize/trials.parquet")
+                   for d in ("cut", "ref"))  # fmt: skip
+    params = [c for c in ref.columns if c.startswith("param.")]
+    columns = ["design", "objective", "value", *params]
+
+    def complete(frame):
+        done = frame[frame["state"] == "COMPLETE"].sort_values(["design", "objective", "trial"])
+        return done[columns].reset_index(drop=True)
+
+    pd.testing.assert_frame_equal(complete(trials), complete(ref))
+    assert (trials["state"] == "FAIL").sum() == 2

@@ -35,30 +35,34 @@ study:
     designs:
       uniform:
         deployment: {scheme: uniform}
-        parameters:
-          deployment.rate_mps: [2.0, 40.0]
+        parameters:            # any numeric run-config keys, nested: [low, high]
+          deployment:
+            rate_mps: [2.0, 40.0]
         trials: 40
         robust_trials: 24
         dispersion:
-          deployment.rate_mps: {dist: normal, std_rel: 0.02}   # 2 % rate error
+          deployment:
+            rate_mps: {dist: normal, std_rel: 0.02}   # 2 % rate error
       profile:
         deployment: {scheme: profile, max_rate_mps: 44.0}   # the reel's limit: commands up to
                                                              # 40 m/s leave 10 % for errors
         parameters:
-          deployment.rate_0_mps: [2.0, 40.0]
-          deployment.rate_1_mps: [2.0, 40.0]
-          deployment.rate_2_mps: [2.0, 40.0]
-          deployment.rate_3_mps: [2.0, 40.0]
+          deployment:
+            rate_0_mps: [2.0, 40.0]
+            rate_1_mps: [2.0, 40.0]
+            rate_2_mps: [2.0, 40.0]
+            rate_3_mps: [2.0, 40.0]
         start:                 # the uniform optima of Fig. 5 (k = 1 region, k = 4 peak) as profiles
           - {deployment.rate_0_mps: 40.0, deployment.rate_1_mps: 40.0, deployment.rate_2_mps: 40.0, deployment.rate_3_mps: 40.0}
           - {deployment.rate_0_mps: 13.35, deployment.rate_1_mps: 13.35, deployment.rate_2_mps: 13.35, deployment.rate_3_mps: 13.35}
         trials: 160
         robust_trials: 64
-        dispersion:                                            # 2 % error on every knot
-          deployment.rate_0_mps: {dist: normal, std_rel: 0.02}
-          deployment.rate_1_mps: {dist: normal, std_rel: 0.02}
-          deployment.rate_2_mps: {dist: normal, std_rel: 0.02}
-          deployment.rate_3_mps: {dist: normal, std_rel: 0.02}
+        dispersion:            # 2 % error on every knot
+          deployment:
+            rate_0_mps: {dist: normal, std_rel: 0.02}
+            rate_1_mps: {dist: normal, std_rel: 0.02}
+            rate_2_mps: {dist: normal, std_rel: 0.02}
+            rate_3_mps: {dist: normal, std_rel: 0.02}
 outputs:
   trajectories: false        # the best laws' trajectories are written at the end
 runner:

@@ -18,6 +18,7 @@ import pandas as pd
 
 import tetherlift as tl
 
+from ..sensitivity import parameter_bounds
 from . import style
 from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, study_config
@@ -93,10 +94,11 @@ def summarize(data: ReportData) -> dict | None:
     if loaded is None:
         return None
     best, trials = loaded
+    designs = (study_config(data.data_dir, STUDY).get("study", {}).get("optimize", {})
+               .get("designs", {}))  # fmt: skip
     max_rate = max(
-        (hi for d in (study_config(data.data_dir, STUDY).get("study", {}).get("optimize", {})
-                      .get("designs", {}).values())
-         for _, hi in d.get("parameters", {}).values()),
+        (hi for d in designs.values() if d.get("parameters")
+         for _, hi in parameter_bounds(d["parameters"]).values()),
         default=math.inf,
     )  # fmt: skip
     summary = {
