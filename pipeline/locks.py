@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import Interrupted
+from .errors import Interrupted, StorageError
 
 log = logging.getLogger("pipeline")
 
@@ -37,18 +37,29 @@ def exclusive(directory: Path, what: str) -> Iterator[None]:
     """Hold the lock of ``directory`` (created if needed); wait for it if another holds it.
     Re-entrant in the thread that holds it."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / LOCK_NAME
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a file in its place, a read-only parent
+        raise StorageError(f"cannot use {directory} for {what}: {exc.strerror or exc}") from None
     key = directory.resolve()
     if _HELD.get(key) == threading.get_ident():
         yield
         return
-    path = directory / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:  # a directory or a dangling link in its place, a read-only directory
+        raise StorageError(
+            f"cannot open {path}, the lock of {what}: {exc.strerror or exc} (a .lock that is not "
+            "a file may be removed while no command runs)"
+        ) from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another command"
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip()
+            if not holder.startswith("pid ") or not holder[4:].isdigit():  # not what we write
+                holder = "another command"
             log.info("%s is in use by %s; waiting for it to finish", what, holder)
             started = time.monotonic()
             fcntl.flock(fd, fcntl.LOCK_EX)

@@ -38,10 +38,12 @@ metrics, nominal and under dispersion, and the trial counts), ``DATA/optimize/tr
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import logging
 import math
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import replace
@@ -54,7 +56,7 @@ import pandas as pd
 import tetherlift as tl
 
 from .config import ConfigError, build_case, run_id
-from .errors import Interrupted
+from .errors import Interrupted, StorageError
 from .files import atomic_write_text
 from .locks import exclusive, interruptible
 from .optimize_spec import (
@@ -89,6 +91,7 @@ def _storage(study_dir: Path):
     import sqlalchemy
 
     study_dir.mkdir(parents=True, exist_ok=True)
+    _set_aside_if_damaged(study_dir / "optuna.db")
     url = f"sqlite:///{(study_dir / 'optuna.db').resolve()}"
     storage = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
 
@@ -101,6 +104,41 @@ def _storage(study_dir: Path):
     sqlalchemy.event.listen(storage.engine, "connect", pragmas)
     storage.engine.dispose()  # connections made while the tables were created: reopened
     return storage
+
+
+def _set_aside_if_damaged(database: Path) -> None:
+    """A database SQLite finds damaged (``PRAGMA quick_check``) is moved to
+    ``optuna.db.damaged``, with a warning: its trials are asked again, from the same seed and
+    history, and their runs read from the journal (nothing is computed twice)."""
+    import sqlite3
+
+    if not database.exists():
+        return
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True)) as db:
+            whole = db.execute("PRAGMA quick_check").fetchone()[0] == "ok"
+    except sqlite3.DatabaseError:
+        whole = False
+    if whole:
+        return
+    aside = database.with_name(f"{database.name}.damaged")
+    os.replace(database, aside)
+    for suffix in ("-wal", "-shm"):  # its write-ahead log belongs to the damaged file
+        Path(f"{database}{suffix}").unlink(missing_ok=True)
+    log.warning("optimize: %s is damaged, set aside as %s; its trials are asked again (their "
+                "runs are read from the journal)", database, aside.name)  # fmt: skip
+
+
+def _database_errors() -> tuple[type[BaseException], ...]:
+    """What SQLite raises, through SQLAlchemy and Optuna, when it cannot write (a full disk,
+    a read-only file system)."""
+    import sqlite3
+
+    import optuna
+    import sqlalchemy
+
+    return (sqlite3.OperationalError, sqlalchemy.exc.OperationalError,
+            optuna.exceptions.StorageInternalError)  # fmt: skip
 
 
 def _bounds_excess(rows: pd.DataFrame, constraints: Mapping[str, tuple[float, float]]) -> float:
@@ -368,6 +406,9 @@ def run_optimization(plan) -> dict[str, Any]:
     with exclusive(plan.study_dir, f"study {plan.name}"), interruptible():
         try:
             stats = _optimize(plan)
+        except _database_errors() as exc:
+            reason = str(getattr(exc, "orig", None) or exc).splitlines()[0]
+            raise StorageError(f"cannot write {plan.study_dir / 'optuna.db'}: {reason}") from None
         except Interrupted as exc:
             raise Interrupted(
                 "interrupted: every trial told and every finished run kept; run the same "
@@ -490,7 +531,10 @@ def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int
 
     ids = run_ids(plan) + list(evaluated)
     for (name, objective), cases in all_cases.items():
+        # Run as a plan (all cached, as a rule): a run the journal lost since its trial was
+        # told (a damaged part, set aside) is computed again, not asked for in vain.
         ids += [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
+        evaluator.run(spec["designs"][name], cases, objective)
     frame = Journal(plan.study_dir).frame(list(dict.fromkeys(ids)))
     write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
     return len(frame)

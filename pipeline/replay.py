@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import run_config_of
-from .errors import EXIT_BAD_INPUT
+from .errors import EXIT_BAD_INPUT, EXIT_STORAGE
 from .sinks import BUILTIN_FILES, SINKS
 
 RECORDING_NAME = BUILTIN_FILES["rerun"]
@@ -493,12 +493,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ReplayError as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except (OSError, ValueError) as exc:  # a damaged table or file, a read-only data directory
+        print(f"replay: {_file_error(exc)}", file=sys.stderr)
+        return EXIT_STORAGE
     if args.print:
         print(path)
         return 0
     if args.web or not has_display():
         return serve_web(path, args.port)
     return open_native(path)
+
+
+def _file_error(exc: OSError | ValueError) -> str:
+    """One line for a file that cannot be read or written (pyarrow's errors are OSError or
+    ValueError, with the file in the message or not at all)."""
+    if getattr(exc, "errno", None):  # the system's: a read-only directory, a file in the way
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc.strerror)
+    reason = str(exc).splitlines()[0]
+    return f"{reason} (a damaged file: the study's command rewrites it from its journal)"
 
 
 def replay(target: str, data_dir: Path) -> int:

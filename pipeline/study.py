@@ -39,7 +39,7 @@ from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import FORMAT_KEY, SINKS, files_stamp, sink_files, written_by
+from .sinks import FORMAT_KEY, SINKS, files_stamp, is_whole_file, sink_files, written_by
 from .store import (
     DoneIndex,
     Journal,
@@ -48,6 +48,7 @@ from .store import (
     provenance,
     read_provenance,
     read_table,
+    readable,
     text_equals,
 )
 from .sweep import run_table
@@ -284,7 +285,16 @@ def _table_holds(plan: StudyPlan) -> bool:
     except (OSError, KeyError, ValueError, pa.ArrowException):
         return False
     same_config = stored.get("study_config") == json.loads(json.dumps(plan.config, default=str))
-    return same_config and stored.get("plan_sha256") == plan.digest()
+    if not (same_config and stored.get("plan_sha256") == plan.digest()):
+        return False
+    try:  # its pages too: a table damaged inside is written again from the journal
+        readable(plan.table_path)
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        log.warning("study %s: %s is damaged (%s); written again from the journal",
+                    plan.name, plan.table_path, detail)  # fmt: skip
+        return False
+    return True
 
 
 def _held(index: DoneIndex, keys: np.ndarray, plan: StudyPlan) -> np.ndarray:
@@ -604,9 +614,11 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
         chunk = plan.runs.chunk_of(positions[mine], keys[mine], columns=False)
         for rid, case in zip(chunk.run_ids, chunk.cases, strict=True):
             run_dir = plan.runs_dir / rid
-            if not all((run_dir / name).is_file() for name in names) or (
-                written_by(run_dir) != current  # other sink code, or other sampling
-            ):
+            whole = all(
+                is_whole_file(sink, run_dir / name)  # there, and not truncated or foreign
+                for sink, name in zip(plan.sinks, names, strict=True)
+            )
+            if not whole or written_by(run_dir) != current:  # other sink code, or sampling
                 missing.append((rid, case))
     if not missing:
         return

@@ -573,3 +573,80 @@ def test_a_runaway_run_fails_on_its_wall_clock_budget(tmp_path, cli, integrator,
     row = table(tmp_path, "single").iloc[-1]
     assert row["status"] == "failed"
     assert "over the wall-clock budget of 0.05 s per run (runner.max_run_s)" in row["status_reason"]
+
+
+def _garble_inside(path: Path) -> None:
+    """Random bytes over the middle of ``path``, its footer untouched (as ``dd conv=notrunc``)."""
+    data = bytearray(path.read_bytes())
+    footer = int.from_bytes(data[-8:-4], "little")  # Parquet: ... footer, its length, PAR1
+    pages = len(data) - 8 - footer
+    start, stop = 4 + pages // 4, 4 + pages // 2
+    data[start:stop] = np.random.default_rng(7).bytes(stop - start)
+    path.write_bytes(bytes(data))
+
+
+def test_a_table_or_journal_part_damaged_inside_is_found_and_rebuilt(tmp_path, cli):
+    """Pages damaged behind a sound footer: the study table is written again from the
+    journal, and a journal part so damaged is set aside and its runs computed again (both
+    used to pass the footer's check, then fail every later command, the part's as a disk
+    error on the table). The numbers are the first command's."""
+    args = ("+study=table1", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    first = table(tmp_path, "table1")
+    metrics = tmp_path / "d/table1/metrics.parquet"
+    _garble_inside(metrics)
+    pq.read_metadata(metrics)  # the footer still reads: only the pages are damaged
+    out = cli(*args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert any("is damaged" in ln and "written again" in ln for ln in lines(out.stderr))
+    assert computed(out.stderr) == 0
+    pd.testing.assert_frame_equal(table(tmp_path, "table1"), first)
+    (part,) = (tmp_path / "d/table1/.journal").glob("part-*.parquet")
+    _garble_inside(part)
+    out = cli(*args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert any("set aside a damaged part" in ln for ln in lines(out.stderr))
+    assert computed(out.stderr) == len(first) and "Traceback" not in out.stderr
+    columns = [c for c in first.columns if c != "compute_s"]
+    pd.testing.assert_frame_equal(table(tmp_path, "table1")[columns], first[columns])
+
+
+def test_a_truncated_extremum_recording_is_written_again(tmp_path, cli):
+    """The extrema's recordings (written after the sweep) are checked whole, not only there."""
+    args = ("+study=fig5", "study.sweep.deployment.rate_mps.step=2.0", "paths.data=d",
+            "paths.reports=r")  # fmt: skip
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    rrd = sorted((tmp_path / "d/fig5/runs").glob("*/recording.rrd"))[0]
+    rrd.write_bytes(rrd.read_bytes()[:1000])
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    from pipeline.sinks import SINKS
+
+    assert SINKS["rerun"].is_complete(rrd)
+
+
+@pytest.mark.parametrize("damage", ["a file in place of the study", "a directory as its lock"])
+def test_an_unusable_study_directory_is_one_line(tmp_path, cli, damage):
+    (tmp_path / "d").mkdir()
+    if damage == "a file in place of the study":
+        (tmp_path / "d/table1").write_text("not a directory")
+    else:
+        (tmp_path / "d/table1/.lock").mkdir(parents=True)
+    out = cli("+study=table1", "paths.data=d", "paths.reports=r", cwd=tmp_path)
+    assert out.returncode == 4, out.stderr
+    (line,) = lines(out.stderr)[-1:]
+    assert line.startswith("error: cannot ") and "table1" in line
+    assert "Traceback" not in out.stderr
+
+
+def test_replay_of_a_damaged_table_is_one_line(tmp_path, cli):
+    args = ("+study=table1", "paths.data=d", "paths.reports=r")
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    run_id = table(tmp_path, "table1")["run_id"].iloc[0]
+    (tmp_path / "d/table1/metrics.parquet").write_bytes(b"garbage" * 100)
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", "replay", run_id, "--print", "paths.data=d"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 4, out.stderr
+    assert len(lines(out.stderr)) == 1 and out.stderr.startswith("replay: "), out.stderr
+    assert "damaged" in out.stderr

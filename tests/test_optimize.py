@@ -348,3 +348,48 @@ def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
 
     pd.testing.assert_frame_equal(complete(trials), complete(ref))
     assert (trials["state"] == "FAIL").sum() == 2
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbled"])
+def test_a_damaged_database_is_set_aside_and_the_study_resumes_as_it_was(tmp_path, damage):
+    """``optuna.db`` damaged (cut short, or garbage over its middle): set aside with one
+    warning, the trials asked again from the seed, every run read from the journal, and the
+    bests those of the study before (it used to fail with a traceback on every command)."""
+    first = _run(tmp_path, "db")
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    study = tmp_path / "db/d/optimize"
+    before = json.loads((study / "best.json").read_text())
+    database = study / "optuna.db"
+    data = bytearray(database.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 3]
+    else:
+        data[4096:12288] = np.random.default_rng(3).bytes(8192)
+    database.write_bytes(bytes(data))
+    again = _run(tmp_path, "db")
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    assert "is damaged, set aside" in err and "Traceback" not in err
+    assert (study / "optuna.db.damaged").is_file()
+    assert _computed(err) <= 3  # the bests' trajectory runs, written again at the end
+    assert json.loads((study / "best.json").read_text()) == before
+
+
+def test_a_journal_part_lost_after_its_trials_were_told_is_computed_again(tmp_path):
+    """The journal's parts set aside (damaged) after the study finished: the trials in the
+    database are complete, so the loop asks for nothing; the runs they name are computed again
+    for the study's table (its last step used to fail for good, a run not in the journal)."""
+    first = _run(tmp_path, "lost")
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    study = tmp_path / "lost/d/optimize"
+    table = _study_table(study)
+    for part in (study / ".journal").glob("part-*.parquet"):
+        part.write_bytes(part.read_bytes()[:100])
+    again = _run(tmp_path, "lost")
+    _, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    assert _computed(err) >= len(table)
+    columns = [c for c in table.columns if c != "compute_s"]
+    pd.testing.assert_frame_equal(_study_table(study)[columns], table[columns])

@@ -78,6 +78,20 @@ def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
     return [BUILTIN_FILES.get(name) or SINKS[name].file_name for name in names]
 
 
+def is_whole_file(sink: str, path: Path) -> bool:
+    """``SINKS[sink].is_complete(path)``, without importing a built-in sink's SDK (a cached
+    study asks it of every recording it keeps: importing the Rerun SDK for it cost a second)."""
+    if sink == "rerun":
+        from .rrd_file import is_whole
+
+        return is_whole(path)
+    if sink == "mcap":
+        from .mcap.reader import is_complete
+
+        return is_complete(path)
+    return SINKS[sink].is_complete(path)
+
+
 #: The key of :func:`files_stamp` in a run's journaled ``{file name: bytes}``.
 FORMAT_KEY = "#format"
 #: The same, beside the files in the run's directory (for the runs a study adds after its

@@ -63,7 +63,7 @@ from rerun.chunk import Chunk
 import tetherlift as tl
 
 from ..files import atomic_write_bytes
-from . import BUILTIN_FILES, rerun_compat
+from . import BUILTIN_FILES, rerun_compat, rrd_file
 from .scene import (
     EARTH,
     EARTH_RADIUS_KM,
@@ -814,6 +814,6 @@ class RerunSink:
 
     def is_complete(self, path: Path) -> bool:
         """A whole recording: its footer and manifest are there (written last), checksummed
-        (:func:`~pipeline.sinks.rerun_compat.is_whole`; reading the whole file with the SDK
+        (:func:`~pipeline.sinks.rrd_file.is_whole`; reading the whole file with the SDK
         cost 1.2 ms a run)."""
-        return rerun_compat.is_whole(path)
+        return rrd_file.is_whole(path)
