@@ -530,11 +530,15 @@ def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int
     from .study import run_ids
 
     ids = run_ids(plan) + list(evaluated)
+    index = Journal(plan.study_dir).index()
     for (name, objective), cases in all_cases.items():
-        # Run as a plan (all cached, as a rule): a run the journal lost since its trial was
-        # told (a damaged part, set aside) is computed again, not asked for in vain.
-        ids += [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
-        evaluator.run(spec["designs"][name], cases, objective)
+        mine = [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
+        keys = np.array([int(i, 16) for i in mine], dtype=np.uint64)
+        if (index.lookup(keys) < 0).any():
+            # A run the journal lost since its trial was told (a damaged part, set aside):
+            # the trials' runs as a plan, which computes it again.
+            evaluator.run(spec["designs"][name], cases, objective)
+        ids += mine
     frame = Journal(plan.study_dir).frame(list(dict.fromkeys(ids)))
     write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
     return len(frame)
