@@ -47,3 +47,10 @@ class Interrupted(PipelineError):
     def __init__(self, message: str, signal_number: int) -> None:
         super().__init__(message)
         self.exit_status = 128 + signal_number
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type's name when it has none (for
+    the one line a damaged or unwritable file gets)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

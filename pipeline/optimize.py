@@ -56,7 +56,7 @@ import pandas as pd
 import tetherlift as tl
 
 from .config import ConfigError, build_case, run_id
-from .errors import Interrupted, StorageError
+from .errors import Interrupted, StorageError, first_line
 from .files import atomic_write_text
 from .locks import exclusive, interruptible
 from .optimize_spec import (
@@ -66,6 +66,7 @@ from .optimize_spec import (
     _run_sections,
     validate_spec,
 )
+from .plan import run_keys
 
 log = logging.getLogger("pipeline")
 
@@ -407,7 +408,7 @@ def run_optimization(plan) -> dict[str, Any]:
         try:
             stats = _optimize(plan)
         except _database_errors() as exc:
-            reason = str(getattr(exc, "orig", None) or exc).splitlines()[0]
+            reason = first_line(getattr(exc, "orig", None) or exc)
             raise StorageError(f"cannot write {plan.study_dir / 'optuna.db'}: {reason}") from None
         except Interrupted as exc:
             raise Interrupted(
@@ -533,8 +534,7 @@ def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int
     index = Journal(plan.study_dir).index()
     for (name, objective), cases in all_cases.items():
         mine = [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]
-        keys = np.array([int(i, 16) for i in mine], dtype=np.uint64)
-        if (index.lookup(keys) < 0).any():
+        if (index.lookup(run_keys(mine)) < 0).any():
             # A run the journal lost since its trial was told (a damaged part, set aside):
             # the trials' runs as a plan, which computes it again.
             evaluator.run(spec["designs"][name], cases, objective)

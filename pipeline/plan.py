@@ -15,7 +15,7 @@ from __future__ import annotations
 import bisect
 import hashlib
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -122,6 +122,11 @@ def case_keys(cases: Sequence[Mapping[str, Any]]) -> list[str]:
 def run_key(run_id: str) -> int:
     """The 16-hex-digit run id as an unsigned 64-bit integer."""
     return int(run_id, 16)
+
+
+def run_keys(run_ids: Iterable[str]) -> np.ndarray:
+    """:func:`run_key` of each run id, as a ``uint64`` array."""
+    return np.array([int(r, 16) for r in run_ids], dtype=np.uint64)
 
 
 @dataclass
@@ -251,7 +256,7 @@ class RunTable:
                             + b",".join(parts_of_run) + b"}}")  # fmt: skip
                     ids[r] = sha256(text).hexdigest()[:16]
         if keys is None:
-            keys = np.array([int(r, 16) for r in ids], dtype=np.uint64)
+            keys = run_keys(ids)
         else:  # hashed by an earlier pass: the id is the key's 16 hex digits
             ids = [f"{key:016x}" for key in keys.tolist()]
         return Chunk(positions, cases, ids, keys, self._columns(parts, cases) if columns else {})

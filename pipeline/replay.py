@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import run_config_of
-from .errors import EXIT_BAD_INPUT, EXIT_STORAGE
+from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, first_line
 from .sinks import BUILTIN_FILES, SINKS
 
 RECORDING_NAME = BUILTIN_FILES["rerun"]
@@ -509,8 +509,7 @@ def _file_error(exc: OSError | ValueError) -> str:
     ValueError, with the file in the message or not at all)."""
     if getattr(exc, "errno", None):  # the system's: a read-only directory, a file in the way
         return f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc.strerror)
-    reason = str(exc).splitlines()[0]
-    return f"{reason} (a damaged file: the study's command rewrites it from its journal)"
+    return f"{first_line(exc)} (a damaged file: the study's command rewrites it from its journal)"
 
 
 def replay(target: str, data_dir: Path) -> int:

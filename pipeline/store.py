@@ -31,9 +31,10 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .errors import StorageError
+from .errors import StorageError, first_line
 from .files import atomic_path
 from .fingerprint import package_fingerprint, source_tree
+from .plan import run_keys
 
 log = logging.getLogger("pipeline")
 
@@ -166,7 +167,7 @@ class Journal:
                 damaged = self.dir / "damaged"
                 damaged.mkdir(exist_ok=True)
                 os.replace(part, damaged / part.name)
-                detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                detail = first_line(exc)
                 note = (
                     f"journal: set aside a damaged part {damaged / part.name} "
                     f"({type(exc).__name__}: {detail}); its runs will be recomputed"
@@ -180,7 +181,7 @@ class Journal:
         if "run_key" in names:
             return column_to_numpy(read_table(part, columns=["run_key"]).column(0), np.uint64)
         ids = read_table(part, columns=["run_id"]).column(0).to_pylist()
-        return np.array([int(r, 16) for r in ids], dtype=np.uint64)
+        return run_keys(ids)
 
     def _schema(self, part: Path) -> pa.Schema:
         if part not in self._schemas:
@@ -323,7 +324,7 @@ class Journal:
         small plans and tests."""
         import pandas as pd
 
-        keys = np.array([int(r, 16) for r in run_ids], dtype=np.uint64)
+        keys = run_keys(run_ids)
         part_of, row_of, parts = self._winners(keys)
         tables = {}
         rows = []

@@ -33,11 +33,11 @@ import tetherlift as tl
 
 from .config import ConfigError, build_case, run_config_of
 from .config import run_id as model_run_id
-from .errors import Interrupted
+from .errors import Interrupted, first_line
 from .execute import Task, execute_task
 from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
-from .plan import Chunk, RunTable
+from .plan import Chunk, RunTable, run_keys
 from .runner import BACKENDS, Progress, backend_options, make_executor
 from .sinks import FORMAT_KEY, SINKS, files_stamp, is_whole_file, sink_files, written_by
 from .store import (
@@ -290,7 +290,7 @@ def _table_holds(plan: StudyPlan) -> bool:
     try:  # its pages too: a table damaged inside is written again from the journal
         readable(plan.table_path)
     except (OSError, ValueError, pa.ArrowException) as exc:
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        detail = first_line(exc)
         log.warning("study %s: %s is damaged (%s); written again from the journal",
                     plan.name, plan.table_path, detail)  # fmt: skip
         return False
@@ -398,7 +398,7 @@ def _journal_table(plan: StudyPlan, params: dict[str, list], results: dict[str, 
     columns.update(params)
     for name in (*tl.METRIC_NAMES, "compute_s"):
         columns[name] = results[name]
-    columns["run_key"] = np.array([int(r, 16) for r in results["run_id"]], dtype=np.uint64)
+    columns["run_key"] = run_keys(results["run_id"])
     columns["transient"] = results["transient"]
     columns["files"] = pa.array(results["files"], type=pa.string())
     return columns_to_table(columns)
@@ -602,7 +602,7 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
 
 def _extrema_trajectories(plan: StudyPlan) -> None:
     """Recompute the runs of :func:`extrema_run_ids` that lack their trajectory files."""
-    wanted = np.array([int(r, 16) for r in extrema_run_ids(plan)], dtype=np.uint64)
+    wanted = run_keys(extrema_run_ids(plan))
     if not wanted.size:
         return
     names, current = sink_files(plan.sinks), files_stamp(plan.sinks, plan.sample_dt_s)
