@@ -276,7 +276,9 @@ class ScipyEngine:
 def _sample(pieces, scheme: DeploymentScheme, s: Setup, dt_s: float, tau_release, system, orbit):
     tau_end = pieces[-1][1] if tau_release is None else tau_release
     t = sample_times_s(dt_s, s.t_dep_s, tau_end / s.n)
-    tau = t * s.n
+    # (tau_end / n) * n can round past tau_end, outside every piece: the last sample would be
+    # extrapolated from the first piece below.
+    tau = np.minimum(t * s.n, tau_end)
     y = np.empty((8, t.size))
     filled = np.zeros(t.size, dtype=bool)
     for lo, hi, interp in pieces:
