@@ -37,12 +37,22 @@ def is_temp(path: Path) -> bool:
     return path.name.startswith(".") and path.name.endswith(TEMP_SUFFIX)
 
 
+def _fsync(path: Path) -> None:
+    """Flush a file, or a directory's entries, to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike[str], *, fsync: bool = False) -> Iterator[Path]:
     """Yield a temporary path to write; it becomes ``path`` when the block succeeds.
 
     On any error (or interrupt) the temporary file is removed and ``path`` is untouched.
-    ``fsync=True`` flushes the file to disk before the rename that publishes it.
+    ``fsync=True`` flushes the file to disk before the rename that publishes it, and the
+    directory after it.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -51,12 +61,10 @@ def atomic_path(path: str | os.PathLike[str], *, fsync: bool = False) -> Iterato
         yield tmp
         os.chmod(tmp, FILE_MODE)
         if fsync:
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            _fsync(tmp)
         os.replace(tmp, path)
+        if fsync:  # the rename is in the directory: flushed with it, or lost in a power cut
+            _fsync(path.parent)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

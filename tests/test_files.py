@@ -1,12 +1,16 @@
-"""The one atomic-write helper: whole files or none, the user's file mode, stale debris."""
+"""The one atomic-write helper: whole files or none, the user's file mode, stale debris, and
+the order of a durable write's calls (write, flush, rename, flush the directory)."""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
 import pytest
 
-from pipeline.files import FILE_MODE, atomic_path, atomic_write_bytes, remove_stale_temps
+from pipeline.files import FILE_MODE, atomic_path, atomic_write_bytes, is_temp, remove_stale_temps
 
 
 def test_atomic_write_replaces_and_cleans_up(tmp_path):
@@ -46,3 +50,74 @@ def test_stale_temps_are_swept_and_nothing_else(tmp_path):
         path.write_bytes(b"keep")
     assert remove_stale_temps(tmp_path) == 1
     assert not stale.exists() and all(p.exists() for p in keep)
+
+
+def _record_durability_calls(monkeypatch) -> list[tuple]:
+    """Record, in order, every ``os.fsync`` (with the path its descriptor was opened on and,
+    for a file, its size at that moment) and every ``os.replace``, the real calls made."""
+    calls: list[tuple] = []
+    opened: dict[int, Path] = {}
+    real_open, real_fsync, real_replace = os.open, os.fsync, os.replace
+
+    def open_(path, flags, *args, **kwargs):
+        fd = real_open(path, flags, *args, **kwargs)
+        opened[fd] = Path(path)
+        return fd
+
+    def fsync(fd):
+        path = opened.get(fd) or Path(os.readlink(f"/proc/self/fd/{fd}"))
+        size = None if path.is_dir() else os.fstat(fd).st_size
+        calls.append(("fsync", path, size))
+        real_fsync(fd)
+
+    def replace(src, dst, *args, **kwargs):
+        calls.append(("replace", Path(src), Path(dst)))
+        real_replace(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", open_)
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    return calls
+
+
+def _write_bytes(target):
+    atomic_write_bytes(target, b"durable bytes" * 100, fsync=True)
+
+
+def _write_table(target):
+    from pipeline.store import write_table
+
+    write_table(target, pa.table({"x": np.arange(1000.0)}), {b"k": b"v"})
+
+
+def _journal_part(target):
+    from pipeline.store import Journal
+
+    return Journal(target.parent).append(pa.table({"run_id": ["a", "b"], "x": [1.0, 2.0]}))
+
+
+@pytest.mark.parametrize("writer", [_write_bytes, _write_table, _journal_part])
+def test_a_durable_write_is_flushed_then_published_then_its_directory_flushed(
+    tmp_path, monkeypatch, writer
+):
+    """Every durable writer (``fsync=True``: the study's tables, the journal's parts), its real
+    calls recorded: the temporary file, complete (its size then is the published file's), is
+    flushed, then renamed over the target, then the directory holding the new entry is
+    flushed; nothing else is flushed or renamed."""
+    calls = _record_durability_calls(monkeypatch)
+    target = writer(tmp_path / "sub" / "out.parquet") or tmp_path / "sub" / "out.parquet"
+    monkeypatch.undo()
+    assert [c[0] for c in calls] == ["fsync", "replace", "fsync"], calls
+    (_, flushed, size), (_, source, published), (_, directory, _) = calls
+    assert flushed == source and is_temp(source) and source.parent == target.parent
+    assert published == target and size == target.stat().st_size > 0
+    assert directory == target.parent
+    assert sorted(p.name for p in target.parent.iterdir()) == [target.name]
+
+
+def test_a_plain_write_is_published_without_flushing(tmp_path, monkeypatch):
+    """The report's files (``fsync=False``): one rename, no flush."""
+    calls = _record_durability_calls(monkeypatch)
+    atomic_write_bytes(tmp_path / "fig.png", b"x")
+    monkeypatch.undo()
+    assert [c[0] for c in calls] == ["replace"] and calls[0][2] == tmp_path / "fig.png"
