@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+from invariants import prescribed_release_orbit
 
 import tetherlift as tl
 from pipeline.__main__ import compose_plain
@@ -75,12 +76,13 @@ def test_small_study_end_to_end(tmp_path):
     assert out.returncode == 0, out.stderr
     summary = json.loads((tmp_path / "r/elliptic_summary.json").read_text())
     assert summary["runs"] == 8
-    system = tl.TetherSystem(1e5, 500.0, 500.0, 10.0, 100.0)
     for e in ("0", "0.2"):
         entry = summary["by_eccentricity"][e]
-        table1 = tl.release_from_prescribed_state(system, tl.InitialOrbit(6818.0, float(e)), 0.1)
+        # Table 1's release, written out independently of tetherlift's release code.
+        table1 = prescribed_release_orbit((1e5, 500.0, 500.0), 100.0, 6818.0, float(e), 0.1,
+                                          tl.MU_EARTH_KM3_S2)  # fmt: skip
         assert entry["table1_prescribed"]["apogee_gain_from_perigee_km"] == pytest.approx(
-            table1.apogee_gain_from_perigee_km, rel=1e-7
+            table1.apogee - 6818.0, rel=1e-7
         )
         assert 0.0 <= entry["best"]["release_true_anomaly_deg"] < 360.0
     index = (tmp_path / "r/index.md").read_text()

@@ -11,7 +11,6 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.report.analysis import local_extrema
 from pipeline.store import column_to_numpy, text_equals
 from pipeline.study import extrema_run_ids, plan_study, run_plan
 
@@ -65,13 +64,17 @@ def test_the_extrema_kept_are_those_of_each_curve(tmp_path, sweep):
     run_plan(plan)
     chosen = extrema_run_ids(plan)
     frame = pd.read_parquet(plan.table_path)
+    # The reference, written out here: on each curve (its finite gains, by rate), every
+    # sample above both its neighbours or below both.
     reference = []
     others = list(plan.swept[1:])
     for _, curve in frame.groupby(others):
         curve = curve.sort_values("deployment.rate_mps")
         curve = curve[np.isfinite(curve["apogee_gain_km"])]
-        x, y = curve["deployment.rate_mps"], curve["apogee_gain_km"]
-        reference += [curve["run_id"].iloc[e.index] for e in local_extrema(x, y)]
+        gain, ids = curve["apogee_gain_km"].to_numpy(), curve["run_id"].to_numpy()
+        for i in range(1, len(gain) - 1):
+            if (gain[i] - gain[i - 1]) * (gain[i] - gain[i + 1]) > 0:
+                reference.append(ids[i])
     assert sorted(chosen) == sorted(reference) and len(chosen) >= 9  # 3 or more a curve
     for rid in chosen:  # and the sweep kept their trajectories
         assert (plan.runs_dir / rid / "trajectory.mcap").is_file()

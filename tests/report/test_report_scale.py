@@ -8,6 +8,7 @@ import json
 import matplotlib
 import numpy as np
 import pandas as pd
+from invariants import prescribed_release_orbit
 
 import tetherlift as tl
 from pipeline.report import style, table1
@@ -41,15 +42,14 @@ def test_a_long_table1_sweep_shows_a_bounded_table_and_keeps_every_row(cli, tmp_
     assert np.allclose(csv["apogee_gain_from_perigee_km"],
                        metrics["apogee_gain_from_perigee_km"], atol=1e-4)  # fmt: skip
 
-    # An independent check of a row that is not the paper's: the prescribed release itself.
+    # An independent check of a row that is not the paper's: the prescribed release, written
+    # out (tests/invariants.py), not tetherlift's release code.
     i = int(np.argmin(np.abs(metrics["orbit.eccentricity"].to_numpy() - 0.33)))
     e = float(metrics["orbit.eccentricity"].iloc[i])
-    system = tl.TetherSystem(1e5, 500.0, 500.0, initial_length_m=10.0, max_length_km=100.0)
-    result = tl.release_from_prescribed_state(system, tl.InitialOrbit(6818.0, e), 0.1)
+    orbit = prescribed_release_orbit((1e5, 500.0, 500.0), 100.0, 6818.0, e, 0.1,
+                                     tl.MU_EARTH_KM3_S2)  # fmt: skip
     assert e not in table1.PAPER
-    assert (
-        abs(csv["apogee_gain_from_perigee_km"].iloc[i] - result.apogee_gain_from_perigee_km) < 1e-4
-    )
+    assert abs(csv["apogee_gain_from_perigee_km"].iloc[i] - (orbit.apogee - 6818.0)) < 1e-4
 
     # The claim on the whole sweep: computed over every row, listing the shown ones.
     claims = {c["id"]: c for c in json.loads((reports / "claims.json").read_text())}
