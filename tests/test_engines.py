@@ -1,18 +1,22 @@
-"""Every engine of the registry against the SciPy reference engine on the same cases.
+"""Every rigid engine of the registry against the SciPy reference engine on the same cases.
 
 All integrate the same Eq. (2); they must agree on the outcome and, when released, on delta
 and the gains to 1e-8 relative. The reference runs at tight tolerances so that its own error
-is well below that. A new engine is tested by registering it.
+is well below that. A new engine is tested by registering it with ``model = "rigid"``; the
+flexible tether (``model = "flexible"``, tests/test_flexible.py) converges to them only as
+its stiffness grows, and shares only the failure tests here.
 """
 
 import numpy as np
 import pytest
 
 import tetherlift as tl
+from tetherlift.engines import engines_of
 from tetherlift.validation import field_specs
 
 REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
-ENGINES = [name for name in tl.ENGINES if name != tl.ScipyOptions.engine]
+RIGID = engines_of("rigid")
+ENGINES = [name for name in RIGID if name != tl.ScipyOptions.engine]
 CIRCULAR = tl.InitialOrbit(7516.0)
 
 
@@ -158,7 +162,7 @@ def test_engines_agree_on_random_cases(engine):
     assert ("released", "") in outcomes and len(outcomes) >= 2  # not only the easy case
 
 
-BATCHED = [name for name in tl.ENGINES if hasattr(tl.ENGINES[name], "simulate_batch")]
+BATCHED = [name for name in RIGID if hasattr(tl.ENGINES[name], "simulate_batch")]
 GAINS = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km", "semimajor_axis_gain_km",
          "release_time_s", "eccentricity_after", "inclination_change_deg")  # fmt: skip
 

@@ -37,7 +37,7 @@ tl = importlib.import_module(os.environ.get("PACKAGE", "tetherlift"))
 warnings.simplefilter("always")
 system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
 gains = {}
-for engine in tl.ENGINES:
+for engine in tl.engines.engines_of("rigid"):
     options = tl.ENGINES[engine].options_type()
     if engine == "scipy":
         options = tl.ScipyOptions(rtol=1e-12, atol=1e-14)

@@ -20,6 +20,7 @@ from pipeline.__main__ import compose_plain
 from pipeline.config import ConfigError
 from pipeline.optimize import robust_value, validate_spec
 from pipeline.study import plan_study
+from tetherlift.engines import engines_of
 
 SPAN = tl.Span(10.0, 1e5, tl.InitialOrbit(7516.0).mean_motion_rad_s)
 
@@ -54,7 +55,7 @@ def test_profile_is_bounded_smooth_and_deploys_the_length(knots):
         tl.RateProfile(5.0, 45.0, 10.0, 20.0, max_rate_mps=40.0)
 
 
-@pytest.mark.parametrize("engine", list(tl.ENGINES))
+@pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_the_profile_runs_on_every_engine(circular_system, engine):
     scheme = tl.RateProfile(30.8, 29.7, 38.2, 34.7, max_rate_mps=44.0)
     options = tl.ENGINES[engine].options_type()

@@ -19,6 +19,7 @@ import pytest
 import sympy as sp
 
 import tetherlift as tl
+from tetherlift.engines import engines_of
 from tetherlift.tension import fixed_kinematics, run_tension, tension_N
 
 ORBIT = tl.InitialOrbit(7516.0)
@@ -264,7 +265,7 @@ def test_tether_mass_correction_at_rest():
             )
 
 
-@pytest.mark.parametrize("engine", list(tl.ENGINES))
+@pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_a_quiet_tether_on_the_vertical_holds_the_gravity_gradient_tension(circular_system, engine):
     """A simulated run at full length on the vertical: the closed form at the start, to
     rounding, and near it over the whole wait. (The run starts the c.m. on a Keplerian orbit,
@@ -308,7 +309,7 @@ def _model_gravity(cm, payload, reduced_quadrupole):
     return field + gradient + reduced_quadrupole
 
 
-@pytest.mark.parametrize("engine", list(tl.ENGINES))
+@pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_massless_tether_tension_is_newtons_law_on_the_payload(engine):
     """At every sample: T = m2 (gravity - acceleration) . e, the acceleration from 4th-order
     finite differences of the payload's inertial position (deployment at 13 m/s with roll,
@@ -366,7 +367,7 @@ def test_massless_tether_tension_is_newtons_law_on_the_payload(engine):
     assert np.max(relative[ours[smooth] > 0.5 * scale]) < 3 * r2_over_R
 
 
-@pytest.mark.parametrize("engine", list(tl.ENGINES))
+@pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
     """The run's least and greatest tension against 512 points per integrator step, on the
     engine's own dense output (scipy's interpolant, heyoka's Taylor coefficients)."""

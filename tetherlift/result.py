@@ -51,6 +51,12 @@ METRIC_NAMES = (
     "tension_max_N",
     "tension_at_release_N",
     "taut",
+    # The flexible tether's own (NaN for a rigid tether): docs/flexible.md.
+    "strain_max",
+    "segment_tension_min_N",
+    "segment_tension_max_N",
+    "slack_episodes",
+    "slack_time_s",
 )
 
 
@@ -80,12 +86,34 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class BeadTrack:
+    """Where the bodies of a flexible tether are, on the trajectory's samples.
+
+    ``positions_km`` (samples, N + 2, 3): the payload, the beads from the payload's side (in
+    the order they were added), the orbiter, in the paper's inertial frame, km; NaN for a bead
+    not yet deployed. ``segment_tension_N`` (samples, N + 1): the tension of the segment from
+    each of those bodies towards the orbiter, N (NaN where there is none yet).
+    """
+
+    t_s: np.ndarray
+    positions_km: np.ndarray
+    segment_tension_N: np.ndarray
+
+
+@dataclass(frozen=True)
 class RunResult:
     """Everything one run produces. Metrics are NaN unless ``status == 'released'``, except the
     tension's: ``tension_min_N``/``tension_max_N`` (the least and greatest tension anywhere
     along the tether over deployment and the wait) and ``taut`` (``tension_min_N > 0``) are
     computed for every simulated run that did not fail; ``tension_at_release_N`` is the
-    deployer's tension at the release. ``taut`` is ``None`` where no tension was computed."""
+    deployer's tension at the release. ``taut`` is ``None`` where no tension was computed.
+
+    A flexible tether (docs/flexible.md) also gives ``strain_max``, the greatest strain of any
+    segment, ``segment_tension_min_N``/``segment_tension_max_N``, the least and greatest
+    segment tension (its ``tension_min_N``/``tension_max_N``: a segment's tension is the
+    tension along the tether there), and ``slack_episodes``/``slack_time_s``, how often and
+    for how long some segment was slack (``taut``: never); a rigid tether leaves them NaN.
+    ``beads`` is the flexible tether's bodies on the trajectory's samples."""
 
     status: Status
     status_reason: str = ""
@@ -106,10 +134,16 @@ class RunResult:
     tension_max_N: float = math.nan
     tension_at_release_N: float = math.nan
     taut: bool | None = None
+    strain_max: float = math.nan
+    segment_tension_min_N: float = math.nan
+    segment_tension_max_N: float = math.nan
+    slack_episodes: float = math.nan
+    slack_time_s: float = math.nan
     release_position_km: np.ndarray | None = None
     release_velocity_kms: np.ndarray | None = None
     release_elements: OrbitElements | None = None
     trajectory: Trajectory | None = field(default=None, repr=False)
+    beads: BeadTrack | None = field(default=None, repr=False)
     rhs_evaluations: int = 0  #: RHS calls (scipy) or Taylor steps (heyoka)
     engine: str = ""  #: the engine that computed the run ("" for a prescribed release)
 

@@ -29,10 +29,19 @@ class EngineOptions(Protocol):
     engine: ClassVar[str]  # the engine's registry name
 
 
+#: The physics an engine integrates (:attr:`Engine.model`): the rigid, straight tether of
+#: Eq. (2), or the elastic, lumped-mass one of docs/flexible.md.
+RIGID, FLEXIBLE = "rigid", "flexible"
+
+
 class Engine(Protocol):
     """One way of integrating a run."""
 
     name: str
+    #: :data:`RIGID` or :data:`FLEXIBLE`: engines of one model must agree on the same run
+    #: (the tests of engine agreement run over the rigid ones); the flexible model converges
+    #: to the rigid one only as its stiffness and bead count grow.
+    model: str
     options_type: type
 
     def version(self) -> str:

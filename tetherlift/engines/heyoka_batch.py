@@ -161,6 +161,7 @@ class HeyokaBatchEngine:
     """The batched fast engine (``integrator.engine=heyoka_batch``)."""
 
     name = "heyoka_batch"
+    model = "rigid"
     options_type = HeyokaBatchOptions
 
     def version(self) -> str:

@@ -266,6 +266,7 @@ class HeyokaEngine:
     """The fast engine (``integrator.engine=heyoka``)."""
 
     name = "heyoka"
+    model = "rigid"
     options_type = HeyokaOptions
 
     def version(self) -> str:

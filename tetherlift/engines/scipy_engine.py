@@ -157,6 +157,7 @@ class ScipyEngine:
     """The reference engine (``integrator.engine=scipy``)."""
 
     name = "scipy"
+    model = "rigid"
     options_type = ScipyOptions
 
     def version(self) -> str:
