@@ -127,7 +127,8 @@ def _invariants(system, orbit, options, rows):
 @pytest.mark.parametrize("gravity", ["tidal", "point", "j2"])
 def test_energy_and_angular_momentum_are_conserved_through_slack_and_snap(circular_system, gravity):
     """No damping, no deployment: the reference orbit's and the tether's energy (kinetic,
-    gravitational, elastic) each constant to the tolerance, through slack episodes (a segment
+    gravitational, elastic) each constant, the tether's to the tolerance times its greatest
+    elastic energy, through slack episodes (a segment
     that pushed, or a switch at the wrong instant, would not conserve the elastic energy of
     a tether that never pushes); the angular momentum too (under J2 its component along
     Earth's axis)."""
@@ -142,7 +143,7 @@ def test_energy_and_angular_momentum_are_conserved_through_slack_and_snap(circul
     )
     assert eps.min() < -0.01 and eps.max() > 0  # it went slack and taut again
     scale = elastic.max()
-    assert np.ptp(e_orbit) < 1e-12 and np.ptp(e_tether) < 1e-10 * scale
+    assert np.ptp(e_orbit) < 1e-12 and np.ptp(e_tether) < options.tol * scale
     if gravity == "j2":
         l_orbit, l_tether = l_orbit @ pole, l_tether @ pole
     assert np.all(np.ptp(l_orbit, axis=0) < 1e-12)

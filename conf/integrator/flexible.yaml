@@ -9,5 +9,5 @@ gravity: tidal               # tidal (the rigid model's) | point | j2
 inclination_deg: 0.0         # gravity=j2: the initial orbit's inclination to the equator, deg
 perigee_argument_deg: 0.0    # gravity=j2: its argument of perigee from the ascending node, deg
 initial_strain: static       # static (balancing the gravity gradient) | none (unstretched)
-tol: 1.0e-12                 # Taylor tolerance on the dimensionless state, in [1e-16, 1e-6]
+tol: 1.0e-10                 # Taylor tolerance on the dimensionless state, in [1e-16, 1e-6]
 max_steps: 5000000           # budget of Taylor steps per run; beyond it the run is recorded as failed

@@ -84,9 +84,14 @@ class _Failed(Exception):
     """The run failed (message)."""
 
 
+#: Step ends kept before their strains and tensions are reduced to the run's extremes (the
+#: last two are kept for the next batch, so that every step is inside one batch).
+STEPS_PER_BATCH = 4096
+
+
 class _Samples:
-    """What one stage leaves behind: its step ends (for the extremes) and, with a trajectory,
-    its samples on the output grid."""
+    """What one stage leaves behind: its latest step ends (for the extremes) and, with a
+    trajectory, its samples on the output grid."""
 
     __slots__ = ("grid", "k", "parameters", "states", "tau")
 
@@ -95,6 +100,22 @@ class _Samples:
         self.tau: list[float] = []
         self.states: list[np.ndarray] = []
         self.grid: tuple[np.ndarray, np.ndarray] | None = None  # (tau, states) at grid points
+
+
+class _Extremes:
+    """The greatest strain and the least and greatest tension over every segment and step:
+    each batch's extreme refined by the parabola through the step ends about it."""
+
+    def __init__(self) -> None:
+        self.strain_max = -math.inf
+        self.tension_max = -math.inf
+        self.tension_min = math.inf
+
+    def add(self, tau: np.ndarray, eps: np.ndarray, tension: np.ndarray) -> None:
+        """Step ends ``tau`` (n,) with the segments' strains and tensions (n, segments)."""
+        self.strain_max = max(self.strain_max, _extreme(tau, eps))
+        self.tension_max = max(self.tension_max, _extreme(tau, tension))
+        self.tension_min = min(self.tension_min, -_extreme(tau, -tension))
 
 
 class _Run:
@@ -113,6 +134,8 @@ class _Run:
         self.late: str | None = None
         self.stages: list[_Samples] = []
         self.current: _Samples | None = None
+        self.extremes = _Extremes()
+        self.steps_seen = 0
         self.stage: compiled.Stage | None = None
         self.strain_ok: list[bool] = []
         self.damper_ok: list[bool] = []
@@ -136,10 +159,11 @@ class _Run:
             k, speed = first.k, float(speed)
         else:
             k, rest_last, speed = t.beads, t.segment, 0.0
-        reference, bodies = initial_bodies(
-            s.y0, t.rest_lengths(k, rest_last), t.masses(k, rest_last), speed, t,
-            static=self.options.initial_strain == "static",
-        )  # fmt: skip
+        with np.errstate(all="ignore"):  # an overflowing case fails below, by its state
+            reference, bodies = initial_bodies(
+                s.y0, t.rest_lengths(k, rest_last), t.masses(k, rest_last), speed, t,
+                static=self.options.initial_strain == "static",
+            )  # fmt: skip
         try:
             for piece in plan:
                 reference, bodies = self._deploy(piece, reference, bodies)
@@ -198,8 +222,7 @@ class _Run:
             event.handler = self._on_event
         self._slack_check(tau0)
         self.stages.append(self.current)
-        self.current.tau.append(tau0)
-        self.current.states.append(np.array(ta.state))
+        self._keep(tau0, np.array(ta.state))
         budget = max(self.options.max_steps - self.steps, 1)
         if self.grid is None:
             out = ta.propagate_until(tau1, max_steps=budget, callback=self._on_step)
@@ -217,6 +240,10 @@ class _Run:
         self.steps += steps
         phase = "deployment" if st.law is not None else "post-deployment"
         state = np.array(ta.state)
+        if self.current.tau[-1] != float(ta.time):  # a release cuts the step short
+            self._keep(float(ta.time), state)
+        if np.all(np.isfinite(state)):
+            self._reduce(keep=0)
         if self.late is not None:
             raise _Failed(f"{phase}: {self.late}")
         if outcome == hy.taylor_outcome.err_nf_state or not np.all(np.isfinite(state)):
@@ -257,12 +284,31 @@ class _Run:
         return t.rest_lengths(st.k, ell - st.k * t.segment), [0.0] * st.k + [speed]
 
     def _on_step(self, ta) -> bool:
-        self.current.tau.append(ta.time)
-        self.current.states.append(np.array(ta.state))
-        if len(self.current.tau) % STEPS_BETWEEN_CHECKS == 0:
+        self._keep(ta.time, np.array(ta.state))
+        if self.steps_seen % STEPS_BETWEEN_CHECKS == 0:
             self.late = out_of_time(self.started)
             return self.late is None
         return True
+
+    def _keep(self, tau: float, state: np.ndarray) -> None:
+        self.current.tau.append(tau)
+        self.current.states.append(state)
+        self.steps_seen += 1
+        if len(self.current.tau) >= STEPS_PER_BATCH:
+            self._reduce(keep=2)
+
+    def _reduce(self, keep: int) -> None:
+        """The kept step ends into the extremes; the last ``keep`` stay for the next batch."""
+        piece = self.current
+        if len(piece.tau) > 1 or (piece.tau and not keep):
+            tau = np.array(piece.tau)
+            eps, tension = self._segment_values(piece, tau, np.array(piece.states))
+            self.extremes.add(tau, eps, tension)
+        if keep:
+            del piece.tau[:-keep], piece.states[:-keep]
+        else:
+            piece.tau.clear()
+            piece.states.clear()
 
     def _on_event(self, tag: tuple[str, int], ta, direction: int) -> bool:
         kind, j = tag
@@ -354,28 +400,18 @@ class _Run:
         return eps, tension
 
     def _tension_metrics(self) -> dict:
-        """The extremes of strain and tension over every segment and step, each refined by a
-        parabola through the three step ends about it; the deployer's tension at release."""
-        best = {"strain_max": (-math.inf, None), "tension_max_N": (-math.inf, None),
-                "tension_min_N": (math.inf, None)}  # fmt: skip
-        for piece in self.stages:
-            if not piece.tau:
-                continue
-            tau = np.array(piece.tau)
-            eps, tension = self._segment_values(piece, tau, np.array(piece.states))
-            for name, values, sign in (("strain_max", eps, 1.0), ("tension_max_N", tension, 1.0),
-                                       ("tension_min_N", tension, -1.0)):  # fmt: skip
-                i, j = np.unravel_index(np.argmax(sign * values), values.shape)
-                value = _refined(tau, sign * values[:, j], i) * sign
-                if sign * value > sign * best[name][0]:
-                    best[name] = (value, None)
-        values = {name: float(v) for name, (v, _) in best.items()}
-        if self.slack_episodes:
-            values["tension_min_N"] = 0.0
+        """The extremes of strain and tension (:class:`_Extremes`), and the deployer's tension
+        (the segment next to the orbiter) at the release."""
+        ex = self.extremes
+        values = {
+            "strain_max": ex.strain_max,
+            "tension_max_N": ex.tension_max,
+            "tension_min_N": 0.0 if self.slack_episodes else ex.tension_min,
+        }
         values["segment_tension_min_N"] = values["tension_min_N"]
         values["segment_tension_max_N"] = values["tension_max_N"]
         if self.release_tau is not None:
-            last = self.stages[-1] if self.stages else _Samples(self.tether.beads, None)
+            last = _Samples(self.tether.beads, None)
             _, tension = self._segment_values(last, np.array([self.release_tau]),
                                               self.release_state[None, :])  # fmt: skip
             values["tension_at_release_N"] = float(tension[0, -1])
@@ -508,6 +544,12 @@ def propagate_full_length(system: TetherSystem, orbit: InitialOrbit, options: Fl
     if len(got_tau) != len(tau):
         raise RuntimeError("propagate_full_length: the integration stopped early")
     return rows
+
+
+def _extreme(tau: np.ndarray, values: np.ndarray) -> float:
+    """The greatest of ``values`` (n, segments), refined on its segment (:func:`_refined`)."""
+    i, j = np.unravel_index(np.argmax(values), values.shape)
+    return _refined(tau, values[:, j], int(i))
 
 
 def _refined(tau: np.ndarray, values: np.ndarray, i: int) -> float:

@@ -47,7 +47,10 @@ class FlexibleOptions:
         the initial rotation (no bounce); ``none``: unstretched (a bounce of the amplitude of
         the static stretch follows).
     tol : float
-        Taylor tolerance on the dimensionless state (positions in units of ``a``).
+        Taylor tolerance on the dimensionless state (the tether in units of ``l_max``). The
+        steps are set by the fastest bead's oscillation, not by the tolerance: 1e-10 takes as
+        many steps as 1e-14, each cheaper, and moves delta and the gains by less than 1e-11
+        (3e-7 in a tether that goes slack and snaps, where the motion is chaotic).
     max_steps : int
         Taylor steps per run; beyond them the run fails.
     """
@@ -66,7 +69,7 @@ class FlexibleOptions:
     initial_strain: Literal["static", "none"] = param(
         "static", choices=INITIAL_STRAINS, doc="static | none"
     )
-    tol: float = param(1e-12, ge=1e-16, le=1e-6, doc="Taylor tolerance")
+    tol: float = param(1e-10, ge=1e-16, le=1e-6, doc="Taylor tolerance")
     max_steps: int = param(
         5_000_000, ge=1, le=10**10, doc="budget of Taylor steps per run; beyond it: failed"
     )
