@@ -162,6 +162,34 @@ def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
     return {name: statistics.median(v) for name, v in out.items()}
 
 
+def flexible_per_run_s(repeats: int) -> dict[str, float]:
+    """The flexible engine on the paper's case (uniform 13.25 m/s, circular orbit, the paper's
+    masses) at its default bead count, beside the scalar rigid engine on the same run (medians,
+    alternating, after a warm-up that compiles), and the same run with twice the beads: how far
+    the metrics still move (the default count is converged when they barely do)."""
+    import tetherlift as tl
+    from tetherlift.engines.flexible import DEFAULT_BEADS, FlexibleOptions
+
+    run = (tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.0),
+           tl.InitialAttitude(), tl.Uniform(13.25), tl.SimulatedRelease())  # fmt: skip
+    engines = {"flexible": (tl.ENGINES["flexible"], FlexibleOptions(beads=DEFAULT_BEADS)),
+               "heyoka": (tl.ENGINES["heyoka"], tl.HeyokaOptions())}  # fmt: skip
+    results = {name: engine.simulate(*run, options) for name, (engine, options) in engines.items()}
+    times: dict[str, list[float]] = {name: [] for name in engines}
+    for _ in range(max(repeats, 3)):
+        for name, (engine, options) in engines.items():
+            start = time.perf_counter()
+            engine.simulate(*run, options)
+            times[name].append(time.perf_counter() - start)
+    finer = tl.ENGINES["flexible"].simulate(*run, FlexibleOptions(beads=2 * DEFAULT_BEADS))
+    coarse = results["flexible"]
+    out = {name: statistics.median(v) for name, v in times.items()}
+    out.update(beads=DEFAULT_BEADS, steps=coarse.rhs_evaluations, EA_N=FlexibleOptions().EA_N)
+    for metric in ("apogee_gain_km", "delta", "release_time_s"):
+        out[metric] = getattr(finer, metric) / getattr(coarse, metric) - 1.0
+    return out
+
+
 def sweep_args(n_runs: int, trajectories: bool, data: Path) -> list[str]:
     rolls = [0.0, 10.0, 30.0, 5.0, 20.0] if n_runs >= 1000 else [0.0]
     n_rates = max(n_runs // len(rolls), 2)
@@ -282,6 +310,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="one repeat, small sweeps (< 1 min)")
     parser.add_argument("--repeats", type=int, default=3, help="repetitions; medians are shown")
     parser.add_argument("--big", type=int, default=0, help="also run an N-run sweep end to end")
+    parser.add_argument(
+        "--flexible", action="store_true", help="also the flexible tether's rigid limit (minutes)"
+    )
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     small, large = (20, 10020) if args.quick else (20, 20020)
@@ -303,7 +334,25 @@ def main(argv: list[str] | None = None) -> None:
           f"{raw['scipy'] / raw['heyoka']:6.1f}x scipy")  # fmt: skip
     print(f"   heyoka, batched (SIMD lanes)       {raw['heyoka_batch'] * 1e3:8.3f} ms   "
           f"{raw['heyoka'] / raw['heyoka_batch']:6.1f}x scalar")  # fmt: skip
+    flex = flexible_per_run_s(repeats)
+    print(f"   flexible ({flex['beads']} beads, EA {flex['EA_N']:.0e} N), the paper's case "
+          f"(uniform 13.25 m/s): {flex['flexible'] * 1e3:.1f} ms, {flex['steps']} steps, "
+          f"{flex['flexible'] / flex['heyoka']:.0f}x heyoka scalar on the same run; with twice "
+          f"the beads delta moves {flex['delta']:+.1e}, the gain {flex['apogee_gain_km']:+.1e}, "
+          f"the release time {flex['release_time_s']:+.1e}")  # fmt: skip
     sys.stdout.flush()
+    if args.flexible:
+        from tetherlift.engines.flexible.convergence import convergence_table
+
+        print("\n1b. flexible against rigid (gravity=tidal), relative differences:")
+        print(f"   {'case':32} {'EA, N':>10} {'beads':>5} {'delta':>9} {'gain':>9} "
+              f"{'t release':>9} {'slack':>5} {'steps':>7} {'s':>6}")  # fmt: skip
+        for row in convergence_table((1e6, 1e7, 1e8), (2, 4, 8)):
+            print(f"   {row['case']:32} {row['EA_N']:10.0e} {row['beads']:5d} "
+                  f"{row['delta_rel']:+9.1e} {row['apogee_gain_km_rel']:+9.1e} "
+                  f"{row['release_time_s_rel']:+9.1e} {row['slack_episodes']:5.0f} "
+                  f"{row['steps']:7d} {row['seconds']:6.2f}")  # fmt: skip
+            sys.stdout.flush()
 
     print("\n2. pipeline marginal cost per run, 2 workers (slope of a command's wall time, and of")
     print("   the CPU time of all its processes together):")
