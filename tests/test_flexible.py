@@ -229,6 +229,27 @@ def test_a_stiffer_tether_converges_to_the_rigid_model():
     assert np.all(errors[0] > 3e-3), errors  # and a soft tether is told apart
 
 
+def test_a_deployment_converges_to_the_rigid_model_too():
+    """A deployment that starts at 13.25 m/s and slows to 0.5 m/s (the tether stays taut;
+    a uniform one stops at full speed and a stiff tether snaps), 500 kg of tether on 2 beads:
+    at EA = 1e7 N the flexible run is within 1e-3 of the rigid one in delta and 1.5e-3 in the
+    gain and the release time, and closer than at 1e6. The paid-out material's momentum (F3)
+    matters here: its sign turned moves delta by 2.4e-3."""
+    system = tl.TetherSystem(86_000.0, 23_100.0, 500.0, 10.0, 100.0)
+    scheme = tl.RateProfile(13.25, 13.25, 13.25, 0.5, max_rate_mps=14.0)
+    rigid = tl.simulate(system, ORBIT, tl.InitialAttitude(), scheme, tl.HeyokaOptions())
+    errors = {}
+    for EA in (1e6, 1e7):
+        run = tl.simulate(
+            system, ORBIT, tl.InitialAttitude(), scheme, FlexibleOptions(EA_N=EA, beads=2)
+        )
+        assert run.released and run.taut
+        errors[EA] = [abs(getattr(run, m) / getattr(rigid, m) - 1)
+                      for m in ("delta", "apogee_gain_km", "release_time_s")]  # fmt: skip
+    assert errors[1e7][0] < 1e-3 and max(errors[1e7][1:]) < 1.5e-3, errors
+    assert all(a > b for a, b in zip(errors[1e6], errors[1e7], strict=True)), errors
+
+
 # --------------------------------------------------------------------------------- J2
 def test_the_released_orbit_regresses_at_the_j2_secular_rates(circular_system):
     """Released from a libration under J2 (orbit inclined 40 deg to the equator), the payload
