@@ -342,8 +342,8 @@ def test_a_new_bead_keeps_mass_momentum_centre_and_tension(circular_system):
 # ---------------------------------------------------------------------- the engine's rows
 def test_a_flexible_run_fills_every_metric_and_a_rigid_one_leaves_its_own_nan(circular_system):
     scheme, attitude = tl.Uniform(20.0), tl.InitialAttitude(roll_deg=10.0)
-    flexible = tl.simulate(circular_system, ORBIT, attitude, scheme, FlexibleOptions(beads=2),
-                           sample_dt_s=60.0)  # fmt: skip
+    options = FlexibleOptions(beads=2)
+    flexible = tl.simulate(circular_system, ORBIT, attitude, scheme, options, sample_dt_s=60.0)
     rigid = tl.simulate(circular_system, ORBIT, attitude, scheme)
     assert flexible.released and flexible.engine == "flexible"
     metrics = flexible.metrics()

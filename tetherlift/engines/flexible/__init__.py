@@ -12,7 +12,8 @@ rule is the rigid model's, on the orbiter-payload chord.
   and the chord's attitude;
 - :mod:`.compiled`: the compiled integrators and their events;
 - :mod:`.engine`: a run, stage by stage, and its result;
-- :mod:`.released`: the released payload under J2.
+- :mod:`.released`: the released payload under J2;
+- :mod:`.convergence`: the rigid limit, over stiffness and bead count.
 """
 
 from .engine import FlexibleEngine
