@@ -371,3 +371,20 @@ def test_options_are_checked():
     assert FlexibleOptions(segment_length_km=30.0).bead_count(100.0, 500.0) == 3
     assert FlexibleOptions(beads=7).bead_count(100.0, 0.0) == 0  # a massless tether: a spring
     assert engines_of("flexible") == ["flexible"] and "flexible" not in engines_of("rigid")
+
+
+def test_the_command_line_selects_the_flexible_engine_and_its_options():
+    """``integrator=flexible integrator.EA_N=...`` composes (conf/integrator/flexible.yaml)
+    into the engine's options; a key of another engine is refused, naming it."""
+    from pipeline.__main__ import compose_plain
+    from pipeline.config import ConfigError, build_case
+    from pipeline.sweep import expand_study
+
+    def case(*overrides):
+        return build_case(expand_study(compose_plain("+study=single", *overrides))[0][0])
+
+    got = case("integrator=flexible", "integrator.EA_N=2e6", "integrator.beads=4").options
+    assert got == FlexibleOptions(EA_N=2e6, beads=4)
+    assert case("integrator=flexible").options == FlexibleOptions()  # the file's defaults
+    with pytest.raises(ConfigError, match=r"integrator\.rtol is not a field of the 'flexible'"):
+        case("integrator=flexible", "+integrator.rtol=1e-9")
