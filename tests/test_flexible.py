@@ -362,6 +362,18 @@ def test_a_flexible_run_fills_every_metric_and_a_rigid_one_leaves_its_own_nan(ci
     np.testing.assert_allclose(beads.positions_km[-1, 0], flexible.release_position_km, rtol=1e-12)
 
 
+def test_a_tether_at_rest_on_the_vertical_is_released_at_once(circular_system):
+    """The rigid rule at the end of deployment (here: no deployment), on the exact initial
+    state: released at t = 0 with the rigid engine's delta (0) and every metric set."""
+    run = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(), tl.FullLength(),
+                      FlexibleOptions(beads=2), sample_dt_s=60.0)  # fmt: skip
+    rigid = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(), tl.FullLength())
+    assert run.released and run.release_time_s == 0.0 == rigid.release_time_s
+    assert all(math.isfinite(v) for v in run.metrics().values()), run.metrics()
+    assert abs(run.delta) < 1e-12 and run.trajectory.t_s.tolist() == [0.0]
+    assert run.tension_max_N == pytest.approx(rigid.tension_max_N, rel=2e-2)
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="give one of beads, segment_length_km"):
         FlexibleOptions(beads=4, segment_length_km=10.0)

@@ -173,6 +173,10 @@ class _Run:
             if released_at_deployment_end(y_dep):
                 self.release_tau = s.tau_dep
                 self.release_state = np.concatenate([reference, bodies.ravel()])
+                self.current = _Samples(t.beads, None)  # the release instant's own tension
+                self.stages.append(self.current)
+                self._keep(s.tau_dep, self.release_state)
+                self._reduce(keep=0)
                 self._sample_instant(reference, bodies)
             else:
                 self._wait(reference, bodies)
