@@ -362,6 +362,40 @@ def test_a_flexible_run_fills_every_metric_and_a_rigid_one_leaves_its_own_nan(ci
     np.testing.assert_allclose(beads.positions_km[-1, 0], flexible.release_position_km, rtol=1e-12)
 
 
+def test_every_scheme_deploys_the_flexible_tether(circular_system, two_rate):
+    """Every registered scheme (and a plug-in of two segments, cut where its law changes as
+    well as where beads come): the run does not fail and ends deployment at full length with
+    its beads, its chord stretched by less than 3 % where it never went slack. Where the
+    rigid tension goes negative (a deployment that speeds up faster than the gravity gradient
+    pulls, c/n > sqrt(3), or one that starts from rest), the flexible tether goes slack: it
+    cannot push the payload out. (The converse does not hold: a reel that stops or slows at
+    once lets the payload stretch the tether on and bounce back slack, which the rigid
+    model's impulse at the reel hides: 30 -> 8 m/s leaves it slack for 5,600 s.)"""
+    schemes = {"uniform": tl.Uniform(20.0), "exponential": tl.Exponential(c_over_n=0.7),
+               "fast exponential": tl.Exponential(20.0), "smooth": tl.SmoothStart(20.0),
+               "none": tl.FullLength(),
+               "profile": tl.RateProfile(20.0, 15.0, 15.0, 5.0, max_rate_mps=30.0),
+               "two-rate": two_rate(30.0, 8.0)}  # fmt: skip
+    assert set(tl.SCHEMES) <= {type(scheme).name for scheme in schemes.values()}
+    attitude = tl.InitialAttitude(roll_deg=10.0)
+    outcomes = {}
+    for name, scheme in schemes.items():
+        run = tl.simulate(circular_system, ORBIT, attitude, scheme, FlexibleOptions(beads=1),
+                          sample_dt_s=500.0)  # fmt: skip
+        rigid = tl.simulate(circular_system, ORBIT, attitude, scheme)
+        assert run.status != "failed", (name, run.status_reason)
+        end = np.flatnonzero(run.beads.t_s == run.deployment_end_s)[-1]
+        x = run.beads.positions_km[end]
+        assert np.isfinite(x).all() and run.trajectory.length_km[end] == pytest.approx(100.0)
+        if run.taut:
+            assert 99.0 < np.linalg.norm(x[0] - x[-1]) < 103.0, name
+        if not rigid.taut:
+            assert not run.taut, name
+        outcomes[name] = (rigid.taut, run.taut)
+    assert outcomes["none"] == outcomes["profile"] == (True, True), outcomes
+    assert outcomes["fast exponential"] == outcomes["smooth"] == (False, False), outcomes
+
+
 def test_a_tether_at_rest_on_the_vertical_is_released_at_once(circular_system):
     """The rigid rule at the end of deployment (here: no deployment), on the exact initial
     state: released at t = 0 with the rigid engine's delta (0) and every metric set."""

@@ -492,7 +492,8 @@ class _Run:
             segs.append(seg)
         tau = np.concatenate(taus)
         order = np.argsort(tau, kind="stable")
-        keep = order[np.concatenate([[True], np.diff(tau[order]) > 0])]  # stage ends: once
+        # A stage's end is the next one's start: kept once, as the next one's (its new bead).
+        keep = order[np.concatenate([np.diff(tau[order]) > 0, [True]])]
         y = np.concatenate(ys, axis=1)[:, keep]
         n = t.n_rad_s
         t_s = tau[keep] / n
