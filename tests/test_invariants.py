@@ -128,8 +128,12 @@ def _power(y, length_m, speed_mps, accel_mps2):
 
 
 def test_every_registered_scheme_and_engine_has_a_case(two_rate):
+    """Every scheme, and every engine of the rigid model (Eq. 2; the flexible tether's
+    invariants are its own: tests/test_flexible.py)."""
+    from tetherlift.engines import RIGID, engines_of
+
     assert set(SCHEME_FIELDS) == set(tl.SCHEMES)
-    assert set(ENGINE_OPTIONS) == set(tl.ENGINES)
+    assert set(ENGINE_OPTIONS) == set(engines_of(RIGID))
 
 
 def test_the_point_masses_carry_the_lagrangian_of_eq1():
