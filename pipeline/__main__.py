@@ -15,6 +15,7 @@ import os
 import shlex
 import sys
 import traceback
+import warnings
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +73,12 @@ def help_text() -> str:
     groups = config_groups()
     group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
     e = errors
+    from .runner import BACKENDS
+    from .sinks import SINKS
+
+    registries = {"schemes": tl.SCHEMES, "engines": tl.ENGINES, "sinks": SINKS,
+                  "executors": BACKENDS}  # fmt: skip
+    plugin_lines = "\n".join(f"  {group:<12}{', '.join(r)}" for group, r in registries.items())
     return f"""\
 tetherlift {tl.__version__}: tethered payload raising, the paper's studies and your own.
 
@@ -93,6 +100,9 @@ studies (+study=NAME; conf/study/NAME.yaml):
 config groups (GROUP=OPTION selects conf/GROUP/OPTION.yaml; GROUP.KEY=VALUE sets one key):
 {group_lines}
   --cfg job prints every key of the composed config with its value, without running.
+
+registered (built in, or added by a package's tetherlift.GROUP entry points):
+{plugin_lines}
 
 options of a study run: --multirun (-m): one job per comma-separated value;
   --cfg job|hydra|all, --resolve, --package P, --info: Hydra's, nothing is run.
@@ -137,12 +147,26 @@ BUG_HINT = (
 
 
 def run(argv: list[str] | None = None) -> None:
-    """``python -m pipeline``: :func:`main`, with expected failures as one line."""
+    """``python -m pipeline``: :func:`main`, with expected failures as one line.
+
+    A third-party plug-in that cannot be loaded is told once, one line at the end
+    (``warning: ...``); a command that selects it ends with that line as its error, exit 2."""
+    from tetherlift.registry import PluginLoadError, PluginWarning
+
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
     argv = [a for a in argv if a != "--debug"]
+    told: set[str] = set()
     try:
-        main(argv)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PluginWarning)  # told below, once, as one line
+            main(argv)
+    except PluginLoadError as exc:  # the plug-in this command selects
+        if debug:
+            traceback.print_exc()
+        told.add(str(exc))
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(errors.EXIT_BAD_INPUT) from None
     except errors.PipelineError as exc:
         if debug:
             traceback.print_exc()
@@ -158,6 +182,18 @@ def run(argv: list[str] | None = None) -> None:
         traceback.print_exc()
         print(BUG_HINT, file=sys.stderr)
         raise SystemExit(1) from None
+    finally:
+        _tell_broken_plugins(told)
+
+
+def _tell_broken_plugins(told: set[str]) -> None:
+    """One line for each plug-in this command could not load (and did not select)."""
+    from tetherlift.registry import broken_plugins
+
+    for plugin in broken_plugins():
+        if plugin.message() not in told:
+            told.add(plugin.message())
+            print(f"warning: {plugin.message()}; it is left out", file=sys.stderr)
 
 
 def _split_words(args: list[str]) -> tuple[list[str], list[str]]:

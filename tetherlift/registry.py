@@ -5,17 +5,68 @@ the module that defines them; third-party packages add theirs through an entry-p
 (``[project.entry-points."tetherlift.schemes"]`` in their ``pyproject.toml``), which every
 process, a cluster worker on another host included, reads the first time it meets a name it
 does not know.
+
+A third-party plug-in that cannot be loaded (its module raises on import, it names a missing
+attribute, it takes a built-in's name) is left out, not fatal: the registry records it as a
+:class:`BrokenPlugin`, warns once (:class:`PluginWarning`, one line naming the distribution,
+the entry point and the error), and everything else works. Only asking for that plug-in by
+name (``name in REGISTRY``, ``REGISTRY[name]``) raises :class:`PluginLoadError` with the
+same line.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import warnings
 from collections.abc import Callable, Iterator
-from importlib.metadata import entry_points
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
+
+#: Every registry made, so that a command can tell at its end which plug-ins it left out.
+_REGISTRIES: list[Registry] = []
+
+
+class PluginWarning(UserWarning):
+    """A third-party plug-in could not be loaded and is left out."""
+
+
+class PluginLoadError(LookupError):
+    """A plug-in that could not be loaded was asked for by name; the message is one line."""
+
+
+@dataclass(frozen=True)
+class BrokenPlugin:
+    """A third-party plug-in of a registry that could not be loaded, and why."""
+
+    kind: str  #: what the registry holds ("deployment scheme")
+    name: str  #: its configuration name
+    source: str  #: its distribution and entry point
+    error: str  #: the error, one line
+
+    def message(self) -> str:
+        where = f"the {self.kind} plug-in {self.name!r} ({self.source})"
+        return f"{where} cannot be loaded: {self.error}"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _source(ep: EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    where = f"{dist.name} {dist.version}, " if dist is not None else ""
+    return f"{where}entry point {ep.group}: {ep.name} = {ep.value}"
+
+
+def broken_plugins() -> list[BrokenPlugin]:
+    """The plug-ins that could not be loaded, of every registry that has read its entry
+    points in this process (none is made to read them)."""
+    return [b for r in _REGISTRIES if r._loaded for b in r._broken.values()]
 
 
 class Registry(Generic[T]):
@@ -26,12 +77,15 @@ class Registry(Generic[T]):
         self.group = group
         self._items: dict[str, T] = {}
         self._lazy: dict[str, tuple[str, bool]] = {}
+        self._broken: dict[str, BrokenPlugin] = {}
         self._loaded = group is None
+        _REGISTRIES.append(self)
 
     def register(self, name: str, item: T) -> T:
         if (name in self._items and self._items[name] is not item) or name in self._lazy:
             raise ValueError(f"{self.kind} {name!r} is registered twice")
         self._items[name] = item
+        self._broken.pop(name, None)  # registered by hand: usable, whatever its entry point
         return item
 
     def register_lazy(self, name: str, target: str, *, instance: bool = False) -> None:
@@ -44,13 +98,32 @@ class Registry(Generic[T]):
         """Decorator: ``@SCHEMES.add("two-rate")`` above a class registers it."""
         return lambda item: self.register(name, item)
 
+    @property
+    def broken(self) -> list[BrokenPlugin]:
+        """The third-party plug-ins of this registry that could not be loaded."""
+        self._load_entry_points()
+        return list(self._broken.values())
+
     def _load_entry_points(self) -> None:
         if self._loaded:
             return
         self._loaded = True
         for ep in entry_points(group=self.group):
-            if ep.name not in self._items:
-                self.register(ep.name, ep.load())
+            if ep.name in self._items or ep.name in self._lazy:
+                continue  # a built-in (or one registered by hand) keeps its name
+            try:
+                item = ep.load()
+            except Exception as exc:  # a plug-in's own bug: it is left out, not fatal
+                broken = BrokenPlugin(self.kind, ep.name, _source(ep), _one_line(exc))
+                self._broken[ep.name] = broken
+                warnings.warn(broken.message(), PluginWarning, stacklevel=2)
+                continue
+            self._items[ep.name] = item
+
+    def _check(self, name: object) -> None:
+        broken = self._broken.get(name) if isinstance(name, str) else None
+        if broken is not None:
+            raise PluginLoadError(broken.message())
 
     def _resolve(self, name: str) -> None:
         entry = self._lazy.pop(name, None)
@@ -65,6 +138,7 @@ class Registry(Generic[T]):
             self._resolve(name)
         if name not in self._items:
             self._load_entry_points()
+            self._check(name)
         try:
             return self._items[name]
         except KeyError:
@@ -81,8 +155,12 @@ class Registry(Generic[T]):
         return f"unknown {self.kind} {name!r} (known: {', '.join(names)}{hint})"
 
     def __contains__(self, name: object) -> bool:
+        """Whether ``name`` is registered; asking for a plug-in that could not be loaded
+        raises :class:`PluginLoadError` (its one line), so that a command selecting it says
+        why instead of calling it unknown."""
         if name not in self._items and name not in self._lazy:
             self._load_entry_points()
+            self._check(name)
         return name in self._items or name in self._lazy
 
     def __iter__(self) -> Iterator[str]:
