@@ -39,20 +39,30 @@ def compose(overrides: list[str]):
     Hydra takes about 60 ms per composition, most of a cached command's time, so a
     composition is kept (unresolved, as JSON) under :func:`compose_cache_dir`, keyed by
     everything Hydra reads to compose it (:func:`composition_key`): an edit to any file of
-    ``conf/``, a plug-in scheme, a Hydra plug-in or another Hydra composes afresh. Entries
-    are saved only by :func:`save_compositions`, once a command's input has been accepted, so
-    that bad input writes nothing.
+    ``conf/``, a plug-in scheme, a Hydra plug-in or another Hydra composes afresh. An entry
+    carries a digest of its key and its content, checked when it is read: an entry edited,
+    truncated or rotted is composed afresh (and replaced). A composition is served the same
+    whether it was just composed or read back (the JSON it is kept as), and one that JSON
+    would not give back as it is (say, a mapping with integer keys) is not kept at all.
+    Entries are saved only by :func:`save_compositions`, once a command's input has been
+    accepted, so that bad input writes nothing.
     """
     from omegaconf import OmegaConf
 
-    key = composition_key(overrides)
+    nodes = plugin_scheme_nodes()  # what the key covers is what Hydra is given
+    key = composition_key(overrides, nodes)
     if key is None:
-        return _hydra_compose(overrides)
+        return _hydra_compose(overrides, nodes)
     container = _COMPOSED.get(key)
     if container is None:
         container = _read_composition(key)
     if container is None:
-        container = OmegaConf.to_container(_hydra_compose(overrides), resolve=False)
+        composed = _hydra_compose(overrides, nodes)
+        container = OmegaConf.to_container(composed, resolve=False)
+        kept = _as_kept(container)
+        if kept != container:  # JSON would change it: served as Hydra gives it, not kept
+            return composed
+        container = kept
         _PENDING[key] = container
     _COMPOSED[key] = container
     node = OmegaConf.create(container)
@@ -60,12 +70,12 @@ def compose(overrides: list[str]):
     return node
 
 
-def _hydra_compose(overrides: list[str]):
+def _hydra_compose(overrides: list[str], nodes: Mapping[str, Any] | None = None):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    register_plugin_configs()
+    register_plugin_configs(nodes)
     if not GlobalHydra.instance().is_initialized():
         # Initialized once per process and left so (a third faster per composition than
         # initializing each time); Hydra's own entry point (``--cfg``) clears it first.
@@ -88,14 +98,15 @@ def compose_cache_dir() -> Path:
     return cache_dir() / "compose"
 
 
-def composition_key(overrides: list[str]) -> str | None:
+def composition_key(overrides: list[str], nodes: Mapping[str, Any] | None = None) -> str | None:
     """A digest of all Hydra reads to compose ``overrides``, or None where it cannot tell.
 
     It covers the overrides, the bytes and names of every file under ``conf/``, the options
-    this process gives plug-in schemes, the files of every installed Hydra plug-in (a search
-    path plug-in adds configs) and the versions of Hydra and OmegaConf (whose own configs
-    come with them). Overrides of ``hydra.*`` and a config that sets ``hydra.searchpath`` (a
-    search path outside ``conf/``) are composed by Hydra every time.
+    given to plug-in schemes (``nodes``, default :func:`plugin_scheme_nodes`), the bytes of
+    every installed Hydra plug-in (a search path plug-in adds configs) and the versions of
+    Hydra and OmegaConf (whose own configs come with them). Overrides of ``hydra.*`` and a
+    config that sets ``hydra.searchpath`` (a search path outside ``conf/``) are composed by
+    Hydra every time.
     """
     import importlib.util
     import json
@@ -115,9 +126,11 @@ def composition_key(overrides: list[str]) -> str | None:
     spec = importlib.util.find_spec("hydra_plugins")
     for location in sorted(spec.submodule_search_locations or []) if spec else []:
         for path in sorted(Path(location).rglob("*.py")):
-            st = path.stat()
-            digest.update(f"{path}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
-    extra = [hydra.__version__, omegaconf.__version__, plugin_scheme_nodes(), list(overrides)]
+            data = path.read_bytes()
+            digest.update(f"{path}\0{len(data)}\0".encode())
+            digest.update(data)
+    nodes = plugin_scheme_nodes() if nodes is None else nodes
+    extra = [hydra.__version__, omegaconf.__version__, nodes, list(overrides)]
     digest.update(json.dumps(extra, sort_keys=True, default=repr).encode())
     return digest.hexdigest()
 
@@ -130,8 +143,24 @@ def _unsafe(directory: Path) -> bool:
     return bool(unsafe_reason(directory.parent) or unsafe_reason(directory))
 
 
+def _as_kept(container: dict) -> Any:
+    """``container`` as its cache entry gives it back (through JSON)."""
+    import json
+
+    return json.loads(json.dumps(container))
+
+
+def _entry_digest(key: str, container: Any) -> str:
+    """The digest an entry carries: of its key and its content (canonical JSON)."""
+    import json
+
+    text = json.dumps(container, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(f"{key}\0{text}".encode()).hexdigest()
+
+
 def _read_composition(key: str) -> dict | None:
-    """The saved composition of ``key``, or None (none saved, damaged, or an unsafe cache)."""
+    """The saved composition of ``key``, or None (none saved, damaged, not this key's, or an
+    unsafe cache)."""
     import json
 
     directory = compose_cache_dir()
@@ -139,11 +168,19 @@ def _read_composition(key: str) -> dict | None:
         return None
     path = directory / f"{key}.json"
     try:
-        container = json.loads(path.read_text())
-        os.utime(path)  # recently used: kept when the cache is pruned
+        entry = json.loads(path.read_text())
     except (OSError, ValueError):
         return None  # none yet, or a damaged file: composed again and saved over
-    return container if isinstance(container, dict) else None
+    if not (isinstance(entry, dict) and entry.get("key") == key):
+        return None  # another key's entry, or not an entry: composed again and saved over
+    container = entry.get("config")
+    if not isinstance(container, dict) or entry.get("sha256") != _entry_digest(key, container):
+        return None  # edited or rotted: composed again and saved over
+    try:
+        os.utime(path)  # recently used: kept when the cache is pruned
+    except OSError:
+        pass
+    return container
 
 
 def save_compositions() -> None:
@@ -163,7 +200,8 @@ def save_compositions() -> None:
         if _unsafe(directory):
             return
         for key, container in pending.items():
-            atomic_write_text(directory / f"{key}.json", json.dumps(container))
+            entry = {"key": key, "sha256": _entry_digest(key, container), "config": container}
+            atomic_write_text(directory / f"{key}.json", json.dumps(entry))
         if pending:
             _prune(directory)
     except OSError:
@@ -261,15 +299,23 @@ def plugin_schemes() -> list[str]:
     return [name for name in tl.SCHEMES if name not in files]
 
 
-@functools.cache
-def register_plugin_configs() -> None:
+#: The ``deployment`` options given to Hydra for plug-in schemes in this process.
+_REGISTERED: dict[str, dict[str, Any]] = {}
+
+
+def register_plugin_configs(nodes: Mapping[str, Any] | None = None) -> None:
     """Give every plug-in scheme a ``deployment`` group option (Hydra's ConfigStore): its
-    fields with their defaults (``???`` where it has none)."""
+    fields with their defaults (``???`` where it has none). ``nodes`` (default
+    :func:`plugin_scheme_nodes`) are the options the composition's key covers: a scheme
+    registered later, or changed, is given to Hydra before the next composition."""
     from hydra.core.config_store import ConfigStore
 
+    nodes = plugin_scheme_nodes() if nodes is None else nodes
     store = ConfigStore.instance()
-    for name, node in plugin_scheme_nodes().items():
-        store.store(group="deployment", name=name, node=node)
+    for name, node in nodes.items():
+        if _REGISTERED.get(name) != node:
+            store.store(group="deployment", name=name, node=node)
+            _REGISTERED[name] = node
 
 
 def plugin_scheme_nodes() -> dict[str, dict[str, Any]]:

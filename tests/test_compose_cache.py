@@ -34,7 +34,7 @@ def hydra_composes(overrides: list[str]) -> dict:
 
 
 def forbid_hydra(monkeypatch) -> None:
-    def refuse(overrides):
+    def refuse(overrides, nodes=None):
         raise AssertionError(f"Hydra composed {overrides} although it was kept")
 
     monkeypatch.setattr(composition, "_hydra_compose", refuse)
@@ -65,7 +65,7 @@ def test_interpolations_are_resolved_when_read_not_when_kept(cache, monkeypatch)
     composition.compose(["+study=single", "paths.data=/tmp/a"])
     composition.save_compositions()
     (entry,) = cache.glob("*.json")
-    kept = json.loads(entry.read_text())
+    kept = json.loads(entry.read_text())["config"]
     assert kept["paths"]["reports"] == "${paths.data}/reports"
     composition._COMPOSED.clear()
     forbid_hydra(monkeypatch)
@@ -171,3 +171,97 @@ def test_the_cache_keeps_the_most_recently_used(cache, monkeypatch):
         assert resolved([f"+study={study}"])["study"]["name"] == study
     with pytest.raises(AssertionError, match="Hydra composed"):
         resolved(["+study=fig4"])  # the least recently used went
+
+
+# -- an entry is verified against its key ----------------------------------------------------
+
+
+def saved_entry(cache, overrides: list[str]) -> tuple[dict, object]:
+    """Compose ``overrides``, save it; the resolved config and its entry's file."""
+    expected = resolved(overrides)
+    composition.save_compositions()
+    (entry,) = cache.glob("*.json")
+    composition._COMPOSED.clear()
+    return expected, entry
+
+
+def edit_rate(entry, rate: float) -> None:
+    """The entry's rate changed in place, its digest left as it was (an edit, or rot)."""
+    kept = json.loads(entry.read_text())
+    kept["config"]["deployment"]["rate_mps"] = rate
+    entry.write_text(json.dumps(kept))
+
+
+DAMAGE = {
+    "an edited rate": lambda entry: edit_rate(entry, 3.0),
+    "another object": lambda entry: entry.write_text('{"defaults": 1}'),
+    "a bare composition": lambda entry: entry.write_text(
+        json.dumps(json.loads(entry.read_text())["config"])
+    ),
+    "a JSON list": lambda entry: entry.write_text("[1, 2]"),
+    "no digest": lambda entry: entry.write_text(
+        json.dumps({**json.loads(entry.read_text()), "sha256": None})
+    ),
+}
+
+
+@pytest.mark.parametrize("damage", DAMAGE)
+def test_an_entry_that_does_not_match_its_digest_is_composed_afresh_and_replaced(
+    cache, monkeypatch, damage
+):
+    overrides = ["+study=single", "deployment.rate_mps=17"]
+    expected, entry = saved_entry(cache, overrides)
+    DAMAGE[damage](entry)
+    assert resolved(overrides) == expected  # composed by Hydra, not read
+    composition.save_compositions()  # the composition replaces the bad entry
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)
+    assert resolved(overrides) == expected
+
+
+def test_another_keys_entry_is_not_served(cache, monkeypatch):
+    """A whole, well-signed entry under another key's name (a copied or renamed file)."""
+    _, fig4_entry = saved_entry(cache, ["+study=fig4"])
+    fig4_entry.rename(cache.parent / "fig4.json")
+    fig6, fig6_entry = saved_entry(cache, ["+study=fig6"])
+    (cache.parent / "fig4.json").replace(fig6_entry)  # fig6's file now holds fig4's entry
+    assert resolved(["+study=fig6"]) == fig6
+
+
+def test_a_composition_is_the_same_composed_or_read_back(cache, monkeypatch):
+    """What a miss serves is what the entry gives back on a hit (its JSON), type for type."""
+    overrides = ["+study=fig5", "outputs.sample_dt_s=2", "runner.workers=1"]
+    first = resolved(overrides)
+    fresh = composition._COMPOSED[composition.composition_key(overrides)]
+    composition.save_compositions()
+    composition._COMPOSED.clear()
+    forbid_hydra(monkeypatch)
+    again = resolved(overrides)
+    read = composition._COMPOSED[composition.composition_key(overrides)]
+    assert json.dumps(fresh, sort_keys=True) == json.dumps(read, sort_keys=True)
+    assert fresh == read and first == again
+
+
+def test_a_composition_json_would_change_is_not_kept(cache):
+    """A mapping with an integer key comes back from JSON with a string key: such a
+    composition is served as Hydra gives it, and never kept."""
+    node = composition.compose(["+study=single", "+study.extra={1: 2}"])
+    assert OmegaConf.to_container(node)["study"]["extra"] == {1: 2}
+    assert composition._PENDING == {}
+    composition.save_compositions()
+    assert not cache.exists() or not list(cache.glob("*.json"))
+
+
+def test_a_scheme_registered_after_a_composition_is_given_to_hydra(cache, monkeypatch):
+    """The key covers the plug-in schemes; so does what Hydra is given, at every
+    composition (registration was done once a process, whatever the key said)."""
+    import tetherlift as tl
+
+    resolved(["+study=single"])  # plug-in options given to Hydra before the scheme exists
+
+    class Steady(tl.Uniform):
+        name = "steady-test"
+
+    monkeypatch.setitem(tl.SCHEMES._items, "steady-test", Steady)
+    cfg = resolved(["+study=single", "deployment=steady-test", "deployment.rate_mps=12"])
+    assert cfg["deployment"] == {"scheme": "steady-test", "rate_mps": 12}
