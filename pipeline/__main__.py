@@ -364,9 +364,41 @@ def plans_of(overrides: list[str]) -> list[Any]:
             except hydra_errors() as exc:
                 raise ConfigError(one_line(exc)) from None
             plans.append(plan_study(OmegaConf.to_container(cfg, resolve=True)))
+    for plan in plans:
+        refuse_overrides_of_the_study(overrides, plan, within=container["study"]["name"])
     if _writes_report(plans):
         refuse_committed_reports(plans[0].reports_dir)
     return plans
+
+
+def refuse_overrides_of_the_study(overrides: list[str], plan: Any, within: str = "") -> None:
+    """A key the study sets in each run (a sweep axis, a key of its cases, a sampled or an
+    optimized parameter: :func:`pipeline.sweep.set_by_study`), given as a plain override,
+    would be ignored: refused with one line pointing to where the study sets it."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from .sweep import set_by_study
+
+    where = set_by_study(plan.config, plan.runs)
+    if not where:
+        return
+    for o in OverridesParser.create().parse_overrides(overrides):
+        key = o.key_or_group
+        if o.is_delete() or o.is_hydra_override() or key.split(".")[0] == "study":
+            continue
+        setter = where.get(key) or where.get(key.split(".")[0])
+        if setter is None:
+            continue
+        example = ""
+        if setter.startswith("study.sweep.") and "." in key:
+            example = f", e.g. {setter}=[{o.value()}]"
+        study = f"+study={plan.name}" + (
+            f" (of +study={within})" if within not in ("", plan.name) else ""
+        )
+        raise ConfigError(
+            f"{o.input_line}: {study} sets {key} in each of its runs ({setter}), so a value "
+            f"given here would be ignored; set it there instead{example}"
+        )
 
 
 def _writes_report(plans: list[Any]) -> bool:

@@ -141,6 +141,15 @@ def _key_stream(seed: int, dotted: str) -> np.random.Generator:
     return np.random.default_rng([seed, int.from_bytes(digest[:8], "little")])
 
 
+def uses_nominal(dist: Mapping[str, Any]) -> bool:
+    """Whether a distribution's samples depend on the key's nominal value (the base run's):
+    a normal without ``mean`` or with ``std_rel``, a uniform with ``low_rel``/``high_rel``
+    (as :func:`_draw` reads them)."""
+    if dist.get("dist") == "normal":
+        return "mean" not in dist or "std_rel" in dist
+    return "low" not in dist
+
+
 def _draw(where: str, dist: Mapping[str, Any], nominal: Any, n: int, rng) -> np.ndarray:
     """``n`` values of a distribution checked by :func:`checked_distributions`."""
 

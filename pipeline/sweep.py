@@ -159,6 +159,55 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
     return RunTable(base, cases, dict(axes), swept)
 
 
+def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
+    """The run-config keys the study sets in each of its runs itself, whatever the base
+    config holds, each with the key of the study that sets it
+    (``{"deployment.rate_mps": "study.sweep.deployment.rate_mps"}``): a value given to one
+    of them outside the study would be ignored.
+
+    They are the run table's swept keys (:attr:`RunTable.swept`: the sweep axes, then the
+    keys the cases set, given in ``study.cases`` or drawn by a sampler), but for a key some
+    case leaves to the base config and a dispersed key drawn around its nominal value
+    (:func:`pipeline.dispersion.uses_nominal`), for which the base value is the nominal;
+    and, for an optimization, whose trials are not in its table, each design's parameters
+    and, where every design gives its own, the ``deployment`` section (its key alone).
+    """
+    study = cfg.get("study") or {}
+    given = study.get("cases") or []
+    sampled: dict[str, str] = {}
+    if study.get("sensitivity") is not None:
+        from .sensitivity import validate_spec
+
+        for key in validate_spec(study["sensitivity"])["parameters"]:
+            sampled[key] = f"study.sensitivity.parameters.{key}"
+    if study.get("dispersion") is not None:
+        from .dispersion import distributions, uses_nominal
+
+        for key, dist in distributions(study["dispersion"]).items():
+            if not uses_nominal(dist):
+                sampled.setdefault(key, f"study.dispersion.distributions.{key}")
+    where: dict[str, str] = {}
+    for key in table.swept:
+        if key in table.axes:
+            where[key] = f"study.sweep.{key}"
+        elif given and all(key in case for case in given):
+            where[key] = "study.cases"
+        elif key in sampled:
+            where[key] = sampled[key]
+    if study.get("optimize") is not None:
+        from .optimize_spec import validate_spec as optimize_spec
+
+        designs = optimize_spec(study["optimize"])["designs"]
+        for name, design in designs.items():
+            for key in design["parameters"]:
+                where.setdefault(key, f"study.optimize.designs.{name}.parameters.{key}")
+        if designs and all(d["deployment"] is not None for d in designs.values()):
+            where.setdefault(
+                "deployment", f"study.optimize.designs.{next(iter(designs))}.deployment"
+            )
+    return where
+
+
 def _refuse_beyond(count: int, max_runs: int | None, source: str = "study.sweep") -> None:
     """One line naming what sets the count (the sweep, or a sampled study's size)."""
     if max_runs is not None and count > max_runs:
