@@ -466,12 +466,16 @@ def run_job(plans: list[Any]) -> int:
 
 
 def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
-    """Nothing new since the report was last built from these studies' tables."""
-    index = reports_dir / "index.md"
-    if not index.is_file() or any(p.stats.get("rewritten", True) for p in plans):
-        return False
-    newest = max((p.study_dir / "metrics.parquet").stat().st_mtime for p in plans)
-    return index.stat().st_mtime >= newest
+    """The report in ``reports_dir`` is what building it from these studies' data would give
+    now, by content (:func:`pipeline.report.freshness.is_current`: the digests of the tables
+    and files it was drawn from, of its own files, and of the code), not by clock."""
+    from .report import STUDIES
+    from .report.freshness import is_current
+
+    if any(p.stats.get("rewritten", True) for p in plans):
+        return False  # a table written by this command: not what the report was drawn from
+    studies = [p.name for p in plans if p.name in STUDIES]
+    return is_current(plans[0].study_dir.parent, reports_dir, studies)
 
 
 def write_report(studies: list[str], data_dir: Path, reports_dir: Path) -> list[Path]:

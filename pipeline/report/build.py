@@ -2,17 +2,31 @@
 
 from __future__ import annotations
 
-import glob
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 from ..locks import exclusive
-from . import dispersion, elliptic, fig3, fig4, fig5, fig6, fig7, optimize, sensitivity, table1
+from . import (
+    dispersion,
+    elliptic,
+    fig3,
+    fig4,
+    fig5,
+    fig6,
+    fig7,
+    freshness,
+    optimize,
+    sensitivity,
+    table1,
+)
+from ._io import ReportFiles
 from .claims import write_claims
-from .data import STUDIES, ReadState, ReportData, configuration_note, metrics_path
+from .data import ReadState, ReportData, configuration_note, metrics_path
 from .index import write_index
+from .studies import STUDIES
 
 MODULES = {
     "fig3": fig3,
@@ -27,6 +41,8 @@ MODULES = {
     "elliptic": elliptic,
 }
 assert tuple(MODULES) == STUDIES
+# A study's files are its name, then a dot or an underscore (freshness.report_files).
+assert all(Path(m.ARTEFACT).stem == s for s, m in MODULES.items())
 
 
 class MissingStudyData(FileNotFoundError):
@@ -62,13 +78,24 @@ def build_report(
         keeps the claims and artefacts an earlier build left in ``reports_dir`` (marked as
         carried over in ``index.md``), so that a run of one study updates its own part of
         the report and leaves the rest; nothing is made up for a study never built.
+        A study with data whose files an earlier build drew from another table (another
+        data directory's, or an older one) or with other code is drawn again too.
         Nothing is written when no study has data.
+
+    Raises
+    ------
+    StorageError
+        A file could not be written (a full disk, a read-only directory): one line naming
+        it. The files are staged and put in place together at the end, so the report in
+        ``reports_dir`` is then the earlier one, whole (:class:`~pipeline.report._io.ReportFiles`).
 
     Notes
     -----
     Each claim carries ``configuration``: ``"paper"`` when the study's data were computed
     with the study's configuration as ``conf/study/`` gives it, else what differs (the
     verdict then judges other data against the paper's numbers, and the index says so).
+    The build leaves ``.manifest.json`` (:mod:`pipeline.report.freshness`): what it was
+    drawn from, by content, so that a command can tell whether it is up to date.
     """
     data = ReportData(Path(data_dir), read_state)
     available = data.studies_with_data()
@@ -89,33 +116,74 @@ def build_report(
         return []
     reports_dir = Path(reports_dir)
     # One writer at a time: two studies finishing together share the index and claims.
-    with exclusive(reports_dir, f"report {reports_dir}"):
+    with exclusive(reports_dir, f"report {reports_dir}"), ReportFiles.staging(reports_dir) as out:
+        out.remove_stale_temps()
+        code = freshness.code_fingerprint()
+        tables = freshness.table_digests(data_dir, available)  # before anything is read
+        before = freshness.read(reports_dir) or {}
+        rendered = dict(before.get("rendered") or {})
+        inputs = dict(before.get("inputs") or {})
         paths: list[Path] = []
         claims = []
         for study in available:  # a study's figure and claims, then the next study's
-            if study in selected:
-                written = MODULES[study].render(data, reports_dir)
+            now = freshness.drawn(tables, study, code)
+            if study in selected or rendered.get(study, now) != now:
+                written = MODULES[study].render(data, out)
                 # Data, but nothing to draw (no trajectories): an older figure is not of it.
                 if not written:
-                    _remove_artefacts(reports_dir, MODULES[study].ARTEFACT)
+                    _remove_artefacts(out, study)
                 paths += written
+                rendered[study] = now
+                inputs[study] = {}
             note = configuration_note(data, study)
             claims += [{**c, "configuration": note} for c in MODULES[study].claims(data)]
+            inputs[study] = {**inputs.get(study, {}), **data.inputs.pop(study, {})}
             data.forget()  # before the next study's columns are read
         carried = _carried_claims(reports_dir, [MODULES[s].ARTEFACT for s in available])
-        paths.append(write_claims(reports_dir / "claims.json", claims + carried))
-        paths.append(write_index(data, reports_dir, MODULES, claims + carried))
+        paths.append(write_claims(out, claims + carried))
+        paths.append(write_index(data, out, MODULES, claims + carried))
+        manifest = _manifest(out, data_dir, code, tables, rendered, inputs)
+        out.write_text(freshness.MANIFEST, json.dumps(manifest, indent=1, sort_keys=True))
+        out.publish(last=freshness.MANIFEST)
     return paths
 
 
-def _remove_artefacts(reports_dir: Path, artefact: str) -> None:
-    """A study's files in ``reports_dir`` (``fig3.png``, ``fig3.svg``, ``fig5_extrema.csv``,
-    ...: its artefact's stem, then a dot or an underscore). The index would otherwise show an
+def _manifest(
+    out: ReportFiles,
+    data_dir: Path,
+    code: str,
+    tables: dict[str, Any],
+    rendered: dict[str, Any],
+    inputs: dict[str, Any],
+) -> dict[str, Any]:
+    """What this build is drawn from and leaves (:mod:`pipeline.report.freshness`). The
+    entries of a study without data here are kept while its files are there."""
+    names = {n for n in freshness.report_files(out.dir) if out.exists(n)} | {
+        n for n in out.staged() if n != freshness.MANIFEST
+    }
+    kept = [s for s in rendered if s in tables or any(_of(n, s) for n in names)]
+    return {
+        "format": freshness.FORMAT,
+        "code": code,
+        "data_dir": str(Path(data_dir).resolve()),
+        "tables": tables,
+        "rendered": {s: rendered[s] for s in kept},
+        "inputs": {s: inputs[s] for s in kept if s in inputs},
+        "files": {n: out.digest(n) for n in sorted(names)},
+    }
+
+
+def _of(name: str, study: str) -> bool:
+    return name.startswith((f"{study}.", f"{study}_"))
+
+
+def _remove_artefacts(out: ReportFiles, study: str) -> None:
+    """A study's files in the report (``fig3.png``, ``fig3.svg``, ``fig5_extrema.csv``,
+    ...: its name, then a dot or an underscore). The index would otherwise show an
     earlier build's figure as this data's."""
-    stem = glob.escape(Path(artefact).stem)
-    for pattern in (f"{stem}.*", f"{stem}_*"):
-        for old in reports_dir.glob(pattern):
-            old.unlink(missing_ok=True)
+    for name in freshness.report_files(out.dir):
+        if _of(name, study):
+            out.remove(name)
 
 
 def _carried_claims(reports_dir: Path, fresh_artefacts: list[str]) -> list[dict]:

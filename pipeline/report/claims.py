@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ._io import atomic_write_text, jsonable
+from ._io import ReportFiles, jsonable
 
 REPRODUCED = "reproduced"
 DEVIATES = "deviates"
@@ -41,5 +41,5 @@ def claim(
     }
 
 
-def write_claims(path: Path, claims: list[dict]) -> Path:
-    return atomic_write_text(path, json.dumps(claims, indent=2, allow_nan=False) + "\n")
+def write_claims(out: ReportFiles, claims: list[dict]) -> Path:
+    return out.write_text("claims.json", json.dumps(claims, indent=2, allow_nan=False) + "\n")

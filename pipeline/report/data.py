@@ -19,7 +19,7 @@ import pandas as pd
 
 import tetherlift as tl
 
-from .studies import STUDIES
+from .freshness import column_names, file_digest, metrics_path, studies_with_data
 
 log = logging.getLogger(__name__)
 
@@ -27,10 +27,6 @@ log = logging.getLogger(__name__)
 ReadState = Callable[[Path], dict]
 
 _TEXT_COLUMNS = ("run_id", "study", "status", "status_reason", "deployment.scheme", "release.mode")
-
-
-def metrics_path(data_dir: Path, study: str) -> Path:
-    return Path(data_dir) / study / "metrics.parquet"
 
 
 def trajectory_path(data_dir: Path, study: str, run_id: str) -> Path:
@@ -50,27 +46,6 @@ def study_config(data_dir: Path, study: str) -> dict:
     except (ImportError, OSError, KeyError, ValueError) as exc:
         log.warning("%s: no provenance in the metrics table (%s)", study, exc)
         return {}
-
-
-def column_names(data_dir: Path, study: str) -> list[str] | None:
-    """The columns of the study's metrics table, from its footer (nothing of the table is
-    read); ``None`` when there is no table or it has no rows."""
-    import pyarrow.parquet as pq
-
-    path = metrics_path(data_dir, study)
-    if not path.is_file():
-        return None
-    with pq.ParquetFile(path) as file:
-        return file.schema_arrow.names if file.metadata.num_rows else None
-
-
-def has_rows(data_dir: Path, study: str) -> bool:
-    """Whether the study's metrics table exists and has a row (a damaged one counts: reading
-    it says why)."""
-    try:
-        return column_names(data_dir, study) is not None
-    except (OSError, ValueError):
-        return True
 
 
 def load_metrics(
@@ -212,6 +187,14 @@ class ReportData:
     _differences: dict = field(default_factory=dict)
     _memo: dict = field(default_factory=dict)
     trajectory_problems: list[str] = field(default_factory=list)
+    #: ``{study: {path: sha256 or None}}`` of every file read but the metrics tables, hashed
+    #: before it is read (:mod:`pipeline.report.freshness`).
+    inputs: dict[str, dict[str, str | None]] = field(default_factory=dict)
+
+    def input(self, study: str, path: Path) -> Path:
+        """``path``, a file ``study``'s report reads: its digest is recorded first."""
+        self.inputs.setdefault(study, {})[str(Path(path).resolve())] = file_digest(path)
+        return Path(path)
 
     def metrics(self, study: str, columns: list[str] | None = None) -> pd.DataFrame | None:
         """The study's metrics table, or ``None`` (no data, or no rows). With ``columns``,
@@ -231,7 +214,7 @@ class ReportData:
         self._memo.clear()
 
     def studies_with_data(self) -> list[str]:
-        return [s for s in STUDIES if has_rows(self.data_dir, s)]
+        return studies_with_data(self.data_dir)
 
     def memo(self, key: Any, compute: Callable[[], Any]) -> Any:
         """``compute()``, once per ``key`` for this build (a figure's measurements serve both
@@ -253,7 +236,7 @@ class ReportData:
         key = (study, str(run_id))
         if key not in self._trajectories:
             reader = self.read_state or default_read_state
-            path = trajectory_path(self.data_dir, study, run_id)
+            path = self.input(study, trajectory_path(self.data_dir, study, run_id))
             try:
                 raw = reader(path)
                 self._trajectories[key] = (

@@ -18,7 +18,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
+from ._io import NOT_BUILT, ReportFiles, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released
 
 log = logging.getLogger(__name__)
@@ -166,12 +166,12 @@ def _histogram(ax, values: np.ndarray, stats: dict, label: str, threshold: float
     return int(values.size - inside.size)
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
     rel = released(data.metrics(STUDY, ["status", *METRICS]))
-    paths = [write_summary(reports_dir, SUMMARY, summary, digits=10)]
+    paths = [write_summary(out, SUMMARY, summary, digits=10)]
     if rel.empty:
         return paths
     with style.journal_style():
@@ -193,7 +193,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             if outside:
                 lines.append(f"{outside} runs beyond the axis")
             style.note(ax, "\n".join(lines), loc="upper left")
-        paths += save_figure(fig, reports_dir, STUDY)
+        paths += save_figure(fig, out, STUDY)
     return paths
 
 
@@ -201,12 +201,12 @@ def claims(data: ReportData) -> list[dict]:
     return []  # not a claim of the paper
 
 
-def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
+def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
     """The ``index.md`` section: figure, summary table and the valley probability."""
-    s = read_summary(reports_dir, SUMMARY)
+    s = read_summary(out, SUMMARY)
     if s is None:
         return list(NOT_BUILT)
-    out = section_head(reports_dir, None, "Dispersion", ARTEFACT, SUMMARY, CAPTION)
+    out = section_head(out, None, "Dispersion", ARTEFACT, SUMMARY, CAPTION)
     out += [
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs "
         f"({s['released']} released), seed {s['seed']}.",

@@ -20,7 +20,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
+from ._io import NOT_BUILT, ReportFiles, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, system_of
 
 STUDY = "elliptic"
@@ -138,11 +138,11 @@ def summarize(data: ReportData) -> dict | None:
     return out
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [write_summary(reports_dir, SUMMARY, summary, digits=8)]
+    paths = [write_summary(out, SUMMARY, summary, digits=8)]
     df = _table(data)
     groups = list(df.groupby("orbit.eccentricity", sort=True))
     with style.journal_style():
@@ -173,7 +173,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         cx.set_yticks(range(0, 361, 90))
         cx.set_title("(c) where the release happens")
         fig.legend(loc="outside lower center", ncol=len(groups))
-        paths += save_figure(fig, reports_dir, STUDY)
+        paths += save_figure(fig, out, STUDY)
     return paths
 
 
@@ -181,12 +181,12 @@ def claims(data: ReportData) -> list[dict]:
     return []  # not a claim of the paper
 
 
-def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    s = read_summary(reports_dir, SUMMARY)
+def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
+    s = read_summary(out, SUMMARY)
     if s is None:
         return list(NOT_BUILT)
     title = "**Where to start deploying on an elliptic orbit** — guide: `docs/design-studies.md`."
-    out = section_head(reports_dir, title, "Elliptic", ARTEFACT, SUMMARY, CAPTION)
+    out = section_head(out, title, "Elliptic", ARTEFACT, SUMMARY, CAPTION)
     rates = ", ".join(f"{r:g}" for r in s["deployment_rate_mps"])
     out += [
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs ({s['released']} "

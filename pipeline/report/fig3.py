@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import style
-from ._io import save_figure
+from ._io import ReportFiles, save_figure
 from .analysis import max_abs_in_window, value_at
 from .claims import claim
 from .data import ReportData, deployment_end_s, mean_motion
@@ -77,7 +77,7 @@ def _tex_label(run) -> str:
     return rf"$\dot\ell_t$ = {run['rate']:g} m/s, $\gamma_0$ = {run['roll0']:g}°"
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     runs = [r for r in _runs(data) if r["traj"] is not None]
     if not runs:
         return []
@@ -124,7 +124,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
                 handles.setdefault(lab, h)
         labels = list(handles)
         fig.legend([handles[k] for k in labels], labels, loc="outside lower center", ncol=4)
-        return save_figure(fig, reports_dir, "fig3")
+        return save_figure(fig, out, "fig3")
 
 
 def _pick(runs, rate, roll):

@@ -10,7 +10,7 @@ import numpy as np
 import tetherlift as tl
 
 from . import style
-from ._io import save_figure
+from ._io import ReportFiles, save_figure
 from .analysis import drift_rate
 from .claims import claim
 from .data import ReportData, c_over_n, deployment_end_s, mean_motion
@@ -53,7 +53,7 @@ def measure(data: ReportData) -> list[dict]:
     return sorted(runs, key=lambda r: r["c_over_n"])
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     runs = measure(data)
     if not runs:
         return []
@@ -87,7 +87,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         bx.set_ylabel(r"$|\Delta\alpha| / (n\,\Delta t)$, 2nd half of deployment")
         bx.set_title("(b) pitch drift rate vs c/n")
         bx.legend(loc="upper left")
-        return save_figure(fig, reports_dir, "fig4")
+        return save_figure(fig, out, "fig4")
 
 
 def claims(data: ReportData) -> list[dict]:

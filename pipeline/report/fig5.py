@@ -12,7 +12,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import atomic_write_bytes, save_figure
+from ._io import ReportFiles, save_figure
 from .analysis import (
     Extremum,
     local_extrema,
@@ -204,7 +204,7 @@ def _label_k_marks(ax, marks: list[tuple[int, float]], span: float, everyone: bo
             )  # fmt: skip
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     m = measure(data)
     if m is None:
         return []
@@ -317,12 +317,10 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         bx.set_xlabel(rate_label)
         bx.set_ylabel(r"(gain $-\ (7 + 4\delta)\,r_2$) / $r_2$")
         bx.set_title(r"(d) $\gamma_0$ = 0: error of the $7 + 4\delta$ rule", pad=10)
-        paths = save_figure(fig, reports_dir, "fig5")
+        paths = save_figure(fig, out, "fig5")
     buffer = io.StringIO()
     extrema_table(m).to_csv(buffer, index=False)
-    paths.append(
-        atomic_write_bytes(Path(reports_dir) / "fig5_extrema.csv", buffer.getvalue().encode())
-    )
+    paths.append(out.write_text("fig5_extrema.csv", buffer.getvalue()))
     return paths
 
 

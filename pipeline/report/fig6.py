@@ -11,7 +11,7 @@ import pandas as pd
 import tetherlift as tl
 
 from . import style
-from ._io import save_figure
+from ._io import ReportFiles, save_figure
 from .claims import claim
 from .data import ReportData, released
 
@@ -45,7 +45,7 @@ def _sorted_table(data: ReportData) -> pd.DataFrame | None:
     return df.sort_values(["alpha_a", "gamma_a"], kind="stable")
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     df = _table(data)
     if df is None:
         return []
@@ -76,7 +76,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         ax.set_ylabel(r"apogee gain $\Delta R_{a2}$, km")
         (strip or ax).set_xlabel(r"roll amplitude $\gamma_a$, deg")
         fig.legend(loc="outside lower center", ncol=3)
-        return save_figure(fig, reports_dir, "fig6")
+        return save_figure(fig, out, "fig6")
 
 
 def _roll_effect(df: pd.DataFrame) -> dict:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from . import style
-from ._io import save_figure
+from ._io import ReportFiles, save_figure
 from .claims import claim
 from .data import ReportData, released
 
@@ -24,7 +24,7 @@ SMALL_INCLINATION_DEG = 1.0
 COLUMNS = ["status", "taut", "initial.roll_deg", "deployment.rate_mps", "inclination_change_deg"]
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     df = data.metrics(STUDY, COLUMNS)
     if df is None:
         return []
@@ -56,7 +56,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         (strip or ax).set_xlabel(r"uniform deployment rate $\dot\ell_t$, m/s")
         ax.set_ylabel(r"inclination change $i_2$, deg")
         ax.legend(loc="upper left")
-        return save_figure(fig, reports_dir, "fig7")
+        return save_figure(fig, out, "fig7")
 
 
 def claims(data: ReportData) -> list[dict]:

@@ -6,7 +6,7 @@ import re
 from collections import Counter
 from pathlib import Path
 
-from ._io import atomic_write_text
+from ._io import ReportFiles
 from .claims import VERDICTS
 from .data import PAPER_CONFIGURATION, ReportData, configuration_note, metrics_path
 
@@ -94,8 +94,8 @@ def _cell(text: str) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
-def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: list[dict]) -> str:
-    reports_dir = Path(reports_dir)
+def index_markdown(data: ReportData, files: ReportFiles, modules: dict, claims: list[dict]) -> str:
+    """The index's text, from the report's files as this build leaves them (``files``)."""
     available = data.studies_with_data()
     counts = Counter(c["verdict"] for c in claims)
     out = [
@@ -145,13 +145,13 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
         df = data.metrics(study, ["status"])
         status = ", ".join(f"{n} {s}" for s, n in df["status"].value_counts().items())
         if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
-            out += module.index_lines(data, reports_dir)
+            out += module.index_lines(data, files)
             out += [_configuration_line(data, study, module), ""]
             continue
         if study == "table1":
-            md = reports_dir / "table1.md"
-            if md.is_file():
-                body = md.read_text(encoding="utf-8").split("\n", 2)
+            md = files.read_text("table1.md")
+            if md is not None:
+                body = md.split("\n", 2)
                 out += [
                     body[2] if len(body) > 2 else "",
                     "",
@@ -161,8 +161,7 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
             else:
                 out += ["*Not built in this directory yet.*", ""]
         else:
-            png = reports_dir / f"{study}.png"
-            if png.is_file():
+            if files.exists(f"{study}.png"):
                 out += [
                     f"![{_FIGURE_NAMES[study]}]({study}.png)",
                     "",
@@ -181,8 +180,9 @@ def index_markdown(data: ReportData, reports_dir: Path, modules: dict, claims: l
             _configuration_line(data, study, module),
             "",
         ]
-        if study == "fig5" and (reports_dir / "fig5_extrema.csv").is_file():
-            out += _fig5_extrema_lines(reports_dir / "fig5_extrema.csv", modules["fig5"])
+        extrema = files.read_text("fig5_extrema.csv") if study == "fig5" else None
+        if extrema is not None:
+            out += _fig5_extrema_lines(extrema, modules["fig5"])
         mine = [c for c in claims if c["artefact"] == module.ARTEFACT]
         if not mine:
             out += ["No claims could be evaluated from this study's data.", ""]
@@ -204,11 +204,14 @@ def _configuration_line(data: ReportData, study: str, module) -> str:
     return "Configuration: not recorded with the data, so not checked against the paper's."
 
 
-def _fig5_extrema_lines(path: Path, fig5) -> list[str]:
-    """The extrema table, with the rows the claim uses marked (the others are context)."""
+def _fig5_extrema_lines(text: str, fig5) -> list[str]:
+    """The extrema table (``fig5_extrema.csv``'s text), with the rows the claim uses marked
+    (the others are context)."""
+    import io
+
     import pandas as pd
 
-    table = pd.read_csv(path)
+    table = pd.read_csv(io.StringIO(text))
     k_lo, k_hi = min(fig5.EXTREMUM_K), max(fig5.EXTREMUM_K)
     out = [
         "Extrema of the gain curves (vertex of the parabola through the extremal sample and "
@@ -256,6 +259,5 @@ def _claims_table(mine: list[dict]) -> list[str]:
     return out
 
 
-def write_index(data: ReportData, reports_dir: Path, modules: dict, claims: list[dict]) -> Path:
-    text = index_markdown(data, reports_dir, modules, claims)
-    return atomic_write_text(Path(reports_dir) / "index.md", text)
+def write_index(data: ReportData, files: ReportFiles, modules: dict, claims: list[dict]) -> Path:
+    return files.write_text("index.md", index_markdown(data, files, modules, claims))

@@ -20,7 +20,7 @@ import tetherlift as tl
 
 from ..sensitivity import parameter_bounds
 from . import style
-from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
+from ._io import NOT_BUILT, ReportFiles, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, study_config
 
 STUDY = "optimize"
@@ -38,8 +38,8 @@ OBJECTIVES = ("nominal", "robust")
 def _load(data: ReportData) -> tuple[dict, pd.DataFrame] | None:
     folder = Path(data.data_dir) / STUDY
     try:
-        best = json.loads((folder / "best.json").read_text(encoding="utf-8"))
-        trials = pd.read_parquet(folder / "trials.parquet")
+        best = json.loads(data.input(STUDY, folder / "best.json").read_text(encoding="utf-8"))
+        trials = pd.read_parquet(data.input(STUDY, folder / "trials.parquet"))
     except (OSError, ValueError):
         return None
     return best, trials
@@ -157,11 +157,11 @@ def _best_so_far(trials: pd.DataFrame, design: str, objective: str) -> list[floa
     return out
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [write_summary(reports_dir, SUMMARY, summary, digits=8)]
+    paths = [write_summary(out, SUMMARY, summary, digits=8)]
     config = study_config(data.data_dir, STUDY)
     span = _span(config)
     styles = {"nominal": "-", "robust": "--"}
@@ -203,7 +203,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
         cx.set_xlabel("time, h")
         cx.set_ylabel(r"pitch $\alpha$, deg")
         cx.set_title("(c) nominal runs until release")
-        paths += save_figure(fig, reports_dir, STUDY)
+        paths += save_figure(fig, out, STUDY)
     return paths
 
 
@@ -215,13 +215,13 @@ def _fmt(value, digits: int = 1) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
 
-def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    s = read_summary(reports_dir, SUMMARY)
+def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
+    s = read_summary(out, SUMMARY)
     if s is None:
         return list(NOT_BUILT)
     p = s["percentile"]
     title = "**Optimal and robust deployment (Optuna)** — guide: `docs/design-studies.md`."
-    out = section_head(reports_dir, title, "Optimize", ARTEFACT, SUMMARY, CAPTION)
+    out = section_head(out, title, "Optimize", ARTEFACT, SUMMARY, CAPTION)
     out += [
         f"Data: `{metrics_path(data.data_dir, STUDY)}`, `best.json`, `trials.parquet` — "
         f"{s['trial_count']} trials. Robust objective: the p{p:g} of the apogee gain over "

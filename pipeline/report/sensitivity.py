@@ -15,7 +15,7 @@ import numpy as np
 import tetherlift as tl
 
 from . import style
-from ._io import NOT_BUILT, read_summary, save_figure, section_head, write_summary
+from ._io import NOT_BUILT, ReportFiles, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, study_config
 
 STUDY = "sensitivity"
@@ -55,11 +55,11 @@ def summarize(data: ReportData) -> dict | None:
     return result
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     summary = summarize(data)
     if summary is None:
         return []
-    paths = [write_summary(reports_dir, SUMMARY, summary)]
+    paths = [write_summary(out, SUMMARY, summary)]
     outputs = [(m, e) for m, e in summary["outputs"].items() if "ST" in e]
     if not outputs:
         return paths
@@ -81,7 +81,7 @@ def render(data: ReportData, reports_dir: Path) -> list[Path]:
             ax.set_xlabel("Sobol' index")
             ax.set_title(f"{LABELS.get(metric, metric)} ({entry['groups_used']} groups)")
         axes[0][0].legend(loc="lower right")
-        paths += save_figure(fig, reports_dir, STUDY)
+        paths += save_figure(fig, out, STUDY)
     return paths
 
 
@@ -89,12 +89,12 @@ def claims(data: ReportData) -> list[dict]:
     return []  # not a claim of the paper
 
 
-def index_lines(data: ReportData, reports_dir: Path) -> list[str]:
-    s = read_summary(reports_dir, SUMMARY)
+def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
+    s = read_summary(out, SUMMARY)
     if s is None:
         return list(NOT_BUILT)
     title = "**Global sensitivity (Sobol' indices)** — guide: `docs/design-studies.md`."
-    out = section_head(reports_dir, title, "Sensitivity", ARTEFACT, SUMMARY, CAPTION)
+    out = section_head(out, title, "Sensitivity", ARTEFACT, SUMMARY, CAPTION)
     ranges = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in s["bounds"].items())
     out += [
         f"Data: `{metrics_path(data.data_dir, STUDY)}` — {s['runs']} runs (N = {s['n']} base "

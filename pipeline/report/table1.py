@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ._io import atomic_write_bytes, atomic_write_text
+from ._io import ReportFiles
 from .analysis import implied_r2_km
 from .claims import DEVIATES, NOT_REPRODUCIBLE, REPRODUCED, claim
 from .data import ReportData, released
@@ -275,13 +275,13 @@ def markdown(t: pd.DataFrame) -> str:
     return f"{CAPTION}\n\n" + head + "\n".join(lines) + "\n" + rows + note
 
 
-def render(data: ReportData, reports_dir: Path) -> list[Path]:
+def render(data: ReportData, out: ReportFiles) -> list[Path]:
     t = measure(data)
     if t is None:
         return []
     return [
-        atomic_write_text(Path(reports_dir) / "table1.md", "# " + markdown(t)),
-        atomic_write_bytes(Path(reports_dir) / "table1.csv", csv_text(t).encode()),
+        out.write_text("table1.md", "# " + markdown(t)),
+        out.write("table1.csv", csv_text(t).encode()),
     ]
 
 

@@ -20,8 +20,8 @@ def test_build_report_writes_every_artefact(report):
     for i in range(3, 8):
         assert (reports_dir / f"fig{i}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert "<svg" in (reports_dir / f"fig{i}.svg").read_text()[:2000]
-    left = [p.name for p in reports_dir.iterdir() if p.name.startswith(".")]
-    assert left in ([], [".lock"])  # no temp files left (the lock file is git-ignored)
+    left = sorted(p.name for p in reports_dir.iterdir() if p.name.startswith("."))
+    assert left == [".lock", ".manifest.json"]  # no temp files left (both are git-ignored)
 
 
 def test_fig3_says_when_a_run_did_not_release(report):
