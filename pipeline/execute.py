@@ -25,17 +25,16 @@ import tetherlift as tl
 from tetherlift.engines.base import wall_budget
 
 from .config import Case, flatten
-from .files import atomic_write_text
 from .runner import fewer_collections
 from .sinks import (
     DEFAULT_SINKS,
-    FORMAT_FILE,
     FORMAT_KEY,
     SINKS,
     RunRecord,
     files_stamp,
     remove_other_sinks_files,
     sink_files,
+    write_stamp,
 )
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
@@ -113,7 +112,7 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
             raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
         sizes[sink.file_name] = path.stat().st_size
     remove_other_sinks_files(run_dir, sink_files(spec.sinks))
-    atomic_write_text(run_dir / FORMAT_FILE, f"{sizes[FORMAT_KEY]}\n")
+    write_stamp(run_dir, spec.run_id, sizes[FORMAT_KEY], sink_files(spec.sinks))
     return sizes
 
 

@@ -6,9 +6,10 @@ writes that file atomically, and ``is_complete(path)``, which tells a whole file
 damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
 cache check, the report and replay ask the sinks for their files. The journal records, beside
 each run's file sizes, what they are (:func:`files_stamp`: a hash of the sinks' code, and the
-trajectory's sampling), and so does a ``.written_by`` file beside them: a file written by a
-sink since changed, or sampled at another ``outputs.sample_dt_s``, is written again, as a
-missing or truncated one is.
+trajectory's sampling), and so does a ``.written_by`` file beside them, with the run's id and
+each file's size and sha256 (it vouches for those files of that run only): a file written
+by a sink since changed, or sampled at another ``outputs.sample_dt_s``, is written again, as
+a missing, truncated or replaced one is.
 
 ==========  =====================  ===========================================
 name        file                   for
@@ -100,11 +101,47 @@ FORMAT_KEY = "#format"
 FORMAT_FILE = ".written_by"
 
 
+def write_stamp(run_dir: Path, run_id: str, stamp: str, names: Collection[str]) -> None:
+    """Write ``.written_by`` in ``run_dir``: the :func:`files_stamp` of its files ``names``,
+    with the run's id and each file's size and sha256, so that :func:`written_by` vouches
+    for these files of this run only."""
+    import json
+
+    from ..files import atomic_write_text
+
+    files = {name: _file_entry(Path(run_dir) / name) for name in names}
+    record = {"run_id": run_id, "stamp": stamp, "files": files}
+    atomic_write_text(Path(run_dir) / FORMAT_FILE, json.dumps(record, sort_keys=True) + "\n")
+
+
 def written_by(run_dir: Path) -> str | None:
-    """The :func:`files_stamp` of the files of ``run_dir`` (None: not known)."""
+    """The :func:`files_stamp` of the files of ``run_dir``, or None: not known (no
+    ``.written_by``, or one of an older format), another run's (a directory copied or
+    renamed), or files that are not those it lists (another size or content)."""
+    import json
+
     try:
-        return (Path(run_dir) / FORMAT_FILE).read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError):
+        record = json.loads((Path(run_dir) / FORMAT_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("run_id") != Path(run_dir).name:
+        return None
+    files, stamp = record.get("files"), record.get("stamp")
+    if not isinstance(files, dict) or not files or not isinstance(stamp, str):
+        return None
+    for name, entry in files.items():
+        if _file_entry(Path(run_dir) / str(name)) != entry:
+            return None
+    return stamp
+
+
+def _file_entry(path: Path) -> list | None:
+    """``[size, sha256]`` of a file, or None when there is none."""
+    try:
+        with open(path, "rb") as file:
+            digest = hashlib.file_digest(file, "sha256").hexdigest()
+            return [file.tell(), digest]
+    except OSError:
         return None
 
 
