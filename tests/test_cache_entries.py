@@ -59,3 +59,53 @@ def test_a_stamp_is_believed_only_for_its_own_run_and_files(tmp_path, cli):
     assert written_by(run_dir) == stamp
     table = pd.read_parquet(tmp_path / "d/fig5/metrics.parquet")
     assert run_dir.name in set(table["run_id"])
+
+
+GAINS = """
+import json, warnings
+import tetherlift as tl
+warnings.simplefilter("always")
+system = tl.TetherSystem(86_000, 23_100, 500, 10, 100)
+gains = {}
+for engine in tl.ENGINES:
+    options = tl.ENGINES[engine].options_type()
+    result = tl.simulate(system, tl.InitialOrbit(7516.0), tl.InitialAttitude(), tl.Uniform(15.0),
+                         options)
+    gains[engine] = result.apogee_gain_km
+print(json.dumps(gains))
+"""
+
+
+def gains(cache) -> tuple[dict, str]:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "TETHERLIFT_CACHE": str(cache)}
+    out = subprocess.run([sys.executable, "-c", GAINS], env=env, capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout), out.stderr
+
+
+def test_a_damaged_compiled_integrator_is_compiled_again(tmp_path):
+    """heyoka's disk cache checks that an entry is the one asked for (its whole key), not
+    that its object code is whole: rotted object code failed to load, a traceback. It is
+    compiled again (the cache cleared), with a warning, and the cache is whole after."""
+    import sqlite3
+
+    cache = tmp_path / "cache"
+    fresh, _ = gains(cache)
+    with sqlite3.connect(cache / "heyoka" / "cache.db") as db:  # the damage, injected for real
+        rows = db.execute("SELECT hash, obj FROM cache").fetchall()
+        for key, obj in rows:
+            rotted = bytearray(obj)
+            for i in range(min(2000, len(obj) // 4), len(obj) - 64, 997):
+                rotted[i] ^= 0xFF
+            db.execute("UPDATE cache SET obj = ? WHERE hash = ?", (bytes(rotted), key))
+    assert rows
+    again, stderr = gains(cache)
+    assert again == fresh
+    assert "an entry could not be loaded" in stderr and "compiled again" in stderr
+    after, stderr = gains(cache)
+    assert after == fresh and "could not be loaded" not in stderr

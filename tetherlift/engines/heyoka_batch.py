@@ -59,7 +59,7 @@ from .heyoka_engine import (
     Wait,
     _deployment_system,
     _fixed_length_system,
-    _use_disk_cache,
+    compiled,
 )
 from .heyoka_tension import COMPILED_TENSION
 
@@ -115,7 +115,6 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
         return _INTEGRATORS[key]
     import heyoka as hy
 
-    _use_disk_cache()
     extra = {"force_avx512": True} if width == 8 and _has_avx512() else {}
     if law is None:
         system, n_pars = _fixed_length_system()
@@ -123,8 +122,10 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
         extra["nt_events"] = [hy.nt_event_batch(hy.sin(alpha), callback=Crossings())]
     else:
         system, n_pars = _deployment_system(law)
-    ta = hy.taylor_adaptive_batch(
-        system, np.ones((8, width)), tol=tol, pars=np.zeros((n_pars, width)), **extra
+    ta = compiled(
+        lambda: hy.taylor_adaptive_batch(
+            system, np.ones((8, width)), tol=tol, pars=np.zeros((n_pars, width)), **extra
+        )
     )
     _step_views(ta)  # the step record relies on them: checked once per integrator
     _INTEGRATORS[key] = ta

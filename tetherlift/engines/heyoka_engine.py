@@ -25,11 +25,12 @@ from __future__ import annotations
 import os
 import stat
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from time import monotonic
 from types import SimpleNamespace
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 import numpy as np
 
@@ -52,6 +53,8 @@ from ..tension import TaylorPieces
 from ..validation import check_fields, param
 from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
 from .heyoka_tension import COMPILED_TENSION
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -185,22 +188,51 @@ def integrator(law: LengthLaw | None, tol: float):
         return _INTEGRATORS[key]
     import heyoka as hy
 
-    _use_disk_cache()
     if law is None:
         system, n_pars = _fixed_length_system()
         alpha = system[4][0]
-        ta = hy.taylor_adaptive(
-            system,
-            [1.0] * 8,
-            tol=tol,
-            pars=[0.0] * n_pars,
-            nt_events=[hy.nt_event(hy.sin(alpha), callback=Crossings())],
+        ta = compiled(
+            lambda: hy.taylor_adaptive(
+                system,
+                [1.0] * 8,
+                tol=tol,
+                pars=[0.0] * n_pars,
+                nt_events=[hy.nt_event(hy.sin(alpha), callback=Crossings())],
+            )
         )
     else:
         system, n_pars = _deployment_system(law)
-        ta = hy.taylor_adaptive(system, [1.0] * 8, tol=tol, pars=[0.0] * n_pars)
+        ta = compiled(lambda: hy.taylor_adaptive(system, [1.0] * 8, tol=tol, pars=[0.0] * n_pars))
     _INTEGRATORS[key] = ta
     return ta
+
+
+def compiled(build: Callable[[], T]) -> T:
+    """``build()``: a heyoka integrator or compiled function, its code from heyoka's disk
+    cache where it is there (:func:`_use_disk_cache`).
+
+    heyoka checks that a cache entry is the one asked for (the whole key: the code, the
+    compilation flags, the environment), not that its object code is whole: a damaged entry
+    fails to load. The cache is then cleared (heyoka's own calls) and the code compiled
+    again, with a warning; a second failure is not the cache's and is raised.
+    """
+    import heyoka as hy
+
+    _use_disk_cache()
+    try:
+        return build()
+    except (ValueError, RuntimeError) as exc:
+        if not hy.llvm_state.get_diskcache_enabled():
+            raise
+        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        warnings.warn(
+            f"compiled-integrator cache {hy.llvm_state.get_diskcache_path()}: an entry could "
+            f"not be loaded ({line}); the cache is cleared and the code compiled again",
+            stacklevel=2,
+        )
+        hy.llvm_state.clear_diskcache()
+        hy.llvm_state.clear_memcache()
+        return build()
 
 
 def cache_dir() -> Path:

@@ -50,8 +50,10 @@ def _at_states():
 
     # Compiled after the run's integrators, which turn on heyoka's disk cache (or refuse it):
     # it is kept there with them (and compiled anew, in 0.05 s, where the cache is off).
+    from .heyoka_engine import compiled
+
     variables = hy.make_vars(*STATES, *KINEMATICS)
-    return hy.cfunc(list(tension_terms(*variables, cos=hy.cos)), list(variables))
+    return compiled(lambda: hy.cfunc(list(tension_terms(*variables, cos=hy.cos)), list(variables)))
 
 
 @functools.cache
@@ -70,7 +72,11 @@ def _in_steps(terms: int):
             acc = acc * dt + coefficients[k * len(STATES) + s]
         states.append(acc)
     variables = [*coefficients, dt, *kinematics]
-    return hy.cfunc(list(tension_terms(*states, *kinematics, cos=hy.cos)), variables)
+    from .heyoka_engine import compiled
+
+    return compiled(
+        lambda: hy.cfunc(list(tension_terms(*states, *kinematics, cos=hy.cos)), variables)
+    )
 
 
 class _Scratch(threading.local):
