@@ -91,11 +91,12 @@ _PENDING: dict[str, dict] = {}
 
 
 def compose_cache_dir() -> Path:
-    """``compose/`` in the user's tetherlift cache (``$TETHERLIFT_CACHE``, else
-    ``$XDG_CACHE_HOME/tetherlift``), beside the compiled integrators."""
+    """``compositions/`` in the user's tetherlift cache (``$TETHERLIFT_CACHE``, else
+    ``$XDG_CACHE_HOME/tetherlift``), beside the compiled integrators. (Not ``compose/``,
+    whose bare entries an older tetherlift reads: the two never read each other's.)"""
     from tetherlift.engines.heyoka_engine import cache_dir
 
-    return cache_dir() / "compose"
+    return cache_dir() / "compositions"
 
 
 def composition_key(overrides: list[str], nodes: Mapping[str, Any] | None = None) -> str | None:

@@ -22,7 +22,7 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("TETHERLIFT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(composition, "_COMPOSED", {})
     monkeypatch.setattr(composition, "_PENDING", {})
-    return tmp_path / "cache" / "compose"
+    return tmp_path / "cache" / "compositions"
 
 
 def resolved(overrides: list[str]) -> dict:
@@ -146,7 +146,7 @@ def test_bad_input_keeps_no_composition(cli, tmp_path):
         env=env,
     )
     assert good.returncode == 0, good.stderr
-    assert list((cache / "compose").glob("*.json"))
+    assert list((cache / "compositions").glob("*.json"))
 
 
 def test_the_cache_keeps_the_most_recently_used(cache, monkeypatch):
