@@ -5,7 +5,9 @@
 ``fig5_extrema.csv``, ``table1.md/.csv``, ``claims.json`` and ``index.md`` (and, for the
 Monte Carlo ``dispersion`` study, ``dispersion.png/.svg`` and ``dispersion_summary.json``);
 it never runs a simulation. ``run_report_cli`` is the body of
-``python -m pipeline report [STUDY ...]``.
+``python -m pipeline report [STUDY ...]``. A build's files are staged and put in place
+together (:mod:`pipeline.report._io`), last ``.manifest.json``: what the report was drawn
+from, by content, which :func:`pipeline.report.freshness.is_current` checks.
 """
 
 from importlib import import_module
