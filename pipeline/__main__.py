@@ -364,41 +364,57 @@ def plans_of(overrides: list[str]) -> list[Any]:
             except hydra_errors() as exc:
                 raise ConfigError(one_line(exc)) from None
             plans.append(plan_study(OmegaConf.to_container(cfg, resolve=True)))
-    for plan in plans:
-        refuse_overrides_of_the_study(overrides, plan, within=container["study"]["name"])
+    refuse_overrides_of_the_study(overrides, plans, within=container["study"]["name"])
     if _writes_report(plans):
         refuse_committed_reports(plans[0].reports_dir)
     return plans
 
 
-def refuse_overrides_of_the_study(overrides: list[str], plan: Any, within: str = "") -> None:
-    """A key the study sets in each run (a sweep axis, a key of its cases, a sampled or an
-    optimized parameter: :func:`pipeline.sweep.set_by_study`), given as a plain override,
-    would be ignored: refused with one line pointing to where the study sets it."""
+def refuse_overrides_of_the_study(overrides: list[str], plans: list[Any], within: str = "") -> None:
+    """A plain override that the job's studies would all ignore is refused with one line
+    pointing to where the study sets the key (a sweep axis, a key of its cases, a sampled or
+    an optimized parameter: :func:`pipeline.sweep.set_by_study`), or saying that no run uses
+    its section (:func:`pipeline.sweep.unused_sections`). Of several studies (``+study=all``),
+    one that uses the value is enough for it to be given."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from .sweep import set_by_study
+    from .sweep import set_by_study, unused_sections
 
-    where = set_by_study(plan.config, plan.runs)
-    if not where:
+    known = [(plan, set_by_study(plan.config, plan.runs), unused_sections(plan.runs))
+             for plan in plans]  # fmt: skip
+    if not any(where or unused for _, where, unused in known):
         return
     for o in OverridesParser.create().parse_overrides(overrides):
-        key = o.key_or_group
-        if o.is_delete() or o.is_hydra_override() or key.split(".")[0] == "study":
+        if o.is_delete() or o.is_hydra_override() or o.key_or_group.split(".")[0] == "study":
             continue
-        setter = where.get(key) or where.get(key.split(".")[0])
-        if setter is None:
-            continue
-        example = ""
-        if setter.startswith("study.sweep.") and "." in key:
-            example = f", e.g. {setter}=[{o.value()}]"
-        study = f"+study={plan.name}" + (
-            f" (of +study={within})" if within not in ("", plan.name) else ""
+        ignored = [_ignored(o, plan, where, unused, within) for plan, where, unused in known]
+        if all(ignored):
+            raise ConfigError(ignored[0])
+
+
+def _ignored(o: Any, plan: Any, where: dict, unused: dict, within: str) -> str | None:
+    """Why ``plan`` would ignore the override ``o`` (its one line), or None."""
+    key = o.key_or_group
+    section = key.split(".")[0]
+    study = f"+study={plan.name}" + (
+        f" (of +study={within})" if within not in ("", plan.name) else ""
+    )
+    if "." in key and section in unused:
+        return (
+            f"{o.input_line}: {study} releases each of its runs at a prescribed state "
+            f"({unused[section]}), which uses no {section} section, so a value given here "
+            "would be ignored"
         )
-        raise ConfigError(
-            f"{o.input_line}: {study} sets {key} in each of its runs ({setter}), so a value "
-            f"given here would be ignored; set it there instead{example}"
-        )
+    setter = where.get(key) or where.get(section)
+    if setter is None:
+        return None
+    example = ""
+    if setter.startswith("study.sweep.") and "." in key:
+        example = f", e.g. {setter}=[{o.value()}]"
+    return (
+        f"{o.input_line}: {study} sets {key} in each of its runs ({setter}), so a value "
+        f"given here would be ignored; set it there instead{example}"
+    )
 
 
 def _writes_report(plans: list[Any]) -> bool:

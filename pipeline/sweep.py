@@ -208,6 +208,23 @@ def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
     return where
 
 
+def unused_sections(table: RunTable) -> dict[str, str]:
+    """The run sections no run of the study uses, each with why (``{"deployment":
+    "release.mode=prescribed"}``): a study whose every run is released at a prescribed
+    state integrates nothing, and so uses no deployment, initial state or integrator
+    (:data:`pipeline.config.SIMULATION_ONLY`): a value given to one of their keys would be
+    ignored. A study whose release mode is swept or set by its cases uses them."""
+    import tetherlift as tl
+
+    from .config import SIMULATION_ONLY
+
+    mode = (table.base.get("release") or {}).get("mode")
+    release = tl.RELEASES.get(mode) if isinstance(mode, str) else None
+    if release is None or issubclass(release, tl.SimulatedRelease) or "release.mode" in table.swept:
+        return {}
+    return dict.fromkeys(SIMULATION_ONLY, f"release.mode={mode}")
+
+
 def _refuse_beyond(count: int, max_runs: int | None, source: str = "study.sweep") -> None:
     """One line naming what sets the count (the sweep, or a sampled study's size)."""
     if max_runs is not None and count > max_runs:

@@ -120,7 +120,7 @@ def test_a_key_the_study_varies_is_refused_exactly_when_ignored(planned, study, 
     value = values[0] if values else (base * 1.5 if isinstance(base, float) else 17.5)
     override = f"{key}={value}"
     try:
-        refuse_overrides_of_the_study([override], plan, within=study)
+        refuse_overrides_of_the_study([override], [plan], within=study)
         refused = None
     except ConfigError as exc:
         refused = str(exc)
@@ -148,7 +148,7 @@ def test_the_dispersion_nominal_is_an_override_and_reaches_the_runs():
     """``+study=dispersion deployment.rate_mps=15`` (its file's example): the samples are
     drawn around 15 m/s, so the override is accepted."""
     (plan,) = plans("dispersion", "deployment.rate_mps=15", *SMALLER["dispersion"])
-    refuse_overrides_of_the_study(["deployment.rate_mps=15"], plan)
+    refuse_overrides_of_the_study(["deployment.rate_mps=15"], [plan])
     rates = first_values(plan, "deployment.rate_mps")
     assert abs(np.mean(rates) - 15.0) < 1.0
 
@@ -159,7 +159,7 @@ def test_a_key_drawn_without_its_nominal_is_refused():
     with pytest.raises(
         ConfigError, match=r"\(study\.dispersion\.distributions\.initial\.roll_deg\)"
     ):
-        refuse_overrides_of_the_study(overrides, plan)
+        refuse_overrides_of_the_study(overrides, [plan])
 
 
 def test_the_command_refuses_it_in_one_line_and_writes_nothing(cli, tmp_path):
@@ -172,3 +172,43 @@ def test_the_command_refuses_it_in_one_line_and_writes_nothing(cli, tmp_path):
         assert line.startswith(f"error: {args[-1].split(',')[0]}: +study=")
         assert "(study.sweep." in line and "would be ignored" in line
         assert list(tmp_path.iterdir()) == []  # no data, no report, no kept composition
+
+
+def prescribed(plan) -> bool:
+    """Whether no run of the plan is integrated (a prescribed release), from its cases."""
+    positions, keys = next(plan.runs.key_chunks(64))
+    return not any(case.simulated for case in plan.runs.chunk_of(positions, keys).cases)
+
+
+PRESCRIBED = [s for s in STUDIES if s != "all" and all(prescribed(p) for p in plans(s))]
+
+
+@pytest.mark.parametrize("study", PRESCRIBED)
+def test_a_key_of_a_section_no_run_uses_is_refused_and_ignored(study):
+    """A study that releases every run at a prescribed state integrates nothing: a key of
+    the deployment, the initial state or the integrator would change none of its runs."""
+    from pipeline.config import SIMULATION_ONLY
+
+    (plan,) = plans(study)
+    keys = [f"{s}.{k}" for s in SIMULATION_ONLY for k, v in plan.runs.base[s].items()
+            if isinstance(v, float) and k != "scheme"]  # fmt: skip
+    assert keys
+    truths = []
+    for key in keys:
+        value = plan.runs.base[key.split(".")[0]][key.split(".")[1]] * 0.5 + 0.25
+        with pytest.raises(ConfigError, match="at a prescribed state"):
+            refuse_overrides_of_the_study([f"{key}={value}"], [plan], within=study)
+        truths.append(ignored(study, key, value))
+    assert False not in truths and truths.count(True) >= len(keys) // 2, truths
+
+
+def test_of_several_studies_one_that_uses_the_value_is_enough(tmp_path):
+    """``+study=all integrator.tol=1e-11``: Table 1 integrates nothing, the figures do."""
+    from pipeline.__main__ import plans_of
+    from pipeline.compose import normalize_overrides
+
+    data = f"paths.data={tmp_path}/d"
+    assert len(plans_of(normalize_overrides(["+study=all", "integrator.tol=1e-11", data]))) == 6
+    with pytest.raises(ConfigError, match="at a prescribed state"):
+        plans_of(normalize_overrides(["+study=table1", "integrator.tol=1e-11", data]))
+    assert not (tmp_path / "d").exists()
