@@ -15,6 +15,7 @@ import os
 import shlex
 import sys
 import traceback
+import warnings
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +73,12 @@ def help_text() -> str:
     groups = config_groups()
     group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
     e = errors
+    from .runner import BACKENDS
+    from .sinks import SINKS
+
+    registries = {"schemes": tl.SCHEMES, "engines": tl.ENGINES, "sinks": SINKS,
+                  "executors": BACKENDS}  # fmt: skip
+    plugin_lines = "\n".join(f"  {group:<12}{', '.join(r)}" for group, r in registries.items())
     return f"""\
 tetherlift {tl.__version__}: tethered payload raising, the paper's studies and your own.
 
@@ -93,6 +100,9 @@ studies (+study=NAME; conf/study/NAME.yaml):
 config groups (GROUP=OPTION selects conf/GROUP/OPTION.yaml; GROUP.KEY=VALUE sets one key):
 {group_lines}
   --cfg job prints every key of the composed config with its value, without running.
+
+registered (built in, or added by a package's tetherlift.GROUP entry points):
+{plugin_lines}
 
 options of a study run: --multirun (-m): one job per comma-separated value;
   --cfg job|hydra|all, --resolve, --package P, --info: Hydra's, nothing is run.
@@ -137,12 +147,26 @@ BUG_HINT = (
 
 
 def run(argv: list[str] | None = None) -> None:
-    """``python -m pipeline``: :func:`main`, with expected failures as one line."""
+    """``python -m pipeline``: :func:`main`, with expected failures as one line.
+
+    A third-party plug-in that cannot be loaded is told once, one line at the end
+    (``warning: ...``); a command that selects it ends with that line as its error, exit 2."""
+    from tetherlift.registry import PluginLoadError, PluginWarning
+
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
     argv = [a for a in argv if a != "--debug"]
+    told: set[str] = set()
     try:
-        main(argv)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PluginWarning)  # told below, once, as one line
+            main(argv)
+    except PluginLoadError as exc:  # the plug-in this command selects
+        if debug:
+            traceback.print_exc()
+        told.add(str(exc))
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(errors.EXIT_BAD_INPUT) from None
     except errors.PipelineError as exc:
         if debug:
             traceback.print_exc()
@@ -158,6 +182,18 @@ def run(argv: list[str] | None = None) -> None:
         traceback.print_exc()
         print(BUG_HINT, file=sys.stderr)
         raise SystemExit(1) from None
+    finally:
+        _tell_broken_plugins(told)
+
+
+def _tell_broken_plugins(told: set[str]) -> None:
+    """One line for each plug-in this command could not load (and did not select)."""
+    from tetherlift.registry import broken_plugins
+
+    for plugin in broken_plugins():
+        if plugin.message() not in told:
+            told.add(plugin.message())
+            print(f"warning: {plugin.message()}; it is left out", file=sys.stderr)
 
 
 def _split_words(args: list[str]) -> tuple[list[str], list[str]]:
@@ -328,9 +364,57 @@ def plans_of(overrides: list[str]) -> list[Any]:
             except hydra_errors() as exc:
                 raise ConfigError(one_line(exc)) from None
             plans.append(plan_study(OmegaConf.to_container(cfg, resolve=True)))
+    refuse_overrides_of_the_study(overrides, plans, within=container["study"]["name"])
     if _writes_report(plans):
         refuse_committed_reports(plans[0].reports_dir)
     return plans
+
+
+def refuse_overrides_of_the_study(overrides: list[str], plans: list[Any], within: str = "") -> None:
+    """A plain override that the job's studies would all ignore is refused with one line
+    pointing to where the study sets the key (a sweep axis, a key of its cases, a sampled or
+    an optimized parameter: :func:`pipeline.sweep.set_by_study`), or saying that no run uses
+    its section (:func:`pipeline.sweep.unused_sections`). Of several studies (``+study=all``),
+    one that uses the value is enough for it to be given."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from .sweep import set_by_study, unused_sections
+
+    known = [(plan, set_by_study(plan.config, plan.runs), unused_sections(plan.runs))
+             for plan in plans]  # fmt: skip
+    if not any(where or unused for _, where, unused in known):
+        return
+    for o in OverridesParser.create().parse_overrides(overrides):
+        if o.is_delete() or o.is_hydra_override() or o.key_or_group.split(".")[0] == "study":
+            continue
+        ignored = [_ignored(o, plan, where, unused, within) for plan, where, unused in known]
+        if all(ignored):
+            raise ConfigError(ignored[0])
+
+
+def _ignored(o: Any, plan: Any, where: dict, unused: dict, within: str) -> str | None:
+    """Why ``plan`` would ignore the override ``o`` (its one line), or None."""
+    key = o.key_or_group
+    section = key.split(".")[0]
+    study = f"+study={plan.name}" + (
+        f" (of +study={within})" if within not in ("", plan.name) else ""
+    )
+    if "." in key and section in unused:
+        return (
+            f"{o.input_line}: {study} releases each of its runs at a prescribed state "
+            f"({unused[section]}), which uses no {section} section, so a value given here "
+            "would be ignored"
+        )
+    setter = where.get(key) or where.get(section)
+    if setter is None:
+        return None
+    example = ""
+    if setter.startswith("study.sweep.") and "." in key:
+        example = f", e.g. {setter}=[{o.value()}]"
+    return (
+        f"{o.input_line}: {study} sets {key} in each of its runs ({setter}), so a value "
+        f"given here would be ignored; set it there instead{example}"
+    )
 
 
 def _writes_report(plans: list[Any]) -> bool:
@@ -398,12 +482,16 @@ def run_job(plans: list[Any]) -> int:
 
 
 def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
-    """Nothing new since the report was last built from these studies' tables."""
-    index = reports_dir / "index.md"
-    if not index.is_file() or any(p.stats.get("rewritten", True) for p in plans):
-        return False
-    newest = max((p.study_dir / "metrics.parquet").stat().st_mtime for p in plans)
-    return index.stat().st_mtime >= newest
+    """The report in ``reports_dir`` is what building it from these studies' data would give
+    now, by content (:func:`pipeline.report.freshness.is_current`: the digests of the tables
+    and files it was drawn from, of its own files, and of the code), not by clock."""
+    from .report import STUDIES
+    from .report.freshness import is_current
+
+    if any(p.stats.get("rewritten", True) for p in plans):
+        return False  # a table written by this command: not what the report was drawn from
+    studies = [p.name for p in plans if p.name in STUDIES]
+    return is_current(plans[0].study_dir.parent, reports_dir, studies)
 
 
 def write_report(studies: list[str], data_dir: Path, reports_dir: Path) -> list[Path]:
