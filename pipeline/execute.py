@@ -14,6 +14,7 @@ This module must stay importable without Hydra, and a task picklable.
 from __future__ import annotations
 
 import errno
+import json
 import math
 import time
 from collections.abc import Mapping
@@ -33,6 +34,7 @@ from .sinks import (
     FORMAT_KEY,
     SINKS,
     RunRecord,
+    file_record,
     files_stamp,
     remove_other_sinks_files,
     sink_files,
@@ -101,20 +103,22 @@ def result_row(
 
 
 def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.RunResult) -> dict:
-    """One file per sink in ``run_dir``, each written atomically; ``{file name: bytes}``, and
-    under ``FORMAT_KEY`` what they are (:func:`pipeline.sinks.files_stamp`)."""
+    """One file per sink in ``run_dir``, each written atomically; ``{file name: record}``
+    (its size and digest, :func:`pipeline.sinks.file_record`), and under ``FORMAT_KEY`` what
+    they are (:func:`pipeline.sinks.files_stamp`). The same record goes beside the files
+    (``FORMAT_FILE``), for the runs whose files the journal does not list."""
     record = RunRecord(spec.run_id, spec.study, spec.run, case.system, result)
-    sizes: dict[str, int | str] = {FORMAT_KEY: files_stamp(spec.sinks, spec.sample_dt_s)}
+    files: dict[str, Any] = {FORMAT_KEY: files_stamp(spec.sinks, spec.sample_dt_s)}
     for name in spec.sinks:
         sink = SINKS[name]
         path = run_dir / sink.file_name
         sink.write(path, record)
         if not sink.is_complete(path):  # a writer thread that met a full disk stays silent
             raise OSError(errno.EIO, f"{path} was not written whole (is the disk full?)")
-        sizes[sink.file_name] = path.stat().st_size
+        files[sink.file_name] = file_record(path)
     remove_other_sinks_files(run_dir, sink_files(spec.sinks))
-    atomic_write_text(run_dir / FORMAT_FILE, f"{sizes[FORMAT_KEY]}\n")
-    return sizes
+    atomic_write_text(run_dir / FORMAT_FILE, json.dumps(files, sort_keys=True) + "\n")
+    return files
 
 
 def _simulate_all(task: Task) -> list[tuple[tl.RunResult | None, str, float]]:
@@ -195,10 +199,8 @@ def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
     return task.number, columns
 
 
-def _json(sizes: dict[str, int | str]) -> str:
-    import json
-
-    return json.dumps(sizes, sort_keys=True, separators=(",", ":"))
+def _json(files: dict[str, Any]) -> str:
+    return json.dumps(files, sort_keys=True, separators=(",", ":"))
 
 
 def execute(spec: RunSpec) -> dict[str, Any]:

@@ -39,7 +39,7 @@ from .files import remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable, run_keys
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import FORMAT_KEY, SINKS, files_stamp, is_whole_file, sink_files, written_by
+from .sinks import SINKS, files_are_intact, files_stamp, sink_files, written_record
 from .store import (
     DoneIndex,
     Journal,
@@ -322,18 +322,9 @@ def _done(
         if not chunk.cases[i].simulated or index.failed[at[i]]:
             continue
         recorded = index.files.get(int(chunk.keys[i]), {})
-        if recorded.get(FORMAT_KEY) != current:  # other sink code, or other sampling: again
-            done[i] = False
-            continue
         run_dir = plan.runs_dir / chunk.run_ids[i]
-        for name in expected:  # a missing or truncated file: compute the run again
-            try:
-                size = (run_dir / name).stat().st_size
-            except OSError:
-                size = -1
-            if size != recorded.get(name, -2):
-                done[i] = False
-                break
+        # Other sink code or sampling, a file missing, truncated or damaged: compute it again.
+        done[i] = files_are_intact(run_dir, recorded, expected, current)
     return done
 
 
@@ -613,12 +604,8 @@ def _extrema_trajectories(plan: StudyPlan) -> None:
             continue  # no extremum here: nothing built
         chunk = plan.runs.chunk_of(positions[mine], keys[mine], columns=False)
         for rid, case in zip(chunk.run_ids, chunk.cases, strict=True):
-            run_dir = plan.runs_dir / rid
-            whole = all(
-                is_whole_file(sink, run_dir / name)  # there, and not truncated or foreign
-                for sink, name in zip(plan.sinks, names, strict=True)
-            )
-            if not whole or written_by(run_dir) != current:  # other sink code, or sampling
+            run_dir = plan.runs_dir / rid  # its files checked against the record beside them
+            if not files_are_intact(run_dir, written_record(run_dir), names, current):
                 missing.append((rid, case))
     if not missing:
         return

@@ -7,6 +7,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,9 +188,11 @@ def test_rrd_verify_accepts_released_and_unreleased_recordings(rrd_path, run, ci
                                           run_id="n")):  # fmt: skip
         out = rrd_verify(path)
         assert out.returncode == 0, out.stdout + out.stderr
-    (tether,) = [c for c in chunks_of(rrd_path) if c.entity_path == "/world/tether"]
-    strips = tether.to_record_batch().column("LineStrips3D:strips")
-    assert strips.null_count == 1 and strips.flatten().null_count == 0
+    tethers = [c for c in chunks_of(rrd_path) if c.entity_path == "/world/tether"]
+    for chunk in tethers:
+        batch = chunk.to_record_batch()
+        if "LineStrips3D:strips" in batch.column_names:
+            assert batch.column("LineStrips3D:strips").flatten().null_count == 0
 
 
 def test_series_have_one_row_per_sample(chunks, run):
@@ -270,7 +273,8 @@ def test_tether_in_the_local_frame(chunks, run):
     """Orbiter at the origin; the payload at ``l`` from it, at the pitch angle from the local
     vertical in the x-z plane and the roll angle out of it."""
     tr = run.trajectory
-    rows = [r for r in _rows(chunks, "/local/payload") if r.get("Points3D:positions")]
+    rows = [r for r in _rows(chunks, "/local/payload") if r.get("Points3D:positions")
+            and r["sim_time"].total_seconds() <= tr.t_s[-1]]  # fmt: skip
     index = {round(t, 6): i for i, t in enumerate(tr.t_s)}
     for row in rows[::17]:
         i = index[round(row["sim_time"].total_seconds(), 6)]
@@ -279,6 +283,121 @@ def test_tether_in_the_local_frame(chunks, run):
         assert math.atan2(x, z) == pytest.approx(math.remainder(tr.alpha_rad[i], 2 * math.pi),
                                                  abs=1e-6)  # fmt: skip
         assert math.asin(-y / math.hypot(x, y, z)) == pytest.approx(tr.gamma_rad[i], abs=1e-6)
+
+
+def test_the_free_path_in_the_local_frame_continues_the_tethers(run, circular_system):
+    """The payload's position relative to the orbiter, from the two bodies' inertial
+    positions, projected on the orbiter's local frame: while tethered it is the tether of
+    Eq. (5) in the local frame (the c.m.'s frame differs from the orbiter's by the orbiter's
+    few km along a 7,000 km radius)."""
+    columns = scene.trajectory_columns(run.trajectory)
+    bodies = scene.body_positions(columns, circular_system)
+    at = np.arange(0, columns["t_s"].size, 25)
+    tethered = scene.AfterRelease(columns["t_s"][at], bodies["orbiter"][at], bodies["payload"][at])
+    expected = scene.tether_in_local_frame_km(columns)[at]
+    np.testing.assert_allclose(scene.free_path_in_local_frame_km(tethered), expected,
+                               atol=5e-3 * circular_system.max_length_km)  # fmt: skip
+
+
+def test_after_the_release_the_local_views_let_the_payload_go(chunks, run):
+    """The local frame's tether is cleared when the bodies part; the payload flies on from
+    where the tether left it, away from the orbiter, drawn as its free path."""
+    tr = run.trajectory
+    clears = [r for r in _rows(chunks, "/local/tether") if r.get("Clear:is_recursive")]
+    assert len(clears) == 1 and clears[0]["sim_time"].total_seconds() > run.release_time_s
+    rows = [r for r in _rows(chunks, "/local/payload") if r.get("Points3D:positions")]
+    before = [r for r in rows if r["sim_time"].total_seconds() <= tr.t_s[-1]]
+    after = [r for r in rows if r["sim_time"].total_seconds() > tr.t_s[-1]]
+    assert after, "no free flight in the local frame"
+    last, first = (
+        np.array(before[-1]["Points3D:positions"][0]),
+        np.array(after[0]["Points3D:positions"][0]),
+    )
+    assert np.linalg.norm(first - last) < 0.3 * tr.length_km[-1]  # it goes on from there
+    distances = [np.linalg.norm(r["Points3D:positions"][0]) for r in after]
+    assert distances[-1] > tr.length_km[-1]  # and away: nothing holds it
+    (flight,) = _rows(chunks, "/local/free_flight")
+    assert flight["sim_time"].total_seconds() == pytest.approx(run.release_time_s, abs=1e-6)
+
+
+def test_the_run_panel_puts_the_result_first(chunks, run):
+    (document,) = _rows(chunks, "/run", static=True)
+    text = document["TextDocument:text"][0]
+    order = [text.index(s) for s in ("apogee gain", "δ", "status", "released", "input",
+                                     "deployment.rate_mps")]  # fmt: skip
+    assert order == sorted(order), text
+    assert f"{run.apogee_gain_km:+,.1f} km" in text and f"{run.delta:.4f} n" in text
+
+
+def test_the_orbit_marks_the_release_and_the_new_apogee(chunks, run):
+    (release,) = _rows(chunks, "/world/release_point", static=True)
+    np.testing.assert_allclose(np.array(release["Points3D:positions"][0]) * scene.SCENE_UNIT_KM,
+                               run.release_position_km, rtol=1e-6)  # fmt: skip
+    (apogee,) = _rows(chunks, "/world/new_apogee", static=True)
+    radius = np.linalg.norm(apogee["Points3D:positions"][0]) * scene.SCENE_UNIT_KM
+    assert radius == pytest.approx(run.apogee_radius_after_km, rel=1e-4)
+    assert f"{run.apogee_gain_km:+,.0f} km" in apogee["Points3D:labels"][0]
+
+
+def test_series_axes_are_on_round_bounds_around_the_data(rrd_path, run):
+    """Each series view has a y range on round bounds that holds its data (the viewer then
+    labels its ticks; fitted to the data, a short plot showed a lone "0")."""
+    rows = [r for c in _blueprint_chunks(rrd_path) for r in c.to_record_batch().to_pylist()]
+    ranges = {r["ViewBlueprint:display_name"][0] if r.get("ViewBlueprint:display_name") else None:
+              r for r in rows}  # fmt: skip
+    axes = [r["ScalarAxis:range"][0] for r in rows if r.get("ScalarAxis:range")]
+    assert len(axes) == 4  # pitch and roll, length, pitch rate, tension
+    tr = run.trajectory
+    attitude = np.degrees(np.concatenate([tr.alpha_rad, tr.gamma_rad]))
+    tension = np.asarray(tr.tension_N)
+    for data in (attitude, tension, tr.length_km, tr.alpha_rate):
+        assert any(lo <= data.min() and data.max() <= hi for lo, hi in axes), data
+    assert ranges
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [([0.0, 100.0], (0.0, 100.0)), ([-47.0, 12.0], (-60.0, 20.0)), ([0.4, 2.3], (0.0, 2.5)),
+     ([5.0, 5.0], (4.4, 5.6))],
+)  # fmt: skip
+def test_nice_range(values, expected):
+    assert scene.nice_range(np.array(values)) == expected
+
+
+def test_the_tether_is_drawn_in_a_colour_seen_on_both_themes():
+    """Contrast (WCAG) of the tether against the viewer's dark and light backgrounds."""
+
+    def luminance(rgb):
+        c = np.array(rgb) / 255.0
+        c = np.where(c <= 0.03928, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+        return float(c @ [0.2126, 0.7152, 0.0722])
+
+    def contrast(a, b):
+        hi, lo = sorted((luminance(a), luminance(b)), reverse=True)
+        return (hi + 0.05) / (lo + 0.05)
+
+    for background in ((13, 16, 17), (255, 255, 255), (10, 12, 20)):
+        assert contrast(scene.TETHER, background) >= 3.0, background
+
+
+def test_no_module_touches_the_sdks_private_names_or_the_rrd_format():
+    """Rerun is used through its public API: no private name of an SDK (``_ARROW_DATATYPE``,
+    ``rerun_bindings``, ``rr.x._y``), no ``.rrd`` framing (its magic bytes, footer checksum,
+    LZ4 blocks) anywhere in the project's code."""
+    root = Path(__file__).resolve().parents[1]
+    patterns = [
+        r"_ARROW_DATATYPE", r"rerun_bindings", r"\brr[a-z]*\.([A-Za-z0-9_]+\.)*_[a-z]",
+        r"from rerun[a-z_.]*\._", r"import rerun[a-z_.]*\._", r"RRF2", r"RRF2FOOT", r"xxh32",
+        r"lz4\.block", r"chunk_byte_offset", r"RrdManifest",
+    ]  # fmt: skip
+    found = subprocess.run(
+        ["git", "grep", "-n", "-E", "|".join(patterns), "--", "pipeline", "tetherlift",
+         "examples", "conf", "*.py", ":!tests/test_sink_rerun.py"],
+        cwd=root, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert found.returncode == 1, found.stdout  # 1: nothing found
+    assert not (root / "pipeline/sinks/rerun_compat.py").exists()
+    assert not (root / "pipeline/sinks/rrd_file.py").exists()
 
 
 def test_an_extra_trajectory_field_gets_a_series_and_a_view(run, circular_system, tmp_path):
@@ -329,29 +448,39 @@ def test_bad_trajectory_leaves_nothing(run, circular_system, tmp_path):
 
 
 def test_failure_midway_leaves_nothing(run, circular_system, tmp_path, monkeypatch):
-    def failing_encode(*args, **kwargs):
+    """A failure after the stream is open and the data sent: no file, and the stream's
+    threads are freed all the same."""
+
+    def failing(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(rerun_sink.rerun_compat, "encode", failing_encode)
-    with pytest.raises(RuntimeError, match="disk on fire"):
-        write_rrd_file(tmp_path / "recording.rrd", run, circular_system, run_id="r")
+    write_rrd_file(tmp_path / "warm.rrd", run, circular_system, run_id="warm")
+    (tmp_path / "warm.rrd").unlink()
+    before = _threads()
+    monkeypatch.setattr(rerun_sink, "send_properties", failing)
+    for _ in range(3):
+        with pytest.raises(RuntimeError, match="disk on fire"):
+            write_rrd_file(tmp_path / "recording.rrd", run, circular_system, run_id="r")
     assert _leftovers(tmp_path) == []
+    assert _threads() <= before
+
+
+def _threads() -> int:
+    return len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else 0
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc (Linux)")
 def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
-    """A worker writes many recordings: no file may leave a thread behind (no recording stream
-    is opened per file; the blueprint's, once per layout, is released)."""
-
-    def threads():
-        return len(os.listdir("/proc/self/task"))
+    """A worker writes many recordings: no file may leave a thread behind (each file's
+    recording stream is freed; its blueprint goes in as a file, not through a blueprint
+    stream, which the SDK never frees)."""
 
     write_rrd_file(tmp_path / "warm.rrd", run, circular_system, run_id="warm")
-    before = threads()
+    before = _threads()
     counts = []
     for i in range(40):
         write_rrd_file(tmp_path / "r.rrd", run, circular_system, run_id=f"r{i}")
-        counts.append(threads())
+        counts.append(_threads())
     assert max(counts) <= before
 
 
@@ -379,17 +508,24 @@ def test_writing_recordings_prints_nothing(tmp_path):
 
 
 def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
+    """The sink's check (after each write) opens the file with the SDK; damage inside a
+    chunk, which only reading every chunk finds, is the digest's to find (the cache check,
+    :func:`test_a_kept_file_damaged_in_place_is_written_again`)."""
     sink = SINKS["rerun"]
-    assert sink.is_complete(rrd_path)
+    assert sink.is_complete(rrd_path) and rerun_sink.is_whole_recording(rrd_path, decode=True)
     data = rrd_path.read_bytes()
     flipped = bytearray(data)
     flipped[-40] ^= 1  # inside the footer: its checksum no longer matches
+    inside = bytearray(data)
+    inside[len(data) // 2] ^= 0xFF  # inside a chunk
     for name, damaged in (("truncated", data[: len(data) // 2]), ("empty", b""),
                           ("foreign", b"PAR1" + data[4:]), ("one byte short", data[:-1]),
-                          ("footer damaged", bytes(flipped)),
+                          ("footer damaged", bytes(flipped)), ("zeros", bytes(len(data))),
                           ("footer only", data[:12] + data[-200:])):  # fmt: skip
         (tmp_path / name).write_bytes(damaged)
         assert not sink.is_complete(tmp_path / name), name
+    (tmp_path / "inside").write_bytes(bytes(inside))
+    assert not rerun_sink.is_whole_recording(tmp_path / "inside", decode=True)
 
 
 def test_file_sizes(run, circular_system, circular_orbit, tmp_path):

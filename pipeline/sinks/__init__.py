@@ -3,12 +3,14 @@
 A sink is one small class with a ``name`` (its key in ``outputs.sinks``), the ``file_name`` it
 writes in the run's directory (``data/STUDY/runs/RUN_ID/``), ``write(path, record)``, which
 writes that file atomically, and ``is_complete(path)``, which tells a whole file from a
-damaged one. Register it in :data:`SINKS`. The worker loops over the configured sinks; the
-cache check, the report and replay ask the sinks for their files. The journal records, beside
-each run's file sizes, what they are (:func:`files_stamp`: a hash of the sinks' code, and the
-trajectory's sampling), and so does a ``.written_by`` file beside them: a file written by a
-sink since changed, or sampled at another ``outputs.sample_dt_s``, is written again, as a
-missing or truncated one is.
+damaged one (the worker asks it of each file it has just written). Register it in
+:data:`SINKS`. The worker loops over the configured sinks; the cache check, the report and
+replay ask the sinks for their files. The journal records each run's files (their size and
+a digest, :func:`file_record`) and what they are (:func:`files_stamp`: a hash of the sinks'
+code, and the trajectory's sampling), and so does a ``.written_by`` file beside them: a file
+missing, truncated or damaged in place, written by a sink since changed, or sampled at
+another ``outputs.sample_dt_s``, is written again (:func:`files_are_intact`). No file's
+format is parsed for it.
 
 ==========  =====================  ===========================================
 name        file                   for
@@ -24,6 +26,7 @@ import functools
 import hashlib
 import importlib.metadata
 import inspect
+import json
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,34 +81,73 @@ def sink_files(names: tuple[str, ...] | list[str]) -> list[str]:
     return [BUILTIN_FILES.get(name) or SINKS[name].file_name for name in names]
 
 
-def is_whole_file(sink: str, path: Path) -> bool:
-    """``SINKS[sink].is_complete(path)``, without importing a built-in sink's SDK (a cached
-    study asks it of every recording it keeps: importing the Rerun SDK for it cost a second)."""
-    if sink == "rerun":
-        from .rrd_file import is_whole
-
-        return is_whole(path)
-    if sink == "mcap":
-        from .mcap.reader import is_complete
-
-        return is_complete(path)
-    return SINKS[sink].is_complete(path)
-
-
-#: The key of :func:`files_stamp` in a run's journaled ``{file name: bytes}``.
+#: The key of :func:`files_stamp` in a run's journaled ``{file name: record}``.
 FORMAT_KEY = "#format"
-#: The same, beside the files in the run's directory (for the runs a study adds after its
-#: sweep, e.g. the extrema of ``outputs.trajectories=extrema:COLUMN``, which the journal
+#: The same record, beside the files in the run's directory (for the runs a study adds after
+#: its sweep, e.g. the extrema of ``outputs.trajectories=extrema:COLUMN``, which the journal
 #: does not list).
 FORMAT_FILE = ".written_by"
+#: The digest a kept file is recorded with (:func:`file_record`).
+DIGEST = "blake2b"
+
+
+def file_record(path: Path) -> dict[str, int | str]:
+    """What a written file is recorded as: its size (``bytes``) and a digest of its content
+    (BLAKE2b, 128 bits). A kept file is whole when both still match (:func:`is_intact`): a
+    truncated file has another size, a file damaged in place another digest, whatever its
+    format (no format is parsed for it)."""
+    with open(path, "rb") as fh:
+        digest = hashlib.file_digest(fh, lambda: hashlib.blake2b(digest_size=16)).hexdigest()
+        size = fh.tell()
+    return {"bytes": size, DIGEST: digest}
+
+
+def is_intact(path: Path, recorded: Any) -> bool:
+    """Whether ``path`` is the file that ``recorded`` (:func:`file_record`) describes.
+
+    A record without a digest (from a journal written before digests: a bare size) is not
+    trusted, whatever the size: the run's files are written again once, with a digest."""
+    if not isinstance(recorded, Mapping) or not isinstance(recorded.get(DIGEST), str):
+        return False
+    try:
+        if Path(path).stat().st_size != recorded.get("bytes"):
+            return False  # truncated or grown: no need to read it
+        return file_record(path)[DIGEST] == recorded[DIGEST]
+    except OSError:
+        return False
+
+
+def written_record(run_dir: Path) -> dict[str, Any]:
+    """The record beside the files of ``run_dir`` (``{FORMAT_KEY: stamp, name: record}``);
+    ``{}`` if there is none. An older ``.written_by`` held the stamp alone: its files have no
+    record, and are written again once."""
+    try:
+        text = (Path(run_dir) / FORMAT_FILE).read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return {}
+    if not text.startswith("{"):
+        return {FORMAT_KEY: text}
+    try:
+        record = json.loads(text)
+    except ValueError:
+        return {}
+    return record if isinstance(record, dict) else {}
 
 
 def written_by(run_dir: Path) -> str | None:
     """The :func:`files_stamp` of the files of ``run_dir`` (None: not known)."""
-    try:
-        return (Path(run_dir) / FORMAT_FILE).read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError):
-        return None
+    stamp = written_record(run_dir).get(FORMAT_KEY)
+    return stamp if isinstance(stamp, str) else None
+
+
+def files_are_intact(
+    run_dir: Path, record: Mapping[str, Any], names: Collection[str], stamp: str
+) -> bool:
+    """Whether the files ``names`` of ``run_dir`` are those ``record`` describes (the
+    journal's, or :func:`written_record`'s), written as ``stamp`` says (:func:`files_stamp`)."""
+    if record.get(FORMAT_KEY) != stamp:  # other sink code, or other sampling
+        return False
+    return all(is_intact(Path(run_dir) / name, record.get(name)) for name in names)
 
 
 @functools.cache

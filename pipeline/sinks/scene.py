@@ -45,8 +45,11 @@ EARTH = (40, 95, 200)
 TRACK = (170, 170, 170)
 ORBITER = (240, 190, 25)
 PAYLOAD = (230, 50, 50)
-TETHER = (255, 255, 255)
+#: Violet: seen on the viewer's dark theme and on its light one (white vanished there).
+TETHER = (175, 110, 245)
 ROLL = (60, 160, 230)
+#: The payload's path in the local frame: the tether's whole sweep, behind the tether.
+TRAIL = (150, 120, 110)
 GUIDE = (120, 120, 120)
 RELEASE = (80, 220, 120)
 
@@ -151,6 +154,51 @@ def tether_in_local_frame_km(columns: Mapping[str, np.ndarray]) -> np.ndarray:
     return length[:, None] * np.column_stack(
         [cos_g * np.sin(alpha), -np.sin(gamma), cos_g * np.cos(alpha)]
     )
+
+
+def tether_strips(orbiter: np.ndarray, payload: np.ndarray) -> np.ndarray:
+    """The tether of each frame as a line strip from the orbiter to the payload, (frames,
+    points, 3) from the ends' (frames, 3) positions.
+
+    A rigid tether is the straight line between its ends (two points). A tether engine that
+    resolves the tether's shape (beads along it) gives its points here, in order from the
+    orbiter to the payload: the sinks draw whatever polyline this returns."""
+    return np.stack([orbiter, payload], axis=1)
+
+
+def free_path_in_local_frame_km(after: AfterRelease) -> np.ndarray:
+    """The released payload relative to the orbiter (N, 3), km, in the orbiter's local
+    frame (``x`` along-track, ``y`` the orbit normal ``X``, ``z`` up), as
+    :func:`tether_in_local_frame_km` gives it before the release."""
+    relative = (after.payload - after.orbiter) * SCENE_UNIT_KM
+    theta = np.arctan2(after.orbiter[:, 2], after.orbiter[:, 1])
+    along = relative[:, 2] * np.cos(theta) - relative[:, 1] * np.sin(theta)
+    up = relative[:, 1] * np.cos(theta) + relative[:, 2] * np.sin(theta)
+    return np.column_stack([along, relative[:, 0], up])
+
+
+def nice_range(values: np.ndarray, minimum_span: float = 0.0) -> tuple[float, float]:
+    """Round bounds (multiples of 1, 2 or 5 x 10^k, about five steps) around the finite
+    ``values``, at least ``minimum_span`` wide, with 0 in range if the values come near it:
+    a plot on them gets labelled ticks."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if lo > 0 and lo < 0.25 * hi:
+        lo = 0.0
+    if hi < 0 and hi > 0.25 * lo:
+        hi = 0.0
+    middle = 0.5 * (lo + hi)
+    span = max(hi - lo, minimum_span)
+    if span <= 1e-9 * max(abs(middle), 1.0):  # a constant: a span around it
+        span = max(0.2 * abs(middle), 1.0)
+    lo, hi = min(lo, middle - 0.5 * span), max(hi, middle + 0.5 * span)
+    raw = (hi - lo) / 5.0
+    exponent = math.floor(math.log10(raw))
+    step = min(m * 10**exponent for m in (1, 2, 5, 10) if m * 10**exponent >= raw)
+    low = math.floor(lo / step + 1e-9) * step
+    high = math.ceil(hi / step - 1e-9) * step
+    return float(f"{low:.6g}"), float(f"{high:.6g}")
 
 
 def local_frame_quaternions(theta_rad: np.ndarray) -> np.ndarray:
