@@ -222,9 +222,10 @@ def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path
 # --- comparisons -----------------------------------------------------------------------------
 
 PALETTE = [
-    (230, 50, 50), (60, 160, 230), (240, 190, 25), (80, 200, 120), (190, 90, 220),
-    (250, 130, 40), (0, 200, 200), (220, 220, 220), (150, 110, 60), (255, 105, 180),
-    (120, 120, 255), (160, 200, 60),
+    ((230, 50, 50), "red"), ((60, 160, 230), "blue"), ((240, 190, 25), "yellow"),
+    ((80, 200, 120), "green"), ((190, 90, 220), "purple"), ((250, 130, 40), "orange"),
+    ((0, 200, 200), "cyan"), ((150, 150, 150), "grey"), ((150, 110, 60), "brown"),
+    ((255, 105, 180), "pink"), ((120, 120, 255), "indigo"), ((160, 200, 60), "lime"),
 ]  # fmt: skip
 
 
@@ -293,8 +294,12 @@ def select_runs(
     return frame[mask]
 
 
-def _labels(configs: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Each run's label: the parameters whose values differ between the compared runs."""
+def _labels(
+    configs: Sequence[Mapping[str, Any]], swept: Sequence[str] = ()
+) -> tuple[list[str], str]:
+    """Each run's label (the parameters whose values differ between the compared runs) and
+    what they share of the swept parameters ``swept`` (``"roll 0°"``: said even at a
+    default, where a run's own name leaves it out)."""
     from .sinks.scene import _with_unit, run_parameters
 
     flats = [run_parameters(c) for c in configs]
@@ -303,47 +308,97 @@ def _labels(configs: Sequence[Mapping[str, Any]]) -> list[str]:
     for flat in flats:
         parts = [" ".join(_with_unit(k, flat.get(k))) for k in keys]
         labels.append(", ".join(parts) or "run")
-    return labels
+    common = [
+        " ".join(_with_unit(k, flats[0][k])) for k in swept if k in flats[0] and k not in keys
+    ]
+    return labels, ", ".join(common)
 
 
-def build_comparison(study_dir: Path, rows, out: Path | None = None) -> Path:
+def swept_keys(provenance: Mapping[str, Any]) -> list[str]:
+    """The dotted names of the parameters the study sweeps (its ``study.sweep``)."""
+    from .sinks.scene import run_parameters
+
+    study = (provenance.get("study_config") or {}).get("study") or {}
+    sweep = study.get("sweep") if isinstance(study, Mapping) else None
+    return list(run_parameters(sweep)) if isinstance(sweep, Mapping) else []
+
+
+def build_comparison(
+    study_dir: Path, rows, out: Path | None = None, swept: Sequence[str] = ()
+) -> Path:
     """One recording in which the runs' pitch, roll, length and pitch-rate series overlay
-    (one view each) and their scenes sit side by side. Written (atomically) to
-    ``STUDY/comparisons/<hash of the run ids>.rrd``; returns its path."""
+    (one view each), their scenes sit side by side with their results, and a key names each
+    run's colour, apogee gain and delta. Its application id is the comparisons' own (a
+    viewer showing a single run shows a comparison in the comparison's layout). Written
+    (atomically) to ``STUDY/comparisons/<hash of the run ids>.rrd``; returns its path."""
+    import rerun as rr
+
     from .config import build_case
     from .files import atomic_write_bytes
-    from .sinks import rerun_compat, rerun_sink
-    from .sinks.rerun_sink import EntityPaths, RunStory
+    from .sinks import rerun_sink
+    from .sinks.rerun_sink import ComparedRun, EntityPaths, RunStory
 
     if len(rows) < 1:
         raise ReplayError("no run matches: nothing to compare")
     if len(rows) > MAX_COMPARED:
         raise ReplayError(f"{len(rows)} runs match; compare at most {MAX_COMPARED}")
-    dt_s = _sampling(study_provenance(study_dir))
+    provenance = study_provenance(study_dir)
+    dt_s = _sampling(provenance)
     records = [r for _, r in rows.iterrows()]
     configs = [run_config_of(r.to_dict()) for r in records]
-    labels = _labels(configs)
-    chunks, runs = [], []
+    labels, common = _labels(configs, list(dict.fromkeys([*swept_keys(provenance), *swept])))
+    stories, paths = [], []
     for i, (record, config, label) in enumerate(zip(records, configs, labels, strict=True)):
         case = build_case(config)
         if not case.simulated:
             raise ReplayError(f"run {record['run_id']} is a prescribed release: no trajectory")
         result = case.simulate(dt_s)
-        story = RunStory.of(result, case.system, run_id=str(record["run_id"]),
-                            study=study_dir.name, run_config=case.run_config())  # fmt: skip
-        key = f"run{i}"
-        paths = EntityPaths.for_comparison(key, label, PALETTE[i % len(PALETTE)])
-        run_chunks, facts = rerun_sink.run_chunks(story, paths)
-        chunks += run_chunks
-        runs.append((key, label, facts, case.system.max_length_km))
+        stories.append(
+            RunStory.of(
+                result,
+                case.system,
+                run_id=str(record["run_id"]),
+                study=study_dir.name,
+                run_config=case.run_config(),
+            )
+        )
+        colour, _ = PALETTE[i % len(PALETTE)]
+        paths.append(EntityPaths.for_comparison(f"run{i}", label, colour))
     ids = ",".join(str(r["run_id"]) for r in records)
     digest = hashlib.sha256(ids.encode()).hexdigest()[:12]
-    name = f"{study_dir.name} · compare {len(runs)} runs: {' | '.join(labels)}"
-    chunks.append(rerun_sink.name_chunk(name))
-    chunks.append(rerun_sink.comparison_property_chunk(study_dir.name, records, labels))
-    layout = rerun_sink.comparison_blueprint(runs)
-    storage = rerun_compat.blueprint_storage(rerun_sink.APPLICATION_ID, layout)
-    data = rerun_compat.encode(rerun_sink.APPLICATION_ID, f"compare-{digest}", chunks, storage)
+    title = " · ".join(p for p in (study_dir.name, common, f"{len(records)} runs compared") if p)
+    name = f"{title}: {' | '.join(labels)}"
+
+    def send(rec: rr.RecordingStream) -> bytes:
+        runs = []
+        for i, (story, where) in enumerate(zip(stories, paths, strict=True)):
+            facts = rerun_sink.send_run(rec, story, where)
+            runs.append(
+                ComparedRun(
+                    where.key,
+                    where.label,
+                    PALETTE[i % len(PALETTE)][1],
+                    facts,
+                    story.system.max_length_km,
+                    story.metrics,
+                    rerun_sink.outcome(story.status, story.status_reason),
+                )
+            )
+        key = rerun_sink.comparison_markdown(title, runs)
+        rec.log("/compared", rr.TextDocument(key, media_type=rr.MediaType.MARKDOWN), static=True)
+        values = {"study": study_dir.name}
+        values |= {
+            f"run{i}": f"{r['run_id']}: {label}"
+            for i, (r, label) in enumerate(zip(records, labels, strict=True))
+        }
+        rec.send_property("compared", rr.AnyValues(**values))
+        rec.send_recording_name(name)
+        layout = rerun_sink.comparison_blueprint(runs)
+        return rerun_sink.blueprint_file(rerun_sink.COMPARISON_APPLICATION_ID, layout)
+
+    data = rerun_sink.encode_recording(
+        rerun_sink.COMPARISON_APPLICATION_ID, f"compare-{digest}", send
+    )
     path = out or study_dir / "comparisons" / f"{digest}.rrd"
     atomic_write_bytes(path, data)
     return path
@@ -379,13 +434,24 @@ def rerun_executable() -> list[str]:
     return [sys.executable, "-m", "rerun"]
 
 
-def free_port() -> int:
-    """A TCP port free on this machine now."""
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now."""
     import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def port_is_free(host: str, port: int) -> bool:
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
 
 
 def native_command(path: Path) -> list[str]:
@@ -393,11 +459,31 @@ def native_command(path: Path) -> list[str]:
     return [*rerun_executable(), "--new", str(path)]
 
 
-def web_command(path: Path, port: int) -> list[str]:
-    """The web viewer serving ``path`` on ``port`` (HTTP); its gRPC server on a free port (not
-    Rerun's default 9876, where other programs' SDKs would send their data)."""
-    return [*rerun_executable(), "--web-viewer", "--web-viewer-port", str(port), "--port",
-            str(free_port()), str(path)]  # fmt: skip
+@dataclass(frozen=True)
+class WebPorts:
+    """Where the web viewer listens: the page (``web``, HTTP) and the recording it reads
+    (``data``, Rerun's gRPC proxy), both on ``host``."""
+
+    host: str
+    web: int
+    data: int
+
+    @classmethod
+    def choose(cls, host: str, port: int, data_port: int | None) -> WebPorts:
+        """``port`` for the page (0: a free one) and ``data_port`` for the data (default: the
+        port after the page's, so that two ports side by side are tunnelled; with ``port``
+        0, a free one). Never Rerun's default 9876, where other programs' SDKs send."""
+        web = port or free_port(host)
+        if data_port is None:
+            data_port = web + 1 if port else free_port(host)
+        return cls(host, web, data_port or free_port(host))
+
+
+def web_command(path: Path, ports: WebPorts) -> list[str]:
+    """The web viewer serving ``path``: its page on ``ports.web``, the recording on
+    ``ports.data``, both bound to ``ports.host`` only."""
+    return [*rerun_executable(), "--web-viewer", "--bind", ports.host, "--web-viewer-port",
+            str(ports.web), "--port", str(ports.data), str(path)]  # fmt: skip
 
 
 def viewer_environment() -> dict[str, str]:
@@ -405,8 +491,29 @@ def viewer_environment() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if k != "FORCE_RERUN_ANALYTICS"}
 
 
-def web_url(port: int, path: Path) -> str:
-    return f"http://localhost:{port}"
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def url_host(host: str) -> str:
+    """The host a browser names: ``localhost`` for a loopback address (also the far end of
+    an ``ssh -L`` tunnel), this machine's name for a wildcard, else ``host``."""
+    import socket
+
+    if host in LOOPBACK:
+        return "localhost"
+    if host in ("0.0.0.0", "::", ""):
+        return socket.gethostname()
+    return f"[{host}]" if ":" in host else host
+
+
+def web_url(ports: WebPorts) -> str:
+    """The page with the recording to open: ``http://HOST:WEB/?url=rerun+http://HOST:DATA/proxy``
+    (the page alone shows Rerun's welcome screen)."""
+    from urllib.parse import quote
+
+    host = url_host(ports.host)
+    data = quote(f"rerun+http://{host}:{ports.data}/proxy", safe="")
+    return f"http://{host}:{ports.web}/?url={data}"
 
 
 def open_native(path: Path) -> int:
@@ -420,25 +527,85 @@ def open_native(path: Path) -> int:
     return 0
 
 
-def serve_web(path: Path, port: int) -> int:
-    """Serve the web viewer until Ctrl-C; prints its URL first."""
-    command = web_command(path, port)
+class _Stopped(Exception):
+    """A signal that stops the web viewer (SIGTERM, SIGHUP)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, frame: Any) -> None:
+    raise _Stopped(signum)
+
+
+def _with_parent() -> None:
+    """In the viewer's process (Linux): stop when replay goes, however it goes."""
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _listening(ports: WebPorts) -> bool:
+    import socket
+
+    for port in (ports.web, ports.data):
+        try:
+            with socket.create_connection((ports.host, port), timeout=0.5):
+                pass
+        except OSError:
+            return False
+    return True
+
+
+def serve_web(path: Path, ports: WebPorts, ready_timeout_s: float = 60.0) -> int:
+    """Serve the web viewer until Ctrl-C, SIGTERM or SIGHUP (each stops the viewer too);
+    prints the URL that opens the recording once both ports answer."""
+    import time
+
+    for what, port in (("--port", ports.web), ("--data-port", ports.data)):
+        if not port_is_free(ports.host, port):
+            print(f"replay: port {port} on {ports.host} is in use: give another {what} "
+                  "(0: a free one)", file=sys.stderr)  # fmt: skip
+            return 1
+    previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGTERM, signal.SIGHUP)}
+    proc = None
     try:
-        proc = subprocess.Popen(command, env=viewer_environment(), stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            web_command(path, ports), env=viewer_environment(), stdin=subprocess.DEVNULL,
+            preexec_fn=_with_parent if sys.platform.startswith("linux") else None,
+        )  # fmt: skip
+        deadline = time.monotonic() + ready_timeout_s
+        while not _listening(ports):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                print(f"replay: the web viewer did not start (exit status {proc.poll()})",
+                      file=sys.stderr)  # fmt: skip
+                return 1
+            time.sleep(0.1)
+        machine = url_host(ports.host) if ports.host not in LOOPBACK else "HOST"
+        tunnel = f"-L {ports.web}:localhost:{ports.web} -L {ports.data}:localhost:{ports.data}"
+        print(f"serving {path}\nopen {web_url(ports)} in a browser (Ctrl-C stops it)\n"
+              f"from another machine: ssh {tunnel} {machine}, then open the same URL there",
+              flush=True)  # fmt: skip
+        return proc.wait()
     except OSError as exc:
         print(f"replay: cannot start the web viewer ({exc})", file=sys.stderr)
         return 1
-    print(f"serving {path}\nopen {web_url(port, path)} in a browser (Ctrl-C stops it)",
-          flush=True)  # fmt: skip
-    try:
-        return proc.wait()
     except KeyboardInterrupt:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
         return 0
+    except _Stopped as stop:
+        return 128 + stop.signum
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 # --- command line ----------------------------------------------------------------------------
@@ -464,7 +631,20 @@ def _parser() -> argparse.ArgumentParser:
         help="compare the runs of STUDY with these values (repeat: all must hold)",
     )
     parser.add_argument("--web", action="store_true", help="serve the web viewer, print its URL")
-    parser.add_argument("--port", type=int, default=DEFAULT_WEB_PORT, help="web viewer's port")
+    parser.add_argument(
+        "--port", type=int, default=DEFAULT_WEB_PORT, help="web viewer's page port (0: a free one)"
+    )
+    parser.add_argument(
+        "--data-port",
+        type=int,
+        default=None,
+        help="the port the page reads the recording from (default: --port + 1)",
+    )
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address the web viewer listens on (default: this machine only)",
+    )
     parser.add_argument("--print", action="store_true", help="only print the recording's path")
     parser.add_argument("--data-dir", type=Path, default=None, help="data root (default: data)")
     return parser
@@ -487,7 +667,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             chosen = select_runs(study_columns(study_dir, ["run_id", *where]), args.runs or [],
                                  where, columns=_column_names(study_dir))  # fmt: skip
             rows = study_rows(study_dir, chosen["run_id"].tolist())
-            path = build_comparison(study_dir, rows)
+            path = build_comparison(study_dir, rows, swept=list(where))
         else:
             path = recording_for(args.target, data_dir, args.study)
     except ReplayError as exc:
@@ -500,7 +680,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(path)
         return 0
     if args.web or not has_display():
-        return serve_web(path, args.port)
+        return serve_web(path, WebPorts.choose(args.host, args.port, args.data_port))
     return open_native(path)
 
 

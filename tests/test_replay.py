@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -147,6 +148,39 @@ def test_comparison_overlays_every_runs_series(not_kept, rrd_verify):
         for row in c.to_record_batch().to_pylist()
     }
     assert names == {"pitch, deg · rate 13.3 m/s"}
+    # Its own application id (a viewer showing a single run gives it its own layout).
+    reader = rr.chunk.RrdReader(path)
+    (recording,) = reader.recordings()
+    (blueprint,) = reader.blueprints()
+    assert recording.application_id == blueprint.application_id == "tetherlift-comparison"
+    # Each run's release marker in the run's own colour, the colours distinct.
+    colours = [
+        row["SeriesPoints:colors"][0]
+        for key in ("run0", "run1")
+        for c in chunks
+        if c.entity_path == f"/series/pitch_deg/{key}_release" and c.is_static
+        for row in c.to_record_batch().to_pylist()
+    ]
+    assert len(colours) == 2 and colours[0] != colours[1]
+    # The key: each run's apogee gain and delta; the swept value they share, at its default.
+    (key,) = [row["TextDocument:text"][0] for c in chunks if c.entity_path == "/compared"
+              for row in c.to_record_batch().to_pylist()]  # fmt: skip
+    frame = pd.read_parquet(data / "fig5" / "metrics.parquet")
+    for _, row in frame.iterrows():
+        assert f"{row['apogee_gain_km']:+,.1f} km" in key and f"{row['delta']:.4f} n" in key
+    assert "roll 0°" in key
+    names = [row["RecordingInfo:name"][0] for c in chunks if c.entity_path == "/__properties"
+             for row in c.to_record_batch().to_pylist()
+             if row.get("RecordingInfo:name")]  # fmt: skip
+    assert names and "roll 0°" in names[0] and "rate 13.3 m/s" in names[0]
+    # No legend over the plots (the colours are named in the titles and the key).
+    bp_rows = [r for c in reader.stream(store=blueprint).to_chunks()
+               for r in c.to_record_batch().to_pylist()]  # fmt: skip
+    legends = [r["PlotLegend:visible"][0] for r in bp_rows if r.get("PlotLegend:visible")]
+    assert legends and not any(legends)
+    titles = [r["ViewBlueprint:display_name"][0] for r in bp_rows
+              if r.get("ViewBlueprint:display_name")]  # fmt: skip
+    assert any("red:" in t and "apogee" in t for t in titles), titles
     # Each run's series is its own run's: the pitch rates end at each run's delta.
     frame = pd.read_parquet(data / "fig5" / "metrics.parquet").set_index("deployment.rate_mps")
     for key, rate in (("run0", 13.3), ("run1", 17.8)):
@@ -195,36 +229,191 @@ def test_without_a_display_the_web_viewer_is_served(kept, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
     served = []
-    monkeypatch.setattr(replay_module, "serve_web", lambda path, port: served.append(port) or 0)
+    monkeypatch.setattr(replay_module, "serve_web", lambda path, ports: served.append(ports) or 0)
     assert replay_module.main([run_ids(plan)[0], "--port", "9123", "--data-dir",
                                str(data)]) == 0  # fmt: skip
-    assert served == [9123]
+    assert served == [replay_module.WebPorts("127.0.0.1", 9123, 9124)]  # this machine only
 
 
-def test_the_web_viewer_answers(kept):
-    """The real web viewer on a free port: its page is served, then it stops."""
-    data, plan = kept
-    path = data / "fig5" / "runs" / run_ids(plan)[0] / "recording.rrd"
-    port = replay_module.free_port()
+def _replay_web(*args: str, cwd=None) -> tuple[subprocess.Popen, str]:
+    """``replay ARGS --web --port 0`` started as a user starts it; its URL once printed."""
     proc = subprocess.Popen(
-        replay_module.web_command(path, port), env=replay_module.viewer_environment(),
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-        start_new_session=True,
+        [sys.executable, "-m", "pipeline", "replay", *args, "--web", "--port", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
+    deadline = time.monotonic() + 180
+    for line in proc.stdout:
+        if line.startswith("open "):
+            return proc, line.split()[1]
+        if time.monotonic() > deadline:
+            break
+    proc.kill()
+    raise AssertionError(f"replay printed no URL: {proc.communicate(timeout=30)}")
+
+
+def _ports(url: str) -> tuple[int, int]:
+    """The page's port and the data port that the URL names."""
+    from urllib.parse import parse_qs, urlsplit
+
+    page = urlsplit(url)
+    (data,) = parse_qs(page.query)["url"]
+    assert data.startswith("rerun+http://localhost:") and data.endswith("/proxy"), data
+    return page.port, urlsplit(data.removeprefix("rerun+")).port
+
+
+def _listening(port: int, host: str = "127.0.0.1") -> bool:
+    import socket
+
     try:
-        deadline, page = time.monotonic() + 60, None
-        while time.monotonic() < deadline and page is None:
-            try:
-                with urllib.request.urlopen(replay_module.web_url(port, path), timeout=2) as r:
-                    page = r.read().decode(errors="replace")
-            except OSError:
-                time.sleep(0.3)
-        assert page is not None, "the web viewer did not answer"
-        assert "<html" in page.lower() and "rerun" in page.lower()
+        with socket.create_connection((host, port), timeout=1):
+            return True
+    except OSError:
+        return False
+
+
+def _stop(proc: subprocess.Popen, ports) -> None:
+    """SIGTERM to replay stops it and the viewer it started: nothing listens any more."""
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 20
+    while any(_listening(p) for p in ports) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_listening(p) for p in ports), "the viewer outlived replay"
+
+
+def _own_addresses() -> list[str]:
+    """This machine's addresses other than loopback (none: nothing to check)."""
+    out = subprocess.run(["hostname", "-I"], capture_output=True, text=True, check=False)
+    return [a for a in out.stdout.split() if ":" not in a and not a.startswith("127.")]
+
+
+def test_the_web_replay_prints_a_url_that_names_its_data(kept):
+    """``--port 0``: the URL has the real page port and the real data port (``?url=``), the
+    page answers, both listen on this machine only, and SIGTERM stops them."""
+    data, plan = kept
+    proc, url = _replay_web(run_ids(plan)[0], "--data-dir", str(data))
+    ports = _ports(url)
+    try:
+        assert 0 not in ports and all(_listening(p) for p in ports)
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert "rerun" in page.read().decode(errors="replace").lower()
+        for address in _own_addresses():  # bound to localhost: not reached from outside
+            assert not any(_listening(p, address) for p in ports), address
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)  # the viewer and anything it started
-        proc.wait(timeout=20)
-    assert proc.poll() is not None
+        _stop(proc, ports)
+    out = proc.stdout.read()
+    assert f"-L {ports[0]}:localhost:{ports[0]} -L {ports[1]}:localhost:{ports[1]}" in out
+
+
+def test_a_port_in_use_is_one_line(kept, capsys):
+    import socket
+
+    data, plan = kept
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        code = replay_module.main([run_ids(plan)[0], "--web", "--port", str(port),
+                                   "--data-dir", str(data)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert f"port {port}" in err and "--port" in err
+
+
+CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")
+                 if shutil.which(n)), None)  # fmt: skip
+
+
+def _bytes_served(port: int) -> int:
+    """Bytes the server on ``port`` has sent and had acknowledged on its open connections
+    (``ss``, iproute2)."""
+    out = subprocess.run(["ss", "-tinH", "state", "established", f"( sport = :{port} )"],
+                         capture_output=True, text=True, timeout=10, check=True)  # fmt: skip
+    import re
+
+    return sum(int(n) for n in re.findall(r"bytes_acked:(\d+)", out.stdout))
+
+
+def _browse(url: str, data_port: int, at_least: int, shot: Path) -> int:
+    """Open ``url`` in headless Chromium, as a person opens it, until the data port named by
+    the URL has served ``at_least`` bytes to it (the viewer loaded the recording); a
+    screenshot of the page then. Returns the bytes served."""
+    if CHROMIUM is None:
+        pytest.fail("chromium is not installed: the web replay is checked in a real browser "
+                    "(apt-get install -y chromium)")  # fmt: skip
+    if shutil.which("ss") is None:
+        pytest.fail("ss is not installed (apt-get install -y iproute2)")
+    import tempfile
+
+    debug = replay_module.free_port()
+    with tempfile.TemporaryDirectory() as profile:
+        browser = subprocess.Popen(
+            [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader",
+             "--enable-unsafe-swiftshader", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={profile}", "--window-size=1600,1000",
+             f"--remote-debugging-port={debug}", url],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            served, deadline = 0, time.monotonic() + 150
+            while served < at_least and time.monotonic() < deadline and browser.poll() is None:
+                time.sleep(1.0)
+                served = max(served, _bytes_served(data_port))
+            if served >= at_least:
+                _screenshot(debug, shot)
+        finally:
+            browser.terminate()
+            browser.wait(timeout=30)
+    return served
+
+
+def _screenshot(debug_port: int, out: Path) -> None:
+    """A PNG of the page, through the browser's DevTools protocol."""
+    import asyncio
+    import base64
+    import json
+
+    from tornado.websocket import websocket_connect
+
+    with urllib.request.urlopen(f"http://127.0.0.1:{debug_port}/json", timeout=10) as r:
+        (page,) = [t for t in json.load(r) if t["type"] == "page"]
+
+    async def capture() -> bytes:
+        ws = await websocket_connect(page["webSocketDebuggerUrl"], max_message_size=2**27)
+        await ws.write_message(json.dumps({"id": 1, "method": "Page.captureScreenshot"}))
+        while True:
+            message = json.loads(await ws.read_message())
+            if message.get("id") == 1:
+                ws.close()
+                return base64.b64decode(message["result"]["data"])
+
+    out.write_bytes(asyncio.run(capture()))
+
+
+@pytest.mark.parametrize("what", ["a run", "a comparison"])
+def test_the_web_replay_opens_the_run_in_a_real_browser(what, kept, not_kept, tmp_path):
+    """The URL that ``replay --web`` prints, opened in headless Chromium: the viewer the page
+    loads connects to the data port the URL names, which serves it the recording (at least
+    a third of the file's bytes; the page alone, Rerun's welcome screen, asks for none)."""
+    if what == "a run":
+        data, plan = kept
+        target = [run_ids(plan)[0], "--data-dir", str(data)]
+        recording = data / "fig5" / "runs" / run_ids(plan)[0] / "recording.rrd"
+    else:
+        data, _ = not_kept
+        target = ["fig5", "--where", "deployment.rate_mps=13.3,17.8", "--data-dir", str(data)]
+    proc, url = _replay_web(*target)
+    ports = _ports(url)
+    try:
+        if what == "a comparison":
+            (recording,) = (data / "fig5" / "comparisons").glob("*.rrd")
+        shot = tmp_path / "replay.png"
+        served = _browse(url, ports[1], recording.stat().st_size // 3, shot)
+        assert served >= recording.stat().st_size // 3, (served, recording.stat().st_size)
+        assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        _stop(proc, ports)
 
 
 def test_help_explains_every_situation():
