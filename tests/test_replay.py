@@ -334,10 +334,10 @@ def _bytes_served(port: int) -> int:
     return sum(int(n) for n in re.findall(r"bytes_acked:(\d+)", out.stdout))
 
 
-def _browse(url: str, data_port: int, at_least: int, shot: Path) -> int:
+def _browse(url: str, data_port: int, at_least: int, shot: Path, settle_s: float = 0.0) -> int:
     """Open ``url`` in headless Chromium, as a person opens it, until the data port named by
     the URL has served ``at_least`` bytes to it (the viewer loaded the recording); a
-    screenshot of the page then. Returns the bytes served."""
+    screenshot of the page ``settle_s`` later. Returns the bytes served."""
     if CHROMIUM is None:
         pytest.fail("chromium is not installed: the web replay is checked in a real browser "
                     "(apt-get install -y chromium)")  # fmt: skip
@@ -351,6 +351,7 @@ def _browse(url: str, data_port: int, at_least: int, shot: Path) -> int:
             [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader",
              "--enable-unsafe-swiftshader", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
              f"--user-data-dir={profile}", "--window-size=1600,1000",
              f"--remote-debugging-port={debug}", url],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -361,6 +362,7 @@ def _browse(url: str, data_port: int, at_least: int, shot: Path) -> int:
                 time.sleep(1.0)
                 served = max(served, _bytes_served(data_port))
             if served >= at_least:
+                time.sleep(settle_s)
                 _screenshot(debug, shot)
         finally:
             browser.terminate()

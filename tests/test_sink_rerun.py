@@ -14,7 +14,7 @@ import pytest
 import rerun as rr
 
 import tetherlift as tl
-from pipeline.sinks import SINKS, rerun_sink, scene
+from pipeline.sinks import SINKS, file_record, is_intact, rerun_sink, scene
 from pipeline.sinks.mcap import write_mcap_file
 from pipeline.sinks.rerun_sink import write_rrd_file
 
@@ -364,6 +364,16 @@ def test_nice_range(values, expected):
     assert scene.nice_range(np.array(values)) == expected
 
 
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [([0.0, 100.0], (0.0, 100.0)), ([-1.0, 0.9], (-1.0, 1.0)), ([0.0, 0.7], (0.0, 1.0)),
+     ([0.0, 2.3], (0.0, 3.0)), ([0.42, 0.5], (0.4, 0.5))],
+)  # fmt: skip
+def test_decade_range_has_at_most_three_decade_steps(values, expected):
+    lo, hi = scene.decade_range(np.array(values))
+    assert (lo, hi) == expected and lo <= min(values) and max(values) <= hi
+
+
 def test_the_tether_is_drawn_in_a_colour_seen_on_both_themes():
     """Contrast (WCAG) of the tether against the viewer's dark and light backgrounds."""
 
@@ -508,24 +518,26 @@ def test_writing_recordings_prints_nothing(tmp_path):
 
 
 def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
-    """The sink's check (after each write) opens the file with the SDK; damage inside a
-    chunk, which only reading every chunk finds, is the digest's to find (the cache check,
-    :func:`test_a_kept_file_damaged_in_place_is_written_again`)."""
+    """The sink's check (after each write) opens the file with the SDK: a file cut short,
+    empty, foreign or with a damaged footer fails it. A byte changed inside the data may
+    decode as other data: that is the digest's to find (:func:`pipeline.sinks.is_intact`,
+    which the cache check uses; tests/test_kept_files.py)."""
     sink = SINKS["rerun"]
     assert sink.is_complete(rrd_path) and rerun_sink.is_whole_recording(rrd_path, decode=True)
     data = rrd_path.read_bytes()
     flipped = bytearray(data)
     flipped[-40] ^= 1  # inside the footer: its checksum no longer matches
-    inside = bytearray(data)
-    inside[len(data) // 2] ^= 0xFF  # inside a chunk
     for name, damaged in (("truncated", data[: len(data) // 2]), ("empty", b""),
                           ("foreign", b"PAR1" + data[4:]), ("one byte short", data[:-1]),
                           ("footer damaged", bytes(flipped)), ("zeros", bytes(len(data))),
                           ("footer only", data[:12] + data[-200:])):  # fmt: skip
         (tmp_path / name).write_bytes(damaged)
         assert not sink.is_complete(tmp_path / name), name
+    inside = bytearray(data)
+    inside[len(data) // 2] ^= 0xFF
     (tmp_path / "inside").write_bytes(bytes(inside))
-    assert not rerun_sink.is_whole_recording(tmp_path / "inside", decode=True)
+    record = file_record(rrd_path)
+    assert is_intact(rrd_path, record) and not is_intact(tmp_path / "inside", record)
 
 
 def test_file_sizes(run, circular_system, circular_orbit, tmp_path):

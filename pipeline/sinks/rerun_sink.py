@@ -42,9 +42,12 @@ Recording properties: ``run`` (run id, study, status, status reason, even when e
 ``parameters`` (the run config, dotted names) and ``metrics``; the recording name is
 :func:`pipeline.sinks.scene.recording_name` (study and the values that tell the run apart).
 
-Everything goes through the SDK's public API: one :class:`rerun.RecordingStream` a file, its
-bytes taken from a binary stream (:func:`encode_recording`), columns through ``send_columns``
-and the SDK's archetypes, the blueprint through ``send_blueprint``.
+Everything goes through the SDK's public API (no ``.rrd`` byte is framed here): one
+:class:`rerun.RecordingStream` a file, its bytes taken from a binary stream
+(:func:`encode_recording`); the data as chunks built from the SDK's archetypes (their
+``.columns()`` for data in time, archetype instances for static data) and sent with one
+``send_chunks``; the properties with ``send_property``; the blueprint the layout's ``.rbl``
+(``Blueprint.save``), logged into the recording as a file.
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ from .scene import (
     TRACK,
     TRAIL,
     body_positions,
+    decade_range,
     extra_fields,
     field_label,
     free_path_in_local_frame_km,
@@ -413,8 +417,8 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
             chunks.append(_in_time(marker, [t_release], last))
     attitude = np.concatenate([series["pitch"][0], series["roll"][0]])
     ranges = {"attitude": nice_range(attitude, minimum_span=10.0)}
-    for kind in ("pitch", "roll", "length", "pitch_rate", *extra):
-        ranges[kind] = nice_range(series[kind][0])
+    for kind in ("pitch", "roll", "length", "pitch_rate", *extra):  # the short views
+        ranges[kind] = decade_range(series[kind][0])
 
     # Events on the timeline, and what the run was.
     deployment_end = story.metrics.get("deployment_end_s", math.nan)
@@ -608,11 +612,10 @@ def local_views(origin: str, tether_km: float) -> list[rrb.Spatial3DView]:
 
 
 def _panels(speed: float) -> list[Any]:
-    """The time panel collapsed to its controls (the views show the whole run), playing."""
+    """The time panel collapsed to its controls (the views show the whole run); a recording
+    opened from a file plays."""
     return [
-        rrb.TimePanel(
-            timeline=TIMELINE, playback_speed=speed, play_state="playing", state="collapsed"
-        ),
+        rrb.TimePanel(timeline=TIMELINE, playback_speed=speed, state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
     ]

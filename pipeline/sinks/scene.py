@@ -201,6 +201,20 @@ def nice_range(values: np.ndarray, minimum_span: float = 0.0) -> tuple[float, fl
     return float(f"{low:.6g}"), float(f"{high:.6g}")
 
 
+def decade_range(values: np.ndarray) -> tuple[float, float]:
+    """Bounds on multiples of a power of ten ``d``, the least with at most three steps of
+    ``d`` across the finite ``values`` (0 kept in range near it, as :func:`nice_range`).
+
+    The viewer labels the ticks of a plot at powers of ten, where they are far enough
+    apart: a short plot shows two to four of them this way (0 and 1 for a tension of
+    0-0.7 N, where round bounds of 0-0.8 gave ticks every 0.1, too close to be labelled)."""
+    lo, hi = nice_range(values)
+    span = hi - lo
+    d = 10.0 ** math.ceil(math.log10(span / 3.0)) if span > 0 else 1.0
+    low, high = math.floor(lo / d + 1e-9) * d, math.ceil(hi / d - 1e-9) * d
+    return float(f"{low:.6g}"), float(f"{high:.6g}")
+
+
 def local_frame_quaternions(theta_rad: np.ndarray) -> np.ndarray:
     """Orientation (N, 4; x, y, z, w) of the local frame in the inertial ``X-Y-Z`` frame.
 
