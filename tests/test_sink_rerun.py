@@ -401,7 +401,7 @@ def test_no_module_touches_the_sdks_private_names_or_the_rrd_format():
         r"lz4\.block", r"chunk_byte_offset", r"RrdManifest",
     ]  # fmt: skip
     found = subprocess.run(
-        ["git", "grep", "-n", "-E", "|".join(patterns), "--", "pipeline", "tetherlift",
+        ["git", "grep", "--untracked", "-n", "-E", "|".join(patterns), "--", "pipeline", "tetherlift",
          "examples", "conf", "*.py", ":!tests/test_sink_rerun.py"],
         cwd=root, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
