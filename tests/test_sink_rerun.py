@@ -401,8 +401,8 @@ def test_no_module_touches_the_sdks_private_names_or_the_rrd_format():
         r"lz4\.block", r"chunk_byte_offset", r"RrdManifest",
     ]  # fmt: skip
     found = subprocess.run(
-        ["git", "grep", "--untracked", "-n", "-E", "|".join(patterns), "--", "pipeline", "tetherlift",
-         "examples", "conf", "*.py", ":!tests/test_sink_rerun.py"],
+        ["git", "grep", "--untracked", "-n", "-E", "|".join(patterns), "--", "pipeline",
+         "tetherlift", "examples", "conf", "*.py", ":!tests/test_sink_rerun.py"],
         cwd=root, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert found.returncode == 1, found.stdout  # 1: nothing found

@@ -795,7 +795,6 @@ def _encode(application_id: str, recording_id: str, send: Callable) -> bytes:
     try:
         layout = send(rec)
         rec.log_file_from_contents("blueprint.rbl", layout)
-        rec.flush()
         return bytes(stream.read(flush=True))
     except BaseException as exc:
         with contextlib.suppress(Exception):
