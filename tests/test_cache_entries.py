@@ -44,7 +44,7 @@ def test_a_stamp_is_believed_only_for_its_own_run_and_files(tmp_path, cli):
     stamp = written_by(run_dir)
     assert stamp is not None
     record = json.loads((run_dir / ".written_by").read_text())
-    assert record["run_id"] == run_dir.name and set(record["files"]) == set(FILES)
+    assert record["run_id"] == run_dir.name and set(record) - {"run_id", "#format"} == set(FILES)
     renamed = run_dir.with_name("0" * 16)  # the directory under another run's id
     shutil.copytree(run_dir, renamed)
     assert written_by(renamed) is None
