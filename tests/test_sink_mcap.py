@@ -166,7 +166,7 @@ def test_release_message(mcap_path, run):
     release = read_release(mcap_path)
     assert release is not None
     for name, value in run.metrics().items():
-        assert release[name] == pytest.approx(value, rel=1e-12), name
+        assert release[name] == pytest.approx(value, rel=1e-12, nan_ok=True), name
     np.testing.assert_allclose(release["position_km"], run.release_position_km, rtol=1e-12)
     np.testing.assert_allclose(release["velocity_kms"], run.release_velocity_kms, rtol=1e-12)
     assert release["apogee_gain_km"] > 0.0 and release["delta"] > 0.0

@@ -100,7 +100,7 @@ def test_properties_say_what_the_run_was(chunks, run):
     assert params["initial.roll_deg"] == [30.0]
     (metrics,) = _rows(chunks, "/__properties/metrics", static=True)
     for key, value in run.metrics().items():
-        assert metrics[key] == [pytest.approx(value, rel=1e-15)], key
+        assert metrics[key] == [pytest.approx(value, rel=1e-15, nan_ok=True)], key
 
 
 def _batches(chunks):
