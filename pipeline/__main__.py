@@ -435,6 +435,9 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
     import tetherlift as tl
 
     rid, status, reason = row["run_id"], row["status"], row.get("status_reason") or ""
+    if status == tl.FAILED and reason.startswith("environment: "):
+        return (f"run {rid}: failed: {reason}\n  (a circumstance, not the run's result: "
+                "not kept; the next command computes it again)")  # fmt: skip
     if status == tl.FAILED:
         return f"run {rid}: failed: {reason}"
     if status != tl.RELEASED:

@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import tetherlift as tl
-from tetherlift.engines.base import wall_budget
+from tetherlift.engines.base import OutOfWallTime, wall_budget
 
 from .config import Case, flatten
+from .errors import Interrupted
 from .files import atomic_write_text
 from .runner import fewer_collections
 from .sinks import (
@@ -40,6 +41,25 @@ from .sinks import (
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
+
+#: The file the project writes in every run directory it makes: what tells its directories
+#: from anything else under ``STUDY/runs/`` (the clean-up of leftover run directories removes
+#: only directories that hold it, and in them only the project's files).
+RUN_MARKER = ".tetherlift-run"
+
+
+def make_run_dir(run_dir: Path) -> None:
+    """Make ``run_dir`` (a run's directory) and mark it as the project's. A symbolic link or a
+    file in its place is refused (``OSError``): the run's files are never written through a
+    link, to wherever it points."""
+    if run_dir.is_symlink() or (run_dir.exists() and not run_dir.is_dir()):
+        what = "a symbolic link" if run_dir.is_symlink() else "not a directory"
+        raise OSError(errno.ENOTDIR, f"{run_dir} is {what}; the project writes only into "
+                      "run directories it made (remove or rename it)")  # fmt: skip
+    run_dir.mkdir(parents=True, exist_ok=True)
+    marker = run_dir / RUN_MARKER
+    if not marker.is_file():
+        atomic_write_text(marker, f"{run_dir.name}\n")
 
 
 @dataclass(frozen=True)
@@ -103,6 +123,7 @@ def result_row(
 def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.RunResult) -> dict:
     """One file per sink in ``run_dir``, each written atomically; ``{file name: bytes}``, and
     under ``FORMAT_KEY`` what they are (:func:`pipeline.sinks.files_stamp`)."""
+    make_run_dir(run_dir)
     record = RunRecord(spec.run_id, spec.study, spec.run, case.system, result)
     sizes: dict[str, int | str] = {FORMAT_KEY: files_stamp(spec.sinks, spec.sample_dt_s)}
     for name in spec.sinks:
@@ -117,8 +138,37 @@ def write_trajectory_files(run_dir: Path, spec: RunSpec, case: Case, result: tl.
     return sizes
 
 
-def _simulate_all(task: Task) -> list[tuple[tl.RunResult | None, str, float]]:
-    """``(result, error message, compute time)`` of every run of the task, in order."""
+#: What a run can meet that is not its result but a circumstance of where and when it ran:
+#: its wall-clock budget (the machine's load, a runner setting), memory, an I/O error. A run
+#: that meets one is recorded with its cause and marked ``transient``: never served as its
+#: result, computed again by the next command.
+TRANSIENT = (OutOfWallTime, MemoryError, OSError)
+
+
+@dataclass
+class Outcome:
+    """What a worker got of one run: a result, or the message of what stopped it and whether
+    that is a circumstance (:data:`TRANSIENT`) rather than the run's own failure."""
+
+    result: tl.RunResult | None
+    error: str = ""
+    transient: bool = False
+    compute_s: float = math.nan
+
+
+def _failure(exc: Exception, compute_s: float) -> Outcome:
+    """The :class:`Outcome` of a run that raised ``exc``. An interruption of the command (a
+    signal turned into :class:`~pipeline.errors.Interrupted` in this process, as with
+    ``runner.backend=serial``) is no outcome at all: it goes on up."""
+    if isinstance(exc, Interrupted):
+        raise exc
+    if isinstance(exc, TRANSIENT):
+        return Outcome(None, f"environment: {type(exc).__name__}: {exc}", True, compute_s)
+    return Outcome(None, f"{type(exc).__name__}: {exc}", False, compute_s)
+
+
+def _simulate_all(task: Task) -> list[Outcome]:
+    """The :class:`Outcome` of every run of the task, in order."""
     out: list[Any] = [None] * len(task)
     groups: dict[tuple, list[int]] = {}
     for i, case in enumerate(task.cases):
@@ -135,22 +185,31 @@ def _simulate_all(task: Task) -> list[tuple[tl.RunResult | None, str, float]]:
         started = time.perf_counter()
         try:
             results = engine.simulate_batch(runs, options, task.sample_dt_s if trajectory else None)
-        except Exception:  # one bad run must not fail its neighbours: run them one by one
+        except OutOfWallTime as late:  # the others' results are there: only those are lost
+            results = late.results or [None] * len(members)
+            share = (time.perf_counter() - started) / len(members)
+            for i, result in zip(members, results, strict=True):
+                out[i] = Outcome(result, "", False, share) if result is not None else (
+                    _failure(late, share))  # fmt: skip
+            continue
+        except Exception as exc:  # one bad run must not fail its neighbours: run them one by one
+            if isinstance(exc, Interrupted):
+                raise
             for i in members:
                 out[i] = _one(task.cases[i], task.sample_dt_s if trajectory else None)
             continue
         share = (time.perf_counter() - started) / len(members)
         for i, result in zip(members, results, strict=True):
-            out[i] = (result, "", share)
+            out[i] = Outcome(result, "", False, share)
     return out
 
 
-def _one(case: Case, sample_dt_s: float | None) -> tuple[tl.RunResult | None, str, float]:
+def _one(case: Case, sample_dt_s: float | None) -> Outcome:
     started = time.perf_counter()
     try:
-        return case.simulate(sample_dt_s), "", time.perf_counter() - started
+        return Outcome(case.simulate(sample_dt_s), "", False, time.perf_counter() - started)
     except Exception as exc:
-        return None, f"{type(exc).__name__}: {exc}", time.perf_counter() - started
+        return _failure(exc, time.perf_counter() - started)
 
 
 def execute_task(task: Task) -> tuple[int, dict[str, list]]:
@@ -159,17 +218,36 @@ def execute_task(task: Task) -> tuple[int, dict[str, list]]:
         return _execute_task(task)
 
 
+def given_up(task: Task, reason: str) -> tuple[int, dict[str, list]]:
+    """The result columns of a task the executor gave up on (its worker died each time it ran
+    it): every run failed for the environment, ``transient`` (computed again next time)."""
+    outcomes = [Outcome(None, f"environment: {reason}", True) for _ in task.cases]
+    return task.number, _columns(task, outcomes, write_files=False)
+
+
+execute_task.given_up = given_up  # what an executor calls (pipeline.runner)
+
+
 def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
-    columns: dict[str, list] = {name: [] for name in (*RESULT_COLUMNS, *tl.METRIC_NAMES)}
     with wall_budget(task.max_run_s):
         outcomes = _simulate_all(task)
-    for i, (result, error, compute_s) in enumerate(outcomes):
-        transient, files = False, None
+    return task.number, _columns(task, outcomes)
+
+
+def _columns(task: Task, outcomes: list[Outcome], write_files: bool = True) -> dict[str, list]:
+    """The result columns of ``outcomes`` (the task's runs, in order); each run's trajectory
+    files written where asked."""
+    columns: dict[str, list] = {name: [] for name in (*RESULT_COLUMNS, *tl.METRIC_NAMES)}
+    for i, outcome in enumerate(outcomes):
+        result, transient, files, compute_s = (
+            outcome.result, outcome.transient, None, outcome.compute_s
+        )  # fmt: skip
         if result is None:
-            status, reason = tl.FAILED, error
+            status, reason = tl.FAILED, outcome.error
         else:
             status, reason = result.status, result.status_reason
-        if result is not None and task.trajectory[i] and result.trajectory is not None:
+        want = write_files and task.trajectory[i]
+        if result is not None and want and result.trajectory is not None:
             started = time.perf_counter()
             case = task.cases[i]
             spec = RunSpec(task.run_ids[i], task.study, case.run_config(), task.runs_dir,
@@ -180,6 +258,8 @@ def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
                 )
                 files = _json(sizes)
             except Exception as exc:  # a file not written is not the run's result: retried
+                if isinstance(exc, Interrupted):
+                    raise
                 status, transient = tl.FAILED, True
                 reason = f"environment: {type(exc).__name__}: {exc}"
             compute_s += time.perf_counter() - started
@@ -192,7 +272,7 @@ def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
         columns["compute_s"].append(compute_s)
         for name in tl.METRIC_NAMES:
             columns[name].append(metrics.get(name, math.nan))
-    return task.number, columns
+    return columns
 
 
 def _json(sizes: dict[str, int | str]) -> str:
@@ -215,5 +295,5 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         if want and result.trajectory is not None:
             write_trajectory_files(Path(spec.runs_dir) / spec.run_id, spec, case, result)
     except Exception as exc:
-        status, reason, result = tl.FAILED, f"{type(exc).__name__}: {exc}", None
+        status, reason, result = tl.FAILED, _failure(exc, math.nan).error, None
     return result_row(spec, status, reason, case, result, time.perf_counter() - started)

@@ -34,7 +34,13 @@ def temp_path(path: Path) -> Path:
 
 
 def is_temp(path: Path) -> bool:
-    return path.name.startswith(".") and path.name.endswith(TEMP_SUFFIX)
+    """A name :func:`temp_path` gives (``.NAME.<hex digits>.tmp``, 32 of them; earlier
+    versions used 8), and no other: a user's ``.notes.tmp`` is not the project's to remove."""
+    name = path.name
+    if not (name.startswith(".") and name.endswith(TEMP_SUFFIX)):
+        return False
+    target, _, random = name[1 : -len(TEMP_SUFFIX)].rpartition(".")
+    return bool(target) and 8 <= len(random) <= 32 and set(random) <= set("0123456789abcdef")
 
 
 @contextmanager
@@ -80,8 +86,10 @@ def remove_stale_temps(directory: Path) -> int:
     """
     removed = 0
     if Path(directory).is_dir():
+        # rglob does not descend into symbolic links to directories; a link itself is not
+        # a temporary file of ours.
         for stale in Path(directory).rglob(f".*{TEMP_SUFFIX}"):
-            if is_temp(stale):
+            if is_temp(stale) and not stale.is_symlink():
                 stale.unlink(missing_ok=True)
                 removed += 1
     return removed

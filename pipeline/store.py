@@ -7,6 +7,12 @@ ids as 64-bit integers, 8 bytes a run. ``metrics.parquet`` is written from the j
 streaming merge into plan order (:meth:`Journal.write_table`): a million runs never sit in
 memory at once. A part that cannot be read (truncated, empty, foreign) is set aside under
 ``.journal/damaged/`` with a one-line warning and its runs are recomputed.
+
+Which of two rows of a run is the later is decided by the parts' order, and that order is a
+sequence the journal assigns (``part-nSEQUENCE-....parquet``, one more than the largest, under
+the study's lock), never a clock: a part written while the clock ran ahead must not win over
+the parts written after it. Parts named by the clock (``part-YYYYMMDDTHHMMSS...``, written by
+earlier versions) are read as they always were, in name order, before every numbered one.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import datetime as dt
 import json
 import logging
 import os
+import re
 import uuid
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -143,6 +150,19 @@ def readable(path: Path) -> None:
             file.read_row_group(group)
 
 
+#: A part named by the journal's sequence: ``part-n<digits>-<anything>.parquet``.
+_NUMBERED = re.compile(r"^part-n(\d+)-")
+
+
+def part_order(path: Path) -> tuple[int, int, str]:
+    """The sort key of a journal part: clock-named parts (earlier versions) first, in name
+    order, then the numbered ones by their number."""
+    numbered = _NUMBERED.match(path.name)
+    if numbered is None:
+        return (0, 0, path.name)
+    return (1, int(numbered.group(1)), path.name)
+
+
 class Journal:
     """Finished runs of one study directory, as append-only Parquet parts."""
 
@@ -151,7 +171,16 @@ class Journal:
         self._schemas: dict[Path, pa.Schema] = {}
 
     def parts(self) -> list[Path]:
-        return sorted(self.dir.glob("part-*.parquet")) if self.dir.is_dir() else []
+        """The parts, earliest written first (:func:`part_order`)."""
+        if not self.dir.is_dir():
+            return []
+        return sorted(self.dir.glob("part-*.parquet"), key=part_order)
+
+    def _next_name(self, tag: str) -> Path:
+        """The name of a new part: one more than the largest number in use. Only one command
+        writes a study's journal at a time (the study's lock), so no other can take it."""
+        numbers = [part_order(p)[1] for p in self.parts() if part_order(p)[0] == 1]
+        return self.dir / f"part-n{max(numbers, default=0) + 1:012d}-{tag}.parquet"
 
     def check(self) -> list[str]:
         """Set aside every part that cannot be read as a journal part; one line each."""
@@ -228,8 +257,7 @@ class Journal:
         """Write ``table`` as a new part (fsynced, then published by a rename)."""
         if table.num_rows == 0:
             return None
-        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%f")
-        path = self.dir / f"part-{stamp}-{uuid.uuid4().hex[:8]}.parquet"
+        path = self._next_name(uuid.uuid4().hex[:8])
         write_table(path, table, {})
         self._schemas[path] = table.schema
         return path
@@ -354,8 +382,7 @@ class Journal:
         keep = np.zeros(len(everything), dtype=bool)
         keep[len(everything) - 1 - first_in_rev] = True
         schema = pa.unify_schemas([self._schema(p) for p in old], promote_options="permissive")
-        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%f")
-        target = self.dir / f"part-{stamp}-compact.parquet"
+        target = self._next_name("compact")
         offset = 0
         with atomic_parquet(target, schema) as writer:
             for part, k in zip(old, keys, strict=True):

@@ -34,12 +34,20 @@ import tetherlift as tl
 from .config import ConfigError, build_case, run_config_of
 from .config import run_id as model_run_id
 from .errors import Interrupted, first_line
-from .execute import Task, execute_task
-from .files import remove_stale_temps
+from .execute import RUN_MARKER, Task, execute_task
+from .files import is_temp, remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable, run_keys
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import FORMAT_KEY, SINKS, files_stamp, is_whole_file, sink_files, written_by
+from .sinks import (
+    FORMAT_FILE,
+    FORMAT_KEY,
+    SINKS,
+    files_stamp,
+    is_whole_file,
+    sink_files,
+    written_by,
+)
 from .store import (
     DoneIndex,
     Journal,
@@ -434,6 +442,9 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
                 exc.exit_status - 128,
             ) from None
         status = read_table(plan.table_path, columns=["status"]).column(0)
+    # This command's runs, the plan's (the table's first rows): an accumulated table also
+    # holds earlier commands' runs, whose failures are not this command's.
+    status = status.slice(0, len(plan.keys))
     failed = int(text_equals(status, "failed").sum())
     stats = {
         "study": plan.name,
@@ -549,20 +560,67 @@ def _this_models_runs(journal: Journal, keys: np.ndarray) -> np.ndarray:
     return keys[np.isin(keys, np.fromiter(kept, dtype=np.uint64, count=len(kept)))]
 
 
+def _is_run_id(name: str) -> bool:
+    return len(name) == 16 and set(name) <= set("0123456789abcdef")
+
+
+def _own_files(run_dir: Path) -> set[str] | None:
+    """The names of the project's own files a directory may hold, if it is a run directory the
+    project made (its marker), or one an earlier version made (nothing in it but the project's
+    files); else None."""
+    own = {*sink_files(list(SINKS)), FORMAT_FILE, RUN_MARKER}
+    with os.scandir(run_dir) as entries:
+        names = [entry.name for entry in entries]
+    if RUN_MARKER in names or all(n in own or is_temp(Path(n)) for n in names):
+        return own
+    return None
+
+
 def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
-    """Run directories of runs the journal never received (a killed worker's) go."""
-    if not plan.runs_dir.is_dir():
+    """Run directories of runs the journal never received (a killed worker's) go: only the
+    project's own (:func:`_own_files`), and in them only its files, never through a symbolic
+    link. Anything else under ``runs/`` is left where it is and named in one warning line."""
+    runs_dir = plan.runs_dir
+    if runs_dir.is_symlink() or not runs_dir.is_dir():
+        if runs_dir.is_symlink():
+            log.warning("study %s: %s is a symbolic link; nothing under it is cleaned up",
+                        plan.name, runs_dir)  # fmt: skip
         return
     index = journal.index()
-    for run_dir in plan.runs_dir.iterdir():
-        try:
-            key = int(run_dir.name, 16)
-        except ValueError:
+    unexpected: list[str] = []
+    with os.scandir(runs_dir) as entries:
+        entries = sorted(entries, key=lambda e: e.name)
+    for entry in entries:
+        if entry.is_symlink():
+            unexpected.append(f"{entry.name} (a symbolic link)")
             continue
-        if index.lookup(np.array([key], dtype=np.uint64))[0] < 0:
-            for path in run_dir.iterdir():
-                path.unlink(missing_ok=True)
+        if not (_is_run_id(entry.name) and entry.is_dir(follow_symlinks=False)):
+            unexpected.append(entry.name)
+            continue
+        if index.lookup(np.array([int(entry.name, 16)], dtype=np.uint64))[0] >= 0:
+            continue  # a journaled run's: kept
+        run_dir = runs_dir / entry.name
+        own = _own_files(run_dir)
+        if own is None:
+            unexpected.append(f"{entry.name}/ (not a run directory of the project)")
+            continue
+        left = []
+        with os.scandir(run_dir) as inside:
+            for item in inside:
+                mine = item.name in own or is_temp(Path(item.name))
+                if mine and item.is_file(follow_symlinks=False):
+                    os.unlink(run_dir / item.name)
+                else:
+                    left.append(item.name)
+        if left:
+            unexpected.append(f"{entry.name}/ (holds {', '.join(sorted(left))})")
+        else:
             run_dir.rmdir()
+    if unexpected:
+        log.warning(
+            "study %s: left alone in %s what the project did not write: %s",
+            plan.name, runs_dir, "; ".join(unexpected),
+        )  # fmt: skip
 
 
 def extrema_run_ids(plan: StudyPlan) -> list[str]:

@@ -10,6 +10,7 @@ scheme) and the wait at full length until the release, and returns a
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import math
 import time
 from collections.abc import Iterator
@@ -104,28 +105,46 @@ def non_finite(phase: str, tau: float, n: float) -> str:
     )
 
 
-#: Wall-clock seconds one run may take (None: no limit); set by :func:`wall_budget`.
-_WALL_BUDGET_S: float | None = None
+#: Wall-clock seconds one run may take (None: no limit); set by :func:`wall_budget`. A context
+#: variable, not a global: two threads of one process (a Dask worker's) each have their own.
+_WALL_BUDGET_S: contextvars.ContextVar[float | None] = contextvars.ContextVar(
+    "tetherlift_wall_budget_s", default=None
+)
 #: Steps an engine takes between two looks at the clock.
 STEPS_BETWEEN_CHECKS = 20_000
 
 
+class OutOfWallTime(RuntimeError):
+    """A run went over its wall-clock budget (:func:`wall_budget`).
+
+    How long a run takes depends on the machine, its load and a runner setting, not on the
+    run: this is a circumstance, never the run's result. Engines raise it instead of
+    returning a failed result, so that no cache can keep it. An engine that integrates many
+    runs at once (``simulate_batch``) finishes the others and raises it with ``results``:
+    every run's result, ``None`` for those out of time.
+    """
+
+    def __init__(self, message: str, results: list | None = None) -> None:
+        super().__init__(message)
+        self.results = results
+
+
 @contextlib.contextmanager
 def wall_budget(seconds: float | None) -> Iterator[None]:
-    """Within, a run that takes longer than ``seconds`` of wall time ends ``failed`` (a
-    runaway, e.g. a deployment at 1 mm/s, instead of a hang). Engines look at the clock every
+    """Within, a run that takes longer than ``seconds`` of wall time raises
+    :class:`OutOfWallTime` (a runaway, instead of a hang). Engines look at the clock every
     :data:`STEPS_BETWEEN_CHECKS` steps, so the check costs nothing on a normal run."""
-    global _WALL_BUDGET_S
-    previous, _WALL_BUDGET_S = _WALL_BUDGET_S, seconds
+    token = _WALL_BUDGET_S.set(seconds)
     try:
         yield
     finally:
-        _WALL_BUDGET_S = previous
+        _WALL_BUDGET_S.reset(token)
 
 
 def out_of_time(started: float) -> str | None:
-    """The failure message of a run started at ``started`` (``time.monotonic()``) that is
-    over its wall-clock budget, or None."""
-    if _WALL_BUDGET_S is not None and time.monotonic() - started > _WALL_BUDGET_S:
-        return f"over the wall-clock budget of {_WALL_BUDGET_S:g} s per run (runner.max_run_s)"
+    """The message of a run started at ``started`` (``time.monotonic()``) that is over its
+    wall-clock budget, or None."""
+    budget = _WALL_BUDGET_S.get()
+    if budget is not None and time.monotonic() - started > budget:
+        return f"over the wall-clock budget of {budget:g} s per run (runner.max_run_s)"
     return None

@@ -52,7 +52,14 @@ from ..result import (
 )
 from ..result import trajectory_from_states as _trajectory
 from ..tension import TaylorPieces
-from .base import STEPS_BETWEEN_CHECKS, Setup, non_finite, out_of_time, prepare
+from .base import (
+    STEPS_BETWEEN_CHECKS,
+    OutOfWallTime,
+    Setup,
+    non_finite,
+    out_of_time,
+    prepare,
+)
 from .heyoka_engine import (
     Crossings,
     HeyokaOptions,
@@ -134,14 +141,15 @@ def _batch_integrator(law: LengthLaw | None, tol: float, width: int):
 class _Run:
     """One run's bookkeeping on its way through the lanes."""
 
-    __slots__ = ("failed", "grid", "index", "orbit", "piece", "samples", "setup", "started",
-                 "steps", "system", "wait", "y_dep")  # fmt: skip
+    __slots__ = ("failed", "grid", "index", "late", "orbit", "piece", "samples", "setup",
+                 "started", "steps", "system", "wait", "y_dep")  # fmt: skip
 
     def __init__(self, index: int, system: TetherSystem, orbit: InitialOrbit, setup: Setup):
         self.index, self.system, self.orbit, self.setup = index, system, orbit, setup
         self.steps = 0
         self.started = monotonic()  # reset when the run enters its lanes
         self.failed: str | None = None
+        self.late = False  # failed on the wall clock: no result (OutOfWallTime)
         self.y_dep: np.ndarray = setup.y0
         self.wait = Wait()  # the crossings and the release
         self.piece = -1  # the piece of the tension's table being integrated
@@ -195,12 +203,17 @@ class HeyokaBatchEngine:
         coefficients until the end (about 0.25 MB a run), so memory stays flat however many
         runs are given; more at once would not fill the lanes better.
         """
-        out: list[RunResult] = []
+        out: list[RunResult | None] = []
+        late: list[str] = []
         for start in range(0, len(runs), RUNS_AT_ONCE):
-            out += self._simulate_batch(runs[start : start + RUNS_AT_ONCE], options, sample_dt_s)
+            out += self._simulate_batch(
+                runs[start : start + RUNS_AT_ONCE], options, sample_dt_s, late
+            )
+        if late:  # no result for them, and the others' kept
+            raise OutOfWallTime(late[0], results=out)
         return out
 
-    def _simulate_batch(self, runs, options, sample_dt_s) -> list[RunResult]:
+    def _simulate_batch(self, runs, options, sample_dt_s, late: list[str]) -> list:
         width = lanes()
         states = []
         steps_of = TaylorPieces(COMPILED_TENSION)  # every step, for the tension
@@ -234,6 +247,7 @@ class HeyokaBatchEngine:
         if waiting:
             ta = _batch_integrator(None, options.tol, width)
             _wait(ta, waiting, options, width, steps_of)
+        late += [run.failed for run in states if run.late]
         return _results(states, runs, self.name, steps_of.tension())
 
 
@@ -312,10 +326,14 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
                 run.steps += steps
                 if not finite[lane]:
                     run.failed = non_finite("deployment", time[lane], run.setup.n)
+                elif time[lane] == targets[lane]:
+                    pass  # at its segment's end (heyoka reports step_limit for every lane of
+                    # a call that ran out of steps, those done with it included)
                 elif outcome == hy.taylor_outcome.step_limit and run.steps >= options.max_steps:
                     run.failed = f"deployment: more than {options.max_steps} steps"
                 elif outcome == hy.taylor_outcome.step_limit and out_of_time(run.started):
                     run.failed = f"deployment: {out_of_time(run.started)}"
+                    run.late = True
                 elif outcome == hy.taylor_outcome.step_limit:
                     again = True  # the call's share of steps ran out, not this run's budget
                 elif outcome != hy.taylor_outcome.time_limit:
@@ -444,6 +462,7 @@ def _wait(ta, queue: list[_Run], options, width: int, steps_of) -> None:
                     run.failed = f"post-deployment: more than {options.max_steps} steps"
                 elif late[lane]:
                     run.failed = f"post-deployment: {out_of_time(run.started)}"
+                    run.late = True
                 elif outcome not in success:
                     run.failed = f"post-deployment: heyoka stopped with {outcome!r}"
                 elif time[lane] < stop[lane]:
@@ -549,6 +568,9 @@ def _results(states: list[_Run], runs, engine: str, tensions) -> list[RunResult]
             "rhs_evaluations": run.steps,
             "engine": engine,
         }
+        if run.late:
+            out.append(None)  # over the wall clock: no result (OutOfWallTime)
+            continue
         if not run.active:
             out.append(RunResult(status=FAILED, status_reason=run.failed, **common))
             continue

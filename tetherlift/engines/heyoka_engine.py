@@ -50,7 +50,7 @@ from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, te
 from ..result import trajectory_from_states as _trajectory
 from ..tension import TaylorPieces
 from ..validation import check_fields, param
-from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
+from .base import STEPS_BETWEEN_CHECKS, OutOfWallTime, non_finite, out_of_time, prepare
 from .heyoka_tension import COMPILED_TENSION
 
 
@@ -120,14 +120,6 @@ class Wait:
 
     def reason(self, alpha_dep_rad: float) -> str:
         return no_release_reason(self.inverted_backward, self.upright_backward, alpha_dep_rad)
-
-
-class _OutOfTime(RuntimeError):
-    """The run is over its wall-clock budget (message, steps taken in the last call)."""
-
-    def __init__(self, message: str, steps: int) -> None:
-        super().__init__(message)
-        self.steps = steps
 
 
 def _dense(ta, tau: float) -> np.ndarray:
@@ -307,9 +299,16 @@ class HeyokaEngine:
             budget = max(options.max_steps - steps, 1)
             piece = steps_of.add_piece(run, law, parameters)
 
+            taken_here = [0]
+
             def callback(ta) -> bool:
                 h = float(ta.last_h)
                 steps_of.add_step(piece, float(ta.time) - h, h, ta.tc.copy())
+                taken_here[0] += 1
+                if dense and taken_here[0] % STEPS_BETWEEN_CHECKS == 0:  # one call: look here
+                    late = out_of_time(started)
+                    if late:
+                        raise OutOfWallTime(late)
                 return True if after_step is None else after_step(ta)
 
             if not dense:
@@ -322,8 +321,9 @@ class HeyokaEngine:
                     taken += out[3]
                     if out[0] != hy.taylor_outcome.step_limit or taken >= budget:
                         break
-                    if out_of_time(started):
-                        raise _OutOfTime(out_of_time(started), taken)
+                    late = out_of_time(started)
+                    if late:
+                        raise OutOfWallTime(late)
                 outcome = out[0]
             else:
                 inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
@@ -377,9 +377,8 @@ class HeyokaEngine:
                 ta.pars[:] = [*parameters, *tail]
                 try:
                     outcome, nsteps = propagate(ta, tau0, tau_end, scheme.law, parameters)
-                except _OutOfTime as late:
-                    steps += late.steps
-                    return finish(FAILED, f"deployment: {late}")
+                except OutOfWallTime as late:
+                    raise OutOfWallTime(f"deployment: {late}") from None
                 steps += nsteps
                 if not np.all(np.isfinite(ta.state)):
                     return finish(FAILED, non_finite("deployment", float(ta.time), s.n))
@@ -412,9 +411,8 @@ class HeyokaEngine:
         tb.reset_cooldowns()
         try:
             outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, None, (), after_step, wait)
-        except _OutOfTime as late:
-            steps += late.steps
-            return finish(FAILED, f"post-deployment: {late}")
+        except OutOfWallTime as late:
+            raise OutOfWallTime(f"post-deployment: {late}") from None
         steps += nsteps
         if wait.release_tau is not None:
             values = release_metrics(wait.release_state, wait.release_tau / s.n, system, orbit)

@@ -32,7 +32,14 @@ from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, te
 from ..result import trajectory_from_states as _trajectory
 from ..tension import Piece, fixed_kinematics, instant_piece, law_kinematics, run_tension
 from ..validation import check_fields, param
-from .base import STEPS_BETWEEN_CHECKS, Setup, non_finite, out_of_time, prepare
+from .base import (
+    STEPS_BETWEEN_CHECKS,
+    OutOfWallTime,
+    Setup,
+    non_finite,
+    out_of_time,
+    prepare,
+)
 
 METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 
@@ -91,7 +98,7 @@ class _Counter:
         if self.calls % STEPS_BETWEEN_CHECKS == 0:
             late = out_of_time(self.started)
             if late:
-                raise EvaluationBudgetExceeded(late)
+                raise OutOfWallTime(late)
 
 
 def deployment_rhs(system: TetherSystem, orbit: InitialOrbit, law: LengthLaw, parameters):
@@ -216,6 +223,8 @@ class ScipyEngine:
             try:
                 with np.errstate(all="ignore"):
                     sol = solve_ivp(rhs, (tau0, tau_end), y, **ivp)
+            except OutOfWallTime as late:
+                raise OutOfWallTime(f"deployment: {late}") from None
             except NonFiniteState as exc:
                 return finish(FAILED, non_finite("deployment", exc.tau, s.n))
             except errors as exc:
@@ -245,6 +254,8 @@ class ScipyEngine:
             try:
                 with np.errstate(all="ignore"):
                     sol = solve_ivp(rhs, (tau_start, s.tau_stop), y, events=events, **ivp)
+            except OutOfWallTime as late:
+                raise OutOfWallTime(f"post-deployment: {late}") from None
             except NonFiniteState as exc:
                 return finish(FAILED, non_finite("post-deployment", exc.tau, s.n))
             except errors as exc:
