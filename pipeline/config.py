@@ -8,8 +8,10 @@ Three sections are a choice among types, selected by one key: ``deployment.schem
 
 A *run config* is the canonical nested dict of the sections that apply to a run (a prescribed
 release needs no deployment, attitude or integrator), every value of its declared type. Its
-hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id; paths, runner
-and output settings are not part of it.
+hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id: every key of
+the run sections is in it. What else a composed config holds is declared outside the result
+(:data:`OUTSIDE_RESULT`, with the reason); ``tests/test_run_id.py`` changes every key of both
+kinds and checks that the id changes, or that the numbers do not.
 """
 
 from __future__ import annotations
@@ -104,8 +106,26 @@ SECTIONS: dict[str, Section] = {
         ),
     )
 }  # fmt: skip
-#: Sections a prescribed release does not use.
+#: Sections a prescribed release does not use (outside its result: none is in its id).
 SIMULATION_ONLY = ("deployment", "initial", "integrator")
+
+#: The sections of a composed config that are not run sections, and why no key of theirs is
+#: in a run id: none changes a run's numbers.
+OUTSIDE_RESULT: dict[str, str] = {
+    "outputs": "which runs keep trajectory files and how they are sampled and written: the "
+    "metrics are computed the same with or without them",
+    "runner": "where and how the runs are executed (backend, workers, runs per task) and the "
+    "wall-clock budget, a circumstance, never a result (pipeline.execute.TRANSIENT)",
+    "paths": "where the data and the reports go",
+    "study": "which runs a study makes (its sweep sets run keys, which are in the ids) and "
+    "how it keeps and checks them",
+}
+#: Environment variables the computation reads, and why none changes a result.
+OUTSIDE_RESULT_ENV: dict[str, str] = {
+    "TETHERLIFT_LANES": "runs per batch integrator: each lane is an integration of its own "
+    "(one lane is scalar code, with other last bits: the engine's version says so, so the id)",
+    "TETHERLIFT_CACHE": "where compiled integrators are kept, keyed by their code",
+}
 
 
 def _build(section: Section, given: Any) -> Any:

@@ -174,7 +174,11 @@ class HeyokaBatchEngine:
     def version(self) -> str:
         from importlib.metadata import version
 
-        return f"heyoka {version('heyoka')} batch"
+        # One lane is compiled as scalar code, with the scalar libm: its numbers differ from
+        # the vector code's in the last bits (2 to 16 lanes give the same bits), so it is
+        # another model.
+        scalar = " scalar" if lanes() == 1 else ""
+        return f"heyoka {version('heyoka')} batch{scalar}"
 
     def simulate(
         self,
