@@ -446,8 +446,16 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
     e = row.get("orbit.eccentricity", 0.0)
     period_s = tl.InitialOrbit(float(row["orbit.perigee_radius_km"]), float(e or 0.0)).period_s
     t_s = float(row["release_time_s"])
+    head = f"run {rid}: released"
+    if tl.REENTRY in reason.split("; "):
+        head += (
+            f", but the payload falls back to the Earth: its new orbit's perigee radius, "
+            f"{row['perigee_radius_after_km']:,.1f} km, is below the Earth's surface "
+            f"({tl.EARTH_EQUATORIAL_RADIUS_KM:,.1f} km); the gains below are of an orbit it "
+            "never completes"
+        )
     lines = [
-        f"run {rid}: released",
+        head,
         f"  pitch rate at release delta  {row['delta']:.4f} n (units of the mean motion)",
         f"  apogee gain                  {row['apogee_gain_km']:,.1f} km (Ra2 - Ra, Eq. 12)",
         f"  semimajor-axis gain          {row['semimajor_axis_gain_km']:,.1f} km",

@@ -240,15 +240,28 @@ def build_case(tree: Mapping[str, Any]) -> Case:
             raise ConfigError(f"missing section {name}")
         built[name] = _build(section, tree[name])
     if not simulated:
-        return Case(built["system"], built["orbit"], release)
-    return Case(
-        built["system"],
-        built["orbit"],
-        release,
-        attitude=built["initial"],
-        scheme=built["deployment"],
-        options=built["integrator"],
-    )
+        case = Case(built["system"], built["orbit"], release)
+    else:
+        case = Case(
+            built["system"],
+            built["orbit"],
+            release,
+            attitude=built["initial"],
+            scheme=built["deployment"],
+            options=built["integrator"],
+        )
+    check_case(case.system, case.orbit, case.release, case.attitude, case.scheme)
+    return case
+
+
+def check_case(system: Any, orbit: Any, release: Any, attitude: Any, scheme: Any) -> None:
+    """The bounds physics implies on the run as a whole (:func:`tetherlift.check_run`: the
+    tether under the orbit, a spin that keeps the payload in orbit, a deployment that ends
+    in bounded time); a ConfigError naming the keys."""
+    try:
+        tl.check_run(system, orbit, attitude, scheme, release)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def run_id(case: Case) -> str:
@@ -295,6 +308,7 @@ class CaseBuilder:
         self._sections: dict[tuple, tuple[Any, bytes, dict[str, Any]]] = {}
         self._fingerprints: dict[tuple, bytes] = {}
         self._derived: dict[tuple, tuple[tuple, dict[str, float]]] = {}
+        self._checked: dict[tuple, tuple] = {}
 
     def section(self, name: str, base: Mapping[str, Any], overrides: tuple) -> tuple:
         """``(object, JSON fragment, flat columns)`` of section ``name``."""
@@ -345,6 +359,7 @@ class CaseBuilder:
         else:
             case = Case(parts["system"][0], parts["orbit"][0], release)
             used = sorted(n for n in SECTIONS if n not in SIMULATION_ONLY)
+        self.check(case.system, case.orbit, case.release, case.attitude, case.scheme)
         fp = self.fingerprint(case)
         text = b'{"model":"' + fp + b'","run":{' + b",".join(parts[n][1] for n in used) + b"}}"
         return case, hashlib.sha256(text).hexdigest()[:16]
@@ -362,6 +377,38 @@ class CaseBuilder:
         if fp is None:
             fp = self._fingerprints[key] = model_fingerprint(engine, scheme_type).encode()
         return fp
+
+    def check(self, system: Any, orbit: Any, release: Any, attitude: Any, scheme: Any) -> None:
+        """:func:`check_case`, once per combination of section objects (kept alive, as in
+        :meth:`derived`)."""
+        objects = (system, orbit, release, attitude, scheme)
+        key = tuple(map(id, objects))
+        if key in self._checked:
+            return
+        check_case(*objects)
+        if len(self._checked) >= self.LIMIT:
+            self._checked.clear()
+        self._checked[key] = objects
+
+    def check_runs(self, parts: Mapping[str, tuple[list, Any]]) -> None:
+        """:meth:`check` every distinct combination of sections among a chunk's runs
+        (``parts``: section name -> (the distinct values, each run's index into them), as the
+        planner holds them; a value is ``(object, ...)``)."""
+        import numpy as np
+
+        names = ("system", "orbit", "release", "initial", "deployment")
+        present = [n for n in names if n in parts]
+        if not present:
+            return
+        codes = np.stack([np.asarray(parts[n][1]).reshape(-1) for n in present])
+        for combo in np.unique(codes, axis=1).T.tolist():
+            objects = dict.fromkeys(names)
+            objects.update({n: parts[n][0][i][0] for n, i in zip(present, combo, strict=True)})
+            release = objects["release"]
+            simulated = isinstance(release, tl.SimulatedRelease)
+            self.check(objects["system"], objects["orbit"], release,
+                       objects["initial"] if simulated else None,
+                       objects["deployment"] if simulated else None)  # fmt: skip
 
     def derived(self, case: Case) -> dict[str, float]:
         """:meth:`Case.derived`, cached by the scheme, system and orbit objects.

@@ -68,6 +68,9 @@ STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123
 MAX_RUNS = 5_000_000
 #: Default ``outputs.max_samples``: samples a trajectory may hold.
 MAX_SAMPLES = 200_000
+#: The largest ``outputs.max_samples``: a run's trajectory is held in memory (12 columns of
+#: doubles, and the sinks' copies), so its length is bounded whatever the setting.
+MAX_SAMPLES_LIMIT = 2_000_000
 #: Finished runs are journaled at least this often, s (what a kill can lose).
 JOURNAL_EVERY_S = 1.0
 #: Work per task: runs without trajectories are cheap, with trajectories ~15 ms each.
@@ -204,6 +207,11 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     if isinstance(dt_s, bool) or not isinstance(dt_s, int | float) or not dt_s > 0:
         raise ConfigError(f"outputs.sample_dt_s must be > 0, got {dt_s!r}")
     max_samples = _count("outputs.max_samples", outputs.get("max_samples", MAX_SAMPLES))
+    if max_samples > MAX_SAMPLES_LIMIT:
+        raise ConfigError(
+            f"outputs.max_samples={max_samples:,} is more than {MAX_SAMPLES_LIMIT:,}: a "
+            "trajectory is held in memory whole; sample more coarsely (outputs.sample_dt_s)"
+        )
     sinks = outputs.get("sinks")
     if not isinstance(sinks, list | tuple) or not all(isinstance(n, str) for n in sinks):
         raise ConfigError(f"outputs.sinks must be a list of sink names, got {sinks!r}")

@@ -115,8 +115,9 @@ def test_step_budget_fails_the_run(circular_system):
 
 @pytest.mark.parametrize("engine", list(tl.ENGINES))
 def test_an_overflow_is_a_failure_not_a_verdict(engine):
-    """Masses at the edge of the float range: the state overflows; the run must say so."""
-    system = tl.TetherSystem(1e308, 1.0, 0.0, 10.0, 100.0)
+    """A spin at the edge of the float range (the pipeline refuses it: tetherlift.bounds; the
+    engines take it): the state overflows; the run must say so."""
+    system = tl.TetherSystem(86_000.0, 1.0, 0.0, 10.0, 100.0)
     result = tl.simulate(
         system, CIRCULAR, tl.InitialAttitude(pitch_rate=1e308), tl.Uniform(10.0), options(engine)
     )

@@ -556,19 +556,20 @@ def test_a_huge_sweep_is_refused_before_it_is_expanded(tmp_path, cli):
 
 
 def test_a_trajectory_too_long_to_keep_is_refused(tmp_path, cli):
-    out = cli("+study=single", "deployment.rate_mps=0.001", "paths.data=d", "paths.reports=r",
+    out = cli("+study=single", "deployment.rate_mps=0.02", "paths.data=d", "paths.reports=r",
               cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr
     assert "more than outputs.max_samples=200,000" in out.stderr
 
 
-@pytest.mark.parametrize(("integrator", "rate"), [("fast", "0.002"), ("reference", "0.02")])
-def test_a_runaway_run_fails_on_its_wall_clock_budget(tmp_path, cli, integrator, rate):
-    """Deploying at millimetres per second takes 10^5 orbits of steps: with a budget of
-    0.05 s a run, it ends failed with the reason, not in a hang."""
-    out = cli("+study=single", f"deployment.rate_mps={rate}", f"integrator={integrator}",
-              "outputs.trajectories=false", "runner.max_run_s=0.05", "paths.data=d",
-              "paths.reports=r", cwd=tmp_path)  # fmt: skip
+@pytest.mark.parametrize("integrator", ["fast", "reference"])
+def test_a_runaway_run_fails_on_its_wall_clock_budget(tmp_path, cli, integrator):
+    """A deployment of 800 orbits with the tether spinning fifty times an orbit takes
+    millions of steps: with a budget of 0.05 s a run, it ends failed with the reason, not in
+    a hang (failed for the environment: tests/test_transient.py shows it computed again)."""
+    out = cli("+study=single", "deployment.rate_mps=0.02", "initial.roll_rate=50",
+              f"integrator={integrator}", "outputs.trajectories=false", "runner.max_run_s=0.05",
+              "paths.data=d", "paths.reports=r", cwd=tmp_path)  # fmt: skip
     assert out.returncode == 3, out.stderr
     row = table(tmp_path, "single").iloc[-1]
     assert row["status"] == "failed"

@@ -16,6 +16,7 @@ Example
 ('released', 1104)
 """
 
+from .bounds import MAX_DEPLOYMENT_ORBITS, check_run
 from .closed_form import (
     eq26_apogee_radius_km,
     exponential_drift_threshold,
@@ -43,7 +44,13 @@ from .engines import ENGINES, HeyokaBatchOptions, HeyokaOptions, ScipyOptions
 from .engines.scipy_engine import equations_of_motion
 from .geometry import body_positions_km, conic_points_km, end_offsets_km
 from .orbit import OrbitElements, orbit_elements, payload_state
-from .params import MU_EARTH_KM3_S2, InitialAttitude, InitialOrbit, TetherSystem
+from .params import (
+    EARTH_EQUATORIAL_RADIUS_KM,
+    MU_EARTH_KM3_S2,
+    InitialAttitude,
+    InitialOrbit,
+    TetherSystem,
+)
 from .rate_profile import CUBIC_RATE, RateProfile
 from .release import (
     RELEASES,
@@ -58,6 +65,7 @@ from .result import (
     FLIPPED,
     METRIC_NAMES,
     NO_RELEASE,
+    REENTRY,
     RELEASED,
     SLACK,
     TIMEOUT,
@@ -73,14 +81,17 @@ __version__ = "0.2.0"
 
 __all__ = [
     "CUBIC_RATE",
+    "EARTH_EQUATORIAL_RADIUS_KM",
     "ENGINES",
     "EXPONENTIAL",
     "FAILED",
     "FLIPPED",
     "LINEAR",
+    "MAX_DEPLOYMENT_ORBITS",
     "METRIC_NAMES",
     "MU_EARTH_KM3_S2",
     "NO_RELEASE",
+    "REENTRY",
     "RELEASED",
     "RELEASES",
     "SCHEMES",
@@ -111,6 +122,7 @@ __all__ = [
     "Trajectory",
     "Uniform",
     "body_positions_km",
+    "check_run",
     "conic_points_km",
     "end_offsets_km",
     "energy",

@@ -16,6 +16,16 @@ from .validation import check_fields, param
 
 #: Earth's gravitational constant K, km^3/s^2.
 MU_EARTH_KM3_S2 = 398600.4418
+#: Earth's equatorial radius (WGS-84), km: no perigee of a run's orbit lies below it.
+EARTH_EQUATORIAL_RADIUS_KM = 6378.137
+#: Earth's mass (K / G), kg.
+EARTH_MASS_KG = 5.9722e24
+#: Radius of the Earth's Hill sphere, km: beyond it the Sun, not the Earth, holds an orbit,
+#: and a Keplerian orbit about the Earth alone means nothing.
+EARTH_HILL_RADIUS_KM = 1.5e6
+#: The model takes the Earth's pull alone (K): a system of more than this fraction of the
+#: Earth's mass would move the Earth.
+MAX_MASS_FRACTION_OF_EARTH = 1e-6
 
 
 @dataclass(frozen=True)
@@ -54,6 +64,14 @@ class TetherSystem:
             )
         if not math.isfinite(self.total_mass_kg):
             raise ValueError(f"system: the total mass overflows ({self.total_mass_kg!r} kg)")
+        limit = MAX_MASS_FRACTION_OF_EARTH * EARTH_MASS_KG
+        if self.total_mass_kg > limit:
+            raise ValueError(
+                f"system: the total mass, {self.total_mass_kg:.4g} kg (orbiter_mass_kg + "
+                f"payload_mass_kg + tether_mass_kg), is more than {limit:.4g} kg, a millionth "
+                "of the Earth's (tetherlift.params.MAX_MASS_FRACTION_OF_EARTH): the model "
+                "takes the Earth's pull alone"
+            )
 
     @property
     def total_mass_kg(self) -> float:
@@ -91,10 +109,32 @@ class InitialOrbit:
     section: ClassVar[str] = "orbit"
     perigee_radius_km: float = param(gt=0, doc="perigee radius from Earth's centre")
     eccentricity: float = param(0.0, ge=0, lt=1, doc="eccentricity e")
-    true_anomaly_deg: float = param(0.0, doc="true anomaly where the run starts (0: perigee)")
+    true_anomaly_deg: float = param(
+        0.0, ge=-360, le=360, doc="true anomaly where the run starts (0: perigee)"
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, self.section)
+        rp, e = self.perigee_radius_km, self.eccentricity
+        if not rp > EARTH_EQUATORIAL_RADIUS_KM:
+            raise ValueError(
+                f"orbit.perigee_radius_km={rp!r} is below the Earth's surface: a perigee radius "
+                f"is measured from the Earth's centre and must exceed its equatorial radius, "
+                f"{EARTH_EQUATORIAL_RADIUS_KM} km (tetherlift.params.EARTH_EQUATORIAL_RADIUS_KM)"
+            )
+        if not self.apogee_radius_km < EARTH_HILL_RADIUS_KM:
+            largest = math.floor(1e4 * (EARTH_HILL_RADIUS_KM - rp) / (EARTH_HILL_RADIUS_KM + rp))
+            hint = (
+                f"; the largest accepted orbit.eccentricity is {largest / 1e4:g}"
+                if largest > 0
+                else ""
+            )
+            raise ValueError(
+                f"orbit: the apogee radius, {self.apogee_radius_km:.4g} km (perigee_radius_km="
+                f"{rp!r}, eccentricity={e!r}), is beyond the Earth's Hill sphere, "
+                f"{EARTH_HILL_RADIUS_KM:.4g} km (tetherlift.params.EARTH_HILL_RADIUS_KM), where "
+                f"the Sun, not the Earth, holds an orbit{hint}"
+            )
 
     @property
     def semimajor_axis_km(self) -> float:
@@ -129,7 +169,7 @@ class InitialAttitude:
     """
 
     section: ClassVar[str] = "initial"
-    pitch_deg: float = param(0.0, doc="alpha_0, positive along the orbital motion")
+    pitch_deg: float = param(0.0, ge=-360, le=360, doc="alpha_0, positive along the orbital motion")
     roll_deg: float = param(0.0, gt=-90, lt=90, doc="gamma_0, out of the orbital plane")
     pitch_rate: float = param(0.0, doc="alpha_0', units of the mean motion n")
     roll_rate: float = param(0.0, doc="gamma_0', units of n")

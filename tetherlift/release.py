@@ -143,6 +143,7 @@ def release_metrics_of(y, release_time_s, *, a_km, n_rad_s, r2_km, apogee_km, pe
         "semimajor_axis_gain_km": el.semimajor_axis_km - a_km,
         "semimajor_axis_after_km": el.semimajor_axis_km,
         "apogee_radius_after_km": el.apogee_radius_km,
+        "perigee_radius_after_km": el.perigee_radius_km,
         "eccentricity_after": el.eccentricity,
         "inclination_change_deg": el.inclination_deg,
         "r2_km": r2_km,

@@ -10,7 +10,7 @@ import numpy as np
 
 from .deployment import DeploymentScheme, Span
 from .orbit import OrbitElements
-from .params import InitialOrbit, TetherSystem
+from .params import EARTH_EQUATORIAL_RADIUS_KM, InitialOrbit, TetherSystem
 from .tension import RunTension, tension_N
 
 
@@ -31,6 +31,10 @@ TIMEOUT = "timeout"  #: neither, within the wait
 #: Noted in ``status_reason`` (whatever the status) when the tension went negative while the
 #: tether was deployed or librating: the rigid-tether model no longer holds for that run.
 SLACK = "slack"
+#: Noted in ``status_reason`` of a released run whose new orbit's perigee is below the Earth's
+#: surface (``perigee_radius_after_km`` < :data:`~tetherlift.params.EARTH_EQUATORIAL_RADIUS_KM`):
+#: the conic is computed, but the payload falls back to the Earth before it completes it.
+REENTRY = "reentry"
 
 #: Names of the scalar metrics of a run, in the order of the Parquet columns.
 METRIC_NAMES = (
@@ -42,6 +46,7 @@ METRIC_NAMES = (
     "semimajor_axis_gain_km",
     "semimajor_axis_after_km",
     "apogee_radius_after_km",
+    "perigee_radius_after_km",
     "eccentricity_after",
     "inclination_change_deg",
     "r2_km",
@@ -97,6 +102,7 @@ class RunResult:
     semimajor_axis_gain_km: float = math.nan
     semimajor_axis_after_km: float = math.nan
     apogee_radius_after_km: float = math.nan
+    perigee_radius_after_km: float = math.nan
     eccentricity_after: float = math.nan
     inclination_change_deg: float = math.nan
     r2_km: float = math.nan
@@ -112,6 +118,12 @@ class RunResult:
     trajectory: Trajectory | None = field(default=None, repr=False)
     rhs_evaluations: int = 0  #: RHS calls (scipy) or Taylor steps (heyoka)
     engine: str = ""  #: the engine that computed the run ("" for a prescribed release)
+
+    def __post_init__(self) -> None:
+        below = self.perigee_radius_after_km < EARTH_EQUATORIAL_RADIUS_KM
+        if self.status == RELEASED and below and REENTRY not in self.status_reason.split("; "):
+            reason = f"{self.status_reason}; {REENTRY}" if self.status_reason else REENTRY
+            object.__setattr__(self, "status_reason", reason)  # one rule for every engine
 
     @property
     def released(self) -> bool:

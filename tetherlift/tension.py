@@ -512,9 +512,14 @@ class _StepBuffer:
     #: sums stay in the cache. A block holds ``LANE_STEPS // lanes`` records (at most 256).
     LANE_STEPS = 2048
 
-    def __init__(self, terms: int, lanes: int) -> None:
+    def __init__(
+        self, terms: int, lanes: int, before_growing: Callable[[], None] | None = None
+    ) -> None:
         self.terms, self.lanes, self.size = terms, lanes, 0
         self.records_per_block = max(self.LANE_STEPS // max(lanes, 8), 1)
+        #: Called when every block is full, before a new one is made (it may compact this
+        #: buffer: :meth:`TaylorPieces._before_growing`).
+        self._before_growing = before_growing
         self._tc: list[np.ndarray] = []  # (records, 8, terms, lanes) each
         self._pieces: list[np.ndarray] = []  # (records, lanes)
         self._times: list[np.ndarray] = []  # (records, 2, lanes): steps' starts, lengths
@@ -538,9 +543,12 @@ class _StepBuffer:
 
     def _record(self, piece, tc) -> np.ndarray:
         """A new record with ``piece`` and ``tc`` copied in; its (start, length) row, to fill."""
+        if self._records == len(self._tc) * self.records_per_block:  # every block full
+            if self._before_growing is not None:
+                self._before_growing()
+            if self._records == len(self._tc) * self.records_per_block:
+                self._new_block()
         block, i = divmod(self._records, self.records_per_block)
-        if i == 0:
-            self._new_block()
         self._tc[block][i] = tc
         self._pieces[block][i] = piece
         self._records += 1
@@ -557,6 +565,54 @@ class _StepBuffer:
         self._tc.append(tc)
         self._pieces.append(pieces)
         self._times.append(times)
+
+    @property
+    def nbytes(self) -> int:
+        """The memory its blocks hold, bytes."""
+        per_record = (8 * self.terms + 3) * self.lanes * 8
+        return len(self._tc) * self.records_per_block * per_record
+
+    def keep_only(self, flat: np.ndarray) -> None:
+        """Keep the steps ``flat`` (recording order, ascending) and drop every other, packed
+        ``lanes`` to a record in their order (a step's lane is where it is kept, nothing
+        more): the memory of the dropped steps is given back."""
+        flat = np.asarray(flat, dtype=np.int64)
+        record, lane = np.divmod(flat, self.lanes)
+        block, row = np.divmod(record, self.records_per_block)
+        tc = np.empty((flat.size, 8, self.terms))
+        piece, start, h = (np.empty(flat.size, dtype=t) for t in (np.int64, float, float))
+        for b in np.unique(block).tolist():
+            mine = np.flatnonzero(block == b)
+            r, j = row[mine], lane[mine]
+            tc[mine] = self._tc[b][r, :, :, j]
+            piece[mine] = self._pieces[b][r, j]
+            start[mine], h[mine] = self._times[b][r, 0, j], self._times[b][r, 1, j]
+        old = (list(self._tc), list(self._pieces), list(self._times))
+        for parts in (self._tc, self._pieces, self._times):
+            parts.clear()  # in place: the finalizer gives back what these lists hold
+        _give_back(self._shape, *old)
+        lanes, per_block = self.lanes, self.records_per_block * self.lanes
+        self._records = -(-flat.size // lanes)
+        self.size = self._records * lanes
+        for first in range(0, flat.size, per_block):
+            self._new_block()
+            part = slice(first, min(first + per_block, flat.size))
+            n = part.stop - part.start
+            records = -(-n // lanes)
+            padded = records * lanes
+            block_tc, block_pieces, block_times = self._tc[-1], self._pieces[-1], self._times[-1]
+            entries = np.zeros((padded, 8, self.terms))
+            entries[:n] = tc[part]
+            block_tc[:records] = entries.reshape(records, lanes, 8, self.terms).transpose(
+                0, 2, 3, 1
+            )
+            column = np.full(padded, -1, dtype=np.int64)  # padding: no step
+            column[:n] = piece[part]
+            block_pieces[:records] = column.reshape(records, lanes)
+            for which, values in ((0, start), (1, h)):
+                column = np.zeros(padded)
+                column[:n] = values[part]
+                block_times[:records, which] = column.reshape(records, lanes)
 
     def _column(self, parts: list[np.ndarray]) -> np.ndarray:
         if not parts:
@@ -618,7 +674,9 @@ class TaylorPieces:
     coefficients (heyoka's ``tc``: the state at ``start + dt`` is ``sum_k tc[:, k] dt^k``),
     a batch integrator's lanes all in one record, so the dense output of a whole task of
     runs is a few arrays and :meth:`tension` evaluates it at once, by the rule of
-    :func:`run_tension`.
+    :func:`run_tension`. Memory is bounded whatever the runs: a run is evaluated on chunks of
+    :data:`STEPS_PER_CHUNK` of its steps, and past :data:`MAX_RECORDED_BYTES` the complete
+    chunks are evaluated early and their steps dropped (the results do not depend on when).
     """
 
     def __init__(self, formula: TensionFormula = NUMPY_TENSION) -> None:
@@ -627,6 +685,11 @@ class TaylorPieces:
         self._pieces: list[list] = []  # [run, law or None, parameters, end]
         self._buffers: dict[tuple[int, int], _StepBuffer] = {}  # by (coefficients, lanes)
         self._stepped: set[int] = set()  # runs with a step recorded (scalar records only)
+        # Chunks of a run evaluated early (:meth:`_before_growing`) and their steps dropped:
+        self._consumed: dict[int, int] = {}  # run -> its steps dropped
+        self._chunks_done: dict[int, int] = {}  # run -> its chunks evaluated
+        self._partial: dict[int, tuple[float, float]] = {}  # run -> (least, greatest) so far
+        self._check_at = MAX_RECORDED_BYTES  # the memory at which to look again
 
     def add_run(self, system: TetherSystem, orbit: InitialOrbit) -> int:
         self._runs.append((system, orbit))
@@ -640,8 +703,20 @@ class TaylorPieces:
     def _buffer(self, tc: np.ndarray) -> _StepBuffer:
         shape = tc.shape[-2:]  # (order + 1, lanes)
         if shape not in self._buffers:
-            self._buffers[shape] = _StepBuffer(*shape)
+            self._buffers[shape] = _StepBuffer(*shape, before_growing=self._before_growing)
         return self._buffers[shape]
+
+    def _before_growing(self) -> None:
+        """A buffer is full: past :data:`MAX_RECORDED_BYTES`, evaluate every chunk of every
+        run that is complete (:func:`_chunks`) and keep only the steps still needed, so the
+        memory does not grow with the runs' length. Which chunks a run has depends on its
+        steps alone, not on when this happens: the results are the same."""
+        held = sum(b.nbytes for b in self._buffers.values())
+        if held < self._check_at:
+            return
+        _fold(self)
+        held = sum(b.nbytes for b in self._buffers.values())
+        self._check_at = max(MAX_RECORDED_BYTES, int(1.25 * held))
 
     def add_step(self, piece: int, start: float, h: float, tc: np.ndarray) -> None:
         """One step of one run: ``tc`` (8, order + 1), copied."""
@@ -689,7 +764,8 @@ class TaylorPieces:
         self._pieces[piece][3] = end
 
     def tension(self, points_per_step: int = POINTS_PER_STEP) -> list[RunTension]:
-        """Every run's :class:`RunTension`, in run order (the rule of :func:`run_tension`)."""
+        """Every run's :class:`RunTension`, in run order (the rule of :func:`run_tension`, on
+        each chunk of :data:`STEPS_PER_CHUNK` steps of a run: one, unless it is long)."""
         return _taylor_tension(self, points_per_step)
 
 
@@ -779,24 +855,129 @@ def _steps_of(table: TaylorPieces, run_of_piece: np.ndarray) -> _Steps:
     return _Steps(piece[kept], start[kept], h[kept], group[kept], flat[kept], buffers)
 
 
+#: A run's tension is evaluated on chunks of this many of its steps (the first chunk its first
+#: steps, each next one from the last step of the one before), and its extremes are the
+#: chunks' extremes: a run of fewer steps (every run of the paper's studies) is one chunk, as
+#: it always was; a longer one is evaluated chunk by chunk as it goes, its steps dropped,
+#: so that its memory does not grow with it.
+STEPS_PER_CHUNK = 1024
+#: The recorded steps of a :class:`TaylorPieces` may take this much memory (bytes) before the
+#: complete chunks are evaluated and their steps dropped (a step of one lane: about 1 kB).
+MAX_RECORDED_BYTES = 64 << 20
+
+
+class _Chunks(NamedTuple):
+    """The steps of some chunks, in order: run, chunk, time (``steps`` a selection of a
+    :class:`_Steps`, a step at a chunk's start repeated from the chunk before)."""
+
+    steps: _Steps
+    of_chunk: np.ndarray  # (S,): the chunk of each step, numbered 0.. in order
+    run: np.ndarray  # (G,): the run of each chunk
+    chunk: np.ndarray  # (G,): its number in its run
+    end: np.ndarray  # (S,): the end of each step's piece in its chunk (inf: goes on after)
+
+
+def _numbers(table: TaylorPieces, run: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each held step's number in its run (counting the steps dropped before), and its run's
+    count of steps so far (``run``: the steps' runs, sorted)."""
+    starts = _starts(run)
+    counts = np.diff(np.r_[starts, run.size])
+    consumed = np.array([table._consumed.get(r, 0) for r in run[starts].tolist()], dtype=np.int64)
+    index = np.arange(run.size) - np.repeat(starts, counts) + np.repeat(consumed, counts)
+    return index, np.repeat(consumed + counts, counts)
+
+
+def _chunks(
+    table: TaylorPieces, steps: _Steps, run_of_piece: np.ndarray, complete: bool
+) -> _Chunks:
+    """The chunks of the steps held (``steps``: sorted by :func:`_steps_of`): every chunk not
+    evaluated yet, or only those ``complete`` (a step after them recorded: the ends of their
+    pieces inside them are known)."""
+    size = STEPS_PER_CHUNK
+    run = run_of_piece[steps.piece]
+    index, total = _numbers(table, run)
+    repeated = np.flatnonzero(((index + 1) % size == 0) & (index + 1 < total))
+    pick = np.r_[np.arange(run.size), repeated]
+    chunk = np.r_[index // size, (index[repeated] + 1) // size]
+    done = np.array([table._chunks_done.get(r, 0) for r in run[pick].tolist()], dtype=np.int64)
+    keep = chunk >= done
+    if complete:
+        keep &= total[pick] >= (chunk + 1) * size + 1
+    pick, chunk = pick[keep], chunk[keep]
+    order = np.lexsort((pick, chunk, run[pick]))
+    pick, chunk = pick[order], chunk[order]
+    first = np.r_[True, (run[pick][1:] != run[pick][:-1]) | (chunk[1:] != chunk[:-1])]
+    first = first[: pick.size]  # none when nothing is picked
+    # Each piece's last step held (its number in its run): the piece's end is in the chunk
+    # that holds that step; in the chunks before, the piece goes on.
+    last = np.full(len(table._pieces), -1, dtype=np.int64)
+    np.maximum.at(last, steps.piece, index)
+    ends = np.array([p[3] for p in table._pieces], dtype=float)
+    piece = steps.piece[pick]
+    end = np.where(last[piece] < (chunk + 1) * size, ends[piece], math.inf)
+    chosen = _Steps(*(getattr(steps, f)[pick] for f in ("piece", "start", "h", "group", "flat")),
+                    steps.buffers)  # fmt: skip
+    return _Chunks(chosen, np.cumsum(first) - 1, run[pick][first], chunk[first], end)
+
+
 def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
     count = len(table._runs)
-    if not any(b.size for b in table._buffers.values()):
-        return [RunTension(math.nan, math.nan, math.nan)] * count
+    least, greatest = np.full(count, math.nan), np.full(count, math.nan)
+    at_end = np.full(count, math.nan)
+    for run, (low, high) in table._partial.items():
+        least[run], greatest[run] = low, high
+    if any(b.size for b in table._buffers.values()):
+        constants = _RunConstants(table)
+        steps = _steps_of(table, constants.run_of_piece)
+        if steps.piece.size:
+            chunks = _chunks(table, steps, constants.run_of_piece, complete=False)
+            low, high, end = _evaluate(constants, chunks, k)
+            np.fmin.at(least, chunks.run, low)
+            np.fmax.at(greatest, chunks.run, high)
+            last = np.r_[chunks.run[1:] != chunks.run[:-1], True]  # a run's last chunk
+            at_end[chunks.run[last]] = end[last]
+    return [RunTension(float(a), float(b), float(c))
+            for a, b, c in zip(least, greatest, at_end, strict=True)]  # fmt: skip
+
+
+def _fold(table: TaylorPieces) -> None:
+    """Evaluate every complete chunk not evaluated yet, keep its run's extremes, and drop the
+    steps no chunk needs any more (a run keeps the last step of its last chunk evaluated: the
+    next chunk starts there); every buffer is compacted to the steps it still needs."""
     constants = _RunConstants(table)
-    run_of_piece = constants.run_of_piece
-    end = np.array([p[3] for p in table._pieces], dtype=float)
-    steps = _steps_of(table, run_of_piece)
-    if steps.piece.size == 0:
-        return [RunTension(math.nan, math.nan, math.nan)] * count
+    steps = _steps_of(table, constants.run_of_piece)
+    run = constants.run_of_piece[steps.piece]
+    index, _ = _numbers(table, run)
+    if steps.piece.size:
+        chunks = _chunks(table, steps, constants.run_of_piece, complete=True)
+        if chunks.run.size:
+            low, high, _ = _evaluate(constants, chunks, POINTS_PER_STEP)
+            for r, chunk, a, b in zip(chunks.run.tolist(), chunks.chunk.tolist(),
+                                      low.tolist(), high.tolist(), strict=True):  # fmt: skip
+                was = table._partial.get(r, (math.nan, math.nan))
+                table._partial[r] = (float(np.fmin(was[0], a)), float(np.fmax(was[1], b)))
+                table._chunks_done[r] = max(table._chunks_done.get(r, 0), chunk + 1)
+                table._consumed[r] = table._chunks_done[r] * STEPS_PER_CHUNK - 1
+    kept_from = np.array([table._consumed.get(r, 0) for r in run.tolist()], dtype=np.int64)
+    needed = index >= kept_from
+    for g, buffer in enumerate(steps.buffers):
+        buffer.keep_only(np.sort(steps.flat[needed & (steps.group == g)]))
+
+
+def _evaluate(constants: _RunConstants, chunks: _Chunks, k: int):
+    """Each chunk's least and greatest tension and the deployer's at its last sample, (G,)
+    arrays each: :func:`run_tension`'s rule on the chunk's steps."""
+    steps, group, end = chunks.steps, chunks.of_chunk, chunks.end
+    count = chunks.run.size
     # Samples: k per step inside its piece, and each piece's end (in its last step).
     dt = steps.h[:, None] * (np.arange(k) / k)
     with np.errstate(invalid="ignore"):
-        valid = steps.start[:, None] + dt < end[steps.piece][:, None]
-    last = np.flatnonzero(np.r_[steps.piece[1:] != steps.piece[:-1], True])
-    last = last[np.isfinite(end[steps.piece[last]])]
+        valid = steps.start[:, None] + dt < end[:, None]
+    boundary = (steps.piece[1:] != steps.piece[:-1]) | (group[1:] != group[:-1])
+    last = np.flatnonzero(np.r_[boundary, True])
+    last = last[np.isfinite(end[last])]
     inner = steps.at(np.ascontiguousarray(dt.T))  # (6, k, S)
-    ends = steps.at((end[steps.piece[last]] - steps.start[last])[None], last)  # (6, 1, L)
+    ends = steps.at((end[last] - steps.start[last])[None], last)  # (6, 1, L)
     # Every sample in time order: a step's k points, then (the last step) the piece's end.
     slots = np.zeros((steps.piece.size, k + 1), dtype=bool)
     slots[:, :k] = valid
@@ -809,11 +990,13 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
     states = np.take(states.reshape(len(_TENSION_ROWS), -1), np.flatnonzero(slots), axis=1)
     times = np.empty((steps.piece.size, k + 1))
     times[:, :k] = steps.start[:, None] + dt
-    times[last, k] = end[steps.piece[last]]
+    times[last, k] = end[last]
     tau = times[slots]
     step = np.repeat(np.arange(steps.piece.size), k + 1)[slots.ravel()]
     piece = steps.piece[step]
-    run = run_of_piece[piece]
+    owner = group[step]  # the chunk of each sample
+    # A chunk's pieces, each its own stretch: no refinement window leaves one.
+    stretch = owner * len(constants.run_of_piece) + piece
     sampled = constants.tension(states, tau, piece)
 
     # A point near sample i lies in its step, or the previous or next step (samples are a
@@ -838,12 +1021,11 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
         local = constants.in_steps(near["coefficients"], index, dt, grid.ravel(), owners)
         return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
 
-    least, greatest = _extremes(tau, piece, run, sampled, evaluate, count)
+    least, greatest = _extremes(tau, stretch, owner, sampled, evaluate, count)
     at_end = np.full(count, math.nan)
-    ends = np.r_[run[1:] != run[:-1], True]
-    at_end[run[ends]] = sampled.deployer_N[ends]
-    return [RunTension(float(a), float(b), float(c))
-            for a, b, c in zip(least, greatest, at_end, strict=True)]  # fmt: skip
+    ends_of = np.r_[owner[1:] != owner[:-1], True]
+    at_end[owner[ends_of]] = sampled.deployer_N[ends_of]
+    return least, greatest, at_end
 
 
 class _RunConstants:

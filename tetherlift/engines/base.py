@@ -4,7 +4,8 @@ An engine integrates Eq. (2) for one run in two phases, deployment (segment by s
 scheme) and the wait at full length until the release, and returns a
 :class:`tetherlift.result.RunResult`. It is one class with a ``name``, an ``options_type``
 (a frozen dataclass: the engine's own numerical options, the ``integrator.*`` keys) and
-``simulate``; register it in :data:`tetherlift.engines.ENGINES`.
+``simulate``; register it in :data:`tetherlift.engines.ENGINES`. A run over its wall-clock
+budget (:func:`wall_budget`) raises :class:`OutOfWallTime`: that is not a result.
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ _WALL_BUDGET_S: contextvars.ContextVar[float | None] = contextvars.ContextVar(
     "tetherlift_wall_budget_s", default=None
 )
 #: Steps an engine takes between two looks at the clock.
-STEPS_BETWEEN_CHECKS = 20_000
+STEPS_BETWEEN_CHECKS = 1_000
 
 
 class OutOfWallTime(RuntimeError):

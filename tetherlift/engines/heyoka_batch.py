@@ -203,9 +203,13 @@ class HeyokaBatchEngine:
     ) -> list[RunResult]:
         """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order.
 
-        Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps every step's Taylor
-        coefficients until the end (about 0.25 MB a run), so memory stays flat however many
-        runs are given; more at once would not fill the lanes better.
+        Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps the steps' Taylor
+        coefficients (about 0.25 MB a run of the paper's; a long run's are evaluated chunk by
+        chunk as it goes, :class:`tetherlift.tension.TaylorPieces`), so memory stays flat
+        however many runs are given and however long they are; more at once would not fill
+        the lanes better. A run over its wall-clock budget raises
+        :class:`~tetherlift.engines.base.OutOfWallTime` once the others are done, with their
+        results (``None`` for those out of time).
         """
         out: list[RunResult | None] = []
         late: list[str] = []

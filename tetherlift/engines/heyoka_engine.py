@@ -61,6 +61,8 @@ class HeyokaOptions:
     ``tol`` is the Taylor integrator's tolerance (relative and absolute, on the dimensionless
     state); 1e-12 agrees with the reference engine at ``rtol = 1e-13`` to about 1e-12, and
     the loosest allowed, 1e-6, is within 10 m on the apogee gain (measured at 1 and 15 m/s).
+    ``max_steps`` bounds a run's time, not its memory: the record of its steps the tension
+    is found on is evaluated chunk by chunk (:data:`tetherlift.tension.STEPS_PER_CHUNK`).
     """
 
     section: ClassVar[str] = "integrator"

@@ -42,6 +42,8 @@ from .base import (
 )
 
 METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
+#: The largest ``integrator.max_rhs_evaluations``: it bounds a run's memory (the dense output).
+MAX_RHS_EVALUATIONS = 5_000_000
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,10 @@ class ScipyOptions:
     would not mean much: at ``rtol = 1e-6`` the apogee gain is within 0.1 m of the converged
     value (measured at 1 and 15 m/s), while ``rtol = 0.5`` returns a plausible but wrong
     orbit (815.6 km instead of 690.3 km).
+
+    SciPy keeps a run's whole dense output (the tension is found on it): about 120 bytes a
+    right-hand-side call (DOP853; measured at 0.45 and 1.0 million calls), so the budget
+    bounds a run's memory too, at most :data:`MAX_RHS_EVALUATIONS` (about 0.6 GB).
     """
 
     section: ClassVar[str] = "integrator"
@@ -62,7 +68,10 @@ class ScipyOptions:
     rtol: float = param(1e-10, ge=1e-14, le=1e-6, doc="relative tolerance")
     atol: float = param(1e-12, ge=1e-16, le=1e-6, doc="absolute tolerance")
     max_rhs_evaluations: int = param(
-        5_000_000, ge=1, le=10**10, doc="budget of right-hand-side calls; beyond it: failed"
+        5_000_000,
+        ge=1,
+        le=MAX_RHS_EVALUATIONS,
+        doc="budget of right-hand-side calls (and of memory); beyond it: failed",
     )
 
     def __post_init__(self) -> None:
