@@ -518,8 +518,11 @@ class _StepBuffer:
         self.terms, self.lanes, self.size = terms, lanes, 0
         self.records_per_block = max(self.LANE_STEPS // max(lanes, 8), 1)
         #: Called when every block is full, before a new one is made (it may compact this
-        #: buffer: :meth:`TaylorPieces._before_growing`).
-        self._before_growing = before_growing
+        #: buffer: :meth:`TaylorPieces._before_growing`). Held weakly: a buffer must not keep
+        #: its owner alive (a cycle waits for the collector, and its blocks with it).
+        self._before_growing = None if before_growing is None else weakref.WeakMethod(
+            before_growing
+        )  # fmt: skip
         self._tc: list[np.ndarray] = []  # (records, 8, terms, lanes) each
         self._pieces: list[np.ndarray] = []  # (records, lanes)
         self._times: list[np.ndarray] = []  # (records, 2, lanes): steps' starts, lengths
@@ -544,8 +547,9 @@ class _StepBuffer:
     def _record(self, piece, tc) -> np.ndarray:
         """A new record with ``piece`` and ``tc`` copied in; its (start, length) row, to fill."""
         if self._records == len(self._tc) * self.records_per_block:  # every block full
-            if self._before_growing is not None:
-                self._before_growing()
+            hook = None if self._before_growing is None else self._before_growing()
+            if hook is not None:
+                hook()
             if self._records == len(self._tc) * self.records_per_block:
                 self._new_block()
         block, i = divmod(self._records, self.records_per_block)

@@ -5,7 +5,8 @@
 backend: dask
 workers: null              # local cluster: worker processes (null = CPU count); with address: wait for this many (null = 1)
 batch_size: null           # runs per task; null = chosen from the sweep size and the worker count
-max_run_s: 600.0           # wall-clock budget of one run, s; beyond it the run is recorded as failed
+max_run_s: 600.0           # wall-clock budget of one run, s; beyond it the run fails for the
+                           # environment (not cached: the next command computes it again)
 address: null              # null = start a LocalCluster here; tcp://HOST:PORT (or a scheduler-file .json) = use that scheduler
 dashboard: false           # local cluster: serve the dashboard on :8787 (needs bokeh)
 retries: 3                 # retries of a task that raised; tasks of a lost worker are rescheduled by Dask
