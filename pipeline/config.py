@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import tetherlift as tl
+from tetherlift.bounds import check_deployment, check_orbiting
 from tetherlift.validation import Spec, field_specs
 
 from .errors import ConfigError
@@ -379,36 +380,58 @@ class CaseBuilder:
         return fp
 
     def check(self, system: Any, orbit: Any, release: Any, attitude: Any, scheme: Any) -> None:
-        """:func:`check_case`, once per combination of section objects (kept alive, as in
-        :meth:`derived`)."""
-        objects = (system, orbit, release, attitude, scheme)
-        key = tuple(map(id, objects))
+        """:func:`check_case`, each part once per combination of the section objects it
+        depends on (kept alive, as in :meth:`derived`)."""
+        self._once(check_orbiting, system, orbit, attitude, release)
+        if scheme is not None:
+            self._once(check_deployment, system, orbit, scheme)
+
+    def _once(self, check: Callable[..., None], *objects: Any) -> None:
+        key = (check, *map(id, objects))
         if key in self._checked:
             return
-        check_case(*objects)
+        try:
+            check(*objects)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         if len(self._checked) >= self.LIMIT:
             self._checked.clear()
         self._checked[key] = objects
 
     def check_runs(self, parts: Mapping[str, tuple[list, Any]]) -> None:
-        """:meth:`check` every distinct combination of sections among a chunk's runs
-        (``parts``: section name -> (the distinct values, each run's index into them), as the
-        planner holds them; a value is ``(object, ...)``)."""
+        """:meth:`check` the runs of a chunk (``parts``: section name -> (the distinct values,
+        each run's index into them), as the planner holds them; a value is ``(object,
+        ...)``): each check once per distinct combination of the sections it reads (a sweep
+        over rates checks each rate's deployment once, not once per roll angle)."""
         import numpy as np
 
-        names = ("system", "orbit", "release", "initial", "deployment")
-        present = [n for n in names if n in parts]
-        if not present:
-            return
-        codes = np.stack([np.asarray(parts[n][1]).reshape(-1) for n in present])
-        for combo in np.unique(codes, axis=1).T.tolist():
-            objects = dict.fromkeys(names)
-            objects.update({n: parts[n][0][i][0] for n, i in zip(present, combo, strict=True)})
-            release = objects["release"]
-            simulated = isinstance(release, tl.SimulatedRelease)
-            self.check(objects["system"], objects["orbit"], release,
-                       objects["initial"] if simulated else None,
-                       objects["deployment"] if simulated else None)  # fmt: skip
+        release = parts["release"]
+        simulated = np.array([isinstance(v[0], tl.SimulatedRelease) for v in release[0]])
+        runs_simulated = simulated[np.asarray(release[1]).reshape(-1)]
+        plans = (
+            (check_orbiting, ("system", "orbit", "initial", "release"), None),
+            (check_deployment, ("system", "orbit", "deployment"), runs_simulated),
+        )
+        for check, names, rows in plans:
+            if not all(n in parts for n in names if n not in ("initial",)):
+                continue
+            present = [n for n in names if n in parts]
+            sizes = [len(parts[n][0]) for n in present]
+            index = [np.asarray(parts[n][1]).reshape(-1) for n in present]
+            if rows is not None:
+                index = [i[rows] for i in index]
+            if not index[0].size:
+                continue
+            codes = np.unique(np.ravel_multi_index(index, sizes))
+            for combo in zip(*np.unravel_index(codes, sizes), strict=True):
+                chosen = {n: parts[n][0][int(i)][0] for n, i in zip(present, combo, strict=True)}
+                if check is check_orbiting:
+                    is_simulated = isinstance(chosen["release"], tl.SimulatedRelease)
+                    attitude = chosen.get("initial") if is_simulated else None
+                    self._once(check, chosen["system"], chosen["orbit"], attitude,
+                               chosen["release"])  # fmt: skip
+                else:
+                    self._once(check, chosen["system"], chosen["orbit"], chosen["deployment"])
 
     def derived(self, case: Case) -> dict[str, float]:
         """:meth:`Case.derived`, cached by the scheme, system and orbit objects.

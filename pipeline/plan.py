@@ -215,7 +215,8 @@ class RunTable:
         parts: dict[str, tuple[list, np.ndarray]] = {}
         for name in self._sections:
             parts[name] = self._section(name, case_of, index, positions)
-        self.builder.check_runs(parts)  # the bounds on a run as a whole, once per combination
+        if keys is None:  # the first pass (planning): the bounds on a run as a whole
+            self.builder.check_runs(parts)
         order = sorted(parts)
         inverse = {name: parts[name][1].tolist() for name in order}
 

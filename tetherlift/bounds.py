@@ -41,6 +41,15 @@ def check_run(
     """Refuse (``ValueError``, one line naming the keys) a run that physics does not allow or
     whose time would not stay bounded; see the module docstring. ``attitude`` and ``scheme``
     are None for a prescribed release (which has no deployment)."""
+    check_orbiting(system, orbit, attitude, release)
+    if scheme is not None:
+        check_deployment(system, orbit, scheme)
+
+
+def check_orbiting(
+    system: TetherSystem, orbit: InitialOrbit, attitude: InitialAttitude | None, release: Any
+) -> None:
+    """The tether under the orbit, and a spin that leaves the payload in orbit."""
     altitude_km = orbit.perigee_radius_km - EARTH_EQUATORIAL_RADIUS_KM
     if not system.max_length_km < altitude_km:
         raise ValueError(
@@ -61,41 +70,39 @@ def check_run(
                 f" km >= {orbit.semimajor_axis_km:.6g} km): it would not stay in orbit about "
                 f"the Earth with the tether; |{key}| must be below {largest_rate:.4g}"
             )
-    if scheme is not None:
-        check_deployment(system, orbit, scheme)
 
 
 def check_deployment(system: TetherSystem, orbit: InitialOrbit, scheme: DeploymentScheme) -> None:
-    """The deployment's time and mean speed (see the module docstring)."""
-    span = Span(system.initial_length_m, system.max_length_m, orbit.mean_motion_rad_s)
-    period_s = orbit.period_s
-    longest_s = MAX_DEPLOYMENT_ORBITS * period_s
-    fastest_mps = orbit.semimajor_axis_km * 1e3 * orbit.mean_motion_rad_s
-
-    def duration_s(s: DeploymentScheme) -> float:
-        return s.duration_s(span)
+    """The deployment's time and mean speed (see the module docstring). Called for every
+    distinct deployment of a sweep: the accepted path computes the duration once."""
+    n = orbit.mean_motion_rad_s
+    span = Span(system.initial_length_m, system.max_length_m, n)
+    longest_s = MAX_DEPLOYMENT_ORBITS * 2.0 * math.pi / n
+    fastest_mps = orbit.semimajor_axis_km * 1e3 * n
+    length_m = span.lmax_m - span.l0_m
+    duration_s = scheme.duration_s(span)
+    if duration_s <= longest_s and (duration_s == 0 or length_m / duration_s < fastest_mps):
+        return
 
     def too_long(s: DeploymentScheme) -> bool:
-        return not duration_s(s) <= longest_s
+        return not s.duration_s(span) <= longest_s
 
     def too_fast(s: DeploymentScheme) -> bool:
-        t = duration_s(s)
-        return t > 0 and not (span.lmax_m - span.l0_m) / t < fastest_mps
+        t = s.duration_s(span)
+        return t > 0 and not length_m / t < fastest_mps
 
-    what = _describe(scheme)
+    what, period_s = _describe(scheme), orbit.period_s
     if too_long(scheme):
         raise ValueError(
-            f"{what} takes {duration_s(scheme) / period_s:.4g} orbits to deploy the tether, more "
-            f"than {MAX_DEPLOYMENT_ORBITS:,.0f} (tetherlift.bounds.MAX_DEPLOYMENT_ORBITS: a "
-            "run's time must stay bounded)" + suggest(scheme, too_long)
+            f"{what} takes {duration_s / period_s:.4g} orbits to deploy the tether, more than "
+            f"{MAX_DEPLOYMENT_ORBITS:,.0f} (tetherlift.bounds.MAX_DEPLOYMENT_ORBITS: a run's "
+            "time must stay bounded)" + suggest(scheme, too_long)
         )
-    if too_fast(scheme):
-        mean = (span.lmax_m - span.l0_m) / duration_s(scheme)
-        raise ValueError(
-            f"{what} deploys the tether at {mean:.4g} m/s on average, faster than the orbital "
-            f"speed, {fastest_mps:.4g} m/s (n a): no tether model holds there"
-            + suggest(scheme, too_fast)
-        )
+    raise ValueError(
+        f"{what} deploys the tether at {length_m / duration_s:.4g} m/s on average, faster "
+        f"than the orbital speed, {fastest_mps:.4g} m/s (n a): no tether model holds there"
+        + suggest(scheme, too_fast)
+    )
 
 
 def _describe(scheme: DeploymentScheme) -> str:
