@@ -8,8 +8,10 @@ Three sections are a choice among types, selected by one key: ``deployment.schem
 
 A *run config* is the canonical nested dict of the sections that apply to a run (a prescribed
 release needs no deployment, attitude or integrator), every value of its declared type. Its
-hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id; paths, runner
-and output settings are not part of it.
+hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id: every key of
+the run sections is in it. What else a composed config holds is declared outside the result
+(:data:`OUTSIDE_RESULT`, with the reason); ``tests/test_run_id.py`` changes every key of both
+kinds and checks that the id changes, or that the numbers do not.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import tetherlift as tl
+from tetherlift.bounds import check_deployment, check_orbiting
 from tetherlift.validation import Spec, field_specs
 
 from .errors import ConfigError
@@ -104,8 +107,26 @@ SECTIONS: dict[str, Section] = {
         ),
     )
 }  # fmt: skip
-#: Sections a prescribed release does not use.
+#: Sections a prescribed release does not use (outside its result: none is in its id).
 SIMULATION_ONLY = ("deployment", "initial", "integrator")
+
+#: The sections of a composed config that are not run sections, and why no key of theirs is
+#: in a run id: none changes a run's numbers.
+OUTSIDE_RESULT: dict[str, str] = {
+    "outputs": "which runs keep trajectory files and how they are sampled and written: the "
+    "metrics are computed the same with or without them",
+    "runner": "where and how the runs are executed (backend, workers, runs per task) and the "
+    "wall-clock budget, a circumstance, never a result (pipeline.execute.TRANSIENT)",
+    "paths": "where the data and the reports go",
+    "study": "which runs a study makes (its sweep sets run keys, which are in the ids) and "
+    "how it keeps and checks them",
+}
+#: Environment variables the computation reads, and why none changes a result.
+OUTSIDE_RESULT_ENV: dict[str, str] = {
+    "TETHERLIFT_LANES": "runs per batch integrator: each lane is an integration of its own "
+    "(one lane is scalar code, with other last bits: the engine's version says so, so the id)",
+    "TETHERLIFT_CACHE": "where compiled integrators are kept, keyed by their code",
+}
 
 
 def _build(section: Section, given: Any) -> Any:
@@ -220,15 +241,28 @@ def build_case(tree: Mapping[str, Any]) -> Case:
             raise ConfigError(f"missing section {name}")
         built[name] = _build(section, tree[name])
     if not simulated:
-        return Case(built["system"], built["orbit"], release)
-    return Case(
-        built["system"],
-        built["orbit"],
-        release,
-        attitude=built["initial"],
-        scheme=built["deployment"],
-        options=built["integrator"],
-    )
+        case = Case(built["system"], built["orbit"], release)
+    else:
+        case = Case(
+            built["system"],
+            built["orbit"],
+            release,
+            attitude=built["initial"],
+            scheme=built["deployment"],
+            options=built["integrator"],
+        )
+    check_case(case.system, case.orbit, case.release, case.attitude, case.scheme)
+    return case
+
+
+def check_case(system: Any, orbit: Any, release: Any, attitude: Any, scheme: Any) -> None:
+    """The bounds physics implies on the run as a whole (:func:`tetherlift.check_run`: the
+    tether under the orbit, a spin that keeps the payload in orbit, a deployment that ends
+    in bounded time); a ConfigError naming the keys."""
+    try:
+        tl.check_run(system, orbit, attitude, scheme, release)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def run_id(case: Case) -> str:
@@ -275,6 +309,7 @@ class CaseBuilder:
         self._sections: dict[tuple, tuple[Any, bytes, dict[str, Any]]] = {}
         self._fingerprints: dict[tuple, bytes] = {}
         self._derived: dict[tuple, tuple[tuple, dict[str, float]]] = {}
+        self._checked: dict[tuple, tuple] = {}
 
     def section(self, name: str, base: Mapping[str, Any], overrides: tuple) -> tuple:
         """``(object, JSON fragment, flat columns)`` of section ``name``."""
@@ -325,6 +360,7 @@ class CaseBuilder:
         else:
             case = Case(parts["system"][0], parts["orbit"][0], release)
             used = sorted(n for n in SECTIONS if n not in SIMULATION_ONLY)
+        self.check(case.system, case.orbit, case.release, case.attitude, case.scheme)
         fp = self.fingerprint(case)
         text = b'{"model":"' + fp + b'","run":{' + b",".join(parts[n][1] for n in used) + b"}}"
         return case, hashlib.sha256(text).hexdigest()[:16]
@@ -342,6 +378,60 @@ class CaseBuilder:
         if fp is None:
             fp = self._fingerprints[key] = model_fingerprint(engine, scheme_type).encode()
         return fp
+
+    def check(self, system: Any, orbit: Any, release: Any, attitude: Any, scheme: Any) -> None:
+        """:func:`check_case`, each part once per combination of the section objects it
+        depends on (kept alive, as in :meth:`derived`)."""
+        self._once(check_orbiting, system, orbit, attitude, release)
+        if scheme is not None:
+            self._once(check_deployment, system, orbit, scheme)
+
+    def _once(self, check: Callable[..., None], *objects: Any) -> None:
+        key = (check, *map(id, objects))
+        if key in self._checked:
+            return
+        try:
+            check(*objects)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        if len(self._checked) >= self.LIMIT:
+            self._checked.clear()
+        self._checked[key] = objects
+
+    def check_runs(self, parts: Mapping[str, tuple[list, Any]]) -> None:
+        """:meth:`check` the runs of a chunk (``parts``: section name -> (the distinct values,
+        each run's index into them), as the planner holds them; a value is ``(object,
+        ...)``): each check once per distinct combination of the sections it reads (a sweep
+        over rates checks each rate's deployment once, not once per roll angle)."""
+        import numpy as np
+
+        release = parts["release"]
+        simulated = np.array([isinstance(v[0], tl.SimulatedRelease) for v in release[0]])
+        runs_simulated = simulated[np.asarray(release[1]).reshape(-1)]
+        plans = (
+            (check_orbiting, ("system", "orbit", "initial", "release"), None),
+            (check_deployment, ("system", "orbit", "deployment"), runs_simulated),
+        )
+        for check, names, rows in plans:
+            if not all(n in parts for n in names if n not in ("initial",)):
+                continue
+            present = [n for n in names if n in parts]
+            sizes = [len(parts[n][0]) for n in present]
+            index = [np.asarray(parts[n][1]).reshape(-1) for n in present]
+            if rows is not None:
+                index = [i[rows] for i in index]
+            if not index[0].size:
+                continue
+            codes = np.unique(np.ravel_multi_index(index, sizes))
+            for combo in zip(*np.unravel_index(codes, sizes), strict=True):
+                chosen = {n: parts[n][0][int(i)][0] for n, i in zip(present, combo, strict=True)}
+                if check is check_orbiting:
+                    is_simulated = isinstance(chosen["release"], tl.SimulatedRelease)
+                    attitude = chosen.get("initial") if is_simulated else None
+                    self._once(check, chosen["system"], chosen["orbit"], attitude,
+                               chosen["release"])  # fmt: skip
+                else:
+                    self._once(check, chosen["system"], chosen["orbit"], chosen["deployment"])
 
     def derived(self, case: Case) -> dict[str, float]:
         """:meth:`Case.derived`, cached by the scheme, system and orbit objects.

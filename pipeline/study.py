@@ -34,12 +34,19 @@ import tetherlift as tl
 from .config import ConfigError, build_case, run_config_of
 from .config import run_id as model_run_id
 from .errors import Interrupted, first_line
-from .execute import Task, execute_task
-from .files import remove_stale_temps
+from .execute import RUN_MARKER, Task, execute_task
+from .files import is_temp, remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
 from .plan import Chunk, RunTable, run_keys
 from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import SINKS, files_are_intact, files_stamp, sink_files, written_record
+from .sinks import (
+    FORMAT_FILE,
+    SINKS,
+    files_are_intact,
+    files_stamp,
+    sink_files,
+    written_record,
+)
 from .store import (
     DoneIndex,
     Journal,
@@ -60,6 +67,9 @@ STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123
 MAX_RUNS = 5_000_000
 #: Default ``outputs.max_samples``: samples a trajectory may hold.
 MAX_SAMPLES = 200_000
+#: The largest ``outputs.max_samples``: a run's trajectory is held in memory (12 columns of
+#: doubles, and the sinks' copies), so its length is bounded whatever the setting.
+MAX_SAMPLES_LIMIT = 2_000_000
 #: Finished runs are journaled at least this often, s (what a kill can lose).
 JOURNAL_EVERY_S = 1.0
 #: Work per task: runs without trajectories are cheap, with trajectories ~15 ms each.
@@ -196,6 +206,11 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
     if isinstance(dt_s, bool) or not isinstance(dt_s, int | float) or not dt_s > 0:
         raise ConfigError(f"outputs.sample_dt_s must be > 0, got {dt_s!r}")
     max_samples = _count("outputs.max_samples", outputs.get("max_samples", MAX_SAMPLES))
+    if max_samples > MAX_SAMPLES_LIMIT:
+        raise ConfigError(
+            f"outputs.max_samples={max_samples:,} is more than {MAX_SAMPLES_LIMIT:,}: a "
+            "trajectory is held in memory whole; sample more coarsely (outputs.sample_dt_s)"
+        )
     sinks = outputs.get("sinks")
     if not isinstance(sinks, list | tuple) or not all(isinstance(n, str) for n in sinks):
         raise ConfigError(f"outputs.sinks must be a list of sink names, got {sinks!r}")
@@ -425,6 +440,9 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
                 exc.exit_status - 128,
             ) from None
         status = read_table(plan.table_path, columns=["status"]).column(0)
+    # This command's runs, the plan's (the table's first rows): an accumulated table also
+    # holds earlier commands' runs, whose failures are not this command's.
+    status = status.slice(0, len(plan.keys))
     failed = int(text_equals(status, "failed").sum())
     stats = {
         "study": plan.name,
@@ -540,20 +558,67 @@ def _this_models_runs(journal: Journal, keys: np.ndarray) -> np.ndarray:
     return keys[np.isin(keys, np.fromiter(kept, dtype=np.uint64, count=len(kept)))]
 
 
+def _is_run_id(name: str) -> bool:
+    return len(name) == 16 and set(name) <= set("0123456789abcdef")
+
+
+def _own_files(run_dir: Path) -> set[str] | None:
+    """The names of the project's own files a directory may hold, if it is a run directory the
+    project made (its marker), or one an earlier version made (nothing in it but the project's
+    files); else None."""
+    own = {*sink_files(list(SINKS)), FORMAT_FILE, RUN_MARKER}
+    with os.scandir(run_dir) as entries:
+        names = [entry.name for entry in entries]
+    if RUN_MARKER in names or all(n in own or is_temp(Path(n)) for n in names):
+        return own
+    return None
+
+
 def _remove_orphan_runs(plan: StudyPlan, journal: Journal) -> None:
-    """Run directories of runs the journal never received (a killed worker's) go."""
-    if not plan.runs_dir.is_dir():
+    """Run directories of runs the journal never received (a killed worker's) go: only the
+    project's own (:func:`_own_files`), and in them only its files, never through a symbolic
+    link. Anything else under ``runs/`` is left where it is and named in one warning line."""
+    runs_dir = plan.runs_dir
+    if runs_dir.is_symlink() or not runs_dir.is_dir():
+        if runs_dir.is_symlink():
+            log.warning("study %s: %s is a symbolic link; nothing under it is cleaned up",
+                        plan.name, runs_dir)  # fmt: skip
         return
     index = journal.index()
-    for run_dir in plan.runs_dir.iterdir():
-        try:
-            key = int(run_dir.name, 16)
-        except ValueError:
+    unexpected: list[str] = []
+    with os.scandir(runs_dir) as entries:
+        entries = sorted(entries, key=lambda e: e.name)
+    for entry in entries:
+        if entry.is_symlink():
+            unexpected.append(f"{entry.name} (a symbolic link)")
             continue
-        if index.lookup(np.array([key], dtype=np.uint64))[0] < 0:
-            for path in run_dir.iterdir():
-                path.unlink(missing_ok=True)
+        if not (_is_run_id(entry.name) and entry.is_dir(follow_symlinks=False)):
+            unexpected.append(entry.name)
+            continue
+        if index.lookup(np.array([int(entry.name, 16)], dtype=np.uint64))[0] >= 0:
+            continue  # a journaled run's: kept
+        run_dir = runs_dir / entry.name
+        own = _own_files(run_dir)
+        if own is None:
+            unexpected.append(f"{entry.name}/ (not a run directory of the project)")
+            continue
+        left = []
+        with os.scandir(run_dir) as inside:
+            for item in inside:
+                mine = item.name in own or is_temp(Path(item.name))
+                if mine and item.is_file(follow_symlinks=False):
+                    os.unlink(run_dir / item.name)
+                else:
+                    left.append(item.name)
+        if left:
+            unexpected.append(f"{entry.name}/ (holds {', '.join(sorted(left))})")
+        else:
             run_dir.rmdir()
+    if unexpected:
+        log.warning(
+            "study %s: left alone in %s what the project did not write: %s",
+            plan.name, runs_dir, "; ".join(unexpected),
+        )  # fmt: skip
 
 
 def extrema_run_ids(plan: StudyPlan) -> list[str]:

@@ -51,7 +51,7 @@ from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, te
 from ..result import trajectory_from_states as _trajectory
 from ..tension import TaylorPieces
 from ..validation import check_fields, param
-from .base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
+from .base import STEPS_BETWEEN_CHECKS, OutOfWallTime, non_finite, out_of_time, prepare
 from .heyoka_tension import COMPILED_TENSION
 
 T = TypeVar("T")
@@ -64,6 +64,8 @@ class HeyokaOptions:
     ``tol`` is the Taylor integrator's tolerance (relative and absolute, on the dimensionless
     state); 1e-12 agrees with the reference engine at ``rtol = 1e-13`` to about 1e-12, and
     the loosest allowed, 1e-6, is within 10 m on the apogee gain (measured at 1 and 15 m/s).
+    ``max_steps`` bounds a run's time, not its memory: the record of its steps the tension
+    is found on is evaluated chunk by chunk (:data:`tetherlift.tension.STEPS_PER_CHUNK`).
     """
 
     section: ClassVar[str] = "integrator"
@@ -123,14 +125,6 @@ class Wait:
 
     def reason(self, alpha_dep_rad: float) -> str:
         return no_release_reason(self.inverted_backward, self.upright_backward, alpha_dep_rad)
-
-
-class _OutOfTime(RuntimeError):
-    """The run is over its wall-clock budget (message, steps taken in the last call)."""
-
-    def __init__(self, message: str, steps: int) -> None:
-        super().__init__(message)
-        self.steps = steps
 
 
 def _dense(ta, tau: float) -> np.ndarray:
@@ -340,9 +334,16 @@ class HeyokaEngine:
             budget = max(options.max_steps - steps, 1)
             piece = steps_of.add_piece(run, law, parameters)
 
+            taken_here = [0]
+
             def callback(ta) -> bool:
                 h = float(ta.last_h)
                 steps_of.add_step(piece, float(ta.time) - h, h, ta.tc.copy())
+                taken_here[0] += 1
+                if dense and taken_here[0] % STEPS_BETWEEN_CHECKS == 0:  # one call: look here
+                    late = out_of_time(started)
+                    if late:
+                        raise OutOfWallTime(late)
                 return True if after_step is None else after_step(ta)
 
             if not dense:
@@ -355,8 +356,9 @@ class HeyokaEngine:
                     taken += out[3]
                     if out[0] != hy.taylor_outcome.step_limit or taken >= budget:
                         break
-                    if out_of_time(started):
-                        raise _OutOfTime(out_of_time(started), taken)
+                    late = out_of_time(started)
+                    if late:
+                        raise OutOfWallTime(late)
                 outcome = out[0]
             else:
                 inside = grid_tau[(grid_tau > tau_from) & (grid_tau < tau_to)]
@@ -410,9 +412,8 @@ class HeyokaEngine:
                 ta.pars[:] = [*parameters, *tail]
                 try:
                     outcome, nsteps = propagate(ta, tau0, tau_end, scheme.law, parameters)
-                except _OutOfTime as late:
-                    steps += late.steps
-                    return finish(FAILED, f"deployment: {late}")
+                except OutOfWallTime as late:
+                    raise OutOfWallTime(f"deployment: {late}") from None
                 steps += nsteps
                 if not np.all(np.isfinite(ta.state)):
                     return finish(FAILED, non_finite("deployment", float(ta.time), s.n))
@@ -445,9 +446,8 @@ class HeyokaEngine:
         tb.reset_cooldowns()
         try:
             outcome, nsteps = propagate(tb, s.tau_dep, s.tau_stop, None, (), after_step, wait)
-        except _OutOfTime as late:
-            steps += late.steps
-            return finish(FAILED, f"post-deployment: {late}")
+        except OutOfWallTime as late:
+            raise OutOfWallTime(f"post-deployment: {late}") from None
         steps += nsteps
         if wait.release_tau is not None:
             values = release_metrics(wait.release_state, wait.release_tau / s.n, system, orbit)

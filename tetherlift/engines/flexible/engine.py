@@ -40,7 +40,7 @@ from ...result import (
     Trajectory,
     sample_times_s,
 )
-from ..base import STEPS_BETWEEN_CHECKS, non_finite, out_of_time, prepare
+from ..base import STEPS_BETWEEN_CHECKS, OutOfWallTime, non_finite, out_of_time, prepare
 from . import compiled, equations, released
 from .options import FlexibleOptions
 from .tether import (
@@ -248,8 +248,8 @@ class _Run:
             self._keep(float(ta.time), state)
         if np.all(np.isfinite(state)):
             self._reduce(keep=0)
-        if self.late is not None:
-            raise _Failed(f"{phase}: {self.late}")
+        if self.late is not None:  # a circumstance, not the run's result: never cached
+            raise OutOfWallTime(f"{phase}: {self.late}")
         if outcome == hy.taylor_outcome.err_nf_state or not np.all(np.isfinite(state)):
             raise _Failed(non_finite(phase, float(ta.time), self.s.n))
         if outcome == hy.taylor_outcome.step_limit:
@@ -449,6 +449,7 @@ class _Run:
             "semimajor_axis_after_km": el.semimajor_axis_km,
             "apogee_radius_after_km": apogee,
             "eccentricity_after": el.eccentricity,
+            "perigee_radius_after_km": el.perigee_radius_km,
             "inclination_change_deg": el.inclination_deg,
             "r2_km": r2,
             "rule_7_4delta_km": float(rule_7_4delta_gain_km(r2, delta)),
