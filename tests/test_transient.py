@@ -63,7 +63,7 @@ SLOW_RUN = (tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.
 FAST_RUN = (*SLOW_RUN[:3], tl.Uniform(15.0), SLOW_RUN[4])
 
 
-@pytest.mark.parametrize("engine", ["heyoka", "scipy"])
+@pytest.mark.parametrize("engine", list(tl.ENGINES))
 def test_every_engine_raises_on_its_wall_clock_budget(engine):
     """No engine returns a failed result for the wall clock: it raises OutOfWallTime."""
     options = tl.ENGINES[engine].options_type()
