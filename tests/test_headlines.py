@@ -27,6 +27,7 @@ import pytest
 from invariants import kepler_orbit, rigid_tether_points
 
 import tetherlift as tl
+from tetherlift.engines import RIGID
 
 # --- the optimizer ------------------------------------------------------------------------
 
@@ -274,17 +275,23 @@ def test_released_orbit_elements_are_the_payloads_energy_and_angular_momentum(
     options = tl.ENGINES[engine].options_type()
     result = tl.simulate(system, orbit, attitude, scheme, options, sample_dt_s=60.0)
     assert result.released
-    tr = result.trajectory
-    a_km, n = orbit.semimajor_axis_km, orbit.mean_motion_rad_s
-    y = np.array([tr.R_km[-1] / a_km, tr.R_rate_kms[-1] / (a_km * n), tr.theta_rad[-1],
-                  tr.theta_rate[-1], tr.alpha_rad[-1], tr.alpha_rate[-1], tr.gamma_rad[-1],
-                  tr.gamma_rate[-1]])  # fmt: skip
-    m = system.total_mass_kg
-    points = rigid_tether_points(y, system.max_length_km / a_km, 0.0, system.payload_mass_kg / m,
-                                 system.tether_mass_kg / m)  # fmt: skip
-    position, velocity = points.positions[-1] * a_km, points.velocities[-1] * a_km * n
-    np.testing.assert_allclose(position, result.release_position_km, rtol=1e-9)
-    np.testing.assert_allclose(velocity, result.release_velocity_kms, rtol=1e-9)
+    position, velocity = result.release_position_km, result.release_velocity_kms
+    if tl.ENGINES[engine].model == RIGID:  # the payload is where Eq. (5) puts it
+        tr = result.trajectory
+        a_km, n = orbit.semimajor_axis_km, orbit.mean_motion_rad_s
+        y = np.array([tr.R_km[-1] / a_km, tr.R_rate_kms[-1] / (a_km * n), tr.theta_rad[-1],
+                      tr.theta_rate[-1], tr.alpha_rad[-1], tr.alpha_rate[-1], tr.gamma_rad[-1],
+                      tr.gamma_rate[-1]])  # fmt: skip
+        mu2, mu_t = (
+            system.payload_mass_kg / system.total_mass_kg,
+            system.tether_mass_kg / system.total_mass_kg,
+        )
+        points = rigid_tether_points(y, system.max_length_km / a_km, 0.0, mu2, mu_t)
+        position, velocity = points.positions[-1] * a_km, points.velocities[-1] * a_km * n
+        np.testing.assert_allclose(position, result.release_position_km, rtol=1e-9)
+        np.testing.assert_allclose(velocity, result.release_velocity_kms, rtol=1e-9)
+    else:  # a body of its own: its position is the last bead track's payload
+        np.testing.assert_allclose(result.beads.positions_km[-1, 0], position, rtol=1e-9)
     kepler = kepler_orbit(position, velocity, tl.MU_EARTH_KM3_S2)
     for el in (result.release_elements, tl.orbit_elements(position, velocity)):
         if el is not None:  # the batched engine returns the metrics alone
