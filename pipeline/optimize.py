@@ -27,13 +27,12 @@ lists them (times K dispersed samples for the robust objective: the dispersion h
 in ``DATA/optimize/optuna.db`` (SQLite): a killed study resumes with the trials it had, the
 runs it finished are read from the journal and never recomputed. The sampler is re-seeded
 before each batch from the seed and the number of finished trials, so the trials depend only
-on the seed and the history: a rerun gives the same trials, and so does a resumed one (a kill
-while a batch is being asked leaves trials without all their parameters: the whole batch is then
-asked again, see :func:`optimize_design`).
+on the seed and the history: a rerun gives the same trials, and so does a resumed one, wherever
+the kill landed (:func:`settle` queues again, or closes, what a killed command left unfinished).
 
 Outputs: ``DATA/optimize/best.json`` (per design and objective: the best parameters, their
 metrics, nominal and under dispersion, and the trial counts), ``DATA/optimize/trials.parquet``
-(every trial), ``metrics.parquet`` (every run) and the best laws' trajectories.
+(every told trial), ``metrics.parquet`` (every run) and the best laws' trajectories.
 """
 
 from __future__ import annotations
@@ -299,6 +298,87 @@ def study_key(spec: Mapping[str, Any], name: str, nominal_run_ids: list[str]) ->
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _known_params(trial, design) -> dict[str, float] | None:
+    """Every parameter of a trial not yet told, or None: a queued trial's are known from the
+    queue (it may have been popped and killed before it suggested them all), an asked one's
+    once it has suggested the last."""
+    queued = trial.user_attrs.get("params") or trial.system_attrs.get("fixed_params")
+    if queued is not None:
+        return {k: float(v) for k, v in queued.items()}
+    if set(trial.params) == set(design["parameters"]):
+        return {k: float(v) for k, v in trial.params.items()}
+    return None
+
+
+def _root(trial) -> int:
+    """The number of the trial a queued copy stands for (itself for any other trial)."""
+    return int(trial.user_attrs.get("root", trial.number))
+
+
+def _enqueue_starts(study, design) -> None:
+    """A new study begins with the design's starts, queued in order. Each is marked with its
+    place, so that a kill between two enqueues leaves a queue the next command completes."""
+    trials = study.get_trials(deepcopy=False)
+    if any("start" not in t.user_attrs for t in trials):
+        return  # trials beyond the starts exist: the starts were all queued
+    present = {t.user_attrs["start"] for t in trials}
+    for i, point in enumerate(design["start"]):
+        if i not in present:
+            study.enqueue_trial(point, user_attrs={"params": point, "start": i})
+
+
+def settle(study, design) -> int:
+    """Close or queue again what a killed command left unfinished, so that the study goes on
+    as if it had never been interrupted; returns the number of trials closed as failed.
+
+    A command asks a batch (each trial a commit per parameter), runs it, then tells its trials
+    one by one; a kill can land anywhere in that. What it leaves are trials RUNNING (asked, not
+    told: with no, some or all parameters, with or without their outcome attributes) and
+    WAITING (queued, not yet asked). They are the *pending* trials, each known by its root
+    (:func:`_root`), in the order they were asked:
+
+    - if each has all its parameters (:func:`_known_params`: the batch was asked whole, ran, or
+      was half told; or it was a queued batch), a fresh copy of each is queued in that order,
+      then the old ones are closed as failed: asked again they give the same trials, in the
+      same order, their runs read from the journal;
+    - if one lacks some (a kill while a batch was asked from the sampler), none of that batch
+      was told: its trials are closed as failed, the half-asked last, and the batch is asked
+      again from the same history and seed, which gives the same trials.
+
+    Every step is a commit and either rule, run again on what a kill in the middle of it
+    leaves, ends in the same queue (the copies stand for their root, the first rule queues a
+    whole fresh series before it closes anything, the second closes the half-asked last).
+    Closed trials are never told a value, so no sampler sees them, and they are not in the
+    tables. A settled study (nothing running, the queue in order) is left as it is.
+    """
+    from optuna.trial import TrialState
+
+    unfinished = sorted(
+        study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)),
+        key=lambda t: t.number,
+    )
+    running = [t for t in unfinished if t.state == TrialState.RUNNING]
+    waiting = [t for t in unfinished if t.state == TrialState.WAITING]
+    roots = [_root(t) for t in waiting]
+    if not running and roots == sorted(set(roots)):
+        return 0
+    pending: dict[int, dict[str, float] | None] = {}
+    for t in unfinished:
+        if pending.get(_root(t)) is None:
+            pending[_root(t)] = _known_params(t, design)
+    if any(params is None for params in pending.values()):
+        for t in sorted(running, key=lambda t: _known_params(t, design) is None):
+            study.tell(t.number, state=TrialState.FAIL)
+        return len(running)
+    for root, params in sorted(pending.items()):
+        study.enqueue_trial(params, user_attrs={"params": params, "root": root})
+    for t in running:
+        study.tell(t.number, state=TrialState.FAIL)
+    for _ in waiting:  # the old queue is ahead of the copies: asked (popped) and closed
+        study.tell(study.ask().number, state=TrialState.FAIL)
+    return len(running) + len(waiting)
+
+
 def optimize_design(
     evaluator: _Evaluator, name: str, design, objective: str, storage, key: str
 ) -> None:
@@ -314,20 +394,11 @@ def optimize_design(
     study = optuna.create_study(
         study_name=study_name, storage=storage, direction="maximize", load_if_exists=True
     )
-    if not study.get_trials(deepcopy=False):  # a new study begins with the design's starts
-        for point in design["start"]:
-            study.enqueue_trial(point)
-    # Trials a killed process asked but never told: closed as failed. Asked again with the same
-    # parameters (their runs are in the journal), as the first batch of this process, when all
-    # had their parameters; a kill while the batch was being asked (most of a batch's time
-    # after a few thousand TPE trials) leaves some without: then none is queued, and the batch
-    # is asked again from the same history and seed, which gives the same trials.
-    unfinished = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-    whole = all(set(t.params) == set(design["parameters"]) for t in unfinished)
-    for t in unfinished:
-        study.tell(t.number, state=TrialState.FAIL)
-        if whole:
-            study.enqueue_trial(dict(t.params))
+    _enqueue_starts(study, design)
+    closed = settle(study, design)
+    if closed:
+        log.info("optimize %s: %d trial(s) a killed command left unfinished, closed; their "
+                 "batch is asked again", study_name, closed)  # fmt: skip
     while True:
         existing = study.get_trials(deepcopy=False)
         done = sum(t.state == TrialState.COMPLETE for t in existing)
@@ -343,19 +414,22 @@ def optimize_design(
         log.info("optimize %s: %d/%d trials", study_name, done + size, trials)
 
 
-def trials_frame(storage, spec, keys: Mapping[str, str]) -> pd.DataFrame:
-    """One row per trial of every design (``keys``: each design's :func:`study_key`) and
-    objective."""
+def trials_frame(storage, spec, keys: Mapping[str, str]) -> tuple[pd.DataFrame, int]:
+    """One row per told trial of every design (``keys``: each design's :func:`study_key`) and
+    objective, and the number of trials closed as failed (see :func:`settle`: those are not
+    the study's trials, and some lack parameters)."""
     import optuna
+    from optuna.trial import TrialState
 
-    rows = []
+    rows, closed = [], 0
     for summary in optuna.get_all_study_summaries(storage):
         label, _, key = summary.study_name.partition("@")
         design, _, objective = label.rpartition("-")
         if design not in spec["designs"] or objective not in OBJECTIVES or keys[design] != key:
             continue
         study = optuna.load_study(study_name=summary.study_name, storage=storage)
-        for t in study.get_trials(deepcopy=False):
+        closed += len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,)))
+        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             recorded = t.user_attrs.get("outcome") or {}
             violation = recorded.get("violation", math.nan)
             value = recorded.get("value")
@@ -366,7 +440,7 @@ def trials_frame(storage, spec, keys: Mapping[str, str]) -> pd.DataFrame:
                 "run_ids": ",".join(recorded.get("run_ids", [])),
                 **{f"param.{k}": float(v) for k, v in t.params.items()},
             })  # fmt: skip
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows), closed
 
 
 def _best(trials: pd.DataFrame, design: str, objective: str) -> pd.Series | None:
@@ -440,7 +514,7 @@ def _optimize(plan) -> dict[str, Any]:
     for name, design in spec["designs"].items():
         for objective in OBJECTIVES:
             optimize_design(evaluator, name, design, objective, storage, keys[name])
-    trials = trials_frame(storage, spec, keys)
+    trials, closed = trials_frame(storage, spec, keys)
     bounds = {
         k: [b if math.isfinite(b) else None for b in v] for k, v in spec["constraints"].items()
     }
@@ -495,8 +569,8 @@ def _optimize(plan) -> dict[str, Any]:
             }
         best["designs"][name] = entry
     best["trial_count"] = int((trials["state"] == "COMPLETE").sum())
-    # Trials a killed process had asked: closed as failed, their parameters asked again.
-    best["retried_trials"] = int((trials["state"] == "FAIL").sum())
+    # Trials a killed command left unfinished: closed as failed, their batch asked again.
+    best["retried_trials"] = closed
     study_dir = plan.study_dir
     atomic_write_text(study_dir / "best.json", json.dumps(best, indent=2, allow_nan=False) + "\n")
     write_table(study_dir / "trials.parquet", trials, provenance(config))

@@ -347,7 +347,9 @@ def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
         return done[columns].reset_index(drop=True)
 
     pd.testing.assert_frame_equal(complete(trials), complete(ref))
-    assert (trials["state"] == "FAIL").sum() == 2
+    assert (trials["state"] == "COMPLETE").all()  # the closed trials are not the study's
+    best = json.loads((tmp_path / "cut/d/optimize/best.json").read_text())
+    assert best["retried_trials"] == 2
 
 
 @pytest.mark.parametrize("damage", ["truncated", "garbled"])
@@ -393,3 +395,325 @@ def test_a_journal_part_lost_after_its_trials_were_told_is_computed_again(tmp_pa
     assert _computed(err) >= len(table)
     columns = [c for c in table.columns if c != "compute_s"]
     pd.testing.assert_frame_equal(_study_table(study)[columns], table[columns])
+
+
+# --- every kill point -----------------------------------------------------------------------
+#
+# The command is killed (SIGKILL, by itself) just before its N-th step lands: a step is a
+# commit that writes the Optuna database (a trial asked, a parameter suggested, an attribute
+# set, a trial told or closed) or a file published under the data or report directory (a
+# journal part, a table, best.json, the report). The state a kill leaves is therefore the one
+# after N - 1 steps, for any N. The same command then resumes; the finished study must equal
+# an undisturbed one, and a command after it must find everything cached.
+
+#: The study swept: the profile's two starts (a queued batch), batches of three asked from the
+#: sampler, half told when killed mid-tell, a robust stage, the bests, the tables, the report.
+TINY = [
+    "+study=optimize", "study.optimize.batch=3", "study.optimize.samples=3",
+    "study.optimize.designs.uniform.trials=3", "study.optimize.designs.uniform.robust_trials=0",
+    "study.optimize.designs.profile.trials=5", "study.optimize.designs.profile.robust_trials=3",
+    "outputs.sinks=[mcap]", "paths.data=d", "paths.reports=r",
+]  # fmt: skip
+
+#: Kill points swept: unset, the steps of :data:`CI_KINDS`; ``all``: every step
+#: (about 130); an integer K: K steps spread evenly.
+KILL_POINTS = os.environ.get("TETHERLIFT_KILL_POINTS", "")
+#: Steps killed at in CI, each the middle or last of its kind: a parameter suggested (the
+#: middle: a batch asked from the sampler, half asked; the last: the robust stage's, half
+#: asked), a trial told (half told), a journal part (a batch running), the trials table.
+CI_KINDS = (("db trial_params", "middle"), ("db trial_params", "last"),
+            ("db trial_values+trials", "middle"), ("file part", "middle"),
+            ("file trials.parquet", "last"))  # fmt: skip
+
+
+def _before_writing_commits(target, call) -> None:
+    """Call ``call(tables)`` before each commit of ``target`` (an engine, or every engine:
+    ``sqlalchemy.engine.Engine``) that writes, ``tables`` naming what it writes (a read's
+    commit writes nothing)."""
+    import sqlalchemy
+
+    tables: set[str] = set()
+
+    def statement(conn, cursor, sql, *_) -> None:
+        words = sql.split()
+        verb = words[0].upper() if words else ""
+        if verb in ("INSERT", "UPDATE", "DELETE", "CREATE") and len(words) > 2:
+            tables.add(words[1] if verb == "UPDATE" else words[2])
+
+    def commit(conn) -> None:
+        if tables:
+            written = "+".join(sorted(tables))
+            tables.clear()
+            call(written)
+
+    sqlalchemy.event.listen(target, "before_cursor_execute", statement)
+    sqlalchemy.event.listen(target, "commit", commit)
+
+
+def _arm(kill_at: int | None, log_path: str | None) -> None:
+    """In a command's process: count its steps (logging their kinds to ``log_path``) and
+    SIGKILL the process just before step ``kill_at`` lands."""
+    import re
+
+    import sqlalchemy
+
+    steps = 0
+    log = open(log_path, "a") if log_path else None
+    here = os.getcwd()
+
+    def step(kind: str) -> None:
+        nonlocal steps
+        steps += 1
+        if log is not None:
+            log.write(kind + "\n")
+            log.flush()
+        if steps == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    _before_writing_commits(sqlalchemy.engine.Engine, lambda tables: step("db " + tables))
+    replace = os.replace
+
+    def publishing(src, dst, *args, **kwargs):
+        target = os.path.abspath(os.fspath(dst))
+        if target.startswith(here + os.sep):  # not the user's composition cache
+            step("file " + re.sub(r"part-[^/]*\.parquet$", "part", os.path.basename(target)))
+        return replace(src, dst, *args, **kwargs)
+
+    os.replace = publishing
+
+
+PR_SET_PDEATHSIG = 1  #: prctl(2): the signal a process gets when its parent dies
+
+
+def _drive(job: dict) -> list[list[int]]:
+    """The commands of each scenario (``{"dir", "kills": [N, ...], "log"}``: a command killed
+    at each N in turn, then two to the end), each in a child forked from this process, which
+    imported everything once; their exit statuses (-9: killed)."""
+    import ctypes
+
+    import pipeline.optimize  # noqa: F401  (imported once, before the forks)
+    from pipeline.__main__ import run
+
+    statuses = []
+    for scenario in job["scenarios"]:
+        os.makedirs(scenario["dir"], exist_ok=True)
+        codes = []
+        for kill_at in [*scenario["kills"], None, None]:
+            pid = os.fork()
+            if pid == 0:  # the command
+                code = 1
+                try:
+                    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # not outliving us
+                    os.chdir(scenario["dir"])
+                    logged = scenario.get("log") if not codes else None
+                    _arm(kill_at, logged)
+                    run(list(job["args"]))
+                    code = 0
+                except SystemExit as exc:
+                    code = exc.code if isinstance(exc.code, int) else 1
+                finally:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                    os._exit(code)
+            codes.append(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))
+        statuses.append(codes)
+    return statuses
+
+
+def _run_scenarios(scenarios: list[dict], timeout_s: float) -> tuple[list[list[int]], str]:
+    job = {"args": TINY, "scenarios": scenarios}
+    out = subprocess.run(
+        [sys.executable, __file__, json.dumps(job)], capture_output=True, text=True,
+        timeout=timeout_s, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+
+def _kill_points(kinds: list[str]) -> list[int]:
+    """The steps to kill at (1-based), by :data:`KILL_POINTS`."""
+    if KILL_POINTS == "all":
+        return list(range(1, len(kinds) + 1))
+    if KILL_POINTS:
+        k = int(KILL_POINTS)
+        return sorted({1 + (len(kinds) - 1) * i // max(k - 1, 1) for i in range(k)})
+    picks = []
+    for kind, which in CI_KINDS:
+        where = [i + 1 for i, k in enumerate(kinds) if k == kind]
+        assert where, f"no step {kind!r} in {sorted(set(kinds))}"
+        picks.append(where[len(where) // 2] if which == "middle" else where[-1])
+    return picks
+
+
+def _outcome(study_dir) -> dict:
+    """What a finished study is, trial numbers aside: its told trials in order (each design's
+    and objective's), best.json, the metrics table."""
+    trials = pd.read_parquet(study_dir / "trials.parquet")
+    trials = trials.sort_values(["design", "objective", "trial"]).drop(columns="trial")
+    best = json.loads((study_dir / "best.json").read_text())
+    best.pop("retried_trials")
+    for entry in best["designs"].values():
+        for objective in entry.values():
+            objective.pop("trial", None)
+    table = _study_table(study_dir).drop(columns="compute_s")
+    return {"trials": trials.reset_index(drop=True), "best": best, "table": table}
+
+
+def test_every_kill_point_resumes_to_the_undisturbed_study(tmp_path):
+    """SIGKILL at spread steps of the optimize command (see above), then the same command
+    twice: the first finishes the study as if nothing had happened (the same told trials, in
+    the same order, with the same parameters and values; the same best.json but its trial
+    numbers; the same metrics table), the second too; no temporary file is left in the data
+    directory. A kill used to leave trials that failed every later command (exit 2, "missing
+    key deployment.rate_0_mps") until optuna.db was deleted."""
+    log = tmp_path / "steps.txt"
+    (statuses,), _ = _run_scenarios([{"dir": str(tmp_path / "ref"), "kills": [],
+                                      "log": str(log)}], timeout_s=300)  # fmt: skip
+    assert statuses == [0, 0]
+    kinds = log.read_text().splitlines()
+    reference = _outcome(tmp_path / "ref/d/optimize")
+    points = _kill_points(kinds)
+    scenarios = [{"dir": str(tmp_path / f"k{n}"), "kills": [n]} for n in points]
+    statuses, err = _run_scenarios(scenarios, timeout_s=120 + 60 * len(points))
+    assert "Traceback" not in err, err[-3000:]
+    for n, codes in zip(points, statuses, strict=True):
+        where = f"killed before step {n} ({kinds[n - 1]})"
+        assert codes == [-signal.SIGKILL, 0, 0], where
+        study = tmp_path / f"k{n}/d/optimize"
+        got = _outcome(study)
+        pd.testing.assert_frame_equal(got["trials"], reference["trials"], obj=where)
+        assert got["best"] == reference["best"], where
+        pd.testing.assert_frame_equal(got["table"], reference["table"], obj=where)
+        assert not (study / ".batch-metrics.parquet").exists(), where
+        assert not list((tmp_path / f"k{n}/d").rglob("*.tmp")), where
+
+
+class _Killed(BaseException):
+    """A kill, in process: the commit it stops never lands (as SIGKILL before it)."""
+
+
+DESIGN = {"parameters": {"a": (0.0, 1.0), "b": (0.0, 1.0)}, "start": []}
+
+
+def _half_asked(study) -> None:  # a batch asked from the sampler, the last one half
+    for _ in range(2):
+        study.ask({"a": _float(), "b": _float()})
+    study.ask().suggest_float("a", 0.0, 1.0)
+
+
+def _asked_whole(study) -> None:  # a batch asked, running
+    for _ in range(3):
+        trial = study.ask()
+        trial.suggest_float("a", 0.0, 1.0)
+        trial.suggest_float("b", 0.0, 1.0)
+
+
+def _half_told(study) -> None:  # a batch told up to its second trial's attributes
+    _asked_whole(study)
+    first, second, _ = study.get_trials(states=(_running(),))
+    study.tell(first.number, 1.5)
+    study._storage.set_trial_system_attr(second._trial_id, "constraints", (0.0,))
+    study._storage.set_trial_user_attr(second._trial_id, "outcome", {"value": 2.0})
+
+
+def _queue_half_popped(study) -> None:  # a queued batch, its first trial asked half
+    for value in (0.1, 0.2, 0.3):
+        study.enqueue_trial(
+            {"a": value, "b": value}, user_attrs={"params": {"a": value, "b": value}}
+        )
+    study.ask().suggest_float("a", 0.0, 1.0)
+
+
+def _float():
+    from optuna.distributions import FloatDistribution
+
+    return FloatDistribution(0.0, 1.0)
+
+
+def _running():
+    from optuna.trial import TrialState
+
+    return TrialState.RUNNING
+
+
+def _state_of(path) -> tuple:
+    """What the study's loop goes on from: the told trials (parameters, value) and the queue
+    (parameters), in order, and how many trials are running."""
+    import optuna
+    from optuna.trial import TrialState
+
+    storage = optuna.storages.RDBStorage(f"sqlite:///{path}")
+    study = optuna.load_study(study_name="s", storage=storage)
+    trials = study.get_trials()
+    told = [(t.params, t.value) for t in trials if t.state == TrialState.COMPLETE]
+    queue = [t.user_attrs.get("params") or t.system_attrs["fixed_params"]
+             for t in trials if t.state == TrialState.WAITING]  # fmt: skip
+    running = sum(t.state == TrialState.RUNNING for t in trials)
+    storage.engine.dispose()
+    return told, queue, running
+
+
+def _settle_at(path, kill_at: int | None) -> int:
+    """:func:`pipeline.optimize.settle` on the study at ``path``, killed before its
+    ``kill_at``-th commit; the commits it made."""
+    import optuna
+
+    from pipeline.optimize import settle
+
+    storage = optuna.storages.RDBStorage(f"sqlite:///{path}")
+    commits = 0
+
+    def commit(_tables: str) -> None:
+        nonlocal commits
+        commits += 1
+        if commits == kill_at:
+            raise _Killed
+
+    _before_writing_commits(storage.engine, commit)
+    try:
+        settle(optuna.load_study(study_name="s", storage=storage), DESIGN)
+    except _Killed:
+        pass
+    finally:
+        storage.engine.dispose()
+    return commits
+
+
+@pytest.mark.parametrize("leave", [_half_asked, _asked_whole, _half_told, _queue_half_popped])
+def test_settle_is_whole_whatever_commit_a_kill_stops(tmp_path, leave):
+    """What a killed command leaves (``leave``), settled with a kill before each of the
+    settling's own commits in turn, then settled again: always the state one settling gives
+    (the same told trials and queue, nothing running), and a settled study is left alone.
+    The queue is the batch to ask again: its trials in their order, or (half asked from the
+    sampler) nothing, the batch then asked afresh."""
+    import shutil
+
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    left = tmp_path / "left.db"
+    storage = optuna.storages.RDBStorage(f"sqlite:///{left}")
+    study = optuna.create_study(study_name="s", storage=storage, direction="maximize")
+    told = {"params": {"a": 0.5, "b": 0.5}, "distributions": {"a": _float(), "b": _float()}}
+    study.add_trial(optuna.trial.create_trial(value=1.0, **told))
+    leave(study)
+    storage.engine.dispose()
+    once = tmp_path / "once.db"
+    shutil.copy(left, once)
+    commits = _settle_at(once, None)
+    settled = _state_of(once)
+    assert settled[2] == 0 and commits > 0
+    assert _settle_at(once, None) == 0 and _state_of(once) == settled  # left alone
+    for kill_at in range(1, commits + 1):
+        cut = tmp_path / f"cut{kill_at}.db"
+        shutil.copy(left, cut)
+        _settle_at(cut, kill_at)
+        _settle_at(cut, None)
+        assert _state_of(cut) == settled, f"killed before commit {kill_at} of {commits}"
+        assert _settle_at(cut, None) == 0
+    expected_queue = {"_half_asked": 0, "_asked_whole": 3, "_half_told": 2, "_queue_half_popped": 3}
+    assert len(settled[1]) == expected_queue[leave.__name__]
+
+
+if __name__ == "__main__":  # the kill-point harness's driver (see _drive)
+    print(json.dumps(_drive(json.loads(sys.argv[1]))))
