@@ -195,6 +195,24 @@ def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
     return task.number, columns
 
 
+def given_up(task: Task, reason: str) -> tuple[int, dict[str, list]]:
+    """The result of a task its executor gave up (its worker lost, stopped or hung, again and
+    again; :func:`pipeline.runner.give_up`): every run ``failed`` with ``environment: REASON``,
+    transient (a circumstance, not the run's result: the next command computes it again)."""
+    columns: dict[str, list] = {name: [] for name in (*RESULT_COLUMNS, *tl.METRIC_NAMES)}
+    for run_id in task.run_ids:
+        for name, value in (("run_id", run_id), ("status", str(tl.FAILED)),
+                            ("status_reason", f"environment: {reason}"), ("transient", True),
+                            ("files", None), ("compute_s", math.nan)):  # fmt: skip
+            columns[name].append(value)
+        for name in tl.METRIC_NAMES:
+            columns[name].append(math.nan)
+    return task.number, columns
+
+
+execute_task.given_up = given_up  # type: ignore[attr-defined]
+
+
 def _json(sizes: dict[str, int | str]) -> str:
     import json
 

@@ -143,13 +143,47 @@ def _end_with(command_pid: int, born: str | None) -> None:
             os._exit(1)
 
 
+#: How often an executor looks for a worker that holds its task too long, s.
+WATCH_S = 1.0
+#: What a worker may take beyond its task's budget before its first result: starting, importing
+#: the engine, loading its compiled integrators, s.
+STARTUP_S = 60.0
+
+
+def task_budget_s(batch: Any) -> float | None:
+    """How long a worker may hold ``batch`` before its executor gives the batch up: the
+    wall-clock budget of a run (``runner.max_run_s``, which a batch carries as ``max_run_s``)
+    for each of its runs and one more (writing files, a first run's imports); None, no bound.
+
+    A run over its budget ends ``failed`` by itself (:func:`tetherlift.engines.base.wall_budget`),
+    so a worker over its task's budget is one that cannot look at its clock: stopped
+    (SIGSTOP, a debugger), hung, or starved of memory."""
+    per_run = getattr(batch, "max_run_s", None)
+    if per_run is None:
+        return None
+    return float(per_run) * (len(batch) + 1)
+
+
+def give_up(fn: Callable[[Any], Any], batch: Any, reason: str) -> Any:
+    """The result of ``batch`` given up by an executor: ``fn.given_up(batch, reason)`` (for
+    :func:`pipeline.execute.execute_task`, each run failed and *transient*: not its result,
+    run again by the next command)."""
+    if not hasattr(fn, "given_up"):
+        raise RuntimeError(f"a batch was given up ({reason}) and {fn!r} has no given_up")
+    return fn.given_up(batch, reason)
+
+
 class ProcessExecutor:
     """A pool of worker processes on this machine (``runner.backend=process``).
 
     A worker lost (killed, out of memory) breaks the pool: a new pool is started and the
     batches in flight are resubmitted (runs are pure, files atomic); so is the batch being
-    handed to the pool when it finds itself broken. A batch that breaks the pool
-    :data:`MAX_TRIES` times is given up: its runs come back ``failed``.
+    handed to the pool when it finds itself broken. A worker that holds a task and finishes
+    nothing (stopped, hung): when no batch at all has finished for longer than the largest
+    :func:`task_budget_s` in flight (plus :data:`STARTUP_S` before the pool's first result), the
+    pool is killed and started again the same way. (A healthy pool finishes a batch at least
+    that often, so this never stops one.) A batch in flight :data:`MAX_TRIES` times when this
+    happens is given up (:func:`give_up`): its runs come back ``failed``, transient.
     """
 
     MAX_TRIES = 3
@@ -174,6 +208,7 @@ class ProcessExecutor:
         pending: dict[Future, tuple[Any, int]] = {}
         batches = iter(batches)
         exhausted = False
+        self._last_result, self._warm = time.monotonic(), False
         while True:
             while not exhausted and len(pending) < window:
                 try:
@@ -187,7 +222,13 @@ class ProcessExecutor:
                     yield from self._recover(fn, pending, [(batch, 0)])  # takes no more work
             if not pending:
                 return
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, timeout=WATCH_S, return_when=FIRST_COMPLETED)
+            if not done:
+                stalled = self._stalled(pending)
+                if stalled is not None:
+                    yield from self._recover(fn, pending, [], stalled)
+                continue
+            self._last_result, self._warm = time.monotonic(), True
             broken = []
             for future in done:
                 batch, tries = pending.pop(future)
@@ -200,18 +241,38 @@ class ProcessExecutor:
             if broken:
                 yield from self._recover(fn, pending, broken)
 
-    def _recover(self, fn, pending, broken):
-        """A worker died: start a new pool; resubmit every batch that was in flight."""
+    def _stalled(self, pending) -> str | None:
+        """Why the pool is to be started again (no batch finished for longer than the budget
+        of every batch in flight), or None."""
+        budgets = [task_budget_s(batch) for batch, _ in pending.values()]
+        if not budgets or None in budgets:
+            return None
+        allowed = max(budgets) + (0.0 if self._warm else STARTUP_S)
+        idle = time.monotonic() - self._last_result
+        if idle <= allowed:
+            return None
+        start_up = "" if self._warm else ", and the pool's start-up"
+        return (
+            f"no batch finished in {idle:.0f} s, over the {allowed:g} s allowed "
+            f"(runner.max_run_s per run and one more{start_up}): a worker process stopped or hung"
+        )
+
+    def _recover(self, fn, pending, broken, stalled: str | None = None):
+        """A worker died, or the pool stalled: start a new pool; resubmit every batch that
+        was in flight."""
         lost = broken + [pending.pop(f) for f in list(pending)]
-        log.warning("a worker process died; restarting the pool, %d batch(es) again", len(lost))
+        what = stalled or "a worker process died"
+        log.warning("%s; restarting the pool, %d batch(es) again", what, len(lost))
         # The others are killed, not only asked to stop: the dead one may have held a lock of
         # the pool's queues, and a worker waiting on it never comes back (seen once in the
         # test suite: a sweep kept waiting, a worker blocked on a queue's lock).
         terminate_pool(self._pool)
         self._pool = self._new_pool()
+        self._last_result, self._warm = time.monotonic(), False
         for batch, tries in lost:
-            if tries >= self.MAX_TRIES and hasattr(fn, "given_up"):
-                yield fn.given_up(batch, f"the worker process died {tries} times running it")
+            if tries >= self.MAX_TRIES:
+                cause = "stalled" if stalled else "the worker process died"
+                yield give_up(fn, batch, f"{cause} {tries} times running it")
                 continue
             pending[self._pool.submit(fn, batch)] = (batch, tries + 1)
 

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -293,3 +295,205 @@ def test_shipped_files_replace_those_of_a_sink_dropped_since(cluster, tmp_path):
     run_plan(plan)
     assert not any(path.exists() for path in stale)
     assert all((path.parent / "recording.rrd").stat().st_size > 0 for path in stale)
+
+
+# --- a worker that stops -----------------------------------------------------------------
+
+
+def stop_in_task(marker: str, task):
+    """:func:`execute_task`; but the first task to create ``marker`` (writing its pid there)
+    stops its worker process first (SIGSTOP, by itself, holding the task): once in the whole
+    cluster."""
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        pass
+    else:
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        os.kill(os.getpid(), signal.SIGSTOP)
+    return execute_task(task)
+
+
+def stopped(pid: int) -> bool:
+    """Whether process ``pid`` is stopped (``T`` in /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "T"
+    except OSError:
+        return False
+
+
+def _stalled_sweep(cluster, tmp_path, retries: int, how: str) -> tuple[list[dict], list[str]]:
+    """A 12-run sweep (one run a task, reference engine, ``runner.max_run_s=5``: a task's
+    budget is 10 s) on two workers, one of which stops: ``in_task``, in a task
+    (:func:`stop_in_task`), finishing nothing; ``holding_results``, stopped by this test
+    after the first result, while it holds results the client has not fetched yet. The rows
+    and the plan's run ids; the stopped worker is let go (SIGCONT) at the end."""
+    import functools
+
+    local, client = cluster
+    plan = plan_study(compose_plain(
+        "+study=fig5", "integrator=reference", "study.sweep.deployment.rate_mps=[6, 9, 12.5]",
+        "study.sweep.initial.roll_deg=[0, 5, 10, 15]", "outputs.trajectories=false",
+        "runner.max_run_s=5", f"paths.data={tmp_path}",
+    ))  # fmt: skip
+    plan.batch_size = 1
+    # Each worker runs one of the runs first: its first task takes no longer than the others.
+    client.run(execute_task, plan_tasks(plan)[0])
+    pids = client.run(os.getpid)
+    marker = tmp_path / "stopped.pid"
+    fn = functools.partial(stop_in_task, str(marker)) if how == "in_task" else execute_task
+    if how == "in_task":
+        fn.given_up = execute_task.given_up
+    executor = make_executor(
+        "dask", None, runner={"address": local.scheduler_address, "retries": retries}
+    )
+    rows: list[dict] = []
+
+    def sweep() -> None:
+        for number, (_, columns) in enumerate(executor.map_unordered(fn, plan_tasks(plan))):
+            rows.extend(dict(zip(columns, v, strict=True))
+                        for v in zip(*columns.values(), strict=True))  # fmt: skip
+            if how == "holding_results" and number == 0:
+                time.sleep(1.0)  # the workers finish what they hold; nothing is fetched
+                holding = [w for w, keys in client.has_what().items() if keys]
+                assert holding, "no worker holds a result not fetched yet"
+                marker.write_text(str(pids[holding[0]]))
+                os.kill(pids[holding[0]], signal.SIGSTOP)
+
+    sweeping = threading.Thread(target=sweep, daemon=True)
+    try:
+        sweeping.start()
+        sweeping.join(timeout=120)
+        assert not sweeping.is_alive(), "the sweep is waiting for the stopped worker"
+        assert stopped(int(marker.read_text()))  # still stopped: the sweep finished without it
+    finally:
+        if marker.exists():
+            os.kill(int(marker.read_text()), signal.SIGCONT)
+        sweeping.join(timeout=60)
+        executor.close()
+    return rows, run_ids(plan)
+
+
+@pytest.mark.parametrize(
+    ("how", "said"),
+    [("in_task", "has finished nothing for"), ("holding_results", "did not hand over a result")],
+)
+def test_a_stopped_worker_s_tasks_are_given_to_another(cluster, tmp_path, caplog, monkeypatch,
+                                                       how, said):  # fmt: skip
+    """One of two workers stops (SIGSTOP), holding a task or results not fetched yet: the
+    sweep used to wait for it forever ("ETA 4 s" frozen). After a task's budget its tasks are
+    cancelled and run by the other worker, which gets every later task: every run comes back
+    once, released. (The workers' start-up allowance is 0 here: they ran a run beforehand.)"""
+    monkeypatch.setattr("pipeline.dask_backend.STARTUP_S", 0.0)
+    rows, ids = _stalled_sweep(cluster, tmp_path, retries=3, how=how)
+    assert sorted(r["run_id"] for r in rows) == sorted(ids)
+    assert {r["status"] for r in rows} == {"released"}
+    assert re.search(f"{said}.*stopped or hung; its [0-9]+ task.s. go to other workers",
+                     caplog.text), caplog.text  # fmt: skip
+
+
+def test_a_stopped_worker_s_task_fails_as_transient_when_out_of_retries(
+    cluster, tmp_path, monkeypatch
+):
+    """``runner.retries=0``: the stopped worker's tasks are given up: their runs come back
+    failed and transient (not the runs' results: never served from the cache, computed again
+    by the next command), every other run released."""
+    monkeypatch.setattr("pipeline.dask_backend.STARTUP_S", 0.0)
+    rows, ids = _stalled_sweep(cluster, tmp_path, retries=0, how="in_task")
+    assert sorted(r["run_id"] for r in rows) == sorted(ids)
+    given = [r for r in rows if r["status"] != "released"]
+    assert given  # the task it stopped in, and any queued behind it
+    for row in given:
+        assert row["status"] == "failed" and row["transient"], row
+        assert row["status_reason"].startswith("environment: worker tcp://"), row
+        assert "stopped or hung" in row["status_reason"], row
+
+
+@pytest.mark.parametrize("content", [None, "", "{not json", '{"type": "Scheduler"}'])
+def test_a_scheduler_file_not_there_is_waited_for_then_one_line(tmp_path, content):
+    """``runner.address`` naming a scheduler file that is missing, empty, not JSON or without
+    an address: waited for (said once), then one line naming the file and what was found,
+    exit 2 (the address given names no scheduler: input to correct), and no traceback."""
+    path = tmp_path / "scheduler.json"
+    if content is not None:
+        path.write_text(content)
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", *SWEEP, "runner=dask", f"runner.address={path}",
+         "runner.connect_timeout_s=2", "paths.data=d", "paths.reports=r"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    found = {None: "the file is missing", "": "the file is empty", "{not json": "the file is "
+             "not JSON", '{"type": "Scheduler"}': 'the file has no "address"'}[content]  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert lines[-1] == (f"error: runner.address={path}: no scheduler address after 2 s "
+                         f"(runner.connect_timeout_s): {found}")  # fmt: skip
+    assert sum("waiting up to" in line for line in lines) == 1
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "d/fig5/metrics.parquet").exists()
+
+
+def test_a_port_with_no_scheduler_is_waited_for_then_one_line(tmp_path):
+    """A scheduler address where nothing listens: the same bounded wait, said once, then one
+    line, exit 2."""
+    import socket
+
+    with socket.socket() as sock:  # a free port, closed again: nothing listens there
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", *SWEEP, "runner=dask",
+         f"runner.address=tcp://127.0.0.1:{port}", "runner.connect_timeout_s=2",
+         "paths.data=d", "paths.reports=r"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert lines[-1] == (f"error: runner.address=tcp://127.0.0.1:{port}: no Dask scheduler "
+                         "answered at tcp://127.0.0.1:{port} within 2 s "
+                         "(runner.connect_timeout_s)").replace("{port}", str(port))  # fmt: skip
+    assert sum("waiting up to" in line for line in lines) == 1
+
+
+def test_a_scheduler_file_written_late_is_waited_for(process_reference, tmp_path):
+    """The client started before the scheduler: ``runner.address`` names a scheduler file cut
+    short (no address in it yet); once the command says it waits, a ``dask scheduler`` and
+    workers are started and the file written whole: the command connects and runs the sweep,
+    having said once that it waited."""
+    path = tmp_path / "scheduler.json"
+    path.write_text('{"type": "Sch')
+    procs = []
+    command = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *SWEEP, "runner=dask", f"runner.address={path}",
+         "runner.workers=2", "paths.data=d", "paths.reports=r"],
+        cwd=tmp_path, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    try:
+        said = []
+        for line in command.stderr:
+            said.append(line)
+            if "waiting up to" in line:
+                break
+        assert said and f"waiting up to 60 s for the scheduler file {path}" in said[-1], said
+        procs.append(_dask(
+            "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+            "--dashboard-address", ":0", "--scheduler-file", str(tmp_path / "real.json"),
+            "--idle-timeout", "300", cwd=tmp_path,
+        ))  # fmt: skip
+        address = _scheduler_address(procs[0], tmp_path / "real.json")
+        procs.append(_dask("worker", address, "--nworkers", "2", "--nthreads", "1",
+                           "--no-dashboard", cwd=tmp_path))  # fmt: skip
+        path.write_text((tmp_path / "real.json").read_text())
+        _, rest = command.communicate(timeout=180)
+        assert command.returncode == 0, "".join(said) + rest
+        assert "".join([*said, rest]).count("waiting up to") == 1
+        pd.testing.assert_frame_equal(metrics(tmp_path / "d"), process_reference, check_exact=True)
+    finally:
+        if command.poll() is None:
+            command.kill()
+            command.communicate()
+        for proc in reversed(procs):
+            _stop(proc)

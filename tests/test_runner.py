@@ -3,10 +3,14 @@ the cycle collector's settings while a sweep runs."""
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
+import signal
 import threading
+import time
 import weakref
+from dataclasses import dataclass
 
 import pytest
 
@@ -126,3 +130,90 @@ def test_fewer_collections_in_threads_restores_once_the_last_one_leaves():
     for thread in (first, second):
         thread.join()
     assert (gc.get_threshold(), gc.get_freeze_count()) == before
+
+
+# --- a worker process that stops ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Nap:
+    """A batch of one run that takes ``seconds``, with the budget a study's task carries."""
+
+    index: int
+    seconds: float = 0.05
+    max_run_s: float = 1.0
+
+    def __len__(self) -> int:
+        return 1
+
+
+def nap(marker: str, always: bool, batch: Nap) -> tuple[int, int]:
+    """``(index, pid)`` after a nap; but batch 5 stops its worker process (SIGSTOP, by
+    itself, holding the batch): the first time only (the first to create ``marker``, where it
+    writes its pid), or ``always``."""
+    if batch.index == 5:
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            fd = None
+        if fd is not None:
+            os.write(fd, str(os.getpid()).encode())
+            os.close(fd)
+        if fd is not None or always:
+            os.kill(os.getpid(), signal.SIGSTOP)
+    time.sleep(batch.seconds)
+    return batch.index, os.getpid()
+
+
+def stopped_pids() -> set[int]:
+    """This user's stopped processes (``T`` in /proc)."""
+    found = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    if fh.read().rsplit(")", 1)[1].split()[0] == "T":
+                        found.add(int(entry))
+            except OSError:
+                pass
+    return found
+
+
+@pytest.mark.parametrize("always", [False, True])
+def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monkeypatch, always):
+    """A worker process of the pool stops (SIGSTOP) holding a batch: the pool used to wait for
+    it for good. Once no batch has finished for the largest budget in flight (2 s here: 1 s a
+    run, and one more), the pool is killed (the stopped worker with it) and started again, the
+    batches in flight resubmitted: every result comes back once. A batch that stops its
+    worker every time is given up after the third try, as its hook says (each new pool given
+    10 s to start here, not a minute)."""
+    monkeypatch.setattr("pipeline.runner.STARTUP_S", 10.0)
+    before = stopped_pids()
+    marker = str(tmp_path / "stopped.pid")
+    fn = functools.partial(nap, marker, always)
+    fn.given_up = lambda batch, reason: (batch.index, reason)
+    executor = make_executor("process", 2)
+    results: list = []
+
+    def sweep() -> None:
+        results.extend(executor.map_unordered(fn, [Nap(i) for i in range(12)]))
+
+    sweeping = threading.Thread(target=sweep, daemon=True)
+    try:
+        sweeping.start()
+        sweeping.join(timeout=240)
+        assert not sweeping.is_alive(), "the pool is waiting for its stopped worker"
+    finally:
+        for pid in stopped_pids() - before:  # let go whatever is still stopped
+            os.kill(pid, signal.SIGCONT)
+        sweeping.join(timeout=30)
+        executor.close()
+    assert sorted(index for index, _ in results) == list(range(12))
+    stopped = int(open(marker).read())
+    assert not alive(stopped)  # killed with its pool, not left behind
+    assert "a worker process stopped or hung; restarting the pool" in caplog.text
+    given = [value for index, value in results if index == 5]
+    if always:
+        assert given == ["stalled 3 times running it"]
+    else:
+        assert given[0] != stopped  # done by a worker of the new pool
