@@ -77,9 +77,28 @@ def _sampler(spec: Mapping[str, Any], batch_seed: int):
     import optuna
 
     if spec["sampler"] == "cmaes":
-        return optuna.samplers.CmaEsSampler(seed=batch_seed, warn_independent_sampling=False)
+        return _placed(optuna.samplers.CmaEsSampler)(
+            seed=batch_seed, warn_independent_sampling=False
+        )
     # Constrained TPE: the sampler reads each trial's constraint (Trial.set_constraint).
     return optuna.samplers.TPESampler(seed=batch_seed, multivariate=True, constant_liar=True)
+
+
+def _placed(sampler_class: type) -> type:
+    """``sampler_class`` shown each trial with its place among the trials that count for its
+    number: Optuna's CMA-ES seeds each draw with the trial's number, which the trials a killed
+    command left and :func:`settle` closed would shift (a resumed study then drew other
+    trials than an uninterrupted one)."""
+    from optuna.trial import TrialState
+
+    class Placed(sampler_class):
+        def sample_relative(self, study, trial, search_space):
+            closed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+            placed = copy.copy(trial)
+            placed.number = trial.number - sum(t.number < trial.number for t in closed)
+            return super().sample_relative(study, placed, search_space)
+
+    return Placed
 
 
 def _storage(study_dir: Path):

@@ -181,9 +181,9 @@ class ProcessExecutor:
     handed to the pool when it finds itself broken. A worker that holds a task and finishes
     nothing (stopped, hung): when no batch at all has finished for longer than the largest
     :func:`task_budget_s` in flight (plus :data:`STARTUP_S` before the pool's first result), the
-    pool is killed and started again the same way. (A healthy pool finishes a batch at least
-    that often, so this never stops one.) A batch in flight :data:`MAX_TRIES` times when this
-    happens is given up (:func:`give_up`): its runs come back ``failed``, transient.
+    pool is killed and started again the same way (a healthy pool finishes a batch at least
+    that often: each run ends within its budget). A batch in flight :data:`MAX_TRIES` times
+    when either happens is given up (:func:`give_up`): its runs come back ``failed``, transient.
     """
 
     MAX_TRIES = 3
@@ -192,6 +192,8 @@ class ProcessExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
         self._pool = self._new_pool()
+        self._last_result = time.monotonic()  # when the pool last finished a batch
+        self._warm = False  # whether it has finished one since it started
 
     def _new_pool(self) -> ProcessPoolExecutor:
         # forkserver: cheap, clean workers that don't inherit the parent's threads.
@@ -271,8 +273,12 @@ class ProcessExecutor:
         self._last_result, self._warm = time.monotonic(), False
         for batch, tries in lost:
             if tries >= self.MAX_TRIES:
-                cause = "stalled" if stalled else "the worker process died"
-                yield give_up(fn, batch, f"{cause} {tries} times running it")
+                if stalled:
+                    why = f"the pool stalled (a worker process stopped or hung) {tries} times "
+                    why += "with it in flight"
+                else:
+                    why = f"the worker process died {tries} times running it"
+                yield give_up(fn, batch, why)
                 continue
             pending[self._pool.submit(fn, batch)] = (batch, tries + 1)
 

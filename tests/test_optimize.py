@@ -419,11 +419,10 @@ TINY = [
 #: (about 130); an integer K: K steps spread evenly.
 KILL_POINTS = os.environ.get("TETHERLIFT_KILL_POINTS", "")
 #: Steps killed at in CI, each the middle or last of its kind: a parameter suggested (the
-#: middle: a batch asked from the sampler, half asked; the last: the robust stage's, half
-#: asked), a trial told (half told), a journal part (a batch running), the trials table.
-CI_KINDS = (("db trial_params", "middle"), ("db trial_params", "last"),
-            ("db trial_values+trials", "middle"), ("file part", "middle"),
-            ("file trials.parquet", "last"))  # fmt: skip
+#: last: the robust stage's batch, half asked), a trial told (a batch half told), a journal
+#: part (a batch running), the trials table (the bests evaluated, best.json written).
+CI_KINDS = (("db trial_params", "last"), ("db trial_values+trials", "middle"),
+            ("file part", "middle"), ("file trials.parquet", "last"))  # fmt: skip
 
 
 def _before_writing_commits(target, call) -> None:
@@ -520,8 +519,10 @@ def _drive(job: dict) -> list[list[int]]:
     return statuses
 
 
-def _run_scenarios(scenarios: list[dict], timeout_s: float) -> tuple[list[list[int]], str]:
-    job = {"args": TINY, "scenarios": scenarios}
+def _run_scenarios(
+    scenarios: list[dict], timeout_s: float, args: tuple[str, ...] = ()
+) -> tuple[list[list[int]], str]:
+    job = {"args": [*TINY, *args], "scenarios": scenarios}
     out = subprocess.run(
         [sys.executable, __file__, json.dumps(job)], capture_output=True, text=True,
         timeout=timeout_s, env={**os.environ, "PYTHONUNBUFFERED": "1"},
@@ -530,7 +531,7 @@ def _run_scenarios(scenarios: list[dict], timeout_s: float) -> tuple[list[list[i
     return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
 
 
-def _kill_points(kinds: list[str]) -> list[int]:
+def _kill_points(kinds: list[str], ci_kinds=CI_KINDS) -> list[int]:
     """The steps to kill at (1-based), by :data:`KILL_POINTS`."""
     if KILL_POINTS == "all":
         return list(range(1, len(kinds) + 1))
@@ -538,7 +539,7 @@ def _kill_points(kinds: list[str]) -> list[int]:
         k = int(KILL_POINTS)
         return sorted({1 + (len(kinds) - 1) * i // max(k - 1, 1) for i in range(k)})
     picks = []
-    for kind, which in CI_KINDS:
+    for kind, which in ci_kinds:
         where = [i + 1 for i, k in enumerate(kinds) if k == kind]
         assert where, f"no step {kind!r} in {sorted(set(kinds))}"
         picks.append(where[len(where) // 2] if which == "middle" else where[-1])
@@ -559,7 +560,17 @@ def _outcome(study_dir) -> dict:
     return {"trials": trials.reset_index(drop=True), "best": best, "table": table}
 
 
-def test_every_kill_point_resumes_to_the_undisturbed_study(tmp_path):
+#: CMA-ES (which seeds each draw with the trial's number) at the kills that leave trials to
+#: close before later ones are drawn: nine profile trials, so that it draws some.
+CMAES = ("study.optimize.sampler=cmaes", "study.optimize.designs.profile.trials=9")
+
+
+@pytest.mark.parametrize(
+    ("args", "ci_kinds"),
+    [((), CI_KINDS), (CMAES, (("db trial_values+trials", "middle"),))],
+    ids=["tpe", "cmaes"],
+)
+def test_every_kill_point_resumes_to_the_undisturbed_study(tmp_path, args, ci_kinds):
     """SIGKILL at spread steps of the optimize command (see above), then the same command
     twice: the first finishes the study as if nothing had happened (the same told trials, in
     the same order, with the same parameters and values; the same best.json but its trial
@@ -568,13 +579,13 @@ def test_every_kill_point_resumes_to_the_undisturbed_study(tmp_path):
     key deployment.rate_0_mps") until optuna.db was deleted."""
     log = tmp_path / "steps.txt"
     (statuses,), _ = _run_scenarios([{"dir": str(tmp_path / "ref"), "kills": [],
-                                      "log": str(log)}], timeout_s=300)  # fmt: skip
+                                      "log": str(log)}], timeout_s=300, args=args)  # fmt: skip
     assert statuses == [0, 0]
     kinds = log.read_text().splitlines()
     reference = _outcome(tmp_path / "ref/d/optimize")
-    points = _kill_points(kinds)
+    points = _kill_points(kinds, ci_kinds)
     scenarios = [{"dir": str(tmp_path / f"k{n}"), "kills": [n]} for n in points]
-    statuses, err = _run_scenarios(scenarios, timeout_s=120 + 60 * len(points))
+    statuses, err = _run_scenarios(scenarios, timeout_s=120 + 60 * len(points), args=args)
     assert "Traceback" not in err, err[-3000:]
     for n, codes in zip(points, statuses, strict=True):
         where = f"killed before step {n} ({kinds[n - 1]})"

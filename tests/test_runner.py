@@ -147,36 +147,15 @@ class Nap:
         return 1
 
 
-def nap(marker: str, always: bool, batch: Nap) -> tuple[int, int]:
+def nap(stops: str, always: bool, batch: Nap) -> tuple[int, int]:
     """``(index, pid)`` after a nap; but batch 5 stops its worker process (SIGSTOP, by
-    itself, holding the batch): the first time only (the first to create ``marker``, where it
-    writes its pid), or ``always``."""
-    if batch.index == 5:
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            fd = None
-        if fd is not None:
-            os.write(fd, str(os.getpid()).encode())
-            os.close(fd)
-        if fd is not None or always:
-            os.kill(os.getpid(), signal.SIGSTOP)
+    itself, holding the batch), the first time only or ``always``, noting the pid in the
+    directory ``stops`` first."""
+    if batch.index == 5 and (always or not os.listdir(stops)):
+        open(os.path.join(stops, str(os.getpid())), "w").close()
+        os.kill(os.getpid(), signal.SIGSTOP)
     time.sleep(batch.seconds)
     return batch.index, os.getpid()
-
-
-def stopped_pids() -> set[int]:
-    """This user's stopped processes (``T`` in /proc)."""
-    found = set()
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as fh:
-                    if fh.read().rsplit(")", 1)[1].split()[0] == "T":
-                        found.add(int(entry))
-            except OSError:
-                pass
-    return found
 
 
 @pytest.mark.parametrize("always", [False, True])
@@ -188,9 +167,9 @@ def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monk
     worker every time is given up after the third try, as its hook says (each new pool given
     10 s to start here, not a minute)."""
     monkeypatch.setattr("pipeline.runner.STARTUP_S", 10.0)
-    before = stopped_pids()
-    marker = str(tmp_path / "stopped.pid")
-    fn = functools.partial(nap, marker, always)
+    stops = tmp_path / "stopped"
+    stops.mkdir()
+    fn = functools.partial(nap, str(stops), always)
     fn.given_up = lambda batch, reason: (batch.index, reason)
     executor = make_executor("process", 2)
     results: list = []
@@ -204,16 +183,19 @@ def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monk
         sweeping.join(timeout=240)
         assert not sweeping.is_alive(), "the pool is waiting for its stopped worker"
     finally:
-        for pid in stopped_pids() - before:  # let go whatever is still stopped
-            os.kill(pid, signal.SIGCONT)
+        for pid in (int(p.name) for p in stops.iterdir()):  # let go what this test stopped
+            if alive(pid):
+                os.kill(pid, signal.SIGCONT)
         sweeping.join(timeout=30)
         executor.close()
     assert sorted(index for index, _ in results) == list(range(12))
-    stopped = int(open(marker).read())
-    assert not alive(stopped)  # killed with its pool, not left behind
+    stopped = [int(p.name) for p in stops.iterdir()]
+    assert len(stopped) == (3 if always else 1)
+    assert not any(alive(pid) for pid in stopped)  # killed with their pool, not left behind
     assert "a worker process stopped or hung; restarting the pool" in caplog.text
     given = [value for index, value in results if index == 5]
     if always:
-        assert given == ["stalled 3 times running it"]
+        assert given == ["the pool stalled (a worker process stopped or hung) 3 times with it in "
+                         "flight"]  # fmt: skip
     else:
-        assert given[0] != stopped  # done by a worker of the new pool
+        assert given[0] not in stopped  # done by a worker of the new pool
