@@ -404,7 +404,7 @@ def test_a_journal_part_lost_after_its_trials_were_told_is_computed_again(tmp_pa
 # set, a trial told or closed) or a file published under the data or report directory (a
 # journal part, a table, best.json, the report). The state a kill leaves is therefore the one
 # after N - 1 steps, for any N. The same command then resumes; the finished study must equal
-# an undisturbed one, and a command after it must find everything cached.
+# an undisturbed one, and a command after that one must end the same.
 
 #: The study swept: the profile's two starts (a queued batch), batches of three asked from the
 #: sampler, half told when killed mid-tell, a robust stage, the bests, the tables, the report.
