@@ -3,10 +3,14 @@ the cycle collector's settings while a sweep runs."""
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
+import signal
 import threading
+import time
 import weakref
+from dataclasses import dataclass
 
 import pytest
 
@@ -126,3 +130,72 @@ def test_fewer_collections_in_threads_restores_once_the_last_one_leaves():
     for thread in (first, second):
         thread.join()
     assert (gc.get_threshold(), gc.get_freeze_count()) == before
+
+
+# --- a worker process that stops ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Nap:
+    """A batch of one run that takes ``seconds``, with the budget a study's task carries."""
+
+    index: int
+    seconds: float = 0.05
+    max_run_s: float = 1.0
+
+    def __len__(self) -> int:
+        return 1
+
+
+def nap(stops: str, always: bool, batch: Nap) -> tuple[int, int]:
+    """``(index, pid)`` after a nap; but batch 5 stops its worker process (SIGSTOP, by
+    itself, holding the batch), the first time only or ``always``, noting the pid in the
+    directory ``stops`` first."""
+    if batch.index == 5 and (always or not os.listdir(stops)):
+        open(os.path.join(stops, str(os.getpid())), "w").close()
+        os.kill(os.getpid(), signal.SIGSTOP)
+    time.sleep(batch.seconds)
+    return batch.index, os.getpid()
+
+
+@pytest.mark.parametrize("always", [False, True])
+def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monkeypatch, always):
+    """A worker process of the pool stops (SIGSTOP) holding a batch: the pool used to wait for
+    it for good. Once no batch has finished for the largest budget in flight (2 s here: 1 s a
+    run, and one more), the pool is killed (the stopped worker with it) and started again, the
+    batches in flight resubmitted: every result comes back once. A batch that stops its
+    worker every time is given up after the third try, as its hook says (each new pool given
+    10 s to start here, not a minute)."""
+    monkeypatch.setattr("pipeline.runner.STARTUP_S", 10.0)
+    stops = tmp_path / "stopped"
+    stops.mkdir()
+    fn = functools.partial(nap, str(stops), always)
+    fn.given_up = lambda batch, reason: (batch.index, reason)
+    executor = make_executor("process", 2)
+    results: list = []
+
+    def sweep() -> None:
+        results.extend(executor.map_unordered(fn, [Nap(i) for i in range(12)]))
+
+    sweeping = threading.Thread(target=sweep, daemon=True)
+    try:
+        sweeping.start()
+        sweeping.join(timeout=240)
+        assert not sweeping.is_alive(), "the pool is waiting for its stopped worker"
+    finally:
+        for pid in (int(p.name) for p in stops.iterdir()):  # let go what this test stopped
+            if alive(pid):
+                os.kill(pid, signal.SIGCONT)
+        sweeping.join(timeout=30)
+        executor.close()
+    assert sorted(index for index, _ in results) == list(range(12))
+    stopped = [int(p.name) for p in stops.iterdir()]
+    assert len(stopped) == (3 if always else 1)
+    assert not any(alive(pid) for pid in stopped)  # killed with their pool, not left behind
+    assert "a worker process stopped or hung; restarting the pool" in caplog.text
+    given = [value for index, value in results if index == 5]
+    if always:
+        assert given == ["the pool stalled (a worker process stopped or hung) 3 times with it in "
+                         "flight"]  # fmt: skip
+    else:
+        assert given[0] not in stopped  # done by a worker of the new pool
