@@ -93,3 +93,20 @@ def run_cli(*args: str, cwd: Path, timeout: float = 300, env=None):
 def cli():
     """``cli(*args, cwd=...)``: run the command line (see :func:`run_cli`)."""
     return run_cli
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--long",
+        action="store_true",
+        default=False,
+        help="the fault harnesses (tests/faults/) sweep every fail and kill point, not a "
+        "spread of them (hours, not minutes)",
+    )
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "harness: a failpoint or kill-point harness of tests/faults/ (every point with --long)",
+    )
