@@ -49,6 +49,16 @@ class Interrupted(PipelineError):
         self.exit_status = 128 + signal_number
 
 
+def storage_error(exc: OSError, path: object, doing: str = "write") -> StorageError:
+    """``exc``, raised while writing ``path``, as the one line a user gets (exit 4): the path,
+    the system's reason and its errno (raise it ``from exc``: the cause stays attached)."""
+    if isinstance(exc, StorageError):
+        return exc
+    reason = exc.strerror or first_line(exc)
+    number = f" (errno {exc.errno})" if exc.errno else ""
+    return StorageError(f"cannot {doing} {path}: {reason}{number}")
+
+
 def first_line(exc: BaseException) -> str:
     """The first line of an exception's message, or its type's name when it has none (for
     the one line a damaged or unwritable file gets)."""

@@ -1,19 +1,24 @@
-"""Every file the pipeline writes is written atomically, by this one helper.
+"""Every file the pipeline writes is written atomically, by this one helper, and every
+failure to write one is a :class:`~pipeline.errors.StorageError` naming it.
 
 A file is written to a temporary name beside its target (``.NAME.<random>.tmp``) and renamed
 over the target only when complete, so a reader, a crash or a second process never sees half
 a file. The temporary names are known only here: :func:`remove_stale_temps` sweeps the debris
-a killed process left. Files get the mode any new file of the user gets (``0666`` less the
-umask), not ``mkstemp``'s 0600.
+a killed process left (whoever takes a directory's lock sweeps the directory's own,
+:func:`pipeline.locks.exclusive`; a study sweeps every one of its directories). Files get the
+mode any new file of the user gets (``0666`` less the umask), not ``mkstemp``'s 0600.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from .errors import storage_error
 
 TEMP_SUFFIX = ".tmp"
 
@@ -41,11 +46,17 @@ def is_temp(path: Path) -> bool:
 def atomic_path(path: str | os.PathLike[str], *, fsync: bool = False) -> Iterator[Path]:
     """Yield a temporary path to write; it becomes ``path`` when the block succeeds.
 
-    On any error (or interrupt) the temporary file is removed and ``path`` is untouched.
-    ``fsync=True`` flushes the file to disk before the rename that publishes it.
+    On any error (or interrupt) the temporary file is removed and ``path`` is untouched; an
+    ``OSError`` (a full disk, an I/O error, a permission, in the block or in publishing) is
+    raised as the :class:`~pipeline.errors.StorageError` that names ``path``: one line and
+    exit status 4 for the user, whoever wrote the bytes. ``fsync=True`` flushes the file to
+    disk before the rename that publishes it.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise storage_error(exc, path) from exc
     tmp = temp_path(path)
     try:
         yield tmp
@@ -57,8 +68,11 @@ def atomic_path(path: str | os.PathLike[str], *, fsync: bool = False) -> Iterato
             finally:
                 os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):  # the clean-up must not hide why it is needed
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):  # pyarrow's, the SDK's and Python's alike
+            raise storage_error(exc, path) from exc
         raise
 
 
@@ -73,15 +87,20 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def remove_stale_temps(directory: Path) -> int:
-    """Remove the temporary files left under ``directory`` by a killed writer; their count.
+def remove_stale_temps(directory: Path, recursive: bool = True) -> int:
+    """Remove the temporary files left in ``directory`` (and below it, when ``recursive``) by
+    a killed writer; their count. A file that cannot be removed now is left for the next time.
 
-    Only call this where no other process writes (the study's lock is held).
+    Only call this where no other process writes (the directory's lock is held).
     """
     removed = 0
     if Path(directory).is_dir():
-        for stale in Path(directory).rglob(f".*{TEMP_SUFFIX}"):
-            if is_temp(stale):
-                stale.unlink(missing_ok=True)
+        found = Path(directory).rglob if recursive else Path(directory).glob
+        for stale in found(f".*{TEMP_SUFFIX}"):
+            if is_temp(stale) and not stale.is_dir():
+                try:
+                    stale.unlink(missing_ok=True)
+                except OSError:
+                    continue
                 removed += 1
     return removed

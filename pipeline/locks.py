@@ -2,7 +2,8 @@
 
 :func:`exclusive` takes an ``flock`` on ``DIR/.lock``: a second command on the same study waits
 for the first (saying so once) instead of corrupting its journal; the kernel releases the lock
-when the holder dies, even by SIGKILL. :func:`interruptible` turns SIGINT and SIGTERM into an
+when the holder dies, even by SIGKILL, and the next holder removes the temporary files it left
+in ``DIR``. :func:`interruptible` turns SIGINT and SIGTERM into an
 :class:`~pipeline.errors.Interrupted` raised in the main thread, so the study can keep every
 finished run, stop its workers and exit with 130 or 143.
 """
@@ -19,7 +20,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import Interrupted, StorageError
+from .errors import Interrupted, StorageError, storage_error
+from .files import remove_stale_temps
 
 log = logging.getLogger("pipeline")
 
@@ -65,8 +67,13 @@ def exclusive(directory: Path, what: str) -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_EX)
             log.info("%s: the other command finished after %.0f s; going on", what,
                      time.monotonic() - started)  # fmt: skip
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+        try:  # who holds it, for the line a second command says while it waits
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+        except OSError as exc:
+            raise storage_error(exc, path) from None
+        # The files a killed holder was writing here (only the holder writes here).
+        remove_stale_temps(directory, recursive=False)
         _HELD[key] = threading.get_ident()
         try:
             yield

@@ -28,6 +28,7 @@ viewer cannot start.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import hashlib
 import os
@@ -35,13 +36,13 @@ import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .config import run_config_of
-from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, first_line
+from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, StorageError, first_line
 from .sinks import BUILTIN_FILES, SINKS
 
 RECORDING_NAME = BUILTIN_FILES["rerun"]
@@ -199,8 +200,21 @@ def recompute(ref: RunRef) -> Path:
     result = case.simulate(dt_s)
     spec = RunSpec(ref.run_id, ref.study, case.run_config(), str(ref.study_dir / "runs"),
                    dt_s, _sinks(provenance))  # fmt: skip
-    write_trajectory_files(ref.run_dir, spec, case, result)
+    with _writing(ref.study_dir, ref.run_dir):
+        write_trajectory_files(ref.run_dir, spec, case, result)
     return ref.recording
+
+
+@contextlib.contextmanager
+def _writing(study_dir: Path, directory: Path) -> Iterator[None]:
+    """Write into ``directory`` of a study as its one writer (the study's lock: a study command
+    may be writing the same run's files), after removing what a killed replay left there."""
+    from .files import remove_stale_temps
+    from .locks import exclusive
+
+    with exclusive(study_dir, f"study {study_dir.name}"):
+        remove_stale_temps(directory)
+        yield
 
 
 def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path:
@@ -344,8 +358,11 @@ def build_comparison(study_dir: Path, rows, out: Path | None = None) -> Path:
     layout = rerun_sink.comparison_blueprint(runs)
     storage = rerun_compat.blueprint_storage(rerun_sink.APPLICATION_ID, layout)
     data = rerun_compat.encode(rerun_sink.APPLICATION_ID, f"compare-{digest}", chunks, storage)
-    path = out or study_dir / "comparisons" / f"{digest}.rrd"
-    atomic_write_bytes(path, data)
+    if out is not None:  # the caller's file, not the study's
+        return atomic_write_bytes(out, data)
+    path = study_dir / "comparisons" / f"{digest}.rrd"
+    with _writing(study_dir, path.parent):
+        atomic_write_bytes(path, data)
     return path
 
 
@@ -507,6 +524,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _file_error(exc: OSError | ValueError) -> str:
     """One line for a file that cannot be read or written (pyarrow's errors are OSError or
     ValueError, with the file in the message or not at all)."""
+    if isinstance(exc, StorageError):  # already the line: the file and the reason
+        return str(exc)
     if getattr(exc, "errno", None):  # the system's: a read-only directory, a file in the way
         return f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc.strerror)
     return f"{first_line(exc)} (a damaged file: the study's command rewrites it from its journal)"

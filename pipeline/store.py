@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .errors import StorageError, first_line
+from .errors import first_line, storage_error
 from .files import atomic_path
 from .fingerprint import package_fingerprint, source_tree
 from .plan import run_keys
@@ -69,11 +69,8 @@ def storage_errors(path: Path) -> Iterator[None]:
     """An OSError while writing ``path`` becomes one line naming the path and the errno."""
     try:
         yield
-    except StorageError:
-        raise
     except OSError as exc:
-        reason = exc.strerror or str(exc)
-        raise StorageError(f"cannot write {path}: {reason} (errno {exc.errno})") from exc
+        raise storage_error(exc, path) from exc
 
 
 @contextlib.contextmanager

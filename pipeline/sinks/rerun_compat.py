@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import tempfile
 import threading
 from collections.abc import Iterable, Iterator
@@ -144,10 +145,23 @@ def _write_store(application_id: str, recording_id: str, chunks: list[Chunk]) ->
     path = Path(_scratch.name) / f"{os.getpid()}-{threading.get_ident()}-{next(_names)}.rrd"
     try:
         store = ChunkStore.from_chunks(chunks)
-        store.write_rrd(path, application_id=application_id, recording_id=recording_id)
+        try:
+            store.write_rrd(path, application_id=application_id, recording_id=recording_id)
+        except RuntimeError as exc:  # the SDK's writer says an I/O error as "... (os error N)"
+            raise _os_error(exc, path) from exc
         return path.read_bytes()
     finally:
         path.unlink(missing_ok=True)
+
+
+def _os_error(exc: RuntimeError, path: Path) -> BaseException:
+    """The SDK's error as the ``OSError`` it reports (a full /dev/shm, an I/O error: the
+    environment's, retried; not a bug), or the error itself when it names no system error."""
+    found = re.search(r"\(os error (\d+)\)", str(exc))
+    if not found:
+        return exc
+    number = int(found.group(1))
+    return OSError(number, os.strerror(number), str(path))
 
 
 def _close(stream: Any) -> None:
