@@ -141,7 +141,9 @@ def _write_store(application_id: str, recording_id: str, chunks: list[Chunk]) ->
     if _scratch is None:  # in memory where the system has it (tmpfs), else the usual place
         shm = Path("/dev/shm")
         where = str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
-        _scratch = tempfile.TemporaryDirectory(prefix="tetherlift-rrd-", dir=where)
+        _scratch = tempfile.TemporaryDirectory(  # removed at exit (if it can be: it is empty)
+            prefix="tetherlift-rrd-", dir=where, ignore_cleanup_errors=True
+        )
     path = Path(_scratch.name) / f"{os.getpid()}-{threading.get_ident()}-{next(_names)}.rrd"
     try:
         store = ChunkStore.from_chunks(chunks)

@@ -423,7 +423,8 @@ _VARYING = [
     (re.compile(r"\.[0-9a-f]{32}\.tmp$"), ".TMP"),
     (re.compile(r"part-\d{8}T\d+-[0-9a-z]+"), "part-X"),
     (re.compile(r"/[0-9a-f]{16}(/|$)"), r"/RUN\1"),
-    (re.compile(r"tetherlift-rrd-[^/]+/[^/]+$"), "tetherlift-rrd-X/F"),
+    (re.compile(r"tetherlift-rrd-[^/]+"), "tetherlift-rrd-X"),
+    (re.compile(r"tetherlift-rrd-X/[^/]+$"), "tetherlift-rrd-X/F"),
     (re.compile(r"^/tmp/[^ ]*?/(case\d+|undisturbed)/"), ""),
 ]
 
@@ -437,8 +438,8 @@ def site(kind: str, path: str) -> str:
 
 def spread(calls: Sequence[tuple[str, str]], k: int) -> list[int]:
     """``k`` call numbers (1-based) spread over the distinct sites of ``calls``: the first call
-    of each site, in order, then ``k`` of those evenly spaced (all of them when there are
-    fewer)."""
+    of each site, in order, then those at the middles of ``k`` equal parts of that list (all of
+    them when there are fewer)."""
     firsts, seen = [], set()
     for n, (kind, path) in enumerate(calls, start=1):
         s = site(kind, path)
@@ -447,7 +448,7 @@ def spread(calls: Sequence[tuple[str, str]], k: int) -> list[int]:
             firsts.append(n)
     if len(firsts) <= k:
         return firsts
-    picks = np.unique(np.round(np.linspace(0, len(firsts) - 1, k)).astype(int))
+    picks = np.unique(((np.arange(k) + 0.5) * len(firsts) / k).astype(int))  # the k midpoints
     return [firsts[i] for i in picks]
 
 
@@ -599,7 +600,7 @@ def case(shim: Path, ref: Reference, point: Failpoint, directory: Path) -> list[
             return []
         problems += [f"{where}: exit 0, but {d}" for d in found]
         return [*problems, f"{where}: {disturbed.describe()}"]
-    kept = journaled(directory)
+    kept = journaled(directory) - journaled(ref.template)  # by the disturbed command
     again = run(None, args, directory)
     if again.returncode != 0 or "Traceback" in again.stderr or again.left:
         return [f"{where}: the next command: {again.describe()}",

@@ -77,7 +77,7 @@ def test_a_failed_io_call_in_a_worker_fails_its_runs_for_the_environment_only(
     ref = references("sweep-pool")
     worker = max(ref.outcome.others.values(), key=len)  # the calls of the busiest worker
     long = request.config.getoption("--long")
-    numbers = every(worker) if long else spread(worker, 2)
+    numbers = every(worker) if long else spread(worker, 1)
     points = [replace(p, scope="others") for p in failpoints(worker, numbers)]
     problems = []
     for i, point in enumerate(points):
