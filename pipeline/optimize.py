@@ -116,8 +116,12 @@ def _set_aside_if_damaged(database: Path) -> None:
     if not database.exists():
         return
     try:
-        with contextlib.closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True)) as db:
+        # Read-write: a transaction a failed or killed command left (a hot journal, a write-
+        # ahead log) is rolled back or recovered first; read-only, SQLite refuses the file.
+        with contextlib.closing(sqlite3.connect(database)) as db:
             whole = db.execute("PRAGMA quick_check").fetchone()[0] == "ok"
+    except sqlite3.OperationalError as exc:  # the disk's (full, I/O, read-only), not the file's
+        raise StorageError(f"cannot write {database}: {first_line(exc)}") from None
     except sqlite3.DatabaseError:
         whole = False
     if whole:
@@ -140,6 +144,20 @@ def _database_errors() -> tuple[type[BaseException], ...]:
 
     return (sqlite3.OperationalError, sqlalchemy.exc.OperationalError,
             optuna.exceptions.StorageInternalError)  # fmt: skip
+
+
+def _sqlite_reason(exc: BaseException) -> str:
+    """What SQLite said, under what SQLAlchemy and Optuna made of it (Optuna's commit error
+    blames "invalid data in the commit" for a full disk)."""
+    import sqlite3
+
+    seen: BaseException | None = exc
+    while seen is not None:
+        cause = getattr(seen, "orig", None) or seen
+        if isinstance(cause, sqlite3.Error):
+            return first_line(cause)
+        seen = seen.__cause__ or seen.__context__
+    return first_line(exc)
 
 
 def _bounds_excess(rows: pd.DataFrame, constraints: Mapping[str, tuple[float, float]]) -> float:
@@ -408,7 +426,7 @@ def run_optimization(plan) -> dict[str, Any]:
         try:
             stats = _optimize(plan)
         except _database_errors() as exc:
-            reason = first_line(getattr(exc, "orig", None) or exc)
+            reason = _sqlite_reason(exc)
             raise StorageError(f"cannot write {plan.study_dir / 'optuna.db'}: {reason}") from None
         except Interrupted as exc:
             raise Interrupted(
@@ -416,7 +434,8 @@ def run_optimization(plan) -> dict[str, Any]:
                 "command to resume",
                 exc.exit_status - 128,
             ) from None
-        (plan.study_dir / BATCH_TABLE).unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # scratch: written over by the next command
+            (plan.study_dir / BATCH_TABLE).unlink(missing_ok=True)
     return stats
 
 

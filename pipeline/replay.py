@@ -226,11 +226,26 @@ def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path
     if path.is_dir() and (path / RECORDING_NAME).is_file():
         return path / RECORDING_NAME
     ref = find_run(target, data_dir, study)
-    if ref.recording.is_file():
+    if _kept(ref):
         return ref.recording
     print(f"replay: recomputing {ref.study}/{ref.run_id} (its recording was not kept)",
           file=sys.stderr)  # fmt: skip
     return recompute(ref)
+
+
+def _kept(ref: RunRef) -> bool:
+    """The run's recording is there, whole, and stamped as what :func:`recompute` would write
+    now (this code, the study's sampling): a recording written before its stamp was (the
+    command stopped in between), or by other code, is written again, as a study does."""
+    from .sinks import files_stamp, is_whole_file, written_by
+
+    if not ref.recording.is_file() or not is_whole_file("rerun", ref.recording):
+        return False
+    try:
+        provenance = study_provenance(ref.study_dir)
+    except ReplayError:  # no table yet (a sweep in progress): its files as they are
+        return True
+    return written_by(ref.run_dir) == files_stamp(_sinks(provenance), _sampling(provenance))
 
 
 # --- comparisons -----------------------------------------------------------------------------

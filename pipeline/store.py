@@ -363,8 +363,11 @@ class Journal:
                     writer.write_table(table.filter(pa.array(mask)))
         self._schemas[target] = schema
         for part in old:
-            part.unlink(missing_ok=True)
             self._schemas.pop(part, None)
+            # A part that cannot be removed now is a duplicate the merged part wins over;
+            # the next compaction removes it.
+            with contextlib.suppress(OSError):
+                part.unlink(missing_ok=True)
 
 
 def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
