@@ -19,20 +19,45 @@ import shutil
 from dataclasses import replace
 
 import pytest
-from fault_harness import case, every, failpoints, spread
+from fault_harness import Failpoint, case, every, failpoints, spread
 
 pytestmark = pytest.mark.harness
 
 #: Points per scenario in CI, spread over the distinct sites of its calls (a site: a kind of
 #: call on a kind of file, e.g. the first write of a journal part).
 CI_POINTS = {
-    "sweep": 8,
-    "dispersion": 3,
-    "sensitivity": 3,
-    "optimize": 5,
-    "report": 4,
-    "replay": 3,
+    "sweep": 5,
+    "dispersion": 2,
+    "sensitivity": 2,
+    "optimize": 3,
+    "report": 3,
+    "replay": 2,
     "replay-compare": 2,
+}
+#: The points the sweeps found failing (each fixed since), kept in CI by the path they fail
+#: at (``match``: the N-th call on such a path), with what they did.
+FOUND = {
+    "lock-pid": ("sweep", Failpoint(1, "fail", "ENOSPC", True, ("write",), match="fig5/.lock")),
+    # a traceback (issue item 11):
+    "report-index": ("report", Failpoint(1, "fail", "EIO", False, ("write",), match="r/.index")),
+    # the Rerun SDK's RuntimeError, a traceback:
+    "sdk-scratch": ("replay", Failpoint(1, "fail", "EACCES", True, ("create",), match="rrd-")),
+    # the recording served without its stamp:
+    "stamp": ("replay", Failpoint(1, "fail", "EIO", False, ("write",), match=".written_by")),
+    # the database set aside as damaged, its trials asked again:
+    "sqlite-journal": (
+        "optimize",
+        Failpoint(1, "fail", "EACCES", False, ("remove",), match="optuna.db-journal"),
+    ),
+    # "invalid data in the commit, e.g. exceeding max length":
+    "sqlite-wal": ("optimize", Failpoint(1, "fail", "ENOSPC", True, ("write",), match="db-wal")),
+    # a traceback in the journal's compaction:
+    "old-part": ("optimize", Failpoint(1, "fail", "EIO", False, ("remove",), match="l/part-")),
+    # a traceback at the end of an optimization:
+    "batch-table": (
+        "optimize",
+        Failpoint(1, "fail", "EACCES", False, ("remove",), match=".batch-metrics"),
+    ),
 }
 #: With --long, every point, shared out over this many tests a scenario (pytest-xdist spreads
 #: them over its workers).
@@ -84,3 +109,10 @@ def test_a_failed_io_call_in_a_worker_fails_its_runs_for_the_environment_only(
         problems += case(shim, ref, point, tmp_path / f"case{i}")
         shutil.rmtree(tmp_path / f"case{i}", ignore_errors=True)
     assert not problems, f"{len(points)} points:\n" + "\n".join(problems)
+
+
+@pytest.mark.parametrize("found", FOUND)
+def test_a_failpoint_the_sweeps_found(shim, references, tmp_path, found):
+    scenario, point = FOUND[found]
+    problems = case(shim, references(scenario), point, tmp_path / "case")
+    assert not problems, "\n".join(problems)

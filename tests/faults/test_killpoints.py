@@ -14,20 +14,27 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from fault_harness import case, every, killpoints, spread
+from fault_harness import Failpoint, case, every, killpoints, spread
 
 pytestmark = pytest.mark.harness
 
 #: Kill points per scenario in CI, spread over the distinct sites of its calls.
 CI_POINTS = {
-    "sweep": 3,
+    "sweep": 2,
     "sweep-pool": 2,
-    "dispersion": 2,
-    "sensitivity": 2,
-    "optimize": 3,
-    "report": 2,
+    "dispersion": 1,
+    "sensitivity": 1,
+    "optimize": 2,
+    "report": 1,
     "replay": 1,
     "replay-compare": 1,
+}
+#: The kill points the sweeps found failing (each fixed since), by the path they kill at:
+#: each left a temporary file that no later command removed.
+FOUND = {
+    "report-figure": ("sweep", Failpoint(1, "kill", kinds=("write",), match="r/.fig5.png")),
+    "replayed-recording": ("replay", Failpoint(1, "kill", kinds=("write",), match=".rrd.")),
+    "comparison": ("replay-compare", Failpoint(1, "kill", kinds=("write",), match="comparisons/")),
 }
 LONG_SLOTS = 8
 
@@ -59,3 +66,10 @@ def test_a_kill_at_an_io_call_leaves_no_process_and_the_next_command_loses_nothi
         problems += case(shim, ref, point, tmp_path / f"case{i}")
         shutil.rmtree(tmp_path / f"case{i}", ignore_errors=True)
     assert not problems, f"{len(points)} points:\n" + "\n".join(problems)
+
+
+@pytest.mark.parametrize("found", FOUND)
+def test_a_killpoint_the_sweeps_found(shim, references, tmp_path, found):
+    scenario, point = FOUND[found]
+    problems = case(shim, references(scenario), point, tmp_path / "case")
+    assert not problems, "\n".join(problems)
