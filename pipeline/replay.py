@@ -28,6 +28,7 @@ viewer cannot start.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import hashlib
 import os
@@ -35,13 +36,13 @@ import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .config import run_config_of
-from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, first_line
+from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, StorageError, first_line
 from .sinks import BUILTIN_FILES, SINKS
 
 RECORDING_NAME = BUILTIN_FILES["rerun"]
@@ -199,8 +200,21 @@ def recompute(ref: RunRef) -> Path:
     result = case.simulate(dt_s)
     spec = RunSpec(ref.run_id, ref.study, case.run_config(), str(ref.study_dir / "runs"),
                    dt_s, _sinks(provenance))  # fmt: skip
-    write_trajectory_files(ref.run_dir, spec, case, result)
+    with _writing(ref.study_dir, ref.run_dir):
+        write_trajectory_files(ref.run_dir, spec, case, result)
     return ref.recording
+
+
+@contextlib.contextmanager
+def _writing(study_dir: Path, directory: Path) -> Iterator[None]:
+    """Write into ``directory`` of a study as its one writer (the study's lock: a study command
+    may be writing the same run's files), after removing what a killed replay left there."""
+    from .files import remove_stale_temps
+    from .locks import exclusive
+
+    with exclusive(study_dir, f"study {study_dir.name}"):
+        remove_stale_temps(directory)
+        yield
 
 
 def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path:
@@ -212,11 +226,27 @@ def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path
     if path.is_dir() and (path / RECORDING_NAME).is_file():
         return path / RECORDING_NAME
     ref = find_run(target, data_dir, study)
-    if ref.recording.is_file():
+    if _kept(ref):
         return ref.recording
     print(f"replay: recomputing {ref.study}/{ref.run_id} (its recording was not kept)",
           file=sys.stderr)  # fmt: skip
     return recompute(ref)
+
+
+def _kept(ref: RunRef) -> bool:
+    """The run's recording is there, the very file its ``.written_by`` records (size and
+    digest), written as :func:`recompute` would write it now (this code, the study's
+    sampling): a recording written before its record was (the command stopped in between),
+    damaged since, or written by other code, is written again, as a study does."""
+    from .sinks import files_stamp, written_by
+
+    if not ref.recording.is_file():
+        return False
+    try:
+        provenance = study_provenance(ref.study_dir)
+    except ReplayError:  # no table yet (a sweep in progress): its files as they are
+        return True
+    return written_by(ref.run_dir) == files_stamp(_sinks(provenance), _sampling(provenance))
 
 
 # --- comparisons -----------------------------------------------------------------------------
@@ -399,8 +429,11 @@ def build_comparison(
     data = rerun_sink.encode_recording(
         rerun_sink.COMPARISON_APPLICATION_ID, f"compare-{digest}", send
     )
-    path = out or study_dir / "comparisons" / f"{digest}.rrd"
-    atomic_write_bytes(path, data)
+    if out is not None:  # the caller's file, not the study's
+        return atomic_write_bytes(out, data)
+    path = study_dir / "comparisons" / f"{digest}.rrd"
+    with _writing(study_dir, path.parent):
+        atomic_write_bytes(path, data)
     return path
 
 
@@ -687,6 +720,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _file_error(exc: OSError | ValueError) -> str:
     """One line for a file that cannot be read or written (pyarrow's errors are OSError or
     ValueError, with the file in the message or not at all)."""
+    if isinstance(exc, StorageError):  # already the line: the file and the reason
+        return str(exc)
     if getattr(exc, "errno", None):  # the system's: a read-only directory, a file in the way
         return f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc.strerror)
     return f"{first_line(exc)} (a damaged file: the study's command rewrites it from its journal)"

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .errors import StorageError, first_line
+from .errors import first_line, storage_error
 from .files import atomic_path
 from .fingerprint import package_fingerprint, source_tree
 from .plan import run_keys
@@ -76,11 +76,8 @@ def storage_errors(path: Path) -> Iterator[None]:
     """An OSError while writing ``path`` becomes one line naming the path and the errno."""
     try:
         yield
-    except StorageError:
-        raise
     except OSError as exc:
-        reason = exc.strerror or str(exc)
-        raise StorageError(f"cannot write {path}: {reason} (errno {exc.errno})") from exc
+        raise storage_error(exc, path) from exc
 
 
 @contextlib.contextmanager
@@ -393,8 +390,11 @@ class Journal:
                     writer.write_table(table.filter(pa.array(mask)))
         self._schemas[target] = schema
         for part in old:
-            part.unlink(missing_ok=True)
             self._schemas.pop(part, None)
+            # A part that cannot be removed now is a duplicate the merged part wins over;
+            # the next compaction removes it.
+            with contextlib.suppress(OSError):
+                part.unlink(missing_ok=True)
 
 
 def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:

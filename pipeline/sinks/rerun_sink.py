@@ -56,6 +56,7 @@ import contextlib
 import functools
 import math
 import os
+import re
 import tempfile
 import traceback
 import warnings
@@ -681,10 +682,25 @@ def layout_blueprint(layout: Layout) -> bytes:
 
 def blueprint_file(application_id: str, layout: rrb.Blueprint) -> bytes:
     """``layout`` as a blueprint file (``.rbl``), written by the SDK (``Blueprint.save``)."""
-    with tempfile.TemporaryDirectory(prefix="tetherlift-rbl-") as scratch:
+    # A scratch directory that cannot be removed (an I/O error) is the system's to clean up,
+    # not a reason to fail a recording that was written.
+    with tempfile.TemporaryDirectory(prefix="tetherlift-rbl-", ignore_cleanup_errors=True) as scratch:
         path = Path(scratch) / "layout.rbl"
-        layout.save(application_id, path)
+        try:
+            layout.save(application_id, path)
+        except RuntimeError as exc:  # the SDK's writer says an I/O error as "... (os error N)"
+            raise _os_error(exc, path) from exc
         return path.read_bytes()
+
+
+def _os_error(exc: RuntimeError, path: Path) -> BaseException:
+    """The SDK's error as the ``OSError`` it reports (a full disk, an I/O error: the
+    environment's, not a bug), or the error itself when it names no system error."""
+    found = re.search(r"\(os error (\d+)\)", str(exc))
+    if not found:
+        return exc
+    number = int(found.group(1))
+    return OSError(number, os.strerror(number), str(path))
 
 
 @dataclass(frozen=True)
