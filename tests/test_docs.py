@@ -76,3 +76,72 @@ def test_the_readme_study_commands_plan(args, tmp_path):
             job.append(f"paths.data={tmp_path}/data")
         assert plans_of(normalize_overrides(job))
     assert not (tmp_path / "data").exists()
+
+
+# -- the documents as a reader sees them -------------------------------------------------------
+
+RENDERED = sorted(
+    [REPO / "README.md", REPO / "data/README.md", REPO / "reports/index.md"]
+    + list((REPO / "docs").rglob("*.md")),
+)
+FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
+
+
+def _source_headings(text: str) -> list[str]:
+    """The ATX headings of ``text`` as a writer means them: lines that start with ``#``
+    outside the fenced blocks, a fence being any line that starts with three backticks or
+    tildes (what a writer sees as a fence; CommonMark is stricter, which is the point)."""
+    headings, fenced = [], False
+    for line in text.splitlines():
+        if FENCE.match(line):
+            fenced = not fenced
+        elif not fenced and re.match(r"^ {0,3}#{1,6} ", line):
+            headings.append(line.strip().lstrip("#").strip())
+    return headings
+
+
+def _render(path: Path):
+    from markdown_it import MarkdownIt
+
+    return MarkdownIt("commonmark").parse(path.read_text())
+
+
+@pytest.mark.parametrize("path", RENDERED, ids=[str(p.relative_to(REPO)) for p in RENDERED])
+def test_every_heading_renders_as_a_heading(path):
+    """A fence closed wrongly (e.g. a closing fence with text after it) turns the rest of a
+    document into code: its headings then render as code, not as headings."""
+    tokens = _render(path)
+    rendered = [tokens[i + 1].content for i, t in enumerate(tokens) if t.type == "heading_open"]
+    assert rendered == _source_headings(path.read_text())
+
+
+@pytest.mark.parametrize("path", RENDERED, ids=[str(p.relative_to(REPO)) for p in RENDERED])
+def test_every_fence_closes(path):
+    lines = path.read_text().splitlines()
+    for token in _render(path):
+        if token.type == "fence":
+            start, end = token.map
+            closing = lines[end - 1].strip() if end - 1 > start else ""
+            assert closing and set(closing) <= set(token.markup[0]), (
+                f"{path.name}:{start + 1}: the fence opened here is not closed"
+            )
+
+
+def _targets(tokens):
+    for token in tokens:
+        for child in token.children or []:
+            if child.type == "link_open":
+                yield child.attrGet("href")
+            elif child.type == "image":
+                yield child.attrGet("src")
+
+
+@pytest.mark.parametrize("path", RENDERED, ids=[str(p.relative_to(REPO)) for p in RENDERED])
+def test_every_relative_link_and_image_resolves(path):
+    missing = []
+    for target in _targets(_render(path)):
+        if not target or re.match(r"^[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+            continue  # a URL, or a place in this page
+        if not (path.parent / target.split("#")[0]).exists():
+            missing.append(target)
+    assert missing == []
