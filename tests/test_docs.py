@@ -145,3 +145,17 @@ def test_every_relative_link_and_image_resolves(path):
         if not (path.parent / target.split("#")[0]).exists():
             missing.append(target)
     assert missing == []
+
+
+@pytest.mark.parametrize("path", RENDERED, ids=[str(p.relative_to(REPO)) for p in RENDERED])
+def test_math_delimiters_pair_up(path):
+    """Equations are Markdown math (``$...$``, ``$$...$$``, as GitHub renders them): in every
+    paragraph, heading and table cell, outside code, the dollar signs pair up."""
+    unpaired = []
+    for token in _render(path):
+        if token.type != "inline":
+            continue
+        text = "".join(c.content for c in token.children or [] if c.type == "text")
+        if text.replace("\\$", "").count("$") % 2:
+            unpaired.append(f"{path.name}:{token.map[0] + 1 if token.map else '?'}: {text[:60]}")
+    assert unpaired == []
