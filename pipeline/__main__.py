@@ -65,11 +65,17 @@ EXAMPLES = """\
 
 def help_text() -> str:
     """The top-level help: commands, studies (from their files' headers), config groups."""
+    import textwrap
+
     import tetherlift as tl
 
     studies = study_descriptions()
     width = max(map(len, studies)) + 2
-    study_lines = "\n".join(f"  {name:<{width}}{text}" for name, text in studies.items())
+    indent = " " * (width + 2)
+    study_lines = "\n".join(
+        textwrap.fill(text, 96, initial_indent=f"  {name:<{width}}", subsequent_indent=indent)
+        for name, text in studies.items()
+    )
     groups = config_groups()
     group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
     e = errors
@@ -112,8 +118,8 @@ examples:
 
 exit status: 0 ok; {e.EXIT_BAD_INPUT} bad input (nothing written); {e.EXIT_RUN_FAILED} a run \
 failed (recorded, the others finished);
-  {e.EXIT_STORAGE} results could not be written; 130/143 interrupted. A second command on a \
-study in use waits for the first.
+  {e.EXIT_STORAGE} results could not be written; 130/143 interrupted.
+A second command on a study in use waits for the first.
 """
 
 
@@ -220,7 +226,6 @@ def main(argv: list[str] | None = None) -> None:
     if argv and argv[0] == "bench":
         from .bench import main as bench_main
 
-        print("bench: several minutes (about 7 on 2 busy cores); Ctrl-C stops it", file=sys.stderr)
         bench_main(argv[1:])
         raise SystemExit(0)
     if not argv or argv[0] in HELP_WORDS or any(a in ("-h", "--help") for a in argv):
@@ -513,6 +518,7 @@ REASONS = {
     "tumbling": "the tether rotates backwards through both verticals",
     "flipped": "the payload stays below the orbiter",
     "timeout": "no upward crossing of the local vertical within release.max_wait_orbits",
+    "slack": "the tether's tension went negative: outside the rigid-tether model",
 }
 
 
@@ -529,8 +535,10 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
     if status == tl.FAILED:
         return f"run {rid}: failed: {reason}"
     if status != tl.RELEASED:
-        why = REASONS.get(reason, reason)
-        return f"run {rid}: {status} ({reason}: {why}); no release, no new orbit"
+        why = "; ".join(
+            f"{part}: {REASONS[part]}" if part in REASONS else part for part in reason.split("; ")
+        )
+        return f"run {rid}: {status} ({why}); no release, no new orbit"
     e = row.get("orbit.eccentricity", 0.0)
     period_s = tl.InitialOrbit(float(row["orbit.perigee_radius_km"]), float(e or 0.0)).period_s
     t_s = float(row["release_time_s"])
@@ -650,9 +658,30 @@ def reproduce_command(args: list[str]) -> int:
     )  # fmt: skip
     if _is_committed_reports(reports_dir):
         log.info("reproduce: `git status reports` shows whether anything changed")
+    _refresh_study_report(data_dir, reports_dir)
     if failed:
         log.error("reproduce: %d run(s) failed; see status_reason in the metrics tables", failed)
     return EXIT_RUN_FAILED if failed else 0
+
+
+def _refresh_study_report(data_dir: Path, rebuilt: Path) -> None:
+    """Rebuild the study commands' report (``DATA/reports``) when it was drawn from this data
+    directory and no longer describes it: the studies ``reproduce`` ran may have replaced
+    the tables it was drawn from, and a stale report must not be left to be read."""
+    from .report import build_report
+    from .report.freshness import has_rows, is_current, read
+
+    other = Path(data_dir) / "reports"
+    if other.resolve() == Path(rebuilt).resolve():
+        return
+    manifest = read(other)
+    if manifest is None or manifest["data_dir"] != str(Path(data_dir).resolve()):
+        return
+    studies = [s for s in manifest["rendered"] if has_rows(data_dir, s)]
+    if studies and not is_current(data_dir, other, studies):
+        build_report(data_dir, other, studies)
+        log.info("reproduce: %s rebuilt too (it was drawn from the tables replaced)",
+                 other / "index.md")  # fmt: skip
 
 
 if __name__ == "__main__":

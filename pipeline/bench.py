@@ -128,13 +128,19 @@ def run_python(argv: list[str], cwd: Path) -> Run:
         text=True,
     )
     tree = TreeSampler(proc.pid)
-    _, err = proc.communicate()
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    # wait4 gives the CPU time of the command and of every process it waited for (its
+    # workers), exactly: the sampler sees a process's CPU only until its last sample.
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
     elapsed = time.perf_counter() - start
     peak = tree.stop()
     if proc.returncode != 0:
         raise RuntimeError(f"python {' '.join(argv)} failed:\n{err}")
-    main_cpu = tree.cpu_s.pop(proc.pid, 0.0)
-    return Run(elapsed, main_cpu, sum(tree.cpu_s.values()), peak, tree.samples)
+    total_cpu = usage.ru_utime + usage.ru_stime
+    workers_cpu = sum(cpu for pid, cpu in tree.cpu_s.items() if pid != proc.pid)
+    return Run(elapsed, total_cpu - workers_cpu, workers_cpu, peak, tree.samples)
 
 
 def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
@@ -233,8 +239,8 @@ class Slope:
         is spread. The wall slope can be lower than that: the extra runs of the large sweep
         also fill a core that the small command leaves idle (its start, its report)."""
         total = self.main_cpu_s + self.workers_cpu_s
-        return (f"{total * 1e3:8.3f} ms of CPU (main process {self.main_cpu_s * 1e3:.3f}, "
-                f"workers {self.workers_cpu_s * 1e3:.3f}): a long sweep on {cores} cores takes "
+        return (f"{total * 1e3:8.3f} ms of CPU (main process {_cpu_ms(self.main_cpu_s)}, "
+                f"workers {_cpu_ms(self.workers_cpu_s)}): a long sweep on {cores} cores takes "
                 f"no less than {total / cores * 1e3:.3f} ms a run")  # fmt: skip
 
     @property
@@ -249,6 +255,14 @@ class Slope:
             return (f"{text}   not a measurement: within twice the noise (the small command "
                     "timed twice); more --repeats, or a quieter machine")  # fmt: skip
         return f"{text}   {self.per_run_s / baseline_s:5.2f}x {baseline}"
+
+
+def _cpu_ms(per_run_s: float) -> str:
+    """A process's CPU slope, ms a run; one below zero is a process whose CPU does not grow
+    with the runs, its slope the noise of two commands' fixed costs."""
+    if per_run_s < 0:
+        return "~0 (no growth with the runs)"
+    return f"{per_run_s * 1e3:.3f}"
 
 
 def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slope:

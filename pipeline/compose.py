@@ -235,16 +235,23 @@ def compose_plain(*overrides: str) -> dict:
 def one_line(exc: BaseException) -> str:
     """Hydra's (often multi-line) composition error, as one line."""
     text = str(exc)
-    missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
+    missing = re.search(r"Could not find '([^'/]+)/([^']*)'", text)
     if missing:
         group, name = missing.groups()
         options = re.findall(r"^\t(\S+)$", text, flags=re.M)
         hint = f" (available: {', '.join(options)})" if options else ""
         if group == "study":
             hint += "; python -m pipeline --help lists the studies"
+        if not name:
+            plus = "+" if group == "study" else ""
+            return f"{group} given without a name: {plus}{group}=NAME{hint}"
         return f"unknown {group} {name!r}{hint}"
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    lines = [ln for ln in lines if not ln.startswith(("To append", "object_type", "Set the env"))]
+    lines = [
+        ln
+        for ln in lines
+        if not ln.startswith(("To append", "object_type", "Set the env", "See https://hydra.cc"))
+    ]
     return "; ".join(lines) or type(exc).__name__
 
 
@@ -332,16 +339,38 @@ def plugin_scheme_nodes() -> dict[str, dict[str, Any]]:
     return nodes
 
 
+#: Abbreviations whose full stop ends no sentence (a study header says "Figs. 3-7", "Eq. 16").
+_ABBREVIATIONS = ("Fig.", "Figs.", "Eq.", "Eqs.", "e.g.", "i.e.", "cf.", "vs.")
+
+
 @functools.cache
 def study_descriptions() -> dict[str, str]:
-    """``{study: one-line description}``: the first comment line of each study file's header
-    (after ``# @package _global_``)."""
+    """``{study: description}``: the first sentence of each study file's header comment
+    (after ``# @package _global_``; the sentence may run over several comment lines)."""
     out = {}
     for path in sorted((CONF_DIR / "study").glob("*.yaml")):
-        lines = [ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")]
-        lines = [ln for ln in lines if ln and not ln.startswith("@package")]
-        out[path.stem] = lines[0] if lines else ""
+        header = []
+        for line in path.read_text().splitlines():
+            if not line.startswith("#"):
+                break
+            text = line[1:].strip()
+            if text.startswith("@package"):
+                continue
+            if not text or text.startswith("Run:"):
+                break
+            header.append(text)
+        out[path.stem] = first_sentence(" ".join(header))
     return out
+
+
+def first_sentence(text: str) -> str:
+    """``text`` up to the end of its first sentence (a full stop, question or exclamation
+    mark followed by a space or the end, not that of an abbreviation); all of it if none."""
+    for found in re.finditer(r"[.!?](?=\s|$)", text):
+        sentence = text[: found.end()]
+        if not sentence.endswith(_ABBREVIATIONS):
+            return sentence
+    return text
 
 
 # -- what a user types -----------------------------------------------------------------------
@@ -429,11 +458,16 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
+    for raw in overrides:  # Hydra would answer with its grammar and a link
+        if "=" not in raw and not raw.startswith("~"):
+            key = raw.lstrip("+")
+            hint = "; python -m pipeline --help lists the studies" if key == "study" else ""
+            raise ConfigError(f"{raw}: no value given: {raw}=VALUE{hint}")
     try:  # deployment.scheme=NAME selects a group option, as normalize_overrides makes it
         normalized = [_quote_home(_choice_override(o)) for o in overrides]
         parsed = OverridesParser.create().parse_overrides(normalized)
     except hydra_errors() as exc:
-        raise ConfigError(one_line(exc)) from None
+        raise ConfigError(_grammar_error(overrides, normalized, exc)) from None
     groups = config_groups()
     for o in parsed:
         if o.key_or_group == "study" and not (o.is_add() or o.is_force_add() or o.is_delete()):
@@ -472,6 +506,19 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
             continue  # a study's own structure: sweep axes, dispersion distributions
         raise ConfigError(_not_in_section(o.input_line, key, base))
     return list(overrides)
+
+
+def _grammar_error(overrides: list[str], normalized: list[str], exc: BaseException) -> str:
+    """Hydra's grammar error, with the override it is about (it names only a position)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    for raw, override in zip(overrides, normalized, strict=True):
+        try:
+            parser.parse_overrides([override])
+        except hydra_errors() as one:
+            return f"{raw}: not an override Hydra can read ({one_line(one)})"
+    return one_line(exc)
 
 
 def _plain(node) -> dict[str, Any]:

@@ -64,3 +64,8 @@ def first_line(exc: BaseException) -> str:
     the one line a damaged or unwritable file gets)."""
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def count(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``: a number and its noun, as a sentence says it."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"

@@ -272,7 +272,8 @@ class _Evaluator:
         if valid:
             plan = plan_study(self.config_for(design, valid, trajectories))
             plan.table_name = BATCH_TABLE
-            stats = run_plan(plan)
+            with _batch_lines_hidden():
+                stats = run_plan(plan)
             for key in ("computed", "cached", "failed", "runs"):
                 self.stats[key] += stats[key]
             frame = results(plan).set_index("run_id")
@@ -288,6 +289,29 @@ class _Evaluator:
         return [
             table.iloc[k * per : (k + 1) * per].reset_index(drop=True) for k in range(len(cases))
         ]
+
+
+class _NoStudyLines(logging.Filter):
+    """Drops a batch's own study lines (``study optimize: 16 runs ... -> .batch-metrics``):
+    a batch is the optimizer's step, which its ``N/M trials`` line reports; the study's
+    line at the end counts every run."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = str(record.msg)
+        if message.startswith("%s: %d/%d runs done"):  # a batch's progress: only while it runs
+            args = record.args if isinstance(record.args, tuple) else ()
+            return len(args) < 3 or args[1] != args[2]
+        return not message.startswith("study %s: ")
+
+
+@contextlib.contextmanager
+def _batch_lines_hidden():
+    hidden = _NoStudyLines()
+    log.addFilter(hidden)
+    try:
+        yield
+    finally:
+        log.removeFilter(hidden)
 
 
 def _trial_values(trial, design) -> dict[str, float]:
@@ -540,7 +564,8 @@ def _optimize(plan) -> dict[str, Any]:
 
     started = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    base_stats = run_plan(replace(plan, table_name=BATCH_TABLE))  # the study's nominal run
+    with _batch_lines_hidden():
+        base_stats = run_plan(replace(plan, table_name=BATCH_TABLE))  # the study's nominal run
     config = plan.config
     from .config import run_sections
 

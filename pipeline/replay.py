@@ -554,7 +554,7 @@ def open_native(path: Path) -> int:
     try:
         subprocess.Popen(command, start_new_session=True, env=viewer_environment())
     except OSError as exc:
-        print(f"replay: cannot start the viewer ({exc})", file=sys.stderr)
+        print(f"error: cannot start the viewer ({exc})", file=sys.stderr)
         return 1
     print(f"opening {path} in a new Rerun viewer")
     return 0
@@ -599,7 +599,7 @@ def serve_web(path: Path, ports: WebPorts, ready_timeout_s: float = 60.0) -> int
 
     for what, port in (("--port", ports.web), ("--data-port", ports.data)):
         if not port_is_free(ports.host, port):
-            print(f"replay: port {port} on {ports.host} is in use: give another {what} "
+            print(f"error: port {port} on {ports.host} is in use: give another {what} "
                   "(0: a free one)", file=sys.stderr)  # fmt: skip
             return 1
     previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGTERM, signal.SIGHUP)}
@@ -612,7 +612,7 @@ def serve_web(path: Path, ports: WebPorts, ready_timeout_s: float = 60.0) -> int
         deadline = time.monotonic() + ready_timeout_s
         while not _listening(ports):
             if proc.poll() is not None or time.monotonic() > deadline:
-                print(f"replay: the web viewer did not start (exit status {proc.poll()})",
+                print(f"error: the web viewer did not start (exit status {proc.poll()})",
                       file=sys.stderr)  # fmt: skip
                 return 1
             time.sleep(0.1)
@@ -623,7 +623,7 @@ def serve_web(path: Path, ports: WebPorts, ready_timeout_s: float = 60.0) -> int
               flush=True)  # fmt: skip
         return proc.wait()
     except OSError as exc:
-        print(f"replay: cannot start the web viewer ({exc})", file=sys.stderr)
+        print(f"error: cannot start the web viewer ({exc})", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 0
@@ -704,10 +704,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             path = recording_for(args.target, data_dir, args.study)
     except ReplayError as exc:
-        print(f"replay: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (OSError, ValueError) as exc:  # a damaged table or file, a read-only data directory
-        print(f"replay: {_file_error(exc)}", file=sys.stderr)
+        print(f"error: {_file_error(exc)}", file=sys.stderr)
         return EXIT_STORAGE
     if args.print:
         print(path)

@@ -33,7 +33,7 @@ import tetherlift as tl
 
 from .config import ConfigError, build_case, run_config_of
 from .config import run_id as model_run_id
-from .errors import Interrupted, first_line
+from .errors import Interrupted, count, first_line
 from .execute import RUN_MARKER, Task, execute_task
 from .files import is_temp, remove_stale_temps
 from .locks import deferred_signals, exclusive, interruptible
@@ -435,7 +435,7 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         except Interrupted as exc:
             kept = int((journal.index().lookup(plan.keys) >= 0).sum())
             raise Interrupted(
-                f"interrupted: {kept} of {len(plan.keys)} runs kept; "
+                f"interrupted: {kept} of {count(len(plan.keys), 'run')} kept; "
                 "run the same command to resume",
                 exc.exit_status - 128,
             ) from None
@@ -455,9 +455,9 @@ def run_plan(plan: StudyPlan) -> dict[str, Any]:
         "rewritten": rewritten,
     }
     log.info(
-        "study %s: %d runs (%d computed, %d cached), %d released, %d failed, %.1f s -> %s",
-        plan.name, stats["runs"], stats["computed"], stats["cached"], stats["released"],
-        failed, stats["wall_s"], plan.table_path,
+        "study %s: %s (%d computed, %d cached), %d released, %d failed, %.1f s -> %s",
+        plan.name, count(stats["runs"], "run"), stats["computed"], stats["cached"],
+        stats["released"], failed, stats["wall_s"], plan.table_path,
     )  # fmt: skip
     plan.stats = stats
     return stats
@@ -487,11 +487,11 @@ def _execute(plan: StudyPlan, journal: Journal, counts: dict[str, int]) -> None:
     tasks = _tasks(plan, index, held_all, pending, counts)
     first = next(tasks, None)
     if first is None:
-        log.info("study %s: %d runs, all cached", plan.name, len(plan.keys))
+        log.info("study %s: %s, all cached", plan.name, count(len(plan.keys), "run"))
         return
     held = int(held_all.sum())
     # "journaled", not "cached": a journaled run whose files are missing is computed again.
-    log.info("study %s: %d runs, %d journaled", plan.name, len(plan.keys), held)
+    log.info("study %s: %s, %d journaled", plan.name, count(len(plan.keys), "run"), held)
     executor = make_executor(plan.backend, plan.workers, runner=plan.config.get("runner"))
     progress = Progress(max(len(plan.keys) - held, counts["submitted"]), plan.name)
     clean = False

@@ -81,8 +81,12 @@ def test_the_readme_study_commands_plan(args, tmp_path):
 # -- the documents as a reader sees them -------------------------------------------------------
 
 RENDERED = sorted(
-    [REPO / "README.md", REPO / "data/README.md", REPO / "reports/index.md"]
-    + list((REPO / "docs").rglob("*.md")),
+    [
+        REPO / "README.md",
+        REPO / "data/README.md",
+        REPO / "reports/index.md",
+        *(REPO / "docs").rglob("*.md"),
+    ],
 )
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
 

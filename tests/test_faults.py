@@ -649,5 +649,5 @@ def test_replay_of_a_damaged_table_is_one_line(tmp_path, cli):
         cwd=tmp_path, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert out.returncode == 4, out.stderr
-    assert len(lines(out.stderr)) == 1 and out.stderr.startswith("replay: "), out.stderr
+    assert len(lines(out.stderr)) == 1 and out.stderr.startswith("error: "), out.stderr
     assert "damaged" in out.stderr

@@ -1,7 +1,8 @@
 # @package _global_
-# Global sensitivity (not in the paper): Sobol' first-order and total indices, with bootstrap
-# intervals, of the apogee gain, the inclination change and the release time over uniform
-# ranges of eight parameters around the circular paper system. SALib draws N (D + 2) samples
+# Global sensitivity (not in the paper): which of eight parameters drive the gain.
+# Sobol' first-order and total indices, with bootstrap intervals, of the apogee gain, the
+# inclination change and the release time over uniform ranges of eight parameters around the
+# circular paper system. SALib draws N (D + 2) samples
 # (Saltelli's scheme on a scrambled Sobol' sequence); each is an ordinary cached run.
 # Run: python -m pipeline +study=sensitivity   (quicker: study.sensitivity.n=128; another
 #      range: 'study.sensitivity.parameters.deployment.rate_mps=[10, 20]'; another output:

@@ -377,7 +377,7 @@ SCENARIOS: dict[str, Scenario] = {
             clear=("r",),
             prefixes=(RRD_SCRATCH,),
             statuses=(4,),
-            error_prefix="replay: ",
+            error_prefix="error: ",
         ),
         Scenario(
             "replay-compare",
@@ -385,7 +385,7 @@ SCENARIOS: dict[str, Scenario] = {
             setup=(FIG5_NOT_KEPT,),
             clear=("r",),
             statuses=(4,),
-            error_prefix="replay: ",
+            error_prefix="error: ",
         ),
     )
 }

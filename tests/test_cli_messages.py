@@ -1,0 +1,124 @@
+"""What the command line says, read the way a user reads it: one line for a mistake (never
+Hydra's grammar, search path or link), each reason of an outcome once, descriptions that end
+where their sentence ends, a count with its noun agreeing. In-process: these are messages."""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import pytest
+
+from pipeline.__main__ import help_text, run_summary
+from pipeline.compose import check_overrides, first_sentence, study_descriptions
+from pipeline.errors import ConfigError, count
+
+#: What Hydra's own errors carry and a one-line message must not.
+HYDRA_NOISE = re.compile(r"hydra\.cc|search path|provider=|pkg://|EQUAL|<EOF>", re.I)
+
+
+@pytest.mark.parametrize(
+    ("override", "names"),
+    [
+        ("+study=", ("study", "+study=NAME", "fig5")),
+        ("+study", ("+study", "+study=VALUE", "--help")),
+        ("integrator=", ("integrator", "integrator=NAME", "fast")),
+        ("deployment.rate_mps", ("deployment.rate_mps", "=VALUE")),
+        ("deployment.rate_mps=[1", ("deployment.rate_mps=[1",)),
+        ("initial.roll_deg={a: 1", ("initial.roll_deg={a: 1",)),
+    ],
+)
+def test_a_malformed_override_is_one_line_naming_it(override, names):
+    with pytest.raises(ConfigError) as raised:
+        check_overrides([override] if override.startswith("+study") else ["+study=fig5", override])
+    message = str(raised.value)
+    assert "\n" not in message
+    assert not HYDRA_NOISE.search(message), message
+    for name in names:
+        assert name in message, message
+
+
+def test_a_deletion_needs_no_value():
+    # ``~KEY`` removes a key: no '=' is right there.
+    overrides = ["+study=fig5", "~outputs.sample_dt_s"]
+    assert check_overrides(overrides) == overrides
+
+
+@pytest.mark.parametrize(
+    ("reason", "parts"),
+    [
+        ("flipped", ["flipped"]),
+        ("flipped; slack", ["flipped", "slack"]),
+        ("tumbling; slack", ["tumbling", "slack"]),
+        ("timeout", ["timeout"]),
+        ("something new", ["something new"]),
+    ],
+)
+def test_a_run_not_released_gives_each_reason_once(reason, parts):
+    line = run_summary({"run_id": "0" * 16, "status": "no_release", "status_reason": reason})
+    assert line.startswith(f"run {'0' * 16}: no_release (")
+    for part in parts:
+        assert line.count(part) == 1, line
+    assert line.count(reason) <= 1, line
+
+
+def test_every_known_reason_is_explained():
+    line = run_summary(
+        {"run_id": "1" * 16, "status": "no_release", "status_reason": "flipped; slack"}
+    )
+    assert "flipped: the payload stays below the orbiter" in line
+    assert "slack: the tether's tension went negative" in line
+
+
+def test_every_study_is_described_by_a_whole_sentence():
+    descriptions = study_descriptions()
+    assert {"fig5", "elliptic", "optimize", "sensitivity"} <= set(descriptions)
+    for name, text in descriptions.items():
+        assert text, name
+        assert text[-1] in ".!?)", f"{name}: {text!r} ends mid-sentence"
+        assert not text.endswith(("Fig.", "Figs.", "Eq.", "e.g.")), f"{name}: {text!r}"
+        assert len(text) <= 200, f"{name}: a description, not the header: {text!r}"
+
+
+@pytest.mark.parametrize(
+    ("text", "sentence"),
+    [
+        ("Every artefact: Figs. 3-7 and Table 1 (1,000 runs). More here.",
+         "Every artefact: Figs. 3-7 and Table 1 (1,000 runs)."),
+        ("Where to start (not in the paper). Table 1 releases",
+         "Where to start (not in the paper)."),
+        ("Eq. 16 at 13.3 m/s, e.g. the peak. Then", "Eq. 16 at 13.3 m/s, e.g. the peak."),
+        ("no full stop at all", "no full stop at all"),
+        ("v1.5 is a version, not an end. Next", "v1.5 is a version, not an end."),
+    ],
+)  # fmt: skip
+def test_first_sentence(text, sentence):
+    assert first_sentence(text) == sentence
+
+
+def test_help_fits_a_terminal():
+    for line in help_text().splitlines():
+        assert len(line) <= 100, line
+
+
+@pytest.mark.parametrize(
+    ("n", "text"), [(0, "0 runs"), (1, "1 run"), (2, "2 runs"), (711, "711 runs")]
+)
+def test_a_count_agrees_with_its_noun(n, text):
+    assert count(n, "run") == text
+
+
+def test_an_optimizer_batch_says_nothing_of_its_hidden_table(caplog):
+    """A batch of trials is a plan run on ``.batch-metrics.parquet``: its study line and its
+    finished-progress line are the optimizer's business; the trials line says it."""
+    from pipeline.optimize import _batch_lines_hidden
+
+    log = logging.getLogger("pipeline")
+    with caplog.at_level(logging.INFO, logger="pipeline"):
+        with _batch_lines_hidden():
+            log.info("study %s: %s, %d journaled", "optimize", "16 runs", 0)
+            log.info("%s: %d/%d runs done, %s", "optimize", 4, 16, "0 failed")
+            log.info("%s: %d/%d runs done, %s", "optimize", 16, 16, "0 failed")
+        log.info("study %s: %s, all cached", "fig5", "711 runs")
+    messages = [r.getMessage() for r in caplog.records]
+    assert messages == ["optimize: 4/16 runs done, 0 failed", "study fig5: 711 runs, all cached"]
