@@ -122,3 +122,26 @@ def test_an_optimizer_batch_says_nothing_of_its_hidden_table(caplog):
         log.info("study %s: %s, all cached", "fig5", "711 runs")
     messages = [r.getMessage() for r in caplog.records]
     assert messages == ["optimize: 4/16 runs done, 0 failed", "study fig5: 711 runs, all cached"]
+
+
+def test_reproduce_leaves_no_study_report_describing_replaced_tables(tmp_path, cli):
+    """``reproduce`` runs the studies into DATA and rebuilds the committed report; the report
+    the study commands keep in DATA/reports, drawn from tables it replaced, is rebuilt too
+    (what ``reproduce`` calls after its build), and one drawn from elsewhere is left alone."""
+    from pipeline.__main__ import _refresh_study_report
+    from pipeline.report.freshness import is_current
+
+    data = tmp_path / "d"
+    ran = cli("+study=table1", f"paths.data={data}", cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    assert is_current(data, data / "reports", ["table1"])
+    elsewhere = tmp_path / "elsewhere"
+    ran = cli("+study=table1", "system.payload_mass_kg=1000", f"paths.data={data}",
+              f"paths.reports={elsewhere}", cwd=tmp_path)  # fmt: skip
+    assert ran.returncode == 0, ran.stderr
+    assert not is_current(data, data / "reports", ["table1"])  # its table was replaced
+    foreign = tmp_path / "other-data"
+    _refresh_study_report(foreign, elsewhere)  # no report there: nothing to do
+    assert not (foreign / "reports").exists()
+    _refresh_study_report(data, elsewhere)
+    assert is_current(data, data / "reports", ["table1"])
