@@ -241,12 +241,27 @@ def _table_digest(path: Path) -> Any:
     table = pq.read_table(path)
     keep = [c for c in table.column_names if c != "compute_s"]
     frame = table.select(keep).replace_schema_metadata(None).to_pandas()
+    if "files" in frame.columns:
+        frame["files"] = [_files_record(v) if isinstance(v, str) else v for v in frame["files"]]
     if path.name == "trials.parquet":
         # Trials a killed process had asked are closed as failed and asked again under new
         # numbers: the told trials, by their parameters, are the result.
         frame = frame[frame["state"] == "COMPLETE"].drop(columns=["trial"])
         frame = frame.sort_values(list(frame.columns)).reset_index(drop=True)
     return json.loads(frame.to_json(orient="split", double_precision=15))
+
+
+def _files_record(text: str) -> Any:
+    """A run's record of its files (``.written_by``, a journal row's ``files``) as comparable
+    across runs: a recording's size and digest vary with the SDK's time-based ids, so a
+    recording's entry is only said to be there; every other entry is kept whole."""
+    try:
+        record = json.loads(text)
+    except ValueError:
+        return text
+    if not isinstance(record, dict):
+        return record
+    return {k: ("a recording" if k.endswith(".rrd") else v) for k, v in sorted(record.items())}
 
 
 def _best_digest(path: Path) -> Any:
@@ -282,7 +297,7 @@ class Snapshot:
 
 def snapshot(root: Path) -> Snapshot:
     from pipeline.files import is_temp
-    from pipeline.sinks import SINKS
+    from pipeline.sinks import SINKS, written_by
 
     files, temps, incomplete = {}, [], []
     for path in sorted(root.rglob("*")):
@@ -300,6 +315,11 @@ def snapshot(root: Path) -> Snapshot:
             continue
         if path.name == "best.json":
             files[name] = _best_digest(path)
+            continue
+        if path.name == ".written_by":  # it must vouch for the files beside it, as they are
+            if written_by(path.parent) is None:
+                incomplete.append(name)
+            files[name] = _files_record(path.read_text(encoding="ascii", errors="replace"))
             continue
         for sink, file_name in (("mcap", "trajectory.mcap"), ("rerun", "recording.rrd")):
             if path.name == file_name and not SINKS[sink].is_complete(path):
