@@ -20,6 +20,7 @@ import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,11 @@ class ReportFiles:
         self._staged: dict[str, Path] = {}  #: name -> its temporary file
         self._digests: dict[str, str] = {}  #: name -> sha256 of what was staged
         self._removed: set[str] = set()
+        #: stem -> a line :func:`save_figure` writes on the figure itself (a study whose
+        #: data are not of its committed configuration: the figure says so wherever it goes)
+        self.stamps: dict[str, str] = {}
+        #: stem -> the last figure :func:`save_figure` staged, for checks of what is drawn
+        self.figures: dict[str, Any] = {}
 
     @classmethod
     @contextlib.contextmanager
@@ -159,7 +165,12 @@ class ReportFiles:
 
 
 def save_figure(fig, out: ReportFiles, stem: str) -> list[Path]:
-    """Stage ``fig`` as ``stem.png`` (300 dpi) and ``stem.svg``."""
+    """Stage ``fig`` as ``stem.png`` (300 dpi) and ``stem.svg``, with ``out.stamps[stem]``
+    (when set) written across its top in red."""
+    stamp = out.stamps.get(stem)
+    if stamp:
+        fig.suptitle(stamp, color="tab:red", fontsize=6.5, wrap=True)
+    out.figures[stem] = fig
     paths = []
     for fmt, metadata in (("png", {"Software": None}), ("svg", {"Date": None})):
         buffer = io.BytesIO()

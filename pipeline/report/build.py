@@ -128,6 +128,7 @@ def build_report(
         for study in available:  # a study's figure and claims, then the next study's
             now = freshness.drawn(tables, study, code)
             if study in selected or rendered.get(study, now) != now:
+                out.stamps[study] = figure_stamp(data, study, MODULES[study])
                 written = MODULES[study].render(data, out)
                 # Data, but nothing to draw (no trajectories): an older figure is not of it.
                 if not written:
@@ -146,6 +147,18 @@ def build_report(
         out.write_text(freshness.MANIFEST, json.dumps(manifest, indent=1, sort_keys=True))
         out.publish(last=freshness.MANIFEST)
     return paths
+
+
+def figure_stamp(data: ReportData, study: str, module) -> str:
+    """What a figure of ``study`` says across its top when its data are not of the study's
+    committed configuration (``""`` when they are, or when that is not recorded)."""
+    differences = data.configuration_differences(study)
+    if not differences:
+        return ""
+    whose = "the committed study's" if getattr(module, "OPTIONAL", False) else "the paper's"
+    keys = ", ".join(k for k, _, _ in differences[:3])
+    more = f" and {len(differences) - 3} more" if len(differences) > 3 else ""
+    return f"Not {whose} configuration: {keys}{more} differ (see index.md)"
 
 
 def _manifest(

@@ -27,10 +27,13 @@ STUDY = "dispersion"
 ARTEFACT = "dispersion.png"
 SUMMARY = "dispersion_summary.json"
 OPTIONAL = True  #: not a paper artefact: its absence is not reported as missing data
+#: The looks of the mean and of the 5th/50th/95th percentiles (:data:`style.LOOKS`).
+MEAN_LOOK, PERCENTILE_LOOKS = "solid", ("dashed", "dotted", "dashed")
 CAPTION = (
     "Monte Carlo dispersion around a nominal deployment (not in the paper): histograms of the "
-    "apogee gain and of the inclination change of the released payload orbits; mean (solid), "
-    "5th/50th/95th percentiles (dashed/dotted) and the valley threshold (red)."
+    "apogee gain and of the inclination change of the released payload orbits; mean "
+    f"({style.words(MEAN_LOOK)}), 5th/50th/95th percentiles "
+    f"({'/'.join(style.words(n) for n in PERCENTILE_LOOKS)}) and the valley threshold (red)."
 )
 DEFAULT_THRESHOLD_KM = 780.0
 METRICS = {"apogee_gain_km": "apogee gain, km", "inclination_change_deg": "inclination change, deg"}
@@ -153,9 +156,11 @@ def _histogram(ax, values: np.ndarray, stats: dict, label: str, threshold: float
     if len(edges) - 1 > MAX_BINS:
         edges = np.linspace(lo, hi, MAX_BINS + 1)
     ax.hist(inside, bins=edges, color=style.colors(3)[1], alpha=0.75, lw=0)
-    ax.axvline(stats["mean"], color="k", lw=1.0, label=f"mean {stats['mean']:.4g}")
-    for q, ls in zip(PERCENTILES, ("--", ":", "--"), strict=True):
-        ax.axvline(stats[f"p{q}"], color="0.35", lw=0.8, ls=ls, label=f"p{q} {stats[f'p{q}']:.4g}")
+    mean = style.LOOKS[MEAN_LOOK].kw(color="k", lw=1.0, label=f"mean {stats['mean']:.4g}")
+    ax.axvline(stats["mean"], **mean)
+    for q, look in zip(PERCENTILES, PERCENTILE_LOOKS, strict=True):
+        ax.axvline(stats[f"p{q}"], **style.LOOKS[look].kw(
+            color="0.35", lw=0.8, label=f"p{q} {stats[f'p{q}']:.4g}"))  # fmt: skip
     if threshold is not None:
         ax.axvline(threshold, color="tab:red", lw=1.0, ls="-.", label=f"threshold {threshold:g}")
     ax.set_xlim(lo, hi)

@@ -28,11 +28,20 @@ ARTEFACT = "elliptic.png"
 SUMMARY = "elliptic_summary.json"
 OPTIONAL = True
 TABLE1_PITCH_RATE = 0.1  #: Table 1's prescribed pitch rate, units of the local rate at perigee
+#: Looks of the figure (:data:`pipeline.report.style.LOOKS`).
+TABLE1_LOOK, SLACK_LOOK, NO_RELEASE_LOOK = "dotted", "slack", "no_release"
+#: A curve's line is also left out between neighbouring starts whose gains differ by more
+#: than this fraction of the curve's range (:func:`pipeline.report.style.jumps`): 15° apart,
+#: a line would show gains no start gives (where the tether goes slack, for one).
+JUMP_FRACTION = 0.4
 CAPTION = (
     "Where to start deploying on an elliptic orbit (not in the paper): (a) apogee gain from the "
     "original apogee (Eq. 12) and (b) from the original perigee (Table 1's reading) vs the true "
     "anomaly at which uniform deployment starts, per eccentricity, with Table 1's prescribed "
-    "release at perigee (dotted); (c) the true anomaly of the release. Slack runs: open circles."
+    f"release at perigee ({style.words(TABLE1_LOOK)}); (c) the true anomaly of the release "
+    f"({style.words('dots')}). A curve's line is broken where neighbouring starts release at "
+    "different vertical crossings or their gains jump. Slack runs: "
+    f"{style.words(SLACK_LOOK)}; runs not released: {style.words(NO_RELEASE_LOOK)}."
 )
 
 
@@ -62,9 +71,9 @@ def true_anomaly_after_deg(nu0_deg, e, t_s, n):
 #: The metrics columns the study's report reads (a million-row table is read in these alone).
 COLUMNS = [
     "status", "taut", "orbit.perigee_radius_km", "orbit.eccentricity", "orbit.true_anomaly_deg",
-    "release_time_s", "deployment.rate_mps", "apogee_gain_from_perigee_km", "apogee_gain_km",
-    "delta", "system.orbiter_mass_kg", "system.payload_mass_kg", "system.tether_mass_kg",
-    "system.initial_length_m", "system.max_length_km",
+    "release_time_s", "deployment_end_s", "deployment.rate_mps", "apogee_gain_from_perigee_km",
+    "apogee_gain_km", "delta", "system.orbiter_mass_kg", "system.payload_mass_kg",
+    "system.tether_mass_kg", "system.initial_length_m", "system.max_length_km",
 ]  # fmt: skip
 
 
@@ -87,6 +96,7 @@ def _with_release_anomaly(data: ReportData) -> pd.DataFrame | None:
         n[which.ravel()],
     )  # fmt: skip
     df["release_true_anomaly_deg"] = np.where(df["status"] == tl.RELEASED, nus, math.nan)
+    df["period_s"] = 2.0 * math.pi / n[which.ravel()]
     return df.sort_values(["orbit.eccentricity", "orbit.true_anomaly_deg"], kind="stable")
 
 
@@ -118,11 +128,15 @@ def summarize(data: ReportData) -> dict | None:
             "slack": int((group["taut"] == 0).sum()),
         }
         entry["table1_prescribed"] = _prescribed(group.iloc[0], float(e))
+        rp = float(group.iloc[0]["orbit.perigee_radius_km"])
+        # R_a - r_p = 2ae: what the gain from perigee adds to the gain from the apogee.
+        entry["apogee_minus_perigee_km"] = 2.0 * rp / (1.0 - float(e)) * float(e)
         at_perigee = group[group["orbit.true_anomaly_deg"] == 0.0]
         if len(at_perigee) and at_perigee.iloc[0]["status"] == tl.RELEASED:
             entry["start_at_perigee_gain_from_perigee_km"] = float(
                 at_perigee.iloc[0]["apogee_gain_from_perigee_km"]
             )
+            entry["start_at_perigee_taut"] = bool(at_perigee.iloc[0]["taut"] == 1.0)
         if len(taut):
             gains = taut["apogee_gain_from_perigee_km"]
             for label, pick in (("best", gains.idxmax()), ("worst", gains.idxmin())):
@@ -145,40 +159,81 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
     paths = [write_summary(out, SUMMARY, summary, digits=8)]
     df = _table(data)
     groups = list(df.groupby("orbit.eccentricity", sort=True))
+    slack_look = style.LOOKS[SLACK_LOOK]
     with style.journal_style():
         fig, axes = style.new_figure(style.TWO_COLUMN_IN, 3.0, ncols=3)
         ax, bx, cx = axes[0]
-        for (e, group), color in zip(groups, style.colors(len(groups)), strict=True):
+        bx.set_yscale("log")
+        for (e, group), color in zip(groups, style.distinct_colors(len(groups)), strict=True):
             rel = released(group)
             x = rel["orbit.true_anomaly_deg"]
-            style.curve(ax, x, rel["apogee_gain_km"], "o-", ms=2, color=color, label=f"e = {e:g}")
-            style.curve(bx, x, rel["apogee_gain_from_perigee_km"], "o-", ms=2, color=color)
-            style.marks(cx, x, rel["release_true_anomaly_deg"], "o", ms=2, color=color)
+            wait = rel["release_time_s"] - rel["deployment_end_s"]
+            moves = style.release_moves(wait, rel["period_s"])
+            for axis, column, log, label in (
+                (ax, "apogee_gain_km", False, f"e = {e:g}"),
+                (bx, "apogee_gain_from_perigee_km", True, None),
+            ):
+                breaks = moves | style.jumps(rel[column], JUMP_FRACTION, log=log)
+                style.curve(axis, x, rel[column], "o-", breaks=breaks, ms=2, color=color,
+                            **({} if label is None else {"label": label}))  # fmt: skip
+            style.marks(cx, x, rel["release_true_anomaly_deg"],
+                        **style.LOOKS["dots"].kw(ms=2, color=color))  # fmt: skip
             slack = rel[rel["taut"] == 0]
             for axis, column in ((ax, "apogee_gain_km"), (bx, "apogee_gain_from_perigee_km")):
-                style.marks(axis, slack["orbit.true_anomaly_deg"], slack[column], "o", ms=4,
-                            mfc="none", color="tab:red", lw=0.6)  # fmt: skip
+                style.marks(axis, slack["orbit.true_anomaly_deg"], slack[column],
+                            **slack_look.kw())  # fmt: skip
             style.mark_no_release(ax, group, "orbit.true_anomaly_deg", color)
             prescribed = summary["by_eccentricity"][f"{float(e):g}"]["table1_prescribed"]
-            bx.axhline(prescribed["apogee_gain_from_perigee_km"], color=color, ls=":", lw=0.8)
+            bx.axhline(prescribed["apogee_gain_from_perigee_km"],
+                       **style.LOOKS[TABLE1_LOOK].kw(color=color, lw=0.8))  # fmt: skip
+        # The marks' own legend entries (proxies: the marks themselves are spread per panel).
+        ax.plot([], [], **slack_look.kw(label=f"slack tether ({summary['slack']} runs)"))
+        unreleased = summary["runs"] - summary["released"]
+        if unreleased:
+            no_release = style.LOOKS[NO_RELEASE_LOOK]
+            ax.plot([], [], **no_release.kw(color="0.3", label=f"not released ({unreleased})"))
         for axis in (ax, bx, cx):
             axis.set_xlabel("true anomaly at the start, deg")
             axis.set_xticks(range(0, 361, 90))
         ax.set_ylabel(r"apogee gain $R_{a2} - R_a$, km")
         ax.set_title("(a) from the original apogee")
         bx.set_ylabel(r"gain from perigee $R_{a2} - r_p$, km")
-        bx.set_title("(b) from perigee; dotted: Table 1")
-        bx.set_yscale("log")
+        bx.set_title(f"(b) from perigee; {style.words(TABLE1_LOOK)}: Table 1")
         cx.set_ylabel("true anomaly at release, deg")
         cx.set_yticks(range(0, 361, 90))
         cx.set_title("(c) where the release happens")
-        fig.legend(loc="outside lower center", ncol=len(groups))
+        fig.legend(loc="outside lower center", ncol=4)
         paths += save_figure(fig, out, STUDY)
     return paths
 
 
 def claims(data: ReportData) -> list[dict]:
     return []  # not a claim of the paper
+
+
+def _reading(e: str, entry: dict, table1: float, perigee, perigee_taut) -> str:
+    """One eccentricity's reading: the best and worst taut starts in both readings of the
+    gain, against Table 1's release and against the start at perigee when that is taut."""
+    best, worst = entry["best"], entry["worst"]
+    gain, from_perigee = best["apogee_gain_km"], best["apogee_gain_from_perigee_km"]
+    two_ae = entry.get("apogee_minus_perigee_km", from_perigee - gain)
+    if perigee is None:
+        against = "the start at perigee did not release"
+    elif perigee_taut:
+        against = f"{from_perigee - perigee:+,.0f} km over the (taut) start at perigee"
+    else:
+        against = (f"no comparison with the start at perigee, whose tether goes slack "
+                   f"(taut = 0: outside the rigid model; its {perigee:,.0f} km from perigee is "
+                   "not a gain of this model)")  # fmt: skip
+    return (
+        f"e = {e} ($2ae$ = {two_ae:,.0f} km): the best start, ν = "
+        f"{best['start_true_anomaly_deg']:g}° (release at ν ≈ "
+        f"{best['release_true_anomaly_deg']:.0f}°), gives {gain:+,.0f} km from the original "
+        f"apogee = {from_perigee:,.0f} km from perigee; {from_perigee - table1:+,.0f} km over "
+        f"Table 1's prescribed release; {against}. The worst start (ν = "
+        f"{worst['start_true_anomaly_deg']:g}°) gives {worst['apogee_gain_km']:+,.0f} km from "
+        f"the apogee = {worst['apogee_gain_from_perigee_km']:,.0f} km from perigee."
+    )
 
 
 def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
@@ -201,7 +256,12 @@ def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
         best, worst = entry.get("best"), entry.get("worst")
         table1 = entry["table1_prescribed"]["apogee_gain_from_perigee_km"]
         perigee = entry.get("start_at_perigee_gain_from_perigee_km")
-        cells = [e, f"{table1:.0f}", "—" if perigee is None else f"{perigee:.0f}"]
+        # An entry of an older summary has no flag: its perigee start's state is not known.
+        perigee_taut = entry.get("start_at_perigee_taut")
+        shown = "—" if perigee is None else f"{perigee:.0f}"
+        if perigee is not None and perigee_taut is not True:
+            shown += " (slack)" if perigee_taut is False else " (taut?)"
+        cells = [e, f"{table1:.0f}", shown]
         if best and worst:
             cells += [
                 f"{best['start_true_anomaly_deg']:g}",
@@ -210,19 +270,18 @@ def index_lines(data: ReportData, out: ReportFiles) -> list[str]:
                 f"{worst['start_true_anomaly_deg']:g}",
                 f"{worst['apogee_gain_from_perigee_km']:.0f}",
             ]
-            if float(e) > 0 and perigee is not None:
-                readings.append(
-                    f"e = {e}: starting at ν = {best['start_true_anomaly_deg']:g}° (release at "
-                    f"ν ≈ {best['release_true_anomaly_deg']:.0f}°) gives "
-                    f"{best['apogee_gain_from_perigee_km']:.0f} km from perigee, "
-                    f"{best['apogee_gain_from_perigee_km'] - perigee:+.0f} km over starting at "
-                    f"perigee and {best['apogee_gain_from_perigee_km'] - table1:+.0f} km over "
-                    f"Table 1's prescribed release; the worst start (ν = "
-                    f"{worst['start_true_anomaly_deg']:g}°) gives "
-                    f"{worst['apogee_gain_from_perigee_km']:.0f} km."
-                )
+            if float(e) > 0:
+                readings.append(_reading(e, entry, table1, perigee, perigee_taut))
         else:
             cells += ["—"] * 5
         out.append("| " + " | ".join(cells) + " |")
-    out += ["", "Reading (taut runs only):", ""] + [f"- {r}" for r in readings]
+    out += [
+        "",
+        "Reading (taut runs only: a run whose tether goes slack, `taut = 0`, is outside the "
+        "rigid-tether model, and no gain is compared with one). Each gain is given in both "
+        "readings: **from the original apogee**, $R_{a2} - R_a$ (Eq. 12, panel a), and **from "
+        "perigee**, $R_{a2} - r_p$ (Table 1's reading, panel b), which adds the orbit's own "
+        "$R_a - r_p = 2ae$ to the first.",
+        "",
+    ] + [f"- {r}" for r in readings]
     return [*out, ""]

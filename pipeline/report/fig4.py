@@ -78,7 +78,7 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
         x = np.array([r["c_over_n"] for r in runs])
         y = np.array([r["drift_rate"] for r in runs])
         drifting = y > DRIFT_RATE_THRESHOLD
-        bx.plot(x, y, color="0.6", lw=0.6)
+        bx.plot(x, y, color="0.6", lw=0.6, label="each run")
         bx.plot(x[drifting], y[drifting], "o", color="C3", label="drifts")
         bx.plot(x[~drifting], y[~drifting], "o", mfc="white", color="C0", label="steady pitch")
         bx.axvline(threshold, color="k", ls="--", lw=0.8, label=f"c/n = {threshold:g}")

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+import tetherlift as tl
+
 from . import style
 from ._io import ReportFiles, save_figure
 from .claims import claim
@@ -18,10 +20,27 @@ CAPTION = (
     "(uniform deployment)."
 )
 SMALL_INCLINATION_DEG = 1.0
+#: What the figure says of its lines (:data:`pipeline.report.style.LOOKS` has no word for a
+#: gap): the paper's caption above is the paper's.
+KEY = (
+    "A curve's line is left out between neighbouring rates whose releases happen at "
+    "different vertical crossings: the inclination change jumps there."
+)
 
 
 #: The metrics columns Fig. 7 reads (a million-row table is read in these alone).
-COLUMNS = ["status", "taut", "initial.roll_deg", "deployment.rate_mps", "inclination_change_deg"]
+COLUMNS = ["status", "taut", "initial.roll_deg", "deployment.rate_mps", "inclination_change_deg",
+           "release_time_s", "deployment_end_s", "orbit.perigee_radius_km",
+           "orbit.eccentricity"]  # fmt: skip
+
+
+def _period_s(df) -> np.ndarray:
+    """The initial orbit's period (s) of each run of ``df`` (computed once per orbit)."""
+    rp = df["orbit.perigee_radius_km"].to_numpy(float)
+    e = df["orbit.eccentricity"].fillna(0.0).to_numpy(float)
+    pairs, which = np.unique(np.stack([rp, e]), axis=1, return_inverse=True)
+    n = np.array([tl.InitialOrbit(float(r), float(x)).mean_motion_rad_s for r, x in pairs.T])
+    return 2 * np.pi / n[which.ravel()]
 
 
 def render(data: ReportData, out: ReportFiles) -> list[Path]:
@@ -44,9 +63,12 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
                 rel["deployment.rate_mps"],
                 rel["inclination_change_deg"],
                 "o-",
-                ms=2.5,
+                breaks=style.release_moves(
+                    rel["release_time_s"] - rel["deployment_end_s"], _period_s(rel)
+                ),
+                ms=1.6,
                 color=color,
-                label=rf"$\gamma_0$ = {roll:g}°",
+                label=rf"$\gamma_a$ = {roll:g}°",
             )
             if strip is not None:
                 style.mark_no_release(
@@ -84,7 +106,7 @@ def claims(data: ReportData) -> list[dict]:
             f"max |i2| < {SMALL_INCLINATION_DEG:g}° over all released runs",
             worst < SMALL_INCLINATION_DEG,
             "Max |i2| by initial roll: "
-            + ", ".join(f"γ0 = {k:g}°: {v:.3f}°" for k, v in by_roll.items())
+            + ", ".join(f"γa = {k:g}°: {v:.3f}°" for k, v in by_roll.items())
             + f" ({len(rel)} of {len(df)} runs released).",
             ARTEFACT,
         )

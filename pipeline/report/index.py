@@ -18,6 +18,9 @@ _FIGURE_NAMES = {
     "fig7": "Fig. 7",
     "table1": "Table 1",
     "dispersion": "Dispersion (Monte Carlo)",
+    "sensitivity": "Sensitivity (Sobol' indices)",
+    "optimize": "Optimal deployment (Optuna)",
+    "elliptic": "Elliptic orbits: where to start deploying",
 }
 
 
@@ -175,6 +178,7 @@ def index_markdown(data: ReportData, files: ReportFiles, modules: dict, claims: 
         out += [
             f"*Paper's caption:* {module.CAPTION}",
             "",
+            *([f"*Drawn here:* {module.KEY}", ""] if getattr(module, "KEY", None) else []),
             f"Data: `{metrics_path(data.data_dir, study)}` — {len(df)} runs ({status}).",
             "",
             _configuration_line(data, study, module),
@@ -205,25 +209,27 @@ def _configuration_line(data: ReportData, study: str, module) -> str:
 
 
 def _fig5_extrema_lines(text: str, fig5) -> list[str]:
-    """The extrema table (``fig5_extrema.csv``'s text), with the rows the claim uses marked
-    (the others are context)."""
+    """The rows of the extrema table (``fig5_extrema.csv``'s text) the claim checks; the
+    others (k = 1, 2 and beyond 8, the curves of γ0 ≠ 0) are context, in the CSV."""
     import io
 
     import pandas as pd
 
     table = pd.read_csv(io.StringIO(text))
     k_lo, k_hi = min(fig5.EXTREMUM_K), max(fig5.EXTREMUM_K)
+    claimed = table[table["in_claim"].astype(bool)] if "in_claim" in table.columns else table[:0]
     out = [
         "Extrema of the gain curves (vertex of the parabola through the extremal sample and "
-        f"its neighbours). The claim checks the rows marked *claim*: k = {k_lo}–{k_hi} on the "
-        "γ0 = 0 curve. For k = 1 and 2 the libration is strongly nonlinear and the formula, "
-        "from the linearised pitch equation, is not expected to hold (hence the large "
-        "differences there); the other rows, including those of γ0 ≠ 0, are context.",
+        f"its neighbours): all {len(table)} are in [fig5_extrema.csv](fig5_extrema.csv); the "
+        f"claim checks those of k = {k_lo}–{k_hi} on the γ0 = 0 curve, below. For k = 1 and 2 "
+        "the libration is strongly nonlinear and the formula, from the linearised pitch "
+        "equation, is not expected to hold; the other rows, including those of γ0 ≠ 0, are "
+        "context.",
         "",
-        "| γ0, deg | kind | rate, m/s | gain, km | nearest k | √3nlmax/(πk), m/s | diff, m/s | |",
-        "|---:|---|---:|---:|---:|---:|---:|---|",
+        "| γ0, deg | kind | rate, m/s | gain, km | nearest k | √3nlmax/(πk), m/s | diff, m/s |",
+        "|---:|---|---:|---:|---:|---:|---:|",
     ]
-    for _, r in table.iterrows():
+    for _, r in claimed.iterrows():
         cells = [
             f"{r['roll_deg']:g}",
             r["kind"],
@@ -232,7 +238,6 @@ def _fig5_extrema_lines(text: str, fig5) -> list[str]:
             f"{int(r['nearest_k'])}",
             f"{r['predicted_rate_mps']:.3f}",
             f"{r['difference_mps']:+.3f}",
-            "*claim*" if bool(r.get("in_claim", False)) else "",
         ]
         out.append("| " + " | ".join(cells) + " |")
     return [*out, ""]

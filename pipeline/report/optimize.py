@@ -27,10 +27,17 @@ STUDY = "optimize"
 ARTEFACT = "optimize.png"
 SUMMARY = "optimize_summary.json"
 OPTIONAL = True
+#: How each objective's curves are drawn (:data:`pipeline.report.style.LOOKS`).
+OBJECTIVE_LOOKS = {"nominal": "solid", "robust": "dashed"}
+#: The best uniform rate of the Fig. 5 grid, in panel (b).
+GRID_LOOK = "dotted"
 CAPTION = (
-    "Optimal and robust deployment (not in the paper): (a) best feasible objective so far vs "
-    "trial; (b) the best laws' deployment speed; (c) their pitch until release, beside the "
-    "best uniform rate of the Fig. 5 grid (dashed)."
+    "Optimal and robust deployment (not in the paper): (a) the best feasible value so far of "
+    "each design's objective vs trial: the nominal run's apogee gain "
+    f"({style.words(OBJECTIVE_LOOKS['nominal'])}) or the robust percentile of the gains over "
+    f"the dispersed samples ({style.words(OBJECTIVE_LOOKS['robust'])}); (b) the best laws' "
+    "deployment speed, beside the best uniform rate of the Fig. 5 grid "
+    f"({style.words(GRID_LOOK)}); (c) the pitch of their nominal runs until release."
 )
 OBJECTIVES = ("nominal", "robust")
 
@@ -164,8 +171,10 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
     paths = [write_summary(out, SUMMARY, summary, digits=8)]
     config = study_config(data.data_dir, STUDY)
     span = _span(config)
-    styles = {"nominal": "-", "robust": "--"}
+    looks = {o: style.LOOKS[name] for o, name in OBJECTIVE_LOOKS.items()}
     colors = {"uniform": "C0", "profile": "C3"}
+    p = summary["percentile"]
+    objective_text = {"nominal": "nominal gain", "robust": f"robust: p{p:g} of the gains"}
     with style.journal_style():
         fig, axes = style.new_figure(style.TWO_COLUMN_IN, 2.6, ncols=3)
         ax, bx, cx = axes[0]
@@ -173,12 +182,13 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
             design, _, objective = key.rpartition("-")
             y = np.array([np.nan if v is None else v for v in curve], dtype=float)
             if y.size:
-                ax.plot(np.arange(1, y.size + 1), y, styles[objective],
-                        color=colors.get(design, "k"), label=f"{design}, {objective}")  # fmt: skip
+                ax.plot(np.arange(1, y.size + 1), y, **looks[objective].kw(
+                        color=colors.get(design, "k"),
+                        label=f"{design}, {objective_text[objective]}"))  # fmt: skip
         ax.set_xlabel("trial")
-        ax.set_ylabel(f"best {summary['objective'].replace('_', ' ')} so far")
+        ax.set_ylabel("best objective so far, km")
         ax.set_title("(a) convergence")
-        ax.legend(loc="lower right")
+        ax.legend(loc="lower right", fontsize=5)
         grid = summary["fig5_best_uniform"]
         for design, entries in summary["designs"].items():
             for objective, entry in entries.items():
@@ -186,16 +196,17 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
                     continue
                 scheme = _scheme(entry)
                 t = np.linspace(0.0, scheme.duration_s(span), 400)
-                bx.plot(t / 3600, scheme.speed_mps(t, span), styles[objective],
-                        color=colors.get(design, "k"), label=f"{design}, {objective}")  # fmt: skip
+                bx.plot(t / 3600, scheme.speed_mps(t, span), **looks[objective].kw(
+                        color=colors.get(design, "k"), label=f"{design}, {objective}"))  # fmt: skip
                 traj = data.trajectory(STUDY, entry["nominal_run_id"])
                 if traj is not None:
-                    cx.plot(traj["t_s"] / 3600, np.degrees(traj["alpha_rad"]), styles[objective],
-                            color=colors.get(design, "k"), lw=0.8)  # fmt: skip
+                    cx.plot(traj["t_s"] / 3600, np.degrees(traj["alpha_rad"]),
+                            **looks[objective].kw(color=colors.get(design, "k"), lw=0.8,
+                                                  label=f"{design}, {objective}"))  # fmt: skip
         if grid is not None:
             duration = grid["deployment_end_s"]
-            bx.plot([0, duration / 3600], [grid["rate_mps"]] * 2, ":", color="k",
-                    label=f"Fig. 5 grid best, {grid['rate_mps']:g} m/s")  # fmt: skip
+            bx.plot([0, duration / 3600], [grid["rate_mps"]] * 2, **style.LOOKS[GRID_LOOK].kw(
+                    color="k", label=f"Fig. 5 grid best, {grid['rate_mps']:g} m/s"))  # fmt: skip
         bx.set_xlabel("time since deployment began, h")
         bx.set_ylabel(r"deployment speed $\dot\ell_t$, m/s")
         bx.set_title("(b) the best laws")
@@ -203,6 +214,8 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
         cx.set_xlabel("time, h")
         cx.set_ylabel(r"pitch $\alpha$, deg")
         cx.set_title("(c) nominal runs until release")
+        if cx.get_lines():
+            cx.legend(loc="upper center", fontsize=5)
         paths += save_figure(fig, out, STUDY)
     return paths
 

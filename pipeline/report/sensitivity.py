@@ -24,9 +24,9 @@ SUMMARY = "sensitivity_summary.json"
 OPTIONAL = True
 CAPTION = (
     "Global sensitivity (not in the paper): Sobol' first-order (S1) and total (ST) indices of "
-    "each output over the study's parameter ranges, with bootstrap confidence intervals. ST "
-    "is the share of the output's variance that involves the parameter; ST - S1, its "
-    "interactions."
+    "each output over the study's parameter ranges, with bootstrap confidence intervals "
+    f"({style.words('interval')}). ST is the share of the output's variance that involves the "
+    "parameter; ST - S1, its interactions."
 )
 LABELS = {
     "apogee_gain_km": "apogee gain",

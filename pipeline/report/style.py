@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import matplotlib as mpl
 import numpy as np
@@ -29,6 +32,53 @@ STYLE = {
     "svg.hashsalt": "tetherlift-report",
     "svg.fonttype": "none",
 }
+
+
+@dataclass(frozen=True)
+class Look:
+    """One way of drawing a line or a mark, and the words a caption or a legend uses for it.
+
+    A figure draws with ``ax.plot(x, y, **LOOKS[name].kw(color=...))`` and its caption says
+    ``LOOKS[name].words``: the caption's words for a style then come from the definition the
+    plot is drawn with (``tests/report/test_report_looks.py`` checks both against the drawn
+    artists)."""
+
+    words: str  #: what a caption calls it ("dashed", "ringed in red")
+    kwargs: Mapping[str, Any] = field(default_factory=dict)  #: ``Line2D`` properties
+
+    def kw(self, **extra: Any) -> dict[str, Any]:
+        """The look's ``Line2D`` properties, with ``extra`` (a colour, a label) added."""
+        return {**self.kwargs, **extra}
+
+
+#: Every named look of the report's figures: the one table both the plotting and the caption
+#: text read.
+LOOKS: dict[str, Look] = {
+    "solid": Look("solid", {"linestyle": "-"}),
+    "dashed": Look("dashed", {"linestyle": "--"}),
+    "dotted": Look("dotted", {"linestyle": ":"}),
+    "dots": Look("dots", {"linestyle": "none", "marker": "o"}),
+    # Drawn over a run's own (filled) dot, whose colour stays visible inside the ring.
+    "slack": Look(
+        "ringed in red",
+        {
+            "linestyle": "none",
+            "marker": "o",
+            "markersize": 4.5,
+            "markerfacecolor": "none",
+            "markeredgecolor": "tab:red",
+            "markeredgewidth": 0.7,
+        },
+    ),
+    "no_release": Look("×", {"linestyle": "none", "marker": "x"}),
+    # The caps matplotlib draws at the ends of horizontal error bars (``barh(xerr=...)``).
+    "interval": Look("whiskers", {"linestyle": "none", "marker": "|"}),
+}
+
+
+def words(name: str) -> str:
+    """What a caption calls the look ``name`` of :data:`LOOKS`."""
+    return LOOKS[name].words
 
 
 #: Most points a plotted curve keeps; a longer one is thinned to its envelope (:func:`thin`).
@@ -65,17 +115,51 @@ MAX_MARKED_POINTS = 200
 MARK_CELLS = 60
 
 
-def curve(ax, x, y, fmt: str = "o-", **kwargs) -> None:
+def curve(ax, x, y, fmt: str = "o-", breaks=None, **kwargs) -> None:
     """Plot the curve ``(x, y)`` (sorted by ``x``) with ``fmt``: whole, markers and all, up to
     :data:`MAX_MARKED_POINTS` points; a longer one through its :func:`thin` envelope, as a
     line without ``fmt``'s marker when ``fmt`` has a line, so that a million-run sweep draws
-    in milliseconds."""
+    in milliseconds. ``breaks`` (booleans, one per pair of neighbours, e.g.
+    :func:`release_moves`) leaves out the line between the neighbours it marks (their
+    markers stay): a line across a jump would show values no run has. A thinned curve is
+    drawn whole."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if x.size > MAX_MARKED_POINTS:
         x, y = thin(x, y)
         fmt = "-" if "-" in fmt else fmt
         kwargs.pop("ms", None)
+    elif breaks is not None and x.size > 1:
+        cut = np.flatnonzero(np.asarray(breaks, dtype=bool)) + 1
+        x, y = np.insert(x, cut, np.nan), np.insert(y, cut, np.nan)
     ax.plot(x, y, fmt, **kwargs)
+
+
+def release_moves(wait_s, period_s) -> np.ndarray:
+    """Where a sampled curve's release moves to another vertical crossing: ``out[i]`` is True
+    when the waits from the end of deployment to the release (s) of samples ``i`` and
+    ``i + 1`` differ by more than a quarter of ``period_s`` (the initial orbit's period, s;
+    one value or one per sample). Within one crossing the wait moves smoothly with the swept
+    value; from one crossing to the next it jumps by about half a libration period
+    (``period / (2 sqrt 3)``, Eq. 20), and the metrics with it."""
+    t = np.asarray(wait_s, dtype=float)
+    if t.size < 2:
+        return np.zeros(0, dtype=bool)
+    period = np.broadcast_to(np.asarray(period_s, dtype=float), t.shape)
+    return np.nan_to_num(np.abs(np.diff(t)), nan=0.0) > 0.25 * period[1:]
+
+
+def jumps(y, fraction: float, log: bool = False) -> np.ndarray:
+    """Where a sampled curve jumps: ``out[i]`` is True when ``y[i + 1]`` and ``y[i]`` differ
+    by more than ``fraction`` of the curve's range (of ``log10 y`` with ``log``, for a
+    panel on a log scale)."""
+    y = np.asarray(y, dtype=float)
+    if log:
+        y = np.log10(np.where(y > 0, y, np.nan))
+    finite = y[np.isfinite(y)]
+    if y.size < 2 or finite.size < 2:
+        return np.zeros(max(y.size - 1, 0), dtype=bool)
+    span = float(finite.max() - finite.min())
+    return np.nan_to_num(np.abs(np.diff(y)), nan=0.0) > fraction * span
 
 
 def spread_marks(x, y=None, cells: int = MARK_CELLS) -> np.ndarray:
@@ -96,11 +180,12 @@ def spread_marks(x, y=None, cells: int = MARK_CELLS) -> np.ndarray:
     return np.sort(np.unique(key, return_index=True)[1])
 
 
-def marks(ax, x, y, fmt: str, **kwargs) -> None:
-    """Plot the points ``(x, y)`` as separate marks ``fmt``: their :func:`spread_marks`."""
+def marks(ax, x, y, fmt: str | None = None, **kwargs) -> None:
+    """Plot the points ``(x, y)`` as separate marks ``fmt`` (or the marker of ``kwargs``, a
+    :class:`Look`'s): their :func:`spread_marks`."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     kept = spread_marks(x, y)
-    ax.plot(x[kept], y[kept], fmt, **kwargs)
+    ax.plot(x[kept], y[kept], *([] if fmt is None else [fmt]), **kwargs)
 
 
 @contextlib.contextmanager
@@ -113,6 +198,17 @@ def new_figure(width_in: float = COLUMN_IN, height_in: float = 2.6, ncols: int =
     fig = Figure(figsize=(width_in, height_in), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False)
     return fig, axes
+
+
+#: Colours told apart at a glance, also by colour-blind readers (Okabe and Ito's palette less
+#: its vermillion and yellow: the slack ring is red, and yellow vanishes on white).
+DISTINCT = ("#000000", "#0072B2", "#56B4E9", "#009E73", "#E69F00", "#CC79A7")
+
+
+def distinct_colors(count: int) -> list:
+    """``count`` colours of :data:`DISTINCT` in order (viridis beyond its six): for a few
+    curves whose neighbours a reader must tell apart."""
+    return list(DISTINCT[:count]) if count <= len(DISTINCT) else colors(count)
 
 
 def colors(count: int) -> list:
@@ -170,8 +266,8 @@ def mark_no_release(ax, group, x_column: str, color, y: float = 0.03, ms: float 
         return
     kwargs = {} if label is None else {"label": label}
     x = failed[x_column].to_numpy(float)
-    marks(ax, x, np.full(len(x), y), "x", color=color, transform=ax.get_xaxis_transform(),
-          ms=ms, **kwargs)  # fmt: skip
+    look = LOOKS["no_release"].kw(color=color, transform=ax.get_xaxis_transform(), ms=ms)
+    marks(ax, x, np.full(len(x), y), **look, **kwargs)
 
 
 def mark_slack(ax, df, x_column: str, y_column: str) -> int:
@@ -186,8 +282,7 @@ def mark_slack(ax, df, x_column: str, y_column: str) -> int:
     share = f"{len(slack)}/{known} runs"
     shown = slack[slack["status"] == tl.RELEASED]
     if len(slack):
-        marks(ax, shown[x_column], shown[y_column], "o", ms=4.5, mfc="none", mec="tab:red",
-              mew=0.7, label=f"slack, {share}")  # fmt: skip
+        marks(ax, shown[x_column], shown[y_column], **LOOKS["slack"].kw(label=f"slack, {share}"))
     else:
         ax.plot([], [], " ", label=f"slack: none, {share}")
     return len(slack)

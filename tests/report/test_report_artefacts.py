@@ -39,8 +39,13 @@ def test_fig5_extrema_are_listed_and_refined(report):
     assert sorted(flat[flat["in_claim"]]["nearest_k"]) == [3, 4, 5]
     assert not extrema[extrema["roll_deg"] != 0]["in_claim"].any()
     index = (reports_dir / "index.md").read_text()
-    assert "The claim checks the rows marked *claim*: k = 3–8 on the γ0 = 0 curve" in index
-    assert index.count("| *claim* |") == 3
+    # The index shows the claim's rows and links the whole table.
+    assert f"all {len(extrema)} are in [fig5_extrema.csv](fig5_extrema.csv)" in index
+    assert "the claim checks those of k = 3–8 on the γ0 = 0 curve, below" in index
+    head = "| γ0, deg | kind | rate, m/s | gain, km | nearest k |"
+    rows = index.split(head, 1)[1].split("\n\n", 1)[0].splitlines()[2:]
+    shown = sorted(int(r.split("|")[5]) for r in rows)
+    assert shown == [3, 4, 5] and all(r.startswith("| 0 |") for r in rows)
     k3 = flat[flat["nearest_k"] == 3].iloc[0]
     assert k3["kind"] == "min" and abs(k3["difference_mps"]) < 0.5
     # refined by the parabola: not on the 0.25 m/s grid
