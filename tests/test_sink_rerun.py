@@ -564,3 +564,64 @@ def test_playback_speed_is_round_and_plays_in_about_a_minute():
         assert 60 / 1.13 <= duration / speed <= 60 * 1.13
         mantissa = speed / 10 ** math.floor(math.log10(speed))
         assert round(mantissa, 6) in (1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 10)
+
+
+# --- a flexible tether: the line through its beads ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def flexible(circular_system, circular_orbit, tmp_path_factory):
+    """A flexible run (3 beads, EA = 1e6 N, 25 m/s, roll 10 deg) and its recording's chunks."""
+    from tetherlift.engines import FlexibleOptions
+
+    options = FlexibleOptions(EA_N=1e6, beads=3)
+    result = tl.simulate(circular_system, circular_orbit, tl.InitialAttitude(roll_deg=10.0),
+                         tl.Uniform(25.0), options, sample_dt_s=20.0)  # fmt: skip
+    assert result.released and result.beads is not None
+    path = tmp_path_factory.mktemp("flexible") / "recording.rrd"
+    write_rrd_file(path, result, circular_system, run_id="flex", study="fidelity",
+                   run_config={}, max_scene_frames=200)  # fmt: skip
+    return result, rr.chunk.RrdReader(path).stream().to_chunks()
+
+
+def _local_frame_km(positions_km, theta_rad):
+    """Inertial positions relative to the orbiter (the last body) on the c.m.'s local axes:
+    along-track (0, -sin, cos), the orbit normal X, up (0, cos, sin) of theta."""
+    rel = positions_km - positions_km[-1]
+    s, c = math.sin(theta_rad), math.cos(theta_rad)
+    along, normal, up = np.array([0, -s, c]), np.array([1.0, 0, 0]), np.array([0, c, s])
+    return np.column_stack([rel @ along, rel @ normal, rel @ up])
+
+
+def test_a_flexible_tether_is_drawn_through_its_beads(flexible):
+    """In the local frame each frame's tether is the line from the orbiter through every bead
+    deployed then to the payload (the bodies of RunResult.beads, in order), the payload's
+    point at its end; in the inertial scene the same bodies. The tether bows: a straight
+    line between the ends would miss the beads."""
+    result, chunks = flexible
+    beads, tr = result.beads, result.trajectory
+    index = {round(t, 6): i for i, t in enumerate(tr.t_s)}
+    local = [r for r in _rows(chunks, "/local/tether") if r.get("LineStrips3D:strips")]
+    world = [r for r in _rows(chunks, "/world/tether") if r.get("LineStrips3D:strips")]
+    payload = {round(r["sim_time"].total_seconds(), 6): r["Points3D:positions"][0]
+               for r in _rows(chunks, "/local/payload") if r.get("Points3D:positions")}  # fmt: skip
+    assert len(local) == len(world) >= 100
+    counts, bows = set(), []
+    for row, row_world in zip(local, world, strict=True):
+        i = index[round(row["sim_time"].total_seconds(), 6)]
+        bodies = beads.positions_km[i]
+        deployed = bodies[np.isfinite(bodies).all(axis=1)]
+        expected = _local_frame_km(deployed, float(tr.theta_rad[i]))[::-1]
+        (strip,) = row["LineStrips3D:strips"]
+        np.testing.assert_allclose(np.array(strip), expected, atol=1e-6 * 100.0)
+        np.testing.assert_allclose(strip[-1], payload[round(tr.t_s[i], 6)], atol=1e-9)
+        (strip_world,) = row_world["LineStrips3D:strips"]
+        # The SDK keeps float32: 1e-3 km at 7,500 km (the local frame's 100 km: 1e-4 km).
+        np.testing.assert_allclose(np.array(strip_world) * scene.SCENE_UNIT_KM, deployed[::-1],
+                                   atol=1e-3)  # fmt: skip
+        counts.add(len(strip))
+        chord = expected[-1] / np.linalg.norm(expected[-1])
+        off = expected - np.outer(expected @ chord, chord)
+        bows.append(float(np.linalg.norm(off, axis=1).max()))
+    assert counts == {2, 3, 4, 5}  # none, then one bead after another, all 3 at full length
+    assert max(bows) > 0.05  # km: the beads are off the chord, visibly more than round-off

@@ -12,6 +12,7 @@ from ..locks import exclusive
 from . import (
     dispersion,
     elliptic,
+    fidelity,
     fig3,
     fig4,
     fig5,
@@ -39,6 +40,7 @@ MODULES = {
     "sensitivity": sensitivity,
     "optimize": optimize,
     "elliptic": elliptic,
+    "fidelity": fidelity,
 }
 assert tuple(MODULES) == STUDIES
 # A study's files are its name, then a dot or an underscore (freshness.report_files).

@@ -147,6 +147,9 @@ def index_markdown(data: ReportData, files: ReportFiles, modules: dict, claims: 
         if hasattr(module, "index_lines"):  # a study with its own section (no paper claims)
             out += module.index_lines(data, files)
             out += [_configuration_line(data, study, module), ""]
+            mine = [c for c in claims if c["artefact"] == module.ARTEFACT]
+            if mine:  # a design study's claims: the paper's, judged under other assumptions
+                out += _claims_table(mine)
             continue
         if study == "table1":
             md = files.read_text("table1.md")

@@ -5,5 +5,5 @@ has a report loads neither pandas nor matplotlib)."""
 #: studies of docs/design-studies.md: not the paper's).
 STUDIES = (
     "fig3", "fig4", "fig5", "fig6", "fig7", "table1", "dispersion",
-    "sensitivity", "optimize", "elliptic",
+    "sensitivity", "optimize", "elliptic", "fidelity",
 )  # fmt: skip

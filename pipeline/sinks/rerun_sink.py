@@ -18,16 +18,17 @@ orbit normal, shown up, **1 scene unit = 1000 km**; the local frame in km)
     Static: the Earth (ellipsoid) and the centre-of-mass track over the run.
 ``/world/orbiter``, ``/world/payload``, ``/world/tether``
     The two ends (points) and the tether (a line through its points,
-    :func:`pipeline.sinks.scene.tether_strips`), on a coarser grid of at most
-    ``max_scene_frames`` samples that always includes the last one; after the release the
-    tether is cleared and both bodies move on their two-body orbits.
+    :func:`pipeline.sinks.scene.tether_strips`: a flexible tether's through its beads), on a
+    coarser grid of at most ``max_scene_frames`` samples that always includes the last one;
+    after the release the tether is cleared and both bodies move on their two-body orbits.
 ``/world/release_point``, ``/world/new_apogee``
     Static, labelled: where the payload is let go, and the apogee of its new orbit.
 ``/world/release_orbit``
     From the release on, the payload's new orbit (a line strip).
 ``/local/...``
     The tether in the local frame (``x`` along-track, ``y`` orbit normal, ``z`` up; the
-    orbiter at the origin), the payload's path over the run (``trail``), and guides for each
+    orbiter at the origin; a flexible tether through its beads), the payload's path over the
+    run (``trail``), and guides for each
     of the two views (``guides/side``, ``guides/along``). After the release the tether is
     cleared and the payload flies its free path relative to the orbiter.
 ``/series/attitude_deg/{pitch,roll}``, ``/series/length_km``, ``/series/pitch_rate_n``
@@ -71,6 +72,7 @@ import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
 import tetherlift as tl
+from tetherlift.result import BeadTrack
 
 from ..files import atomic_write_bytes
 from . import BUILTIN_FILES
@@ -87,6 +89,7 @@ from .scene import (
     TETHER,
     TRACK,
     TRAIL,
+    bodies_in_local_frame_km,
     body_positions,
     decade_range,
     extra_fields,
@@ -182,6 +185,7 @@ class RunStory:
     metrics: Mapping[str, float] = field(default_factory=dict)
     release: Mapping[str, Any] | None = None
     max_scene_frames: int = SCENE_FRAMES
+    beads: BeadTrack | None = None  #: a flexible tether's bodies, on the trajectory's samples
 
     @classmethod
     def of(
@@ -207,6 +211,7 @@ class RunStory:
             result.metrics(),
             release_of(result),
             max_scene_frames,
+            result.beads,
         )
 
     @property
@@ -337,6 +342,11 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     chunks.append(_static(f"{world}/cm_track", cm_track))
     frame_t = t[frames]
     orbiter, payload = scene["orbiter"][frames], scene["payload"][frames]
+    bodies = bodies_local = None
+    if story.beads is not None:  # a flexible tether: its ends and beads where they are
+        bodies = np.asarray(story.beads.positions_km, dtype=float)[frames] / SCENE_UNIT_KM
+        orbiter, payload = bodies[:, -1], bodies[:, 0]
+        bodies_local = bodies_in_local_frame_km(story.beads.positions_km, columns["theta_rad"])
     if after is not None:
         frame_t_all = np.concatenate([frame_t, after.t_s])
         orbiter_all = np.concatenate([orbiter, after.orbiter])
@@ -346,7 +356,8 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     for name, xyz, colour in (("orbiter", orbiter_all, ORBITER), ("payload", payload_all, PAYLOAD)):
         chunks.append(_style(f"{world}/{name}", "body", colour, 7.0, ""))
         chunks.append(_in_time(f"{world}/{name}", frame_t_all, rr.Points3D.columns(positions=xyz)))
-    chunks += _tether(f"{world}/tether", frame_t, tether_strips(orbiter, payload), t_clear, 2.5)
+    world_strips = tether_strips(orbiter, payload, bodies)
+    chunks += _tether(f"{world}/tether", frame_t, world_strips, t_clear, 2.5)
     extent = float(np.max(np.linalg.norm(scene["cm"], axis=1)))
     if released:
         conic = release_orbit(story.release)
@@ -370,7 +381,10 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     chunks.append(_style(local, "view", "RIGHT_HAND_Z_UP"))
     chunks += _guides(f"{local}/guides", length_max)
     chunks.append(_style(f"{local}/orbiter", "point", ORBITER, 6.0))
-    relative_all = tether_in_local_frame_km(columns)
+    if bodies_local is None:
+        relative_all = tether_in_local_frame_km(columns)
+    else:  # the payload where it is: the stretched tether's end
+        relative_all = bodies_local[:, 0]
     trail = rr.LineStrips3D([relative_all], colors=[TRAIL], radii=_ui(1.0))
     chunks.append(_static(f"{local}/trail", trail))
     relative = relative_all[frames]
@@ -389,7 +403,8 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
     chunks.append(
         _in_time(f"{local}/payload", payload_t, rr.Points3D.columns(positions=payload_local))
     )
-    local_strips = tether_strips(np.zeros_like(relative), relative)
+    local_bodies = None if bodies_local is None else bodies_local[frames]
+    local_strips = tether_strips(np.zeros_like(relative), relative, local_bodies)
     chunks += _tether(f"{local}/tether", frame_t, local_strips, t_clear, 2.0)
 
     # The time series: every sample; the release marked on each.
@@ -441,10 +456,14 @@ def run_chunks(story: RunStory, paths: EntityPaths = EntityPaths()) -> tuple[lis
 
 
 def _tether(
-    path: str, t_s: np.ndarray, strips: np.ndarray, t_clear: list[float], radius_pt: float
+    path: str,
+    t_s: np.ndarray,
+    strips: np.ndarray | list[np.ndarray],
+    t_clear: list[float],
+    radius_pt: float,
 ) -> list[Chunk]:
-    """The tether as one line strip a frame (``strips``: (frames, points, 3)), then cleared
-    at ``t_clear`` (the payload let go)."""
+    """The tether as one line strip a frame (``strips``: (frames, points, 3), or a (points,
+    3) array a frame), then cleared at ``t_clear`` (the payload let go)."""
     out = [
         _style(path, "line", TETHER, radius_pt),
         _in_time(path, t_s, rr.LineStrips3D.columns(strips=strips)),

@@ -156,14 +156,38 @@ def tether_in_local_frame_km(columns: Mapping[str, np.ndarray]) -> np.ndarray:
     )
 
 
-def tether_strips(orbiter: np.ndarray, payload: np.ndarray) -> np.ndarray:
-    """The tether of each frame as a line strip from the orbiter to the payload, (frames,
-    points, 3) from the ends' (frames, 3) positions.
+def tether_strips(
+    orbiter: np.ndarray, payload: np.ndarray, bodies: np.ndarray | None = None
+) -> np.ndarray | list[np.ndarray]:
+    """The tether of each frame as a line strip from the orbiter to the payload.
 
-    A rigid tether is the straight line between its ends (two points). A tether engine that
-    resolves the tether's shape (beads along it) gives its points here, in order from the
-    orbiter to the payload: the sinks draw whatever polyline this returns."""
-    return np.stack([orbiter, payload], axis=1)
+    A rigid tether is the straight line between its ends' (frames, 3) positions: (frames, 2,
+    3). A flexible tether (``bodies``, (frames, N + 2, 3): every body from the payload to the
+    orbiter, :class:`tetherlift.BeadTrack`'s order, NaN for a bead not yet deployed) runs
+    through its deployed beads, from the orbiter to the payload: one (points, 3) array a
+    frame, as many points as bodies deployed then. The sinks draw whatever polylines this
+    returns."""
+    if bodies is None:
+        return np.stack([orbiter, payload], axis=1)
+    strips = []
+    for frame in np.asarray(bodies, dtype=float):
+        points = frame[::-1]  # from the orbiter
+        strips.append(points[np.isfinite(points).all(axis=1)])
+    return strips
+
+
+def bodies_in_local_frame_km(positions_km: np.ndarray, theta_rad: np.ndarray) -> np.ndarray:
+    """A flexible tether's bodies (samples, N + 2, 3; inertial, km, the orbiter last, as
+    :class:`tetherlift.BeadTrack` holds them) relative to the orbiter, in the local frame of
+    :func:`tether_in_local_frame_km` (``x`` along-track, ``y`` the orbit normal, ``z`` up;
+    km): the c.m.'s frame at its angle ``theta_rad`` (samples,)."""
+    relative = np.asarray(positions_km, dtype=float)
+    relative = relative - relative[:, -1:, :]
+    cos_t = np.cos(np.asarray(theta_rad, dtype=float))[:, None]
+    sin_t = np.sin(np.asarray(theta_rad, dtype=float))[:, None]
+    along = relative[..., 2] * cos_t - relative[..., 1] * sin_t
+    up = relative[..., 1] * cos_t + relative[..., 2] * sin_t
+    return np.stack([along, relative[..., 0], up], axis=-1)
 
 
 def free_path_in_local_frame_km(after: AfterRelease) -> np.ndarray:
