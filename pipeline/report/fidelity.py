@@ -595,6 +595,7 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
             label="rigid: greatest tension",
         )
         ex.set_yscale("log")
+        ex.yaxis.set_major_locator(mpl.ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
         ex.yaxis.set_major_formatter(mpl.ticker.ScalarFormatter())
         ex.yaxis.set_minor_formatter(mpl.ticker.NullFormatter())
         ex.legend(loc="upper left", fontsize=5.5)
