@@ -189,7 +189,57 @@ def gain_increases(m, tol, claims):
     return increasing
 
 
+def _percent(text: str, pattern: str) -> float:
+    return _number(text, pattern) / 100.0
+
+
+def fidelity_extrema(m, tol, claims):
+    limit = _percent(tol, r"within (\d+)% of the rigid curve's swing")
+    for case in m["cases"].values():
+        assert _close(case["shift_over_swing"], abs(case["gain_shift_km"]) / case["swing_km"])
+    assert _close(
+        m["max_shift_over_swing"], max(c["shift_over_swing"] for c in m["cases"].values())
+    )
+    return m["max_shift_over_swing"] <= limit and m["peaks_above_valleys"]
+
+
+def fidelity_rule(m, tol, claims):
+    limit = _percent(tol, r"\) r̂² R within (\d+)%")
+    ratio = m["error_over_second_order_term"]
+    return abs(ratio["min"] - 1) <= limit and abs(ratio["max"] - 1) <= limit
+
+
+def fidelity_roll(m, tol, claims):
+    limit = _percent(tol, r"is within (\d+)% of it")
+    rigid, elastic = m["rigid_km"], m["flexible_km"]
+    change = max(abs(elastic[k] - rigid[k]) / abs(rigid[k]) for k in rigid)
+    # from differences of six-digit gains: a few 1e-5 of the change
+    assert _close(m["max_relative_change"], change, rel=1e-3)
+    same_sign = all((elastic[k] > 0) == (rigid[k] > 0) for k in rigid)
+    assert m["same_sign"] == same_sign
+    return same_sign and change <= limit
+
+
+def fidelity_slack(m, tol, claims):
+    assert "exactly where its rigid run is not taut" in tol
+    assert m["slack_where_rigid_taut"] <= m["slack_cases"] <= m["cases"]
+    assert m["agreeing_cases"] <= m["cases"] - m["slack_where_rigid_taut"]
+    return m["agreeing_cases"] == m["cases"]
+
+
+def fidelity_gain_increases(m, tol, claims):
+    assert "strictly increases with e" in tol
+    assert m["eccentricity"] == sorted(m["eccentricity"])
+    return all(b > a for a, b in itertools.pairwise(m["gain_from_perigee_km"]))
+
+
+_EA = r"\.EA=\d[.\d]*e[+-]\d+"
 RULES = {
+    rf"fidelity\.extrema_gains{_EA}": fidelity_extrema,
+    rf"fidelity\.rule_7_plus_4delta{_EA}": fidelity_rule,
+    rf"fidelity\.roll_effect{_EA}": fidelity_roll,
+    rf"fidelity\.taut_predicts_slack{_EA}": fidelity_slack,
+    rf"fidelity\.gain_increases_with_e{_EA}": fidelity_gain_increases,
     r"fig3\.roll_decay": roll_decay,
     r"fig3\.release_at_vertical": release_at_vertical,
     r"fig3\.fast_deployment_pitch_instability": pitch_instability,
