@@ -21,6 +21,7 @@ _FIGURE_NAMES = {
     "sensitivity": "Sensitivity (Sobol' indices)",
     "optimize": "Optimal deployment (Optuna)",
     "elliptic": "Elliptic orbits: where to start deploying",
+    "fidelity": "Fidelity: an elastic tether as a second opinion",
 }
 
 
