@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -171,7 +172,7 @@ def wait_for(condition, timeout: float = 120.0) -> None:
 
 
 def computed(stderr: str) -> int:
-    return int(stderr.split(" runs (")[1].split(" computed")[0])
+    return int(re.search(r" runs? \((\d+) computed", stderr).group(1))
 
 
 def lines(stderr: str) -> list[str]:

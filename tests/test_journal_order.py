@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pyarrow as pa
@@ -76,9 +77,10 @@ def test_a_transient_row_under_a_clock_ahead_is_computed_again_and_then_cached(t
     ahead(part)
     again = cli(*args, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
-    assert " runs (1 computed" in again.stderr
+    assert re.search(r" runs? \(1 computed", again.stderr), again.stderr
     cached = cli(*args, cwd=tmp_path)
-    assert cached.returncode == 0 and " runs (0 computed" in cached.stderr, cached.stderr
+    assert cached.returncode == 0, cached.stderr
+    assert re.search(r" runs? \(0 computed", cached.stderr), cached.stderr
     assert "released" in cached.stdout
 
 

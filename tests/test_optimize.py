@@ -147,7 +147,11 @@ def _computed(stderr: str) -> int:
     """Runs the plans of a command computed, from their log lines."""
     import re
 
-    return sum(int(m) for m in re.findall(r"runs \((\d+) computed, \d+ cached\)", stderr))
+    # A study's line, or the optimizer's, which counts its batches' computations (their
+    # own lines are not shown).
+    plans = re.findall(r" runs? \((\d+) computed, \d+ cached\)", stderr)
+    optimizer = re.findall(r", (\d+) run computations", stderr)
+    return sum(int(m) for m in plans + optimizer)
 
 
 def _journal_run_ids(study_dir) -> set[str]:

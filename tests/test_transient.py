@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -36,7 +37,7 @@ def journal_rows(tmp_path, study="single") -> list[dict]:
 
 
 def computed(stderr: str) -> int:
-    return int(stderr.split(" runs (")[1].split(" computed")[0])
+    return int(re.search(r" runs? \((\d+) computed", stderr).group(1))
 
 
 SLOW = ("+study=single", "integrator=reference", "deployment.rate_mps=0.2",
