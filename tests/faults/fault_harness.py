@@ -228,8 +228,11 @@ def run(
 # --- what a command leaves: compared file by file ----------------------------------------
 
 #: Bookkeeping whose bytes differ from run to run by design: the lock holder's pid, the journal's
-#: part names, SQLite's files (the trials are compared through trials.parquet).
-VOLATILE = re.compile(r"(^|/)(\.lock|\.journal(/.*)?|optuna\.db(-wal|-shm|-journal)?)$")
+#: part names, SQLite's files (the trials are compared through trials.parquet), the report's
+#: manifest (it names its data directory, each case's own; tests/report checks what it says).
+VOLATILE = re.compile(
+    r"(^|/)(\.lock|\.journal(/.*)?|optuna\.db(-wal|-shm|-journal)?|\.manifest\.json)$"
+)
 TABLES = ("metrics.parquet", "trials.parquet")
 
 
