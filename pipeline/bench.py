@@ -128,19 +128,13 @@ def run_python(argv: list[str], cwd: Path) -> Run:
         text=True,
     )
     tree = TreeSampler(proc.pid)
-    assert proc.stderr is not None
-    err = proc.stderr.read()
-    # wait4 gives the CPU time of the command and of every process it waited for (its
-    # workers), exactly: the sampler sees a process's CPU only until its last sample.
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    _, err = proc.communicate()
     elapsed = time.perf_counter() - start
     peak = tree.stop()
     if proc.returncode != 0:
         raise RuntimeError(f"python {' '.join(argv)} failed:\n{err}")
-    total_cpu = usage.ru_utime + usage.ru_stime
-    workers_cpu = sum(cpu for pid, cpu in tree.cpu_s.items() if pid != proc.pid)
-    return Run(elapsed, total_cpu - workers_cpu, workers_cpu, peak, tree.samples)
+    main_cpu = tree.cpu_s.pop(proc.pid, 0.0)
+    return Run(elapsed, main_cpu, sum(tree.cpu_s.values()), peak, tree.samples)
 
 
 def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
@@ -238,7 +232,8 @@ class Slope:
         least wall time a run of a long sweep can take on ``cores`` cores however well the work
         is spread. The wall slope can be lower than that: the extra runs of the large sweep
         also fill a core that the small command leaves idle (its start, its report)."""
-        total = self.main_cpu_s + self.workers_cpu_s
+        # A slope below zero is noise around a cost that does not grow with the runs.
+        total = max(self.main_cpu_s, 0.0) + max(self.workers_cpu_s, 0.0)
         return (f"{total * 1e3:8.3f} ms of CPU (main process {_cpu_ms(self.main_cpu_s)}, "
                 f"workers {_cpu_ms(self.workers_cpu_s)}): a long sweep on {cores} cores takes "
                 f"no less than {total / cores * 1e3:.3f} ms a run")  # fmt: skip

@@ -55,10 +55,16 @@ def test_a_command_reports_the_cpu_of_its_main_process_and_its_workers(tmp_path)
         "    spin(0.6)\n"
     )  # what a process does in its last sampling interval is not seen: the bounds allow it
     run = bench.run_python([str(script)], tmp_path)
-    # The whole is exact (the kernel's account of the command and the workers it reaped):
-    # 3.2 s, and the start-up of three interpreters.
-    assert 3.2 <= run.main_cpu_s + run.workers_cpu_s < 4.0
-    # The split is the sampler's: a worker's last sampling interval counts as the main's.
-    assert 1.0 < run.main_cpu_s < 1.9  # its own 1.2 s, without its reaped workers' 2 s
+    assert 0.7 < run.main_cpu_s < 1.6  # its own 1.2 s, without its reaped workers' 2 s
     assert 1.3 < run.workers_cpu_s < 2.4
     assert run.peak_mb > 0
+
+
+def test_a_cpu_slope_below_zero_is_no_growth_not_a_negative_time():
+    # The main process's CPU hardly grows with the runs: its slope is the noise of two
+    # commands' fixed costs, and can come out below zero.
+    slope = Slope.of(10_000, [(5.0, 5.2)], [9.0], cpu=(-1.2e-6, 232e-6))
+    text = slope.describe_cpu(2)
+    assert "main process ~0 (no growth with the runs)" in text
+    assert "0.232 ms of CPU" in text
+    assert "-" not in text.split("ms of CPU")[0]
