@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from . import errors
-from .compose import (
+from .config.compose import (
     CONF_DIR,
     check_overrides,
     compose,
@@ -73,7 +73,7 @@ def help_text() -> str:
     groups = config_groups()
     group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
     e = errors
-    from .runner import BACKENDS
+    from .execution.runner import BACKENDS
     from .sinks import SINKS
 
     registries = {"schemes": tl.SCHEMES, "engines": tl.ENGINES, "sinks": SINKS,
@@ -307,7 +307,7 @@ def study_command(argv: list[str]) -> int:
     check_overrides(overrides, multirun=flags.multirun)
     if flags.hydra:
         return _hydra_info(flags, overrides)
-    from .runner import fewer_collections
+    from .execution.runner import fewer_collections
 
     jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
     with fewer_collections():
@@ -343,7 +343,7 @@ def plans_of(overrides: list[str]) -> list[Any]:
     """The validated plans of one job (``all`` expands into its studies); writes nothing."""
     from omegaconf import OmegaConf
 
-    from .study import plan_study
+    from .execution.study import plan_study
 
     try:
         container = OmegaConf.to_container(compose(overrides), resolve=True)
@@ -373,12 +373,12 @@ def plans_of(overrides: list[str]) -> list[Any]:
 def refuse_overrides_of_the_study(overrides: list[str], plans: list[Any], within: str = "") -> None:
     """A plain override that the job's studies would all ignore is refused with one line
     pointing to where the study sets the key (a sweep axis, a key of its cases, a sampled or
-    an optimized parameter: :func:`pipeline.sweep.set_by_study`), or saying that no run uses
-    its section (:func:`pipeline.sweep.unused_sections`). Of several studies (``+study=all``),
-    one that uses the value is enough for it to be given."""
+    an optimized parameter: :func:`pipeline.studies.sweep.set_by_study`), or saying that no run uses
+    its section (:func:`pipeline.studies.sweep.unused_sections`). Of several studies
+    (``+study=all``), one that uses the value is enough for it to be given."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from .sweep import set_by_study, unused_sections
+    from .studies.sweep import set_by_study, unused_sections
 
     known = [(plan, set_by_study(plan.config, plan.runs), unused_sections(plan.runs))
              for plan in plans]  # fmt: skip
@@ -440,22 +440,23 @@ def refuse_committed_reports(path: Path) -> None:
 def execute(plan: Any) -> dict[str, Any]:
     """Run a plan: its runs, or (a study with ``study.optimize``) the optimizer's loop."""
     if (plan.config.get("study") or {}).get("optimize") is not None:
-        from .optimize import run_optimization
-        from .runner import kept_executors
+        from .execution import study as loop
+        from .execution.runner import kept_executors
+        from .studies.optimize import run_optimization
 
         with kept_executors():  # each batch of trials is a plan: one pool of workers for all
-            return run_optimization(plan)
-    from .study import run_plan
+            return run_optimization(plan, loop)
+    from .execution.study import run_plan
 
     return run_plan(plan)
 
 
 def shared_workers(plans: list[Any]) -> AbstractContextManager:
     """Where ``plans`` run: with several, one pool of workers for them all
-    (:func:`pipeline.runner.kept_executors`: ``+study=all`` starts its workers once, not once
-    a study), closed before the report. A single study closes its own as before: idle
+    (:func:`pipeline.execution.runner.kept_executors`: ``+study=all`` starts its workers once, not
+    once a study), closed before the report. A single study closes its own as before: idle
     workers keep the memory of a big sweep (350 MB after a million runs)."""
-    from .runner import kept_executors
+    from .execution.runner import kept_executors
 
     return kept_executors() if len(plans) > 1 else nullcontext()
 
@@ -560,8 +561,8 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
 
 def show_runs(plan: Any) -> None:
     """Print each run of a (small) study with its result, and how to replay it."""
+    from .execution.study import results
     from .sinks import sink_files
-    from .study import results
 
     frame = results(plan)
     print(f"{plan.name}: {plan.study_dir / 'metrics.parquet'}")
@@ -573,7 +574,7 @@ def show_runs(plan: Any) -> None:
 
 
 def show_failures(plan: Any, limit: int = 3) -> None:
-    from .study import results
+    from .execution.study import results
 
     frame = results(plan)
     failed = frame[frame["status"] == "failed"]
@@ -620,8 +621,8 @@ def report_command(args: list[str]) -> int:
 def reproduce_command(args: list[str]) -> int:
     """``python -m pipeline reproduce``: the paper's studies as configured, then the committed
     report rebuilt from them."""
+    from .execution.study import plan_study
     from .report import STUDIES, build_report
-    from .study import plan_study
 
     if any(a in HELP_WORDS for a in args):
         print(REPRODUCE_HELP.format(studies=", ".join(STUDIES)), end="")

@@ -12,7 +12,8 @@ exits with the error's ``exit_status``:
 ====  ===============================================================================
 
 A second command on a study another command is running waits for it (it says so once) and then
-goes on (:func:`pipeline.locks.exclusive`): it neither fails nor corrupts the first one's work.
+goes on (:func:`pipeline.store.locks.exclusive`): it neither fails nor corrupts the first one's
+work.
 """
 
 from __future__ import annotations

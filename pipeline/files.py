@@ -5,7 +5,7 @@ A file is written to a temporary name beside its target (``.NAME.<random>.tmp``)
 over the target only when complete, so a reader, a crash or a second process never sees half
 a file. The temporary names are known only here: :func:`remove_stale_temps` sweeps the debris
 a killed process left (whoever takes a directory's lock sweeps the directory's own,
-:func:`pipeline.locks.exclusive`; a study sweeps every one of its directories). Files get the
+:func:`pipeline.store.locks.exclusive`; a study sweeps every one of its directories). Files get the
 mode any new file of the user gets (``0666`` less the umask), not ``mkstemp``'s 0600.
 """
 

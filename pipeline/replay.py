@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import run_config_of
+from .config.schema import run_config_of
 from .errors import EXIT_BAD_INPUT, EXIT_STORAGE, StorageError, first_line
 from .sinks import BUILTIN_FILES, SINKS
 
@@ -90,7 +90,7 @@ def find_run(target: str, data_dir: Path, study: str | None = None) -> RunRef:
     """
     if "/" in target and study is None:
         study, _, target = target.partition("/")
-    from .store import read_table
+    from .store.journal import read_table
 
     found = []
     for table in _tables(data_dir, study):
@@ -122,7 +122,7 @@ def _table_path(study_dir: Path) -> Path:
 
 def study_provenance(study_dir: Path) -> dict[str, Any]:
     """The provenance record of the study's metrics table (its footer: no row is read)."""
-    from .store import read_provenance
+    from .store.journal import read_provenance
 
     return read_provenance(_table_path(study_dir))
 
@@ -180,8 +180,8 @@ def _sinks(provenance: Mapping[str, Any]) -> tuple[str, ...]:
 def recompute(ref: RunRef) -> Path:
     """Simulate a run again from its stored config and write its recording (atomically) into
     its run directory; the same file the sweep would have written. Returns the path."""
-    from .config import build_case, run_id
-    from .execute import RunSpec, write_trajectory_files
+    from .config.schema import build_case, run_id
+    from .execution.execute import RunSpec, write_trajectory_files
 
     provenance = study_provenance(ref.study_dir)
     rows = study_rows(ref.study_dir, [ref.run_id])
@@ -210,7 +210,7 @@ def _writing(study_dir: Path, directory: Path) -> Iterator[None]:
     """Write into ``directory`` of a study as its one writer (the study's lock: a study command
     may be writing the same run's files), after removing what a killed replay left there."""
     from .files import remove_stale_temps
-    from .locks import exclusive
+    from .store.locks import exclusive
 
     with exclusive(study_dir, f"study {study_dir.name}"):
         remove_stale_temps(directory)
@@ -363,7 +363,7 @@ def build_comparison(
     (atomically) to ``STUDY/comparisons/<hash of the run ids>.rrd``; returns its path."""
     import rerun as rr
 
-    from .config import build_case
+    from .config.schema import build_case
     from .files import atomic_write_bytes
     from .sinks import rerun_sink
     from .sinks.rerun_sink import ComparedRun, EntityPaths, RunStory

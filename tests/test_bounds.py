@@ -29,8 +29,8 @@ import pytest
 import tetherlift as tl
 import tetherlift.tension as tension
 from pipeline.__main__ import compose_plain, run_summary
-from pipeline.config import SECTIONS, ConfigError, build_case, run_sections
-from pipeline.study import plan_study
+from pipeline.config.schema import SECTIONS, ConfigError, build_case, run_sections
+from pipeline.execution.study import plan_study
 from tetherlift.engines.base import OutOfWallTime, wall_budget
 from tetherlift.validation import field_specs
 

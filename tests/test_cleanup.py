@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from pipeline.execute import RUN_MARKER
+from pipeline.execution.execute import RUN_MARKER
 
 ARGS = ("+study=fig3", "paths.data=d", "paths.reports=r")
 

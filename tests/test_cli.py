@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.compose import study_descriptions
+from pipeline.config.compose import study_descriptions
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -315,11 +315,11 @@ def test_exploring_never_writes_the_committed_report(cli, tmp_path, args):
 
 INJECT = """
 import sys
-import pipeline.study
+import pipeline.execution.study
 from pipeline import errors
 def failing(plan):
     raise {error}
-pipeline.study.run_plan = failing
+pipeline.execution.study.run_plan = failing
 from pipeline.__main__ import run
 run(sys.argv[1:])
 """

@@ -1,4 +1,4 @@
-"""The composition cache (:func:`pipeline.compose.compose`): a kept composition is the one
+"""The composition cache (:func:`pipeline.config.compose.compose`): a kept composition is the one
 Hydra composes, an edit to ``conf/`` is never served stale, and a damaged, unsafe or
 unaccepted entry is never used."""
 
@@ -11,7 +11,7 @@ import shutil
 import pytest
 from omegaconf import OmegaConf
 
-from pipeline import compose as composition
+from pipeline.config import compose as composition
 
 STUDIES = sorted(p.stem for p in (composition.CONF_DIR / "study").glob("*.yaml"))
 

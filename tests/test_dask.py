@@ -19,9 +19,9 @@ import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.execute import execute_task
-from pipeline.runner import make_executor
-from pipeline.study import plan_study, plan_tasks, run_ids, run_plan
+from pipeline.execution.execute import execute_task
+from pipeline.execution.runner import make_executor
+from pipeline.execution.study import plan_study, plan_tasks, run_ids, run_plan
 
 distributed = pytest.importorskip("distributed")
 
@@ -211,8 +211,8 @@ def test_hand_started_scheduler_and_workers(process_reference, tmp_path, monkeyp
     ],
 )
 def test_bad_dask_options_are_refused(runner, message):
-    from pipeline.config import ConfigError
-    from pipeline.dask_backend import check_options
+    from pipeline.config.schema import ConfigError
+    from pipeline.execution.dask_backend import check_options
 
     check_options({"backend": "dask", "address": "tcp://127.0.0.1:8786", "retries": 0})
     with pytest.raises(ConfigError, match=message):
@@ -386,7 +386,7 @@ def test_a_stopped_worker_s_tasks_are_given_to_another(cluster, tmp_path, caplog
     sweep used to wait for it forever ("ETA 4 s" frozen). After a task's budget its tasks are
     cancelled and run by the other worker, which gets every later task: every run comes back
     once, released. (The workers' start-up allowance is 0 here: they ran a run beforehand.)"""
-    monkeypatch.setattr("pipeline.dask_backend.STARTUP_S", 0.0)
+    monkeypatch.setattr("pipeline.execution.dask_backend.STARTUP_S", 0.0)
     rows, ids = _stalled_sweep(cluster, tmp_path, retries=3, how=how)
     assert sorted(r["run_id"] for r in rows) == sorted(ids)
     assert {r["status"] for r in rows} == {"released"}
@@ -400,7 +400,7 @@ def test_a_stopped_worker_s_task_fails_as_transient_when_out_of_retries(
     """``runner.retries=0``: the stopped worker's tasks are given up: their runs come back
     failed and transient (not the runs' results: never served from the cache, computed again
     by the next command), every other run released."""
-    monkeypatch.setattr("pipeline.dask_backend.STARTUP_S", 0.0)
+    monkeypatch.setattr("pipeline.execution.dask_backend.STARTUP_S", 0.0)
     rows, ids = _stalled_sweep(cluster, tmp_path, retries=0, how="in_task")
     assert sorted(r["run_id"] for r in rows) == sorted(ids)
     given = [r for r in rows if r["status"] != "released"]

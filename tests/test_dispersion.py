@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError, build_case, run_id
-from pipeline.dispersion import _round, round_significant, sample_cases
-from pipeline.study import plan_study, run_plan
-from pipeline.sweep import expand_study
+from pipeline.config.schema import ConfigError, build_case, run_id
+from pipeline.execution.study import plan_study, run_plan
+from pipeline.studies.dispersion import _round, round_significant, sample_cases
+from pipeline.studies.sweep import expand_study
 
 KEYS = [
     "deployment.rate_mps",
@@ -192,8 +192,8 @@ def test_a_large_sample_is_held_as_columns():
     far less memory than the dicts."""
     import tracemalloc
 
-    from pipeline.plan import CaseColumns
-    from pipeline.sweep import run_table
+    from pipeline.config.plan import CaseColumns
+    from pipeline.studies.sweep import run_table
 
     n = 20_000
     cfg = compose_plain("+study=dispersion", f"study.dispersion.n={n}")
@@ -243,7 +243,7 @@ def test_rounding_in_bulk_is_the_formatted_rounding_bit_for_bit():
 
 
 def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
-    import pipeline.dispersion as dispersion
+    import pipeline.studies.dispersion as dispersion
 
     def never(*args, **kwargs):
         raise AssertionError("samples drawn before the count was checked")

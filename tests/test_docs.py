@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.__main__ import plans_of, split_flags
-from pipeline.compose import check_overrides, multirun_jobs, normalize_overrides
+from pipeline.config.compose import check_overrides, multirun_jobs, normalize_overrides
 
 REPO = Path(__file__).resolve().parent.parent
 SKIP_DIRS = {".git", ".venv", "venv", "data", "build", "dist", "__pycache__", ".pytest_cache"}
@@ -81,8 +81,12 @@ def test_the_readme_study_commands_plan(args, tmp_path):
 # -- the documents as a reader sees them -------------------------------------------------------
 
 RENDERED = sorted(
-    [REPO / "README.md", REPO / "data/README.md", REPO / "reports/index.md"]
-    + list((REPO / "docs").rglob("*.md")),
+    [
+        REPO / "README.md",
+        REPO / "data/README.md",
+        REPO / "reports/index.md",
+        *list((REPO / "docs").rglob("*.md")),
+    ],
 )
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
 

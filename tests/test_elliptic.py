@@ -15,7 +15,7 @@ from invariants import prescribed_release_orbit
 import tetherlift as tl
 from pipeline.__main__ import compose_plain
 from pipeline.report.elliptic import true_anomaly_after_deg
-from pipeline.sweep import expand_study
+from pipeline.studies.sweep import expand_study
 
 
 def test_the_sweep():

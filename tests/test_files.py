@@ -85,13 +85,13 @@ def _write_bytes(target):
 
 
 def _write_table(target):
-    from pipeline.store import write_table
+    from pipeline.store.journal import write_table
 
     write_table(target, pa.table({"x": np.arange(1000.0)}), {b"k": b"v"})
 
 
 def _journal_part(target):
-    from pipeline.store import Journal
+    from pipeline.store.journal import Journal
 
     return Journal(target.parent).append(pa.table({"run_id": ["a", "b"], "x": [1.0, 2.0]}))
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.store import Journal, part_order
+from pipeline.store.journal import Journal, part_order
 
 RUN = "0123456789abcdef"
 

@@ -12,8 +12,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.__main__ import compose_plain
+from pipeline.execution.study import plan_study, run_ids, run_plan
 from pipeline.sinks import DIGEST, FORMAT_FILE, SINKS, file_record, is_intact, written_record
-from pipeline.study import plan_study, run_ids, run_plan
 
 FILES = ["recording.rrd", "trajectory.mcap"]
 

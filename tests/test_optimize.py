@@ -17,9 +17,9 @@ import pytest
 
 import tetherlift as tl
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError
-from pipeline.optimize import robust_value, validate_spec
-from pipeline.study import plan_study
+from pipeline.config.schema import ConfigError
+from pipeline.execution.study import plan_study
+from pipeline.studies.optimize import robust_value, validate_spec
 from tetherlift.engines import engines_of
 
 SPAN = tl.Span(10.0, 1e5, tl.InitialOrbit(7516.0).mean_motion_rad_s)
@@ -316,7 +316,7 @@ def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
     parameters they had, the others drawn afresh)."""
     import optuna
 
-    from pipeline.optimize import _sampler, _storage
+    from pipeline.studies.optimize import _sampler, _storage
 
     reference = _run(tmp_path, "ref")
     # 14 = the 2 starts, then 2 batches of 6: the reference's 18 are the same then 4 more.
@@ -491,7 +491,7 @@ def _drive(job: dict) -> list[list[int]]:
     imported everything once; their exit statuses (-9: killed)."""
     import ctypes
 
-    import pipeline.optimize  # noqa: F401  (imported once, before the forks)
+    import pipeline.studies.optimize  # noqa: F401  (imported once, before the forks)
     from pipeline.__main__ import run
 
     statuses = []
@@ -666,11 +666,11 @@ def _state_of(path) -> tuple:
 
 
 def _settle_at(path, kill_at: int | None) -> int:
-    """:func:`pipeline.optimize.settle` on the study at ``path``, killed before its
+    """:func:`pipeline.studies.optimize.settle` on the study at ``path``, killed before its
     ``kill_at``-th commit; the commits it made."""
     import optuna
 
-    from pipeline.optimize import settle
+    from pipeline.studies.optimize import settle
 
     storage = optuna.storages.RDBStorage(f"sqlite:///{path}")
     commits = 0

@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError, build_case, run_id, run_id_of
-from pipeline.store import read_provenance
-from pipeline.study import plan_study, run_plan
-from pipeline.sweep import expand_range, expand_study
+from pipeline.config.schema import ConfigError, build_case, run_id, run_id_of
+from pipeline.execution.study import plan_study, run_plan
+from pipeline.store.journal import read_provenance
+from pipeline.studies.sweep import expand_range, expand_study
 
 STUDIES = ["fig3", "fig4", "fig5", "fig6", "fig7", "table1", "single", "all"]
 
@@ -135,7 +135,7 @@ def test_run_ids_follow_the_physics_code(tmp_path):
 
     script = (
         "import importlib, os, sys; sys.modules['tetherlift'] = importlib.import_module("
-        "os.environ.get('PACKAGE', 'tetherlift')); from pipeline.fingerprint import "
+        "os.environ.get('PACKAGE', 'tetherlift')); from pipeline.config.fingerprint import "
         "package_fingerprint; print(package_fingerprint())"
     )
     package = Path(tetherlift.__file__).resolve().parent
@@ -257,7 +257,7 @@ def test_derived_columns_follow_the_case_even_when_objects_are_freed():
     get its own numbers (before the cache kept its objects alive, nearly all of these 200
     runs were given an earlier run's numbers)."""
     import tetherlift as tl
-    from pipeline.config import Case, CaseBuilder
+    from pipeline.config.schema import Case, CaseBuilder
 
     builder = CaseBuilder()
     system, orbit = tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.0)
@@ -295,7 +295,7 @@ def test_the_planner_gives_every_run_its_own_id_and_columns_however_small_its_ca
     """The planner's caches are cleared every ``CaseBuilder.LIMIT`` entries (flat memory);
     with a limit of 4 and chunks of 5 runs (clears in mid-chunk, values rebuilt) every run of
     a 15 x 2 sweep still has the id and derived columns of its config built on its own."""
-    from pipeline.config import CaseBuilder
+    from pipeline.config.schema import CaseBuilder
 
     args = ["+study=fig5", "study.sweep.deployment.rate_mps={start: 2.0, stop: 30.0, step: 2.0}",
             "study.sweep.initial.roll_deg=[0.0, 10.0]", f"paths.data={tmp_path}"]  # fmt: skip
@@ -333,7 +333,7 @@ def test_a_cached_sweep_builds_no_run_and_a_grown_one_only_the_runs_it_adds(tmp_
     sweep builds none of their cases or columns: re-running a cached million-run sweep cost
     11-13 s of building what it then skipped. A sweep grown by new values builds exactly the
     new runs, and journals them beside the old ones."""
-    from pipeline.plan import RunTable
+    from pipeline.config.plan import RunTable
 
     def sweep(rates):
         return compose_plain("+study=fig5", f"study.sweep.deployment.rate_mps={rates}",
@@ -394,7 +394,7 @@ def test_the_progress_of_a_sweep_counts_only_the_runs_it_computes(tmp_path, monk
     to do (and an ETA of days). Chunks of 2 here, the new run in the first."""
     import logging
 
-    from pipeline.plan import RunTable
+    from pipeline.config.plan import RunTable
 
     def sweep(rates):
         return compose_plain("+study=fig5", f"study.sweep.deployment.rate_mps={rates}",

@@ -7,7 +7,7 @@ import select
 
 import pytest
 
-from pipeline.runner import Progress
+from pipeline.execution.runner import Progress
 
 
 class Clock:

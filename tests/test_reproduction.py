@@ -15,8 +15,8 @@ import pytest
 
 import tetherlift as tl
 from pipeline.__main__ import compose_plain
+from pipeline.execution.study import plan_study, run_plan
 from pipeline.report import build_report
-from pipeline.study import plan_study, run_plan
 
 REPO = Path(__file__).resolve().parent.parent
 

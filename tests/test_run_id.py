@@ -1,7 +1,7 @@
 """A run id complete by construction (issue 28, instance 1 and its class).
 
 - every key of the run schema (each section, each type of a choice section, each field:
-  ``pipeline.config.SECTIONS``) changed alone changes the run id; the keys a run does not
+  ``pipeline.config.schema.SECTIONS``) changed alone changes the run id; the keys a run does not
   use (a prescribed release's simulation sections) do not, and its numbers do not change;
 - every key of a composed config outside the run sections is declared outside the result
   (``OUTSIDE_RESULT``), and changed, leaves the run ids and every number as they were;
@@ -28,7 +28,15 @@ from plugin_dist import install
 
 import tetherlift as tl
 from pipeline.__main__ import compose_plain
-from pipeline.config import (
+from pipeline.config.fingerprint import (
+    PACKAGE_DIR,
+    model_fingerprint,
+    model_parts,
+    plugin_objects,
+    plugin_sources,
+    tree_files,
+)
+from pipeline.config.schema import (
     OUTSIDE_RESULT,
     OUTSIDE_RESULT_ENV,
     SECTIONS,
@@ -38,15 +46,7 @@ from pipeline.config import (
     run_id,
     run_sections,
 )
-from pipeline.fingerprint import (
-    PACKAGE_DIR,
-    model_fingerprint,
-    model_parts,
-    plugin_objects,
-    plugin_sources,
-    tree_files,
-)
-from pipeline.study import plan_study, results, run_plan
+from pipeline.execution.study import plan_study, results, run_plan
 from tetherlift.validation import field_specs
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -364,7 +364,7 @@ class MyOptions(ScipyOptions):
 RUN_ID = """
 import json
 from pipeline.__main__ import compose_plain
-from pipeline.config import build_case, run_id, run_sections
+from pipeline.config.schema import build_case, run_id, run_sections
 tree = run_sections(compose_plain("+study=single", "integrator=reference",
                                   "integrator.engine=my_scipy",
                                   "paths.data=/tmp/unused"))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from pipeline.runner import (
+from pipeline.execution.runner import (
     YOUNG_COLLECTION_THRESHOLD,
     fewer_collections,
     kept_executors,
@@ -166,7 +166,7 @@ def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monk
     batches in flight resubmitted: every result comes back once. A batch that stops its
     worker every time is given up after the third try, as its hook says (each new pool given
     10 s to start here, not a minute)."""
-    monkeypatch.setattr("pipeline.runner.STARTUP_S", 10.0)
+    monkeypatch.setattr("pipeline.execution.runner.STARTUP_S", 10.0)
     stops = tmp_path / "stopped"
     stops.mkdir()
     fn = functools.partial(nap, str(stops), always)

@@ -12,11 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import pipeline.sensitivity as sensitivity
+import pipeline.studies.sensitivity as sensitivity
 from pipeline.__main__ import compose_plain
-from pipeline.config import ConfigError
-from pipeline.sensitivity import analyze, sample_matrix, sobol_indices, validate_spec
-from pipeline.sweep import expand_study
+from pipeline.config.schema import ConfigError
+from pipeline.studies.sensitivity import analyze, sample_matrix, sobol_indices, validate_spec
+from pipeline.studies.sweep import expand_study
 
 SMALL = ["+study=sensitivity", "study.sensitivity.n=8", "study.sensitivity.bootstrap=50"]
 
@@ -162,7 +162,7 @@ def test_the_bootstrap_holds_a_block_not_the_resample_matrix(monkeypatch):
 def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
     """study.max_runs is checked on N (D + 2) before SALib draws anything (drawing 10 million
     samples first took a minute and 1.5 GB to say no)."""
-    from pipeline.study import plan_study
+    from pipeline.execution.study import plan_study
 
     def never(*args, **kwargs):
         raise AssertionError("samples drawn before the count was checked")

@@ -11,8 +11,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.__main__ import compose_plain
-from pipeline.store import column_to_numpy, text_equals
-from pipeline.study import extrema_run_ids, plan_study, run_plan
+from pipeline.execution.study import extrema_run_ids, plan_study, run_plan
+from pipeline.store.journal import column_to_numpy, text_equals
 
 TEXT = ["failed", "released", None, "", "failed", "fail", "failedx", "défaillant", "failed"]
 
@@ -95,7 +95,7 @@ def test_the_table_is_written_row_group_by_row_group_from_a_compacted_journal(
     written from its row groups one at a time, never from the part read whole (a million-row
     part held the whole table in memory, 0.85 GB, to add ten runs), in plan order, the last
     row of a run winning, with the journal's own columns left out."""
-    from pipeline.store import Journal
+    from pipeline.store.journal import Journal
 
     journal = Journal(tmp_path)
     journal.dir.mkdir(parents=True)

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from pipeline.__main__ import refuse_overrides_of_the_study
-from pipeline.compose import CONF_DIR, compose_plain
+from pipeline.config.compose import CONF_DIR, compose_plain
 from pipeline.errors import ConfigError
-from pipeline.study import plan_study
+from pipeline.execution.study import plan_study
 
 STUDIES = sorted(p.stem for p in (CONF_DIR / "study").glob("*.yaml"))
 #: Smaller draws of the sampled studies, to show what an override does (not what is refused).
@@ -43,7 +43,7 @@ def varied_keys(plan) -> list[str]:
     keys = list(plan.runs.swept)
     spec = (plan.config.get("study") or {}).get("optimize")
     if spec is not None:
-        from pipeline.optimize_spec import validate_spec
+        from pipeline.studies.optimize_spec import validate_spec
 
         for design in validate_spec(spec)["designs"].values():
             keys += [k for k in design["parameters"] if k not in keys]
@@ -95,9 +95,9 @@ def ignored(name: str, key: str, value) -> bool | None:
     except ConfigError:
         return None
     if name == "optimize":  # its trials are not in its table: compare a trial's runs
-        from pipeline.config import run_sections
-        from pipeline.optimize import _Evaluator
-        from pipeline.optimize_spec import validate_spec
+        from pipeline.config.schema import run_sections
+        from pipeline.studies.optimize import _Evaluator
+        from pipeline.studies.optimize_spec import validate_spec
 
         def trial_ids(plan):
             spec = validate_spec(plan.config["study"]["optimize"], run_sections(plan.config))
@@ -187,7 +187,7 @@ PRESCRIBED = [s for s in STUDIES if s != "all" and all(prescribed(p) for p in pl
 def test_a_key_of_a_section_no_run_uses_is_refused_and_ignored(study):
     """A study that releases every run at a prescribed state integrates nothing: a key of
     the deployment, the initial state or the integrator would change none of its runs."""
-    from pipeline.config import SIMULATION_ONLY
+    from pipeline.config.schema import SIMULATION_ONLY
 
     (plan,) = plans(study)
     keys = [f"{s}.{k}" for s in SIMULATION_ONLY for k, v in plan.runs.base[s].items()
@@ -205,7 +205,7 @@ def test_a_key_of_a_section_no_run_uses_is_refused_and_ignored(study):
 def test_of_several_studies_one_that_uses_the_value_is_enough(tmp_path):
     """``+study=all integrator.tol=1e-11``: Table 1 integrates nothing, the figures do."""
     from pipeline.__main__ import plans_of
-    from pipeline.compose import normalize_overrides
+    from pipeline.config.compose import normalize_overrides
 
     data = f"paths.data={tmp_path}/d"
     assert len(plans_of(normalize_overrides(["+study=all", "integrator.tol=1e-11", data]))) == 6

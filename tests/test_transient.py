@@ -112,8 +112,8 @@ def test_the_wall_clock_budget_is_each_threads_own():
 MEMORY = """
 import dataclasses, json, resource, sys
 from pipeline.__main__ import compose_plain
-from pipeline.execute import execute_task
-from pipeline.study import plan_study, plan_tasks
+from pipeline.execution.execute import execute_task
+from pipeline.execution.study import plan_study, plan_tasks
 
 cfg = compose_plain("+study=single", "integrator.engine=heyoka", "paths.data=" + sys.argv[1],
                     "paths.reports=" + sys.argv[1] + "/r")

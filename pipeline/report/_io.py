@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import FILE_MODE, is_temp, temp_path
-from ..store import storage_errors
+from ..store.journal import storage_errors
 
 __all__ = [
     "ReportFiles",

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from ..locks import exclusive
+from ..store.locks import exclusive
 from . import (
     dispersion,
     elliptic,

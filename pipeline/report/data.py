@@ -40,7 +40,7 @@ def study_config(data_dir: Path, study: str) -> dict:
     """The resolved study config a metrics table was written with (its provenance; ``{}``
     when the table has none)."""
     try:
-        from pipeline.store import read_provenance
+        from pipeline.store.journal import read_provenance
 
         return read_provenance(metrics_path(data_dir, study)).get("study_config") or {}
     except (ImportError, OSError, KeyError, ValueError) as exc:
@@ -291,8 +291,8 @@ def _normalized(value: Any) -> Any:
 
 
 def _differences(data_dir: Path, study: str) -> list[tuple[str, Any, Any]] | None:
-    from pipeline.compose import hydra_errors, paper_result_config, result_config
-    from pipeline.store import read_provenance
+    from pipeline.config.compose import hydra_errors, paper_result_config, result_config
+    from pipeline.store.journal import read_provenance
 
     try:
         stored = read_provenance(metrics_path(data_dir, study)).get("study_config")

@@ -42,7 +42,7 @@ CI_METHOD = "95 % Wilson score interval of the binomial proportion (Monte Carlo 
 def _study_config(data: ReportData) -> dict:
     """The resolved config the table was written with ({} when it has no provenance)."""
     try:
-        from pipeline.store import read_provenance
+        from pipeline.store.journal import read_provenance
 
         return read_provenance(metrics_path(data.data_dir, STUDY)).get("study_config") or {}
     except (ImportError, OSError, KeyError, ValueError) as exc:
@@ -130,7 +130,7 @@ def _outcomes(df: pd.DataFrame) -> dict[str, int]:
 
 def _dispersed_columns(spec: dict) -> list[str]:
     try:
-        from pipeline.dispersion import distributions
+        from pipeline.studies.dispersion import distributions
 
         return sorted(distributions(spec))
     except (ImportError, ValueError):

@@ -3,7 +3,7 @@ profiles and trajectories beside the best uniform rate of the Fig. 5 grid, and w
 design choice buys.
 
 Not a paper artefact: no claims. Reads ``DATA/optimize/best.json`` and ``trials.parquet``
-(written by :mod:`pipeline.optimize`), the best runs' trajectories and, when present, the
+(written by :mod:`pipeline.studies.optimize`), the best runs' trajectories and, when present, the
 Fig. 5 table. Writes ``optimize.png/.svg`` and ``optimize_summary.json``.
 """
 
@@ -18,7 +18,7 @@ import pandas as pd
 
 import tetherlift as tl
 
-from ..sensitivity import parameter_bounds
+from ..studies.sensitivity import parameter_bounds
 from . import style
 from ._io import NOT_BUILT, ReportFiles, read_summary, save_figure, section_head, write_summary
 from .data import ReportData, metrics_path, released, study_config

@@ -3,7 +3,7 @@ inclination change and the release time, with bootstrap intervals.
 
 Not a paper artefact: no claims. Writes ``sensitivity.png/.svg`` and
 ``sensitivity_summary.json``; the spec (parameters, ranges, seed) comes from the table's
-provenance, the indices from :func:`pipeline.sensitivity.analyze`.
+provenance, the indices from :func:`pipeline.studies.sensitivity.analyze`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def summarize(data: ReportData) -> dict | None:
     spec = (study_config(data.data_dir, STUDY).get("study") or {}).get("sensitivity")
     if not spec:
         return None
-    from pipeline.sensitivity import analyze, dominance_sentence, validate_spec
+    from pipeline.studies.sensitivity import analyze, dominance_sentence, validate_spec
 
     checked = validate_spec(spec)  # the columns it reads, not the table's forty
     df = data.metrics(STUDY, ["status", "taut", *checked["parameters"], *checked["outputs"]])

@@ -39,7 +39,7 @@ import numpy as np
 import tetherlift as tl
 
 SINK_NAMES = ("mcap", "rerun")
-#: Both sinks on each run in turn, as ``pipeline.execute`` writes a run's files.
+#: Both sinks on each run in turn, as ``pipeline.execution.execute`` writes a run's files.
 BOTH = "both, run by run"
 
 

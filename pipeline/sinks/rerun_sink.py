@@ -684,7 +684,9 @@ def blueprint_file(application_id: str, layout: rrb.Blueprint) -> bytes:
     """``layout`` as a blueprint file (``.rbl``), written by the SDK (``Blueprint.save``)."""
     # A scratch directory that cannot be removed (an I/O error) is the system's to clean up,
     # not a reason to fail a recording that was written.
-    with tempfile.TemporaryDirectory(prefix="tetherlift-rbl-", ignore_cleanup_errors=True) as scratch:
+    with tempfile.TemporaryDirectory(
+        prefix="tetherlift-rbl-", ignore_cleanup_errors=True
+    ) as scratch:
         path = Path(scratch) / "layout.rbl"
         try:
             layout.save(application_id, path)

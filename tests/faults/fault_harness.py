@@ -520,7 +520,7 @@ def computed(stderr: str) -> int:
 def journaled(directory: Path) -> int:
     """The runs the journals under ``directory/d`` hold as results (not as a transient
     failure, which is computed again): what a disturbed command kept."""
-    from pipeline.store import Journal
+    from pipeline.store.journal import Journal
 
     kept = 0
     for study in sorted((directory / "d").glob("*/.journal")):

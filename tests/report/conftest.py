@@ -1,7 +1,7 @@
 """Small real data for the report tests, written in the pipeline's own contract.
 
 The runs are simulated here (``Case.simulate``) and their rows built by the worker's own
-:func:`pipeline.execute.result_row`; trajectories are fed to the report through its
+:func:`pipeline.execution.execute.result_row`; trajectories are fed to the report through its
 injectable ``read_state`` (no MCAP needed).
 """
 
@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.config import Case
-from pipeline.execute import RunSpec, result_row
+from pipeline.config.schema import Case
+from pipeline.execution.execute import RunSpec, result_row
 from pipeline.report import build_report
 
 CIRCULAR = tl.TetherSystem(86_000.0, 23_100.0, 500.0, initial_length_m=10.0, max_length_km=100.0)

@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from pipeline.report.analysis import drift_rate, implied_r2_km, local_extrema, parabola_vertex
+from pipeline.report.analysis import drift_rate, implied_r2_km
+from pipeline.store.extrema import local_extrema, parabola_vertex
 
 
 def test_parabola_vertex_and_local_extrema():

@@ -31,15 +31,12 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case, run_config_of
-from .config import run_id as model_run_id
-from .errors import Interrupted, first_line
-from .execute import RUN_MARKER, Task, execute_task
-from .files import is_temp, remove_stale_temps
-from .locks import deferred_signals, exclusive, interruptible
-from .plan import Chunk, RunTable, run_keys
-from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import (
+from ..config.plan import Chunk, RunTable, run_keys
+from ..config.schema import ConfigError, build_case, run_config_of
+from ..config.schema import run_id as model_run_id
+from ..errors import Interrupted, first_line
+from ..files import is_temp, remove_stale_temps
+from ..sinks import (
     FORMAT_FILE,
     SINKS,
     files_are_intact,
@@ -47,7 +44,7 @@ from .sinks import (
     sink_files,
     written_record,
 )
-from .store import (
+from ..store.journal import (
     DoneIndex,
     Journal,
     column_to_numpy,
@@ -58,7 +55,10 @@ from .store import (
     readable,
     text_equals,
 )
-from .sweep import run_table
+from ..store.locks import deferred_signals, exclusive, interruptible
+from ..studies.sweep import run_table
+from .execute import RUN_MARKER, Task, execute_task
+from .runner import BACKENDS, Progress, backend_options, make_executor
 
 log = logging.getLogger("pipeline")
 
@@ -626,7 +626,7 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     the first swept key, for each combination of the other swept keys. (Read with pyarrow and
     numpy, not pandas, and on columns, not rows: a command that finds its study cached asks
     this too, of a million rows as of thirty.)"""
-    from .report.analysis import local_extrema  # the report's definition of an extremum
+    from ..store.extrema import local_extrema
 
     if not plan.swept:
         return []

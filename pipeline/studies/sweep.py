@@ -4,9 +4,9 @@
 a range ``{start, stop, step}`` (stop included). The runs are the Cartesian product of the
 leaves, in the order they are written, times ``study.cases`` (a list of dotted-key overrides
 applied case by case), on top of the base run config. ``study.dispersion`` turns each case
-into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`); ``study.sensitivity``
-into Sobol' samples (:mod:`pipeline.sensitivity`); ``study.optimize`` is checked and keeps
-the nominal case, whose trials the optimizer adds (:mod:`pipeline.optimize`).
+into ``n`` Monte Carlo samples around it (:mod:`pipeline.studies.dispersion`); ``study.sensitivity``
+into Sobol' samples (:mod:`pipeline.studies.sensitivity`); ``study.optimize`` is checked and keeps
+the nominal case, whose trials the optimizer adds (:mod:`pipeline.studies.optimize`).
 """
 
 from __future__ import annotations
@@ -16,10 +16,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .config import ConfigError, check_key, run_sections, set_dotted
-from .plan import CaseColumns, RunTable, case_keys
-
-RANGE_KEYS = {"start", "stop", "step"}
+from ..config.plan import CaseColumns, RunTable, case_keys
+from ..config.schema import RANGE_KEYS, ConfigError, check_key, run_sections, set_dotted
 
 
 class Range(Sequence):
@@ -120,7 +118,7 @@ def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, Sequence[Any]]:
 
 
 def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
-    """The runs of a composed study config, lazily (:class:`pipeline.plan.RunTable`).
+    """The runs of a composed study config, lazily (:class:`pipeline.config.plan.RunTable`).
 
     The runs are counted before any is built: more than ``max_runs`` is refused with one line.
     """
@@ -168,7 +166,7 @@ def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
     They are the run table's swept keys (:attr:`RunTable.swept`: the sweep axes, then the
     keys the cases set, given in ``study.cases`` or drawn by a sampler), but for a key some
     case leaves to the base config and a dispersed key drawn around its nominal value
-    (:func:`pipeline.dispersion.uses_nominal`), for which the base value is the nominal;
+    (:func:`pipeline.studies.dispersion.uses_nominal`), for which the base value is the nominal;
     and, for an optimization, whose trials are not in its table, each design's parameters
     and, where every design gives its own, the ``deployment`` section (its key alone).
     """
@@ -212,11 +210,11 @@ def unused_sections(table: RunTable) -> dict[str, str]:
     """The run sections no run of the study uses, each with why (``{"deployment":
     "release.mode=prescribed"}``): a study whose every run is released at a prescribed
     state integrates nothing, and so uses no deployment, initial state or integrator
-    (:data:`pipeline.config.SIMULATION_ONLY`): a value given to one of their keys would be
+    (:data:`pipeline.config.schema.SIMULATION_ONLY`): a value given to one of their keys would be
     ignored. A study whose release mode is swept or set by its cases uses them."""
     import tetherlift as tl
 
-    from .config import SIMULATION_ONLY
+    from ..config.schema import SIMULATION_ONLY
 
     mode = (table.base.get("release") or {}).get("mode")
     release = tl.RELEASES.get(mode) if isinstance(mode, str) else None

@@ -1,11 +1,11 @@
 """The runs of a study as a lazy product: counted before they exist, built chunk by chunk.
 
-A study's runs are ``cases x product(sweep axes)`` (:mod:`pipeline.sweep`), the last axis
+A study's runs are ``cases x product(sweep axes)`` (:mod:`pipeline.studies.sweep`), the last axis
 varying fastest. A :class:`RunTable` never holds them all: it counts them arithmetically and
 yields them in plan order in :class:`Chunk` s of a few thousand. Run ``i`` is found by index
 arithmetic (its case and the index on each axis), so each section of a run (``system``,
 ``deployment``, ...) depends only on the case and the axes in that section: the chunk builds
-each *distinct* section value once (:meth:`pipeline.config.CaseBuilder.section` validates it
+each *distinct* section value once (:meth:`pipeline.config.schema.CaseBuilder.section` validates it
 and caches its JSON), and the runs' columns are gathered from those by index. A million rates
 share one validated tether system; a run id is one hash of cached fragments.
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 import tetherlift as tl
 
-from .config import SECTIONS, SIMULATION_ONLY, Case, CaseBuilder, ConfigError
+from .schema import SECTIONS, SIMULATION_ONLY, Case, CaseBuilder, ConfigError
 
 #: Runs per chunk of the plan: enough to amortise the per-chunk work, small in memory.
 CHUNK_RUNS = 8192

@@ -8,7 +8,7 @@ Three sections are a choice among types, selected by one key: ``deployment.schem
 
 A *run config* is the canonical nested dict of the sections that apply to a run (a prescribed
 release needs no deployment, attitude or integrator), every value of its declared type. Its
-hash with the model's fingerprint (:mod:`pipeline.fingerprint`) is the run id: every key of
+hash with the model's fingerprint (:mod:`pipeline.config.fingerprint`) is the run id: every key of
 the run sections is in it. What else a composed config holds is declared outside the result
 (:data:`OUTSIDE_RESULT`, with the reason); ``tests/test_run_id.py`` changes every key of both
 kinds and checks that the id changes, or that the numbers do not.
@@ -28,7 +28,7 @@ import tetherlift as tl
 from tetherlift.bounds import check_deployment, check_orbiting
 from tetherlift.validation import Spec, field_specs
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .fingerprint import model_fingerprint
 
 
@@ -109,6 +109,8 @@ SECTIONS: dict[str, Section] = {
 }  # fmt: skip
 #: Sections a prescribed release does not use (outside its result: none is in its id).
 SIMULATION_ONLY = ("deployment", "initial", "integrator")
+#: The keys of a range of values ``{start, stop, step}`` (a sweep axis, stop included).
+RANGE_KEYS = {"start", "stop", "step"}
 
 #: The sections of a composed config that are not run sections, and why no key of theirs is
 #: in a run id: none changes a run's numbers.
@@ -116,7 +118,7 @@ OUTSIDE_RESULT: dict[str, str] = {
     "outputs": "which runs keep trajectory files and how they are sampled and written: the "
     "metrics are computed the same with or without them",
     "runner": "where and how the runs are executed (backend, workers, runs per task) and the "
-    "wall-clock budget, a circumstance, never a result (pipeline.execute.TRANSIENT)",
+    "wall-clock budget, a circumstance, never a result (pipeline.execution.execute.TRANSIENT)",
     "paths": "where the data and the reports go",
     "study": "which runs a study makes (its sweep sets run keys, which are in the ids) and "
     "how it keeps and checks them",

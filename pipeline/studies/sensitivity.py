@@ -32,9 +32,9 @@ import pandas as pd
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case, check_key, set_dotted
+from ..config.plan import CaseColumns
+from ..config.schema import ConfigError, build_case, check_key, set_dotted
 from .dispersion import round_significant
-from .plan import CaseColumns
 
 WHERE = "study.sensitivity"
 SPEC_KEYS = ("n", "seed", "bootstrap", "confidence", "outputs", "parameters")
@@ -149,8 +149,8 @@ def sobol_cases(
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
 ) -> CaseColumns:
-    """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
-    base config alone) with the Sobol' samples over it (sampled values override the case's)."""
+    """The hook of :func:`pipeline.studies.sweep.expand_study`: every case of ``study.cases`` (or
+    the base config alone) with the Sobol' samples over it (sampled values override the case's)."""
     checked = validate_spec(spec)
     clash = [k for k in sweep_keys if k in checked["parameters"]]
     if clash:

@@ -38,10 +38,10 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .errors import first_line, storage_error
-from .files import atomic_path
-from .fingerprint import package_fingerprint, source_tree
-from .plan import run_keys
+from ..config.fingerprint import package_fingerprint, source_tree
+from ..config.plan import run_keys
+from ..errors import first_line, storage_error
+from ..files import atomic_path
 
 log = logging.getLogger("pipeline")
 

@@ -8,7 +8,7 @@ as one line (:func:`one_line`), what the help lists (:func:`study_descriptions`,
 :func:`config_groups`), and the paper's configuration of a study, against which the report
 tells whether a study's data is the paper's (:func:`paper_result_config`).
 
-The run sections' keys come from :data:`pipeline.config.SECTIONS` (the physics dataclasses);
+The run sections' keys come from :data:`pipeline.config.schema.SECTIONS` (the physics dataclasses);
 the other sections' keys from the YAML files of their groups. Nothing here lists keys.
 """
 
@@ -24,10 +24,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .config import SECTIONS, check_key, flatten
-from .errors import ConfigError
+from ..errors import ConfigError
+from .schema import RANGE_KEYS, SECTIONS, check_key, flatten
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 #: Config groups whose option is a choice of type, and the key that names the type.
 CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
@@ -191,7 +191,7 @@ def save_compositions() -> None:
     """
     import json
 
-    from .files import atomic_write_text
+    from ..files import atomic_write_text
 
     directory = compose_cache_dir()
     pending = dict(_PENDING)
@@ -420,7 +420,7 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     - ``study=fig5``: a study is added to the config with ``+study=fig5``;
     - a key the config does not have (``deployment.rate=5``, ``foo=1``, ``+foo=1``, which
       Hydra would accept): for the run sections the message and suggestion are those of
-      :func:`pipeline.config.check_key`, for the others they come from their YAML files;
+      :func:`pipeline.config.schema.check_key`, for the others they come from their YAML files;
     - a field of another type of a run section (``deployment.c_over_n`` with the uniform
       scheme) says which type has it;
     - ``KEY=1,2`` without ``--multirun``.
@@ -490,7 +490,7 @@ def _has_key(tree: Mapping[str, Any], dotted: str) -> bool:
 
 
 def check_key_message(where: str, dotted: str) -> str:
-    """The message of :func:`pipeline.config.check_key` for a run-config key."""
+    """The message of :func:`pipeline.config.schema.check_key` for a run-config key."""
     try:
         check_key(where, dotted)
     except ConfigError as exc:
@@ -578,8 +578,6 @@ def _study_limits() -> tuple[str, ...]:
 
 
 def _flatten_ranges(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    from .sweep import RANGE_KEYS
-
     out: dict[str, Any] = {}
     for key, value in tree.items():
         if isinstance(value, Mapping) and value and set(value) != RANGE_KEYS:

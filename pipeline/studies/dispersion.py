@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import ConfigError, build_case, check_key, flatten, set_dotted
-from .plan import CaseColumns
+from ..config.plan import CaseColumns
+from ..config.schema import ConfigError, build_case, check_key, flatten, set_dotted
 
 WHERE = "study.dispersion"
 SPEC_KEYS = ("n", "seed", "valley_threshold_km", "distributions")
@@ -232,7 +232,7 @@ def sample_cases(spec: Mapping[str, Any], base_run: Mapping[str, Any]) -> list[d
     spec : mapping
         ``study.dispersion`` (see the module docstring).
     base_run : mapping
-        The nominal run config (nested, as :meth:`pipeline.config.Case.run_config` returns);
+        The nominal run config (nested, as :meth:`pipeline.config.schema.Case.run_config` returns);
         it supplies the nominal of relative distributions and the default means.
 
     Returns
@@ -267,9 +267,9 @@ def dispersed_cases(
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
 ) -> CaseColumns:
-    """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
-    base config alone) is a nominal with its ``n`` samples, sampled values overriding the
-    case's, as :class:`~pipeline.plan.CaseColumns` (no dict per run). The same seed serves
+    """The hook of :func:`pipeline.studies.sweep.expand_study`: every case of ``study.cases`` (or
+    the base config alone) is a nominal with its ``n`` samples, sampled values overriding the
+    case's, as :class:`~pipeline.config.plan.CaseColumns` (no dict per run). The same seed serves
     every nominal (common random numbers)."""
     dists = validate_spec(spec)[2]
     clash = [k for k in sweep_keys if k in dists]

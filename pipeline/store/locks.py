@@ -20,8 +20,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import Interrupted, StorageError, storage_error
-from .files import remove_stale_temps
+from ..errors import Interrupted, StorageError, storage_error
+from ..files import remove_stale_temps
 
 log = logging.getLogger("pipeline")
 

@@ -23,7 +23,7 @@ A spec is a mapping (conf/study/optimize.yaml is the commented default)::
 How it runs (:func:`run_optimization`): for each design and objective, batches of ``batch``
 trials are asked from the sampler (ask-and-tell), written as one plan whose ``study.cases``
 lists them (times K dispersed samples for the robust objective: the dispersion hook of
-:mod:`pipeline.sweep`), executed by the runner, read back and told. The Optuna studies live
+:mod:`pipeline.studies.sweep`), executed by the runner, read back and told. The Optuna studies live
 in ``DATA/optimize/optuna.db`` (SQLite): a killed study resumes with the trials it had, the
 runs it finished are read from the journal and never recomputed. The sampler is re-seeded
 before each batch from the seed and the number of finished trials, so the trials depend only
@@ -54,10 +54,12 @@ import pandas as pd
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case, run_id
-from .errors import Interrupted, StorageError, first_line
-from .files import atomic_write_text
-from .locks import exclusive, interruptible
+from ..config.plan import run_keys
+from ..config.schema import ConfigError, build_case, run_id
+from ..errors import Interrupted, StorageError, first_line
+from ..files import atomic_write_text
+from ..store.locks import exclusive, interruptible
+from .kinds import StudyLoop
 from .optimize_spec import (
     INFEASIBLE,
     OBJECTIVES,
@@ -65,7 +67,6 @@ from .optimize_spec import (
     _run_sections,
     validate_spec,
 )
-from .plan import run_keys
 
 log = logging.getLogger("pipeline")
 
@@ -230,9 +231,10 @@ class _Evaluator:
     (the nominal, or its K dispersed samples; a sample whose values the physics refuses, say
     a dispersed rate beyond the reel's limit, is a lost row with status ``invalid``)."""
 
-    def __init__(self, plan, spec: Mapping[str, Any]) -> None:
-        from .config import run_sections
+    def __init__(self, plan, spec: Mapping[str, Any], loop: StudyLoop | None = None) -> None:
+        from ..config.schema import run_sections
 
+        self.loop = loop  # what runs a batch (the execution layer's study loop)
         self.config = plan.config
         self.base = run_sections(plan.config)
         self.spec = spec
@@ -264,18 +266,16 @@ class _Evaluator:
         return cfg
 
     def run(self, design, cases, objective: str, trajectories: bool = False):
-        from .study import plan_study, results, run_plan
-
         runs, ids, per = self.expand(design, cases, objective)
         valid = [r for r, i in zip(runs, ids, strict=True) if i is not None]
         frame = pd.DataFrame()
         if valid:
-            plan = plan_study(self.config_for(design, valid, trajectories))
+            plan = self.loop.plan_study(self.config_for(design, valid, trajectories))
             plan.table_name = BATCH_TABLE
-            stats = run_plan(plan)
+            stats = self.loop.run_plan(plan)
             for key in ("computed", "cached", "failed", "runs"):
                 self.stats[key] += stats[key]
-            frame = results(plan).set_index("run_id")
+            frame = self.loop.results(plan).set_index("run_id")
         invalid = {"status": "invalid", "taut": math.nan}
         rows = [
             frame.loc[i].to_dict() | {"run_id": i} if i is not None else {**invalid, "run_id": ""}
@@ -507,7 +507,7 @@ def _params_of(trial_row: pd.Series) -> dict[str, float]:
     }
 
 
-def run_optimization(plan) -> dict[str, Any]:
+def run_optimization(plan, loop: StudyLoop) -> dict[str, Any]:
     """The optimize study end to end: the nominal, every design's nominal and robust
     optimization, the bests evaluated both ways (with trajectories), the tables.
 
@@ -517,7 +517,7 @@ def run_optimization(plan) -> dict[str, Any]:
     """
     with exclusive(plan.study_dir, f"study {plan.name}"), interruptible():
         try:
-            stats = _optimize(plan)
+            stats = _optimize(plan, loop)
         except _database_errors() as exc:
             reason = _sqlite_reason(exc)
             raise StorageError(f"cannot write {plan.study_dir / 'optuna.db'}: {reason}") from None
@@ -532,22 +532,21 @@ def run_optimization(plan) -> dict[str, Any]:
     return stats
 
 
-def _optimize(plan) -> dict[str, Any]:
+def _optimize(plan, loop: StudyLoop) -> dict[str, Any]:
     import optuna
 
-    from .store import provenance, write_table
-    from .study import run_ids, run_plan
+    from ..store.journal import provenance, write_table
 
     started = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    base_stats = run_plan(replace(plan, table_name=BATCH_TABLE))  # the study's nominal run
+    base_stats = loop.run_plan(replace(plan, table_name=BATCH_TABLE))  # the study's nominal run
     config = plan.config
-    from .config import run_sections
+    from ..config.schema import run_sections
 
     spec = validate_spec(config["study"]["optimize"], run_sections(config))
     storage = _storage(plan.study_dir)
-    evaluator = _Evaluator(plan, spec)
-    nominal_ids = run_ids(plan)
+    evaluator = _Evaluator(plan, spec, loop)
+    nominal_ids = loop.run_ids(plan)
     keys = {name: study_key(spec, name, nominal_ids) for name in spec["designs"]}
     for name, design in spec["designs"].items():
         for objective in OBJECTIVES:
@@ -639,10 +638,9 @@ def _optimize(plan) -> dict[str, Any]:
 def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int:
     """Write ``metrics.parquet`` with every run of the study (the nominal, every trial's, the
     bests' evaluations); all are in the journal, so nothing runs. Returns the row count."""
-    from .store import Journal, provenance, write_table
-    from .study import run_ids
+    from ..store.journal import Journal, provenance, write_table
 
-    ids = run_ids(plan) + list(evaluated)
+    ids = evaluator.loop.run_ids(plan) + list(evaluated)
     index = Journal(plan.study_dir).index()
     for (name, objective), cases in all_cases.items():
         mine = [i for i in evaluator.expand(spec["designs"][name], cases, objective)[1] if i]

@@ -17,7 +17,7 @@ happens to define a class.
 Any edit to the physics or to any module of a plug-in's package, a new NumPy, heyoka or
 SciPy, gives new run ids, so no cached row computed by other code is ever reused. (A comment
 edit also recomputes: a stale number is worse than a recomputed one.) What is left out of
-the id on purpose, and why, is :data:`pipeline.config.OUTSIDE_RESULT`.
+the id on purpose, and why, is :data:`pipeline.config.schema.OUTSIDE_RESULT`.
 """
 
 from __future__ import annotations

@@ -25,11 +25,10 @@ from typing import Any
 import tetherlift as tl
 from tetherlift.engines.base import OutOfWallTime, wall_budget
 
-from .config import Case, flatten
-from .errors import Interrupted
-from .files import atomic_write_text
-from .runner import fewer_collections
-from .sinks import (
+from ..config.schema import Case, flatten
+from ..errors import Interrupted
+from ..files import atomic_write_text
+from ..sinks import (
     DEFAULT_SINKS,
     FORMAT_FILE,
     FORMAT_KEY,
@@ -41,6 +40,7 @@ from .sinks import (
     remove_other_sinks_files,
     sink_files,
 )
+from .runner import fewer_collections
 
 #: Result columns a worker returns, besides the metrics (:data:`tetherlift.METRIC_NAMES`).
 RESULT_COLUMNS = ("run_id", "status", "status_reason", "transient", "files", "compute_s")
@@ -231,7 +231,7 @@ def given_up(task: Task, reason: str) -> tuple[int, dict[str, list]]:
     return task.number, _columns(task, outcomes, write_files=False)
 
 
-execute_task.given_up = given_up  # what an executor calls (pipeline.runner)
+execute_task.given_up = given_up  # what an executor calls (pipeline.execution.runner)
 
 
 def _execute_task(task: Task) -> tuple[int, dict[str, list]]:
@@ -287,7 +287,7 @@ def _json(files: dict[str, Any]) -> str:
 
 def execute(spec: RunSpec) -> dict[str, Any]:
     """Run one ``spec`` (its run config is validated here); its metrics-table row."""
-    from .config import build_case
+    from ..config.schema import build_case
 
     started = time.perf_counter()
     case = result = None

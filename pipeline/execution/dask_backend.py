@@ -21,8 +21,8 @@ client as soon as it arrives, so a worker that dies loses none of them, and the 
 reruns the tasks it held on the remaining (or restarted) workers. A worker that is there but
 finishes nothing (stopped, hung: the scheduler still counts it) holds its tasks, and results
 it finished, for good: once it has held a task longer than the task's budget
-(:func:`pipeline.runner.task_budget_s`), its tasks are cancelled and resubmitted to the other
-workers (it gets no more of this command's), or, out of ``retries``, given up: their runs come
+(:func:`pipeline.execution.runner.task_budget_s`), its tasks are cancelled and resubmitted to the
+other workers (it gets no more of this command's), or, out of ``retries``, given up: their runs come
 back failed and transient, computed again by the next command. The scheduler is waited for,
 up to ``runner.connect_timeout_s``: its scheduler file to hold an address, then an answer.
 """
@@ -41,9 +41,9 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError
-from .errors import first_line
-from .files import atomic_write_bytes
+from ..config.schema import ConfigError
+from ..errors import first_line
+from ..files import atomic_write_bytes
 from .runner import STARTUP_S, WATCH_S, give_up, task_budget_s
 
 log = logging.getLogger("pipeline")
@@ -61,10 +61,10 @@ POLL_S = 0.02
 class _Watch:
     """Which workers hold tasks of ours and finish none (stopped, hung): a worker's clock
     starts when it is first seen holding one and again whenever one leaves it; it is stalled
-    when the clock passes the largest :func:`~pipeline.runner.task_budget_s` of the tasks it
-    holds (plus :data:`~pipeline.runner.STARTUP_S` until it has finished one of ours: a
+    when the clock passes the largest :func:`~pipeline.execution.runner.task_budget_s` of the tasks
+    it holds (plus :data:`~pipeline.execution.runner.STARTUP_S` until it has finished one of ours: a
     worker's first task imports the engine). Seen through the scheduler
-    (``Client.processing``, ``Client.has_what``) every :data:`~pipeline.runner.WATCH_S`.
+    (``Client.processing``, ``Client.has_what``) every :data:`~pipeline.execution.runner.WATCH_S`.
     """
 
     def __init__(self) -> None:
@@ -250,8 +250,9 @@ def _absolute_runs_dir(task: Any) -> Any:
 def _write_shipped(files: list[tuple[str, bytes]]) -> None:
     """On the client: each shipped file, atomically (temporary name, then rename). In a run
     directory written again, another sink's file (an older command's) is removed, as the
-    worker removed it from its scratch copy (:func:`pipeline.execute.write_trajectory_files`)."""
-    from .sinks import remove_other_sinks_files
+    worker removed it from its scratch copy
+    (:func:`pipeline.execution.execute.write_trajectory_files`)."""
+    from ..sinks import remove_other_sinks_files
 
     shipped: dict[Path, set[str]] = {}
     for target, data in files:

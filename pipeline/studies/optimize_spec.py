@@ -1,7 +1,7 @@
 """The ``study.optimize`` spec: its keys, defaults and checks, and the study's planned cases.
 
-Apart from the optimizer's loop (:mod:`pipeline.optimize`) so that planning a study
-(:mod:`pipeline.sweep`) checks a spec without importing the loop, which runs studies.
+Apart from the optimizer's loop (:mod:`pipeline.studies.optimize`) so that planning a study
+(:mod:`pipeline.studies.sweep`) checks a spec without importing the loop, which runs studies.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Any
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case
+from ..config.schema import ConfigError, build_case
 from .dispersion import checked_distributions, sample_columns
 from .sensitivity import parameter_bounds
 
@@ -163,7 +163,7 @@ def _midpoint(design: Mapping[str, Any]) -> dict[str, float]:
 
 def _run_sections(base: Mapping[str, Any], design: Mapping[str, Any], values: Mapping) -> dict:
     """The run sections of a trial: the base, the design's deployment section, the values."""
-    from .config import set_dotted
+    from ..config.schema import set_dotted
 
     tree = {section: dict(v) for section, v in base.items()}
     if design["deployment"] is not None:
@@ -183,7 +183,7 @@ def planned_cases(
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
 ) -> list[dict[str, Any]]:
-    """The hook of :func:`pipeline.sweep.expand_study`: the spec is checked (so that a typo
+    """The hook of :func:`pipeline.studies.sweep.expand_study`: the spec is checked (so that a typo
     fails before anything runs) and the study's plan is its nominal case; the trials are
     added by :func:`run_optimization`."""
     if list(sweep_keys):

@@ -166,8 +166,8 @@ def task_budget_s(batch: Any) -> float | None:
 
 def give_up(fn: Callable[[Any], Any], batch: Any, reason: str) -> Any:
     """The result of ``batch`` given up by an executor: ``fn.given_up(batch, reason)`` (for
-    :func:`pipeline.execute.execute_task`, each run failed and *transient*: not its result,
-    run again by the next command)."""
+    :func:`pipeline.execution.execute.execute_task`, each run failed and *transient*: not its
+    result, run again by the next command)."""
     if not hasattr(fn, "given_up"):
         raise RuntimeError(f"a batch was given up ({reason}) and {fn!r} has no given_up")
     return fn.given_up(batch, reason)
@@ -315,7 +315,7 @@ def terminate_pool(pool: ProcessPoolExecutor) -> None:
 BACKENDS: Registry[Callable[..., Executor]] = Registry("runner backend", "tetherlift.executors")
 BACKENDS.register("process", ProcessExecutor)
 BACKENDS.register("serial", SerialExecutor)
-BACKENDS.register_lazy("dask", "pipeline.dask_backend:DaskExecutor")
+BACKENDS.register_lazy("dask", "pipeline.execution.dask_backend:DaskExecutor")
 
 #: ``runner.*`` keys read by the study itself; any other key is an option of the backend.
 RUNNER_KEYS = ("backend", "workers", "batch_size", "max_run_s")
@@ -324,7 +324,7 @@ RUNNER_KEYS = ("backend", "workers", "batch_size", "max_run_s")
 def backend_options(runner: Mapping[str, Any]) -> dict[str, Any]:
     """The backend's own options from a ``runner`` section; a key no one reads is an error
     (a misspelled ``runner.address`` must not fall back to a local cluster)."""
-    from .errors import ConfigError
+    from ..errors import ConfigError
 
     backend = runner.get("backend")
     if backend not in BACKENDS:
