@@ -418,9 +418,9 @@ def _ignored(o: Any, plan: Any, where: dict, unused: dict, within: str) -> str |
 
 
 def _writes_report(plans: list[Any]) -> bool:
-    from .report import STUDIES
+    from .report import report_studies
 
-    return any(p.name in STUDIES for p in plans)
+    return any(p.name in report_studies() for p in plans)
 
 
 def _is_committed_reports(path: Path) -> bool:
@@ -438,17 +438,18 @@ def refuse_committed_reports(path: Path) -> None:
 
 
 def execute(plan: Any) -> dict[str, Any]:
-    """Run a plan: its runs, or (a study with ``study.optimize``) the optimizer's loop."""
-    if (plan.config.get("study") or {}).get("optimize") is not None:
-        from .execution import study as loop
+    """Run a plan: its runs, or, a study whose kind drives its own batches (the optimizer:
+    :func:`pipeline.studies.driving_kind`), that kind's loop."""
+    from .execution import study as loop
+    from .studies import driving_kind
+
+    kind = driving_kind(plan.config.get("study") or {})
+    if kind is not None:
         from .execution.runner import kept_executors
-        from .studies.optimize import run_optimization
 
         with kept_executors():  # each batch of trials is a plan: one pool of workers for all
-            return run_optimization(plan, loop)
-    from .execution.study import run_plan
-
-    return run_plan(plan)
+            return kind.drive(plan, loop)
+    return loop.run_plan(plan)
 
 
 def shared_workers(plans: list[Any]) -> AbstractContextManager:
@@ -486,20 +487,20 @@ def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
     """The report in ``reports_dir`` is what building it from these studies' data would give
     now, by content (:func:`pipeline.report.freshness.is_current`: the digests of the tables
     and files it was drawn from, of its own files, and of the code), not by clock."""
-    from .report import STUDIES
+    from .report import report_studies
     from .report.freshness import is_current
 
     if any(p.stats.get("rewritten", True) for p in plans):
         return False  # a table written by this command: not what the report was drawn from
-    studies = [p.name for p in plans if p.name in STUDIES]
+    studies = [p.name for p in plans if p.name in report_studies()]
     return is_current(plans[0].study_dir.parent, reports_dir, studies)
 
 
 def write_report(studies: list[str], data_dir: Path, reports_dir: Path) -> list[Path]:
     """Rebuild the report of ``studies`` and say where it is."""
-    from .report import STUDIES, build_report
+    from .report import build_report, report_studies
 
-    studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
+    studies = [s for s in studies if s in report_studies()]  # `single` has no report section
     if not studies:
         return []
     written = build_report(data_dir, reports_dir, studies)  # under the report's lock

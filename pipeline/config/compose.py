@@ -18,6 +18,7 @@ import difflib
 import functools
 import hashlib
 import itertools
+import json
 import os
 import re
 from collections.abc import Mapping
@@ -271,6 +272,7 @@ def config_groups() -> dict[str, list[str]]:
     dirs.sort(key=lambda d: order.index(d.name) if d.name in order else len(order))
     groups = {d.name: sorted(p.stem for p in d.glob("*.yaml")) for d in dirs}
     groups["deployment"] += plugin_schemes()
+    groups["study"] = sorted([*groups.get("study", []), *plugin_study_nodes()])
     return groups
 
 
@@ -315,7 +317,11 @@ def register_plugin_configs(nodes: Mapping[str, Any] | None = None) -> None:
     store = ConfigStore.instance()
     for name, node in nodes.items():
         if _REGISTERED.get(name) != node:
-            store.store(group="deployment", name=name, node=node)
+            group, _, option = name.rpartition("/")
+            if group == "study":  # a study file's node: its keys at the top, as in conf/study/
+                store.store(group="study", name=option, node=node, package="_global_")
+            else:
+                store.store(group="deployment", name=name, node=node)
             _REGISTERED[name] = node
 
 
@@ -329,6 +335,33 @@ def plugin_scheme_nodes() -> dict[str, dict[str, Any]]:
     for name in plugin_schemes():
         fields = field_specs(tl.SCHEMES[name]).items()
         nodes[name] = {"scheme": name, **{k: "???" if f.required else f.default for k, f in fields}}
+    nodes.update({f"study/{name}": node for name, node in plugin_study_nodes().items()})
+    return nodes
+
+
+#: The entry-point group of plug-in study kinds (``pipeline.studies.STUDY_KINDS``).
+STUDY_KIND_GROUP = "tetherlift.study_kinds"
+
+
+@functools.cache
+def plugin_study_nodes() -> dict[str, dict[str, Any]]:
+    """``{study: its config}`` of every plug-in study kind that gives a study of its own
+    (``study_config``: what a ``conf/study/NAME.yaml`` would hold, its keys at the top), so
+    that ``+study=NAME`` runs it. Read from the kinds' entry points, as their registry reads
+    them; a kind that cannot be loaded gives none (its registry says why when it is used)."""
+    from importlib.metadata import entry_points
+
+    files = {p.stem for p in (CONF_DIR / "study").glob("*.yaml")}
+    nodes = {}
+    for ep in entry_points(group=STUDY_KIND_GROUP):
+        if ep.name in files:
+            continue
+        try:
+            node = getattr(ep.load(), "study_config", None)
+        except Exception:  # a plug-in's own bug: told by the registry that loads it
+            continue
+        if isinstance(node, Mapping):
+            nodes[ep.name] = json.loads(json.dumps(node))  # plain data, as a file gives
     return nodes
 
 

@@ -14,11 +14,11 @@ from importlib import import_module
 from typing import Any
 
 from .claims import DEVIATES, NOT_REPRODUCIBLE, REPRODUCED, VERDICTS
-from .studies import STUDIES
+from .studies import STUDIES, report_studies
 
 # The figure modules load matplotlib: imported when a report is built, not when a study
 # only asks whether its report is up to date.
-_BUILD = ("MODULES", "MissingStudyData", "build_report", "run_report_cli")
+_BUILD = ("MissingStudyData", "build_report", "run_report_cli")
 
 
 def __getattr__(name: str) -> Any:
@@ -29,12 +29,12 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "DEVIATES",
-    "MODULES",
     "NOT_REPRODUCIBLE",
     "REPRODUCED",
     "STUDIES",
     "VERDICTS",
     "MissingStudyData",
     "build_report",
+    "report_studies",
     "run_report_cli",
 ]

@@ -9,40 +9,13 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..store.locks import exclusive
-from . import (
-    dispersion,
-    elliptic,
-    fig3,
-    fig4,
-    fig5,
-    fig6,
-    fig7,
-    freshness,
-    optimize,
-    sensitivity,
-    table1,
-)
+from . import freshness
 from ._io import ReportFiles
 from .claims import write_claims
 from .data import ReadState, ReportData, configuration_note, metrics_path
 from .index import write_index
-from .studies import STUDIES
-
-MODULES = {
-    "fig3": fig3,
-    "fig4": fig4,
-    "fig5": fig5,
-    "fig6": fig6,
-    "fig7": fig7,
-    "table1": table1,
-    "dispersion": dispersion,
-    "sensitivity": sensitivity,
-    "optimize": optimize,
-    "elliptic": elliptic,
-}
-assert tuple(MODULES) == STUDIES
-# A study's files are its name, then a dot or an underscore (freshness.report_files).
-assert all(Path(m.ARTEFACT).stem == s for s, m in MODULES.items())
+from .sections import sections
+from .studies import report_studies
 
 
 class MissingStudyData(FileNotFoundError):
@@ -97,14 +70,15 @@ def build_report(
     The build leaves ``.manifest.json`` (:mod:`pipeline.report.freshness`): what it was
     drawn from, by content, so that a command can tell whether it is up to date.
     """
+    modules = sections()  # every study's section (the paper's, then each study kind's)
     data = ReportData(Path(data_dir), read_state)
     available = data.studies_with_data()
     if studies is None:
         selected = available
     else:
-        unknown = [s for s in studies if s not in MODULES]
+        unknown = [s for s in studies if s not in modules]
         if unknown:
-            raise ValueError(f"unknown study {unknown[0]!r}; known: {', '.join(STUDIES)}")
+            raise ValueError(f"unknown study {unknown[0]!r}; known: {', '.join(report_studies())}")
         missing = [s for s in studies if s not in available]
         if missing:
             raise MissingStudyData(
@@ -128,7 +102,7 @@ def build_report(
         for study in available:  # a study's figure and claims, then the next study's
             now = freshness.drawn(tables, study, code)
             if study in selected or rendered.get(study, now) != now:
-                written = MODULES[study].render(data, out)
+                written = modules[study].render(data, out)
                 # Data, but nothing to draw (no trajectories): an older figure is not of it.
                 if not written:
                     _remove_artefacts(out, study)
@@ -136,12 +110,12 @@ def build_report(
                 rendered[study] = now
                 inputs[study] = {}
             note = configuration_note(data, study)
-            claims += [{**c, "configuration": note} for c in MODULES[study].claims(data)]
+            claims += [{**c, "configuration": note} for c in modules[study].claims(data)]
             inputs[study] = {**inputs.get(study, {}), **data.inputs.pop(study, {})}
             data.forget()  # before the next study's columns are read
-        carried = _carried_claims(reports_dir, [MODULES[s].ARTEFACT for s in available])
+        carried = _carried_claims(reports_dir, [modules[s].ARTEFACT for s in available])
         paths.append(write_claims(out, claims + carried))
-        paths.append(write_index(data, out, MODULES, claims + carried))
+        paths.append(write_index(data, out, modules, claims + carried))
         manifest = _manifest(out, data_dir, code, tables, rendered, inputs)
         out.write_text(freshness.MANIFEST, json.dumps(manifest, indent=1, sort_keys=True))
         out.publish(last=freshness.MANIFEST)

@@ -223,6 +223,17 @@ class ReportData:
             self._memo[key] = compute()
         return self._memo[key]
 
+    def study_config(self, study: str) -> dict[str, Any]:
+        """The resolved config the study's table was written with (its provenance), ``{}``
+        when it has none: what a section reads its study kind's spec from."""
+        from pipeline.store.journal import read_provenance
+
+        try:
+            config = read_provenance(metrics_path(self.data_dir, study)).get("study_config")
+        except (OSError, KeyError, ValueError, TypeError):
+            return {}
+        return config if isinstance(config, dict) else {}
+
     def configuration_differences(self, study: str) -> list[tuple[str, Any, Any]] | None:
         """``(key, value here, value in the paper's study)`` for every key that decides the
         numbers (the run sections and ``study.*``) and differs from ``+study=STUDY`` as

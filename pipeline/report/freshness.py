@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config.compose import CONF_DIR
-from .studies import STUDIES
+from .studies import report_studies
 
 #: The manifest's name in the report directory (git-ignored in the committed ``reports/``).
 MANIFEST = ".manifest.json"
@@ -64,7 +64,7 @@ def has_rows(data_dir: Path, study: str) -> bool:
 
 
 def studies_with_data(data_dir: Path) -> list[str]:
-    return [s for s in STUDIES if has_rows(data_dir, s)]
+    return [s for s in report_studies() if has_rows(data_dir, s)]
 
 
 def file_digest(path: Path) -> str | None:
@@ -127,7 +127,7 @@ def report_files(reports_dir: Path) -> list[str]:
     study's (its name, then a dot or an underscore: ``fig5.png``, ``fig5_extrema.csv``)."""
     reports_dir = Path(reports_dir)
     names = [n for n in INDEX_FILES if (reports_dir / n).is_file()]
-    for study in STUDIES:
+    for study in report_studies():
         stem = glob.escape(study)
         for pattern in (f"{stem}.*", f"{stem}_*"):
             names += [p.name for p in reports_dir.glob(pattern) if p.is_file()]

@@ -284,3 +284,20 @@ def dispersed_cases(
         nominal = build_case(tree).run_config()
         blocks.append((case, sample_columns(spec, nominal)))
     return CaseColumns(blocks)
+
+
+class DispersionKind:
+    """``study.dispersion``: ``n`` Monte Carlo samples around each case
+    (:data:`pipeline.studies.STUDY_KINDS`)."""
+
+    name = "dispersion"
+    report_section = "pipeline.report.dispersion"
+
+    def validate(self, spec: Any, base: Mapping[str, Any] | None = None) -> Any:
+        return validate_spec(spec)
+
+    def runs_per_case(self, spec: Any) -> int:
+        return validate_spec(spec)[0]
+
+    def cases(self, spec, base, cases, sweep_keys=()) -> CaseColumns:
+        return dispersed_cases(spec, base, cases, sweep_keys=sweep_keys)

@@ -363,3 +363,20 @@ def dominance_sentence(metric_label: str, names: list[str], entry: Mapping[str, 
     if interaction > 0.1:
         text += f"; interactions matter (sum ST - sum S1 = {interaction:.2f})"
     return text + "."
+
+
+class SensitivityKind:
+    """``study.sensitivity``: Saltelli samples over each case, analysed into Sobol' indices
+    (:data:`pipeline.studies.STUDY_KINDS`)."""
+
+    name = "sensitivity"
+    report_section = "pipeline.report.sensitivity"
+
+    def validate(self, spec: Any, base: Mapping[str, Any] | None = None) -> Any:
+        return validate_spec(spec)
+
+    def runs_per_case(self, spec: Any) -> int:
+        return runs_per_case(spec)  # refused before a sample is drawn (SALib's is costly)
+
+    def cases(self, spec, base, cases, sweep_keys=()) -> CaseColumns:
+        return sobol_cases(spec, base, cases, sweep_keys=sweep_keys)

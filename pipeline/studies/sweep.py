@@ -18,6 +18,7 @@ from typing import Any
 
 from ..config.plan import CaseColumns, RunTable, case_keys
 from ..config.schema import RANGE_KEYS, ConfigError, check_key, run_sections, set_dotted
+from . import kinds_of
 
 
 class Range(Sequence):
@@ -44,30 +45,6 @@ class Range(Sequence):
 
     def __repr__(self) -> str:
         return f"Range(start={self.start!r}, step={self.step!r}, count={self.count})"
-
-
-def _sobol_cases():
-    from .sensitivity import sobol_cases
-
-    return sobol_cases
-
-
-def _optimizer_cases():
-    from .optimize_spec import planned_cases
-
-    return planned_cases
-
-
-def _sobol_runs_per_case(spec: Mapping[str, Any]) -> int:
-    from .sensitivity import runs_per_case
-
-    return runs_per_case(spec)
-
-
-#: ``study.<key>`` -> the hook that turns the cases into the study's runs (imported on use).
-STUDY_SAMPLERS = {"sensitivity": _sobol_cases, "optimize": _optimizer_cases}
-#: ``study.<key>`` -> its runs per case, counted before any sample is drawn.
-SAMPLER_SIZES = {"sensitivity": _sobol_runs_per_case}
 
 
 def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
@@ -137,19 +114,14 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
                     "study.cases or in study.sweep, not both)"
                 )
     count = len(cases) * math.prod(len(v) for v in axes.values())
-    if study.get("dispersion") is not None:  # Monte Carlo samples around each case
-        from .dispersion import dispersed_cases, validate_spec
-
-        count *= validate_spec(study["dispersion"])[0]
-        _refuse_beyond(count, max_runs, "study.dispersion.n")
-        cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
-    for key, hook in STUDY_SAMPLERS.items():  # design studies (docs/design-studies.md)
-        if study.get(key) is not None:
-            if key in SAMPLER_SIZES:  # refused before a sample is drawn (SALib: 63 s, 1.5 GB)
-                size = SAMPLER_SIZES[key](study[key])
-                _refuse_beyond(count * size, max_runs, f"study.{key}.n")
-            cases = hook()(study[key], base, cases, sweep_keys=axes)
-            count = len(cases) * math.prod(len(v) for v in axes.values())
+    for kind in kinds_of(study):  # the study kinds it uses (pipeline.studies.STUDY_KINDS)
+        spec = study[kind.name]
+        size = kind.runs_per_case(spec)
+        if size is not None:  # refused before a sample is drawn
+            count *= size
+            _refuse_beyond(count, max_runs, f"study.{kind.name}.n")
+        cases = kind.cases(spec, base, cases, sweep_keys=axes)
+        count = len(cases) * math.prod(len(v) for v in axes.values())
     _refuse_beyond(count, max_runs)
     swept = [*axes, *(k for k in case_keys(cases) if k not in axes)]
     if not isinstance(cases, CaseColumns):
