@@ -5,8 +5,8 @@ Everything that turns ``KEY=VALUE`` overrides into a composed config lives here:
 (:func:`normalize_overrides`), the check that names a mistyped key with a suggestion
 (:func:`check_overrides`), the jobs of ``--multirun`` (:func:`multirun_jobs`), Hydra's errors
 as one line (:func:`one_line`), what the help lists (:func:`study_descriptions`,
-:func:`config_groups`), and the paper's configuration of a study, against which the report
-tells whether a study's data is the paper's (:func:`paper_result_config`).
+:func:`config_groups`), and whether a study config is the paper's, recorded in its table's
+provenance when the study is planned (:func:`paper_configuration`): the report reads it there.
 
 The run sections' keys come from :data:`pipeline.config.schema.SECTIONS` (the physics dataclasses);
 the other sections' keys from the YAML files of their groups. Nothing here lists keys.
@@ -27,8 +27,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from .schema import RANGE_KEYS, SECTIONS, check_key, flatten
-
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+from .sources import CONF_DIR, study_sources_digest
 
 #: Config groups whose option is a choice of type, and the key that names the type.
 CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
@@ -632,3 +631,34 @@ def paper_result_config(study: str) -> dict[str, Any]:
     """:func:`result_config` of ``+study=STUDY`` as its study file gives it: the paper's
     configuration of a paper study."""
     return dict(_paper_result_items(study))
+
+
+#: A key that one of two configs gives and the other does not.
+ABSENT = "(not set)"
+
+
+def paper_configuration(config: Mapping[str, Any]) -> dict[str, Any] | None:
+    """Whether a composed study config is the paper's, as the table's provenance records it
+    when the study is planned (the report reads it there and never composes): the study's
+    name, the digest of the files its paper configuration is composed from
+    (:func:`pipeline.config.sources.study_sources_digest`) and the ``[key, this config's
+    value, the paper's]`` of each key of :func:`result_config` in which they differ (none:
+    the paper's configuration). None where the study has no paper configuration (no study
+    of that name to compose)."""
+    import json
+
+    name = (config.get("study") or {}).get("name")
+    if not name:
+        return None
+    try:
+        paper = json.loads(json.dumps(paper_result_config(name), default=str))
+    except hydra_errors():
+        return None
+    here = json.loads(json.dumps(result_config(config), default=str))
+    differences = [
+        [k, here.get(k, ABSENT), paper.get(k, ABSENT)]
+        for k in sorted(set(here) | set(paper))
+        if here.get(k, ABSENT) != paper.get(k, ABSENT)
+    ]
+    return {"study": name, "sources_sha256": study_sources_digest(name),
+            "differences": differences}  # fmt: skip

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
+from ..config.compose import paper_configuration
 from ..config.plan import Chunk, RunTable, run_keys
 from ..config.schema import ConfigError, build_case, run_config_of
 from ..config.schema import run_id as model_run_id
@@ -147,6 +148,9 @@ class StudyPlan:
     #: The plan's metrics table, in ``study_dir``: ``metrics.parquet``, the study's, but for the
     #: plans an optimization runs for each batch of trials, which must leave it alone.
     table_name: str = "metrics.parquet"
+    #: Whether ``config`` is the paper's (:func:`pipeline.config.compose.paper_configuration`),
+    #: found when the study is planned and recorded in its table's provenance.
+    paper: dict[str, Any] | None = None
 
     @property
     def trajectories(self) -> bool:
@@ -255,6 +259,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         max_run_s=None if max_run_s is None else float(max_run_s),
         retry_failed=_flag("study.retry_failed", study.get("retry_failed", False)),
         accumulate=_flag("study.accumulate", study.get("accumulate", False)),
+        paper=paper_configuration(cfg),
     )
     plan.swept = plan.runs.swept
     keys = []
@@ -300,6 +305,7 @@ def _table_holds(plan: StudyPlan) -> bool:
     except (OSError, KeyError, ValueError, pa.ArrowException):
         return False
     same_config = stored.get("study_config") == json.loads(json.dumps(plan.config, default=str))
+    same_config &= stored.get("paper_configuration") == plan.paper  # the study file unedited
     if not (same_config and stored.get("plan_sha256") == plan.digest()):
         return False
     try:  # its pages too: a table damaged inside is written again from the journal
@@ -522,7 +528,7 @@ def _chain(first: Task, rest: Iterator[Task]) -> Iterator[Task]:
 
 
 def _write_table(plan: StudyPlan, journal: Journal) -> None:
-    meta = provenance(plan.config)
+    meta = provenance(plan.config, plan.paper)
     record = json.loads(meta[b"tetherlift"])
     keys = plan.keys
     if plan.accumulate:  # every run of this model journaled here, the plan's first

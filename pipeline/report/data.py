@@ -7,7 +7,6 @@ inject any callable returning the arrays ``t_s, alpha_rad, gamma_rad, ...`` by n
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -294,35 +293,26 @@ class _Columns:
 
 #: ``configuration`` of a claim whose study data were computed with the paper's study config.
 PAPER_CONFIGURATION = "paper"
-_ABSENT = "(not set)"
-
-
-def _normalized(value: Any) -> Any:
-    return json.loads(json.dumps(value, default=str))
 
 
 def _differences(data_dir: Path, study: str) -> list[tuple[str, Any, Any]] | None:
-    from pipeline.config.compose import hydra_errors, paper_result_config, result_config
+    """What the table's provenance says differs from the paper's configuration of
+    ``study`` (recorded when it was planned), or None where it says nothing. Data computed
+    before the study's files were edited (:func:`pipeline.config.sources.study_sources_digest`)
+    are not the paper's as the files now give it."""
+    from pipeline.config.sources import study_sources_digest
     from pipeline.store.journal import read_provenance
 
     try:
-        stored = read_provenance(metrics_path(data_dir, study)).get("study_config")
+        stored = read_provenance(metrics_path(data_dir, study))
     except (OSError, KeyError, ValueError, TypeError):
         return None
-    if not isinstance(stored, Mapping):
+    paper = stored.get("paper_configuration")
+    if not isinstance(paper, Mapping) or not isinstance(stored.get("study_config"), Mapping):
         return None
-    try:
-        paper = _normalized(paper_result_config(study))
-    except hydra_errors() as exc:  # no such study file any more
-        log.warning("%s: the paper's configuration is unknown (%s)", study, exc)
-        return None
-    here = _normalized(result_config(stored))
-    keys = sorted(set(here) | set(paper))
-    return [
-        (k, here.get(k, _ABSENT), paper.get(k, _ABSENT))
-        for k in keys
-        if here.get(k, _ABSENT) != paper.get(k, _ABSENT)
-    ]
+    if paper.get("sources_sha256") != study_sources_digest(study):
+        return [(f"conf/study/{study}.yaml", "as these data were computed", "edited since")]
+    return [(k, here, there) for k, here, there in paper.get("differences") or []]
 
 
 def configuration_note(data: ReportData, study: str, limit: int = 6) -> str:

@@ -22,7 +22,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..config.compose import CONF_DIR
+from ..config.sources import CONF_DIR
 from .studies import report_studies
 
 #: The manifest's name in the report directory (git-ignored in the committed ``reports/``).

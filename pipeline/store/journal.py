@@ -52,9 +52,13 @@ JOURNAL_ONLY = ("run_key", "transient", "files")
 ROW_GROUP = 65_536
 
 
-def provenance(study_config: Mapping[str, Any]) -> dict[bytes, bytes]:
+def provenance(
+    study_config: Mapping[str, Any], paper: Mapping[str, Any] | None = None
+) -> dict[bytes, bytes]:
     """Schema metadata: package version, git commit and whether the tree was dirty, the
-    physics' fingerprint, the resolved study config, creation time."""
+    physics' fingerprint, the resolved study config, creation time, and whether that config
+    is the paper's (``paper``: :func:`pipeline.config.compose.paper_configuration`, found
+    when the study was planned; the report reads it here)."""
     record = {
         "package": "tetherlift",
         "version": tl.__version__,
@@ -62,6 +66,7 @@ def provenance(study_config: Mapping[str, Any]) -> dict[bytes, bytes]:
         "physics_sha256": package_fingerprint(),
         "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "study_config": study_config,
+        "paper_configuration": paper,
     }
     return {PROVENANCE_KEY: json.dumps(record, default=str).encode()}
 

@@ -610,7 +610,7 @@ def _optimize(plan, loop: StudyLoop) -> dict[str, Any]:
     best["retried_trials"] = closed
     study_dir = plan.study_dir
     atomic_write_text(study_dir / "best.json", json.dumps(best, indent=2, allow_nan=False) + "\n")
-    write_table(study_dir / "trials.parquet", trials, provenance(config))
+    write_table(study_dir / "trials.parquet", trials, provenance(config, plan.paper))
     # Last: the metrics table of every run of the study (all cached by now).
     all_cases: dict[str, list] = {}
     for _, t in trials.iterrows():
@@ -650,5 +650,5 @@ def _final_table(evaluator: _Evaluator, spec, all_cases, plan, evaluated) -> int
             evaluator.run(spec["designs"][name], cases, objective)
         ids += mine
     frame = Journal(plan.study_dir).frame(list(dict.fromkeys(ids)))
-    write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config))
+    write_table(plan.study_dir / "metrics.parquet", frame, provenance(plan.config, plan.paper))
     return len(frame)
