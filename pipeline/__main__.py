@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from . import errors
-from .compose import (
+from .config.compose import (
     CONF_DIR,
     check_overrides,
     compose,
@@ -79,7 +79,7 @@ def help_text() -> str:
     groups = config_groups()
     group_lines = "\n".join(f"  {g:<12}{', '.join(o)}" for g, o in groups.items() if g != "study")
     e = errors
-    from .runner import BACKENDS
+    from .execution.runner import BACKENDS
     from .sinks import SINKS
 
     registries = {"schemes": tl.SCHEMES, "engines": tl.ENGINES, "sinks": SINKS,
@@ -312,7 +312,7 @@ def study_command(argv: list[str]) -> int:
     check_overrides(overrides, multirun=flags.multirun)
     if flags.hydra:
         return _hydra_info(flags, overrides)
-    from .runner import fewer_collections
+    from .execution.runner import fewer_collections
 
     jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
     with fewer_collections():
@@ -348,7 +348,7 @@ def plans_of(overrides: list[str]) -> list[Any]:
     """The validated plans of one job (``all`` expands into its studies); writes nothing."""
     from omegaconf import OmegaConf
 
-    from .study import plan_study
+    from .execution.study import plan_study
 
     try:
         container = OmegaConf.to_container(compose(overrides), resolve=True)
@@ -378,12 +378,12 @@ def plans_of(overrides: list[str]) -> list[Any]:
 def refuse_overrides_of_the_study(overrides: list[str], plans: list[Any], within: str = "") -> None:
     """A plain override that the job's studies would all ignore is refused with one line
     pointing to where the study sets the key (a sweep axis, a key of its cases, a sampled or
-    an optimized parameter: :func:`pipeline.sweep.set_by_study`), or saying that no run uses
-    its section (:func:`pipeline.sweep.unused_sections`). Of several studies (``+study=all``),
-    one that uses the value is enough for it to be given."""
+    an optimized parameter: :func:`pipeline.studies.sweep.set_by_study`), or saying that no run uses
+    its section (:func:`pipeline.studies.sweep.unused_sections`). Of several studies
+    (``+study=all``), one that uses the value is enough for it to be given."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from .sweep import set_by_study, unused_sections
+    from .studies.sweep import set_by_study, unused_sections
 
     known = [(plan, set_by_study(plan.config, plan.runs), unused_sections(plan.runs))
              for plan in plans]  # fmt: skip
@@ -423,9 +423,9 @@ def _ignored(o: Any, plan: Any, where: dict, unused: dict, within: str) -> str |
 
 
 def _writes_report(plans: list[Any]) -> bool:
-    from .report import STUDIES
+    from .report import report_studies
 
-    return any(p.name in STUDIES for p in plans)
+    return any(p.name in report_studies() for p in plans)
 
 
 def _is_committed_reports(path: Path) -> bool:
@@ -443,24 +443,26 @@ def refuse_committed_reports(path: Path) -> None:
 
 
 def execute(plan: Any) -> dict[str, Any]:
-    """Run a plan: its runs, or (a study with ``study.optimize``) the optimizer's loop."""
-    if (plan.config.get("study") or {}).get("optimize") is not None:
-        from .optimize import run_optimization
-        from .runner import kept_executors
+    """Run a plan: its runs, or, a study whose kind drives its own batches (the optimizer:
+    :func:`pipeline.studies.driving_kind`), that kind's loop."""
+    from .execution import study as loop
+    from .studies import driving_kind
+
+    kind = driving_kind(plan.config.get("study") or {})
+    if kind is not None:
+        from .execution.runner import kept_executors
 
         with kept_executors():  # each batch of trials is a plan: one pool of workers for all
-            return run_optimization(plan)
-    from .study import run_plan
-
-    return run_plan(plan)
+            return kind.drive(plan, loop)
+    return loop.run_plan(plan)
 
 
 def shared_workers(plans: list[Any]) -> AbstractContextManager:
     """Where ``plans`` run: with several, one pool of workers for them all
-    (:func:`pipeline.runner.kept_executors`: ``+study=all`` starts its workers once, not once
-    a study), closed before the report. A single study closes its own as before: idle
+    (:func:`pipeline.execution.runner.kept_executors`: ``+study=all`` starts its workers once, not
+    once a study), closed before the report. A single study closes its own as before: idle
     workers keep the memory of a big sweep (350 MB after a million runs)."""
-    from .runner import kept_executors
+    from .execution.runner import kept_executors
 
     return kept_executors() if len(plans) > 1 else nullcontext()
 
@@ -490,20 +492,20 @@ def _report_is_current(plans: list[Any], reports_dir: Path) -> bool:
     """The report in ``reports_dir`` is what building it from these studies' data would give
     now, by content (:func:`pipeline.report.freshness.is_current`: the digests of the tables
     and files it was drawn from, of its own files, and of the code), not by clock."""
-    from .report import STUDIES
+    from .report import report_studies
     from .report.freshness import is_current
 
     if any(p.stats.get("rewritten", True) for p in plans):
         return False  # a table written by this command: not what the report was drawn from
-    studies = [p.name for p in plans if p.name in STUDIES]
+    studies = [p.name for p in plans if p.name in report_studies()]
     return is_current(plans[0].study_dir.parent, reports_dir, studies)
 
 
 def write_report(studies: list[str], data_dir: Path, reports_dir: Path) -> list[Path]:
     """Rebuild the report of ``studies`` and say where it is."""
-    from .report import STUDIES, build_report
+    from .report import build_report, report_studies
 
-    studies = [s for s in studies if s in STUDIES]  # e.g. `single` has no report artefact
+    studies = [s for s in studies if s in report_studies()]  # `single` has no report section
     if not studies:
         return []
     written = build_report(data_dir, reports_dir, studies)  # under the report's lock
@@ -568,8 +570,8 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
 
 def show_runs(plan: Any) -> None:
     """Print each run of a (small) study with its result, and how to replay it."""
+    from .execution.study import results
     from .sinks import sink_files
-    from .study import results
 
     frame = results(plan)
     print(f"{plan.name}: {plan.study_dir / 'metrics.parquet'}")
@@ -581,7 +583,7 @@ def show_runs(plan: Any) -> None:
 
 
 def show_failures(plan: Any, limit: int = 3) -> None:
-    from .study import results
+    from .execution.study import results
 
     frame = results(plan)
     failed = frame[frame["status"] == "failed"]
@@ -628,8 +630,8 @@ def report_command(args: list[str]) -> int:
 def reproduce_command(args: list[str]) -> int:
     """``python -m pipeline reproduce``: the paper's studies as configured, then the committed
     report rebuilt from them."""
+    from .execution.study import plan_study
     from .report import STUDIES, build_report
-    from .study import plan_study
 
     if any(a in HELP_WORDS for a in args):
         print(REPRODUCE_HELP.format(studies=", ".join(STUDIES)), end="")

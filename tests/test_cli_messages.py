@@ -10,7 +10,7 @@ import re
 import pytest
 
 from pipeline.__main__ import help_text, run_summary
-from pipeline.compose import check_overrides, first_sentence, study_descriptions
+from pipeline.config.compose import check_overrides, first_sentence, study_descriptions
 from pipeline.errors import ConfigError, count
 
 #: What Hydra's own errors carry and a one-line message must not.
@@ -111,7 +111,7 @@ def test_a_count_agrees_with_its_noun(n, text):
 def test_an_optimizer_batch_says_nothing_of_its_hidden_table(caplog):
     """A batch of trials is a plan run on ``.batch-metrics.parquet``: its study line and its
     finished-progress line are the optimizer's business; the trials line says it."""
-    from pipeline.optimize import _batch_lines_hidden
+    from pipeline.studies.optimize import _batch_lines_hidden
 
     log = logging.getLogger("pipeline")
     with caplog.at_level(logging.INFO, logger="pipeline"):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.__main__ import plans_of, split_flags
-from pipeline.compose import check_overrides, multirun_jobs, normalize_overrides
+from pipeline.config.compose import check_overrides, multirun_jobs, normalize_overrides
 
 REPO = Path(__file__).resolve().parent.parent
 SKIP_DIRS = {".git", ".venv", "venv", "data", "build", "dist", "__pycache__", ".pytest_cache"}

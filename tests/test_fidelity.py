@@ -16,7 +16,7 @@ from pipeline.__main__ import compose_plain
 from pipeline.report import DEVIATES, REPRODUCED, STUDIES, build_report
 from pipeline.report import fidelity as section
 from pipeline.report.analysis import second_order_term_km
-from pipeline.sweep import expand_study
+from pipeline.studies.sweep import expand_study
 
 ROOT = Path(__file__).resolve().parents[1]
 STIFFNESSES = (1e5, 1e6, 1e7)
@@ -218,3 +218,15 @@ def test_peaks_and_valleys_are_labelled_by_k_across_the_roll_shift(tmp_path):
     assert labels[(30.0, 11.876)] == (4, "peak") and labels[(30.0, 9.6049)] == (5, "valley")
     assert labels[(0.0, 17.8225)] == (3, "valley") and labels[(30.0, 15.434)] == (3, "valley")
     assert section.SWING_TOL == 0.1  # the criterion the tests above are written for
+
+
+def test_the_sections_table1_case_is_table1s_study_file():
+    """The report reads the store only: it knows Table 1's system by its values, which must
+    be those the table1 study composes."""
+    from pipeline.config.compose import compose_plain
+    from pipeline.report.fidelity import TABLE1_CASE
+
+    config = compose_plain("+study=table1")
+    for key, value in TABLE1_CASE.items():
+        section, field = key.split(".")
+        assert float(config[section][field]) == value, key

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..files import FILE_MODE, is_temp, temp_path
-from ..store import storage_errors
+from ..store.journal import storage_errors
 
 __all__ = [
     "ReportFiles",

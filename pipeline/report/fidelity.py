@@ -86,12 +86,23 @@ def _ea_key(ea: float) -> str:
     return f"{ea:.0e}"
 
 
-def _table1_case() -> dict:
-    """Table 1's system and perigee radius, as its study file gives them."""
-    from pipeline.compose import paper_result_config
+#: Table 1's system and perigee radius (conf/system/elliptic_paper.yaml and
+#: conf/orbit/elliptic_paper.yaml; tests/test_fidelity.py checks that they agree): the
+#: report tells the study's Table 1 orbits from its Fig. 5 cases by them, reading the store
+#: only (it never composes a config).
+TABLE1_CASE = {
+    "system.orbiter_mass_kg": 100_000.0,
+    "system.payload_mass_kg": 500.0,
+    "system.tether_mass_kg": 500.0,
+    "system.initial_length_m": 10.0,
+    "system.max_length_km": 100.0,
+    "orbit.perigee_radius_km": 6818.0,
+}
 
-    paper = paper_result_config("table1")
-    return {c: paper[c] for c in CASE_COLUMNS[:6]}
+
+def _table1_case() -> dict:
+    """Table 1's system and perigee radius (:data:`TABLE1_CASE`)."""
+    return dict(TABLE1_CASE)
 
 
 def _runs(data: ReportData) -> pd.DataFrame | None:

@@ -31,15 +31,13 @@ if TYPE_CHECKING:
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case, run_config_of
-from .config import run_id as model_run_id
-from .errors import Interrupted, count, first_line
-from .execute import RUN_MARKER, Task, execute_task
-from .files import is_temp, remove_stale_temps
-from .locks import deferred_signals, exclusive, interruptible
-from .plan import Chunk, RunTable, run_keys
-from .runner import BACKENDS, Progress, backend_options, make_executor
-from .sinks import (
+from ..config.compose import paper_configuration
+from ..config.plan import Chunk, RunTable, run_keys
+from ..config.schema import ConfigError, build_case, run_config_of
+from ..config.schema import run_id as model_run_id
+from ..errors import Interrupted, count, first_line
+from ..files import is_temp, remove_stale_temps
+from ..sinks import (
     FORMAT_FILE,
     SINKS,
     files_are_intact,
@@ -47,7 +45,7 @@ from .sinks import (
     sink_files,
     written_record,
 )
-from .store import (
+from ..store.journal import (
     DoneIndex,
     Journal,
     column_to_numpy,
@@ -58,7 +56,10 @@ from .store import (
     readable,
     text_equals,
 )
-from .sweep import run_table
+from ..store.locks import deferred_signals, exclusive, interruptible
+from ..studies.sweep import run_table
+from .execute import RUN_MARKER, Task, execute_task
+from .runner import BACKENDS, Progress, backend_options, make_executor
 
 log = logging.getLogger("pipeline")
 
@@ -147,6 +148,9 @@ class StudyPlan:
     #: The plan's metrics table, in ``study_dir``: ``metrics.parquet``, the study's, but for the
     #: plans an optimization runs for each batch of trials, which must leave it alone.
     table_name: str = "metrics.parquet"
+    #: Whether ``config`` is the paper's (:func:`pipeline.config.compose.paper_configuration`),
+    #: found when the study is planned and recorded in its table's provenance.
+    paper: dict[str, Any] | None = None
 
     @property
     def trajectories(self) -> bool:
@@ -255,6 +259,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         max_run_s=None if max_run_s is None else float(max_run_s),
         retry_failed=_flag("study.retry_failed", study.get("retry_failed", False)),
         accumulate=_flag("study.accumulate", study.get("accumulate", False)),
+        paper=paper_configuration(cfg),
     )
     plan.swept = plan.runs.swept
     keys = []
@@ -300,6 +305,7 @@ def _table_holds(plan: StudyPlan) -> bool:
     except (OSError, KeyError, ValueError, pa.ArrowException):
         return False
     same_config = stored.get("study_config") == json.loads(json.dumps(plan.config, default=str))
+    same_config &= stored.get("paper_configuration") == plan.paper  # the study file unedited
     if not (same_config and stored.get("plan_sha256") == plan.digest()):
         return False
     try:  # its pages too: a table damaged inside is written again from the journal
@@ -522,7 +528,7 @@ def _chain(first: Task, rest: Iterator[Task]) -> Iterator[Task]:
 
 
 def _write_table(plan: StudyPlan, journal: Journal) -> None:
-    meta = provenance(plan.config)
+    meta = provenance(plan.config, plan.paper)
     record = json.loads(meta[b"tetherlift"])
     keys = plan.keys
     if plan.accumulate:  # every run of this model journaled here, the plan's first
@@ -626,7 +632,7 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     the first swept key, for each combination of the other swept keys. (Read with pyarrow and
     numpy, not pandas, and on columns, not rows: a command that finds its study cached asks
     this too, of a million rows as of thirty.)"""
-    from .report.analysis import local_extrema  # the report's definition of an extremum
+    from ..store.extrema import local_extrema
 
     if not plan.swept:
         return []

@@ -5,10 +5,10 @@ Everything that turns ``KEY=VALUE`` overrides into a composed config lives here:
 (:func:`normalize_overrides`), the check that names a mistyped key with a suggestion
 (:func:`check_overrides`), the jobs of ``--multirun`` (:func:`multirun_jobs`), Hydra's errors
 as one line (:func:`one_line`), what the help lists (:func:`study_descriptions`,
-:func:`config_groups`), and the paper's configuration of a study, against which the report
-tells whether a study's data is the paper's (:func:`paper_result_config`).
+:func:`config_groups`), and whether a study config is the paper's, recorded in its table's
+provenance when the study is planned (:func:`paper_configuration`): the report reads it there.
 
-The run sections' keys come from :data:`pipeline.config.SECTIONS` (the physics dataclasses);
+The run sections' keys come from :data:`pipeline.config.schema.SECTIONS` (the physics dataclasses);
 the other sections' keys from the YAML files of their groups. Nothing here lists keys.
 """
 
@@ -18,16 +18,16 @@ import difflib
 import functools
 import hashlib
 import itertools
+import json
 import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .config import SECTIONS, check_key, flatten
-from .errors import ConfigError
-
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+from ..errors import ConfigError
+from .schema import RANGE_KEYS, SECTIONS, check_key, flatten
+from .sources import CONF_DIR, study_sources_digest
 
 #: Config groups whose option is a choice of type, and the key that names the type.
 CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mode"}
@@ -191,7 +191,7 @@ def save_compositions() -> None:
     """
     import json
 
-    from .files import atomic_write_text
+    from ..files import atomic_write_text
 
     directory = compose_cache_dir()
     pending = dict(_PENDING)
@@ -278,6 +278,7 @@ def config_groups() -> dict[str, list[str]]:
     dirs.sort(key=lambda d: order.index(d.name) if d.name in order else len(order))
     groups = {d.name: sorted(p.stem for p in d.glob("*.yaml")) for d in dirs}
     groups["deployment"] += plugin_schemes()
+    groups["study"] = sorted([*groups.get("study", []), *plugin_study_nodes()])
     return groups
 
 
@@ -322,7 +323,11 @@ def register_plugin_configs(nodes: Mapping[str, Any] | None = None) -> None:
     store = ConfigStore.instance()
     for name, node in nodes.items():
         if _REGISTERED.get(name) != node:
-            store.store(group="deployment", name=name, node=node)
+            group, _, option = name.rpartition("/")
+            if group == "study":  # a study file's node: its keys at the top, as in conf/study/
+                store.store(group="study", name=option, node=node, package="_global_")
+            else:
+                store.store(group="deployment", name=name, node=node)
             _REGISTERED[name] = node
 
 
@@ -336,6 +341,33 @@ def plugin_scheme_nodes() -> dict[str, dict[str, Any]]:
     for name in plugin_schemes():
         fields = field_specs(tl.SCHEMES[name]).items()
         nodes[name] = {"scheme": name, **{k: "???" if f.required else f.default for k, f in fields}}
+    nodes.update({f"study/{name}": node for name, node in plugin_study_nodes().items()})
+    return nodes
+
+
+#: The entry-point group of plug-in study kinds (``pipeline.studies.STUDY_KINDS``).
+STUDY_KIND_GROUP = "tetherlift.study_kinds"
+
+
+@functools.cache
+def plugin_study_nodes() -> dict[str, dict[str, Any]]:
+    """``{study: its config}`` of every plug-in study kind that gives a study of its own
+    (``study_config``: what a ``conf/study/NAME.yaml`` would hold, its keys at the top), so
+    that ``+study=NAME`` runs it. Read from the kinds' entry points, as their registry reads
+    them; a kind that cannot be loaded gives none (its registry says why when it is used)."""
+    from importlib.metadata import entry_points
+
+    files = {p.stem for p in (CONF_DIR / "study").glob("*.yaml")}
+    nodes = {}
+    for ep in entry_points(group=STUDY_KIND_GROUP):
+        if ep.name in files:
+            continue
+        try:
+            node = getattr(ep.load(), "study_config", None)
+        except Exception:  # a plug-in's own bug: told by the registry that loads it
+            continue
+        if isinstance(node, Mapping):
+            nodes[ep.name] = json.loads(json.dumps(node))  # plain data, as a file gives
     return nodes
 
 
@@ -449,7 +481,7 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     - ``study=fig5``: a study is added to the config with ``+study=fig5``;
     - a key the config does not have (``deployment.rate=5``, ``foo=1``, ``+foo=1``, which
       Hydra would accept): for the run sections the message and suggestion are those of
-      :func:`pipeline.config.check_key`, for the others they come from their YAML files;
+      :func:`pipeline.config.schema.check_key`, for the others they come from their YAML files;
     - a field of another type of a run section (``deployment.c_over_n`` with the uniform
       scheme) says which type has it;
     - ``KEY=1,2`` without ``--multirun``.
@@ -537,7 +569,7 @@ def _has_key(tree: Mapping[str, Any], dotted: str) -> bool:
 
 
 def check_key_message(where: str, dotted: str) -> str:
-    """The message of :func:`pipeline.config.check_key` for a run-config key."""
+    """The message of :func:`pipeline.config.schema.check_key` for a run-config key."""
     try:
         check_key(where, dotted)
     except ConfigError as exc:
@@ -625,8 +657,6 @@ def _study_limits() -> tuple[str, ...]:
 
 
 def _flatten_ranges(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    from .sweep import RANGE_KEYS
-
     out: dict[str, Any] = {}
     for key, value in tree.items():
         if isinstance(value, Mapping) and value and set(value) != RANGE_KEYS:
@@ -648,3 +678,34 @@ def paper_result_config(study: str) -> dict[str, Any]:
     """:func:`result_config` of ``+study=STUDY`` as its study file gives it: the paper's
     configuration of a paper study."""
     return dict(_paper_result_items(study))
+
+
+#: A key that one of two configs gives and the other does not.
+ABSENT = "(not set)"
+
+
+def paper_configuration(config: Mapping[str, Any]) -> dict[str, Any] | None:
+    """Whether a composed study config is the paper's, as the table's provenance records it
+    when the study is planned (the report reads it there and never composes): the study's
+    name, the digest of the files its paper configuration is composed from
+    (:func:`pipeline.config.sources.study_sources_digest`) and the ``[key, this config's
+    value, the paper's]`` of each key of :func:`result_config` in which they differ (none:
+    the paper's configuration). None where the study has no paper configuration (no study
+    of that name to compose)."""
+    import json
+
+    name = (config.get("study") or {}).get("name")
+    if not name:
+        return None
+    try:
+        paper = json.loads(json.dumps(paper_result_config(name), default=str))
+    except hydra_errors():
+        return None
+    here = json.loads(json.dumps(result_config(config), default=str))
+    differences = [
+        [k, here.get(k, ABSENT), paper.get(k, ABSENT)]
+        for k in sorted(set(here) | set(paper))
+        if here.get(k, ABSENT) != paper.get(k, ABSENT)
+    ]
+    return {"study": name, "sources_sha256": study_sources_digest(name),
+            "differences": differences}  # fmt: skip

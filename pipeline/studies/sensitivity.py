@@ -32,9 +32,9 @@ import pandas as pd
 
 import tetherlift as tl
 
-from .config import ConfigError, build_case, check_key, set_dotted
+from ..config.plan import CaseColumns
+from ..config.schema import ConfigError, build_case, check_key, set_dotted
 from .dispersion import round_significant
-from .plan import CaseColumns
 
 WHERE = "study.sensitivity"
 SPEC_KEYS = ("n", "seed", "bootstrap", "confidence", "outputs", "parameters")
@@ -149,8 +149,8 @@ def sobol_cases(
     cases: list[Mapping[str, Any]],
     sweep_keys: Iterable[str] = (),
 ) -> CaseColumns:
-    """The hook of :func:`pipeline.sweep.expand_study`: every case of ``study.cases`` (or the
-    base config alone) with the Sobol' samples over it (sampled values override the case's)."""
+    """The hook of :func:`pipeline.studies.sweep.expand_study`: every case of ``study.cases`` (or
+    the base config alone) with the Sobol' samples over it (sampled values override the case's)."""
     checked = validate_spec(spec)
     clash = [k for k in sweep_keys if k in checked["parameters"]]
     if clash:
@@ -363,3 +363,20 @@ def dominance_sentence(metric_label: str, names: list[str], entry: Mapping[str, 
     if interaction > 0.1:
         text += f"; interactions matter (sum ST - sum S1 = {interaction:.2f})"
     return text + "."
+
+
+class SensitivityKind:
+    """``study.sensitivity``: Saltelli samples over each case, analysed into Sobol' indices
+    (:data:`pipeline.studies.STUDY_KINDS`)."""
+
+    name = "sensitivity"
+    report_section = "pipeline.report.sensitivity"
+
+    def validate(self, spec: Any, base: Mapping[str, Any] | None = None) -> Any:
+        return validate_spec(spec)
+
+    def runs_per_case(self, spec: Any) -> int:
+        return runs_per_case(spec)  # refused before a sample is drawn (SALib's is costly)
+
+    def cases(self, spec, base, cases, sweep_keys=()) -> CaseColumns:
+        return sobol_cases(spec, base, cases, sweep_keys=sweep_keys)

@@ -4,9 +4,9 @@
 a range ``{start, stop, step}`` (stop included). The runs are the Cartesian product of the
 leaves, in the order they are written, times ``study.cases`` (a list of dotted-key overrides
 applied case by case), on top of the base run config. ``study.dispersion`` turns each case
-into ``n`` Monte Carlo samples around it (:mod:`pipeline.dispersion`); ``study.sensitivity``
-into Sobol' samples (:mod:`pipeline.sensitivity`); ``study.optimize`` is checked and keeps
-the nominal case, whose trials the optimizer adds (:mod:`pipeline.optimize`).
+into ``n`` Monte Carlo samples around it (:mod:`pipeline.studies.dispersion`); ``study.sensitivity``
+into Sobol' samples (:mod:`pipeline.studies.sensitivity`); ``study.optimize`` is checked and keeps
+the nominal case, whose trials the optimizer adds (:mod:`pipeline.studies.optimize`).
 """
 
 from __future__ import annotations
@@ -16,10 +16,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .config import ConfigError, check_key, run_sections, set_dotted
-from .plan import CaseColumns, RunTable, case_keys
-
-RANGE_KEYS = {"start", "stop", "step"}
+from ..config.plan import CaseColumns, RunTable, case_keys
+from ..config.schema import RANGE_KEYS, ConfigError, check_key, run_sections, set_dotted
+from . import kinds_of
 
 
 class Range(Sequence):
@@ -46,30 +45,6 @@ class Range(Sequence):
 
     def __repr__(self) -> str:
         return f"Range(start={self.start!r}, step={self.step!r}, count={self.count})"
-
-
-def _sobol_cases():
-    from .sensitivity import sobol_cases
-
-    return sobol_cases
-
-
-def _optimizer_cases():
-    from .optimize_spec import planned_cases
-
-    return planned_cases
-
-
-def _sobol_runs_per_case(spec: Mapping[str, Any]) -> int:
-    from .sensitivity import runs_per_case
-
-    return runs_per_case(spec)
-
-
-#: ``study.<key>`` -> the hook that turns the cases into the study's runs (imported on use).
-STUDY_SAMPLERS = {"sensitivity": _sobol_cases, "optimize": _optimizer_cases}
-#: ``study.<key>`` -> its runs per case, counted before any sample is drawn.
-SAMPLER_SIZES = {"sensitivity": _sobol_runs_per_case}
 
 
 def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
@@ -120,7 +95,7 @@ def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, Sequence[Any]]:
 
 
 def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
-    """The runs of a composed study config, lazily (:class:`pipeline.plan.RunTable`).
+    """The runs of a composed study config, lazily (:class:`pipeline.config.plan.RunTable`).
 
     The runs are counted before any is built: more than ``max_runs`` is refused with one line.
     """
@@ -139,19 +114,14 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
                     "study.cases or in study.sweep, not both)"
                 )
     count = len(cases) * math.prod(len(v) for v in axes.values())
-    if study.get("dispersion") is not None:  # Monte Carlo samples around each case
-        from .dispersion import dispersed_cases, validate_spec
-
-        count *= validate_spec(study["dispersion"])[0]
-        _refuse_beyond(count, max_runs, "study.dispersion.n")
-        cases = dispersed_cases(study["dispersion"], base, cases, sweep_keys=axes)
-    for key, hook in STUDY_SAMPLERS.items():  # design studies (docs/design-studies.md)
-        if study.get(key) is not None:
-            if key in SAMPLER_SIZES:  # refused before a sample is drawn (SALib: 63 s, 1.5 GB)
-                size = SAMPLER_SIZES[key](study[key])
-                _refuse_beyond(count * size, max_runs, f"study.{key}.n")
-            cases = hook()(study[key], base, cases, sweep_keys=axes)
-            count = len(cases) * math.prod(len(v) for v in axes.values())
+    for kind in kinds_of(study):  # the study kinds it uses (pipeline.studies.STUDY_KINDS)
+        spec = study[kind.name]
+        size = kind.runs_per_case(spec)
+        if size is not None:  # refused before a sample is drawn
+            count *= size
+            _refuse_beyond(count, max_runs, f"study.{kind.name}.n")
+        cases = kind.cases(spec, base, cases, sweep_keys=axes)
+        count = len(cases) * math.prod(len(v) for v in axes.values())
     _refuse_beyond(count, max_runs)
     swept = [*axes, *(k for k in case_keys(cases) if k not in axes)]
     if not isinstance(cases, CaseColumns):
@@ -168,7 +138,7 @@ def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
     They are the run table's swept keys (:attr:`RunTable.swept`: the sweep axes, then the
     keys the cases set, given in ``study.cases`` or drawn by a sampler), but for a key some
     case leaves to the base config and a dispersed key drawn around its nominal value
-    (:func:`pipeline.dispersion.uses_nominal`), for which the base value is the nominal;
+    (:func:`pipeline.studies.dispersion.uses_nominal`), for which the base value is the nominal;
     and, for an optimization, whose trials are not in its table, each design's parameters
     and, where every design gives its own, the ``deployment`` section (its key alone).
     """
@@ -212,11 +182,11 @@ def unused_sections(table: RunTable) -> dict[str, str]:
     """The run sections no run of the study uses, each with why (``{"deployment":
     "release.mode=prescribed"}``): a study whose every run is released at a prescribed
     state integrates nothing, and so uses no deployment, initial state or integrator
-    (:data:`pipeline.config.SIMULATION_ONLY`): a value given to one of their keys would be
+    (:data:`pipeline.config.schema.SIMULATION_ONLY`): a value given to one of their keys would be
     ignored. A study whose release mode is swept or set by its cases uses them."""
     import tetherlift as tl
 
-    from .config import SIMULATION_ONLY
+    from ..config.schema import SIMULATION_ONLY
 
     mode = (table.base.get("release") or {}).get("mode")
     release = tl.RELEASES.get(mode) if isinstance(mode, str) else None
