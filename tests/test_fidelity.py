@@ -70,7 +70,7 @@ def test_a_small_study_end_to_end(cli, tmp_path):
     assert "study fidelity: 2 runs (2 computed, 0 cached), 2 released" in done.stderr
     reports = tmp_path / "reports"
     index = (reports / "index.md").read_text()
-    assert "## fidelity" in index and "![Fidelity](fidelity.png)" in index
+    assert "## Fidelity: an elastic tether" in index and "![Fidelity](fidelity.png)" in index
     assert (reports / "fidelity.png").stat().st_size > 10_000
     claims = {c["id"]: c for c in json.loads((reports / "claims.json").read_text())}
     rule = claims["fidelity.rule_7_plus_4delta.EA=1e+06"]
