@@ -1,7 +1,7 @@
 # Runs as tasks on a Dask cluster (pip install 'dask[distributed]'): select with runner=dask.
 # Results return to this process, which writes the journal and Parquet under paths.data;
 # trajectory files are written by the workers there too (shared file system), unless
-# ship_trajectories=true or outputs.trajectories=false. See pipeline/dask_backend.py.
+# ship_trajectories=true or outputs.trajectories=false. See pipeline/execution/dask_backend.py.
 backend: dask
 workers: null              # local cluster: worker processes (null = CPU count); with address: wait for this many (null = 1)
 batch_size: null           # runs per task; null = chosen from the sweep size and the worker count

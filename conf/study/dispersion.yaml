@@ -9,7 +9,7 @@
 #      study.dispersion.distributions.initial.roll_deg.std=5; another shape: first
 #      '~study.dispersion.distributions.initial.roll_deg', then
 #      '+study.dispersion.distributions.initial.roll_deg={dist: uniform, low: -3, high: 3}')
-# Samples are seeded per key (pipeline/dispersion.py): a larger n keeps the first n runs cached.
+# Samples are seeded per key (pipeline/studies/dispersion.py): a larger n keeps the first n runs cached.
 defaults:
   - override /deployment: uniform
 deployment:
