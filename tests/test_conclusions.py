@@ -255,3 +255,28 @@ def test_indices_need_two_complete_groups_and_an_output_that_varies():
     assert "ST" not in analyze(SOBOL, one)["outputs"]["apogee_gain_km"]
     flat = analyze(SOBOL, _sobol_frame(lambda x: np.full(len(x), 5.0)))
     assert "ST" not in flat["outputs"]["apogee_gain_km"]
+
+
+def test_every_violated_bound_adds_to_the_excess():
+    rows = _rows([tl.RELEASED], [1.0], [5.0], [120.0])
+    both = {"tension_max_N": (-math.inf, 100.0), "apogee_gain_km": (10.0, math.inf)}
+    assert _bounds_excess(rows, both) == pytest.approx(0.2 + 0.5, rel=1e-12)
+
+
+def test_a_robust_trial_with_a_finite_percentile_is_feasible_despite_a_lost_run():
+    gains = np.arange(1.0, 11.0)  # the 10 km run lost: the median of -inf, 1..9 is 4.5
+    rows = _rows([tl.RELEASED] * 9 + ["no_release"], [1.0] * 10, gains, [0.0] * 10)
+    assert outcome({**SPEC, "percentile": 50.0}, rows, "robust") == pytest.approx((4.5, 0.0))
+
+
+def test_the_headline_names_three_followers_and_every_negligible_parameter():
+    names = ["a", "b", "c", "d", "e", "f", "g"]
+    st = [0.8, 0.3, 0.2, 0.1, 0.06, 0.001, 0.002]
+    assert dominance_sentence("m", names, {"ST": st, "S1": st}) == (
+        "m: **a** dominates (ST = 0.80, S1 = 0.80); then b (ST = 0.30), c (ST = 0.20), "
+        "d (ST = 0.10); negligible (ST < 0.01): g, f."
+    )
+
+
+def test_the_spread_of_two_values_is_their_sample_deviation():
+    assert _stats(pd.Series([1.0, 3.0]))["std"] == pytest.approx(math.sqrt(2.0), rel=1e-12)
