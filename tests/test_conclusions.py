@@ -17,11 +17,11 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.optimize import _best, _bounds_excess, _params_of, lost, outcome, robust_value
 from pipeline.report.data import ReportData
 from pipeline.report.dispersion import _outcomes, _stats, wilson_interval
 from pipeline.report.elliptic import summarize as elliptic_summary
-from pipeline.sensitivity import analyze, dominance_sentence, sample_matrix
+from pipeline.studies.optimize import _best, _bounds_excess, _params_of, lost, outcome, robust_value
+from pipeline.studies.sensitivity import analyze, dominance_sentence, sample_matrix
 
 # --- the optimizer ------------------------------------------------------------------------
 

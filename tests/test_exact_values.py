@@ -16,8 +16,8 @@ import pytest
 
 import tetherlift as tl
 from pipeline.files import is_temp
-from pipeline.report.analysis import local_extrema, parabola_vertex
-from pipeline.store import write_table
+from pipeline.store.extrema import local_extrema, parabola_vertex
+from pipeline.store.journal import write_table
 from tetherlift.closed_form import eq26_apogee_radius_km
 from tetherlift.rate_profile import monotone_slopes
 
