@@ -690,6 +690,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     data_override = [a for a in args_in if a.startswith("paths.data=")]
     args_in = [a for a in args_in if not a.startswith("paths.data=")]
     args = _parser().parse_args(args_in)
+    problem = _port_problem(args.port, args.data_port)
+    if problem:  # found before anything is read or recomputed
+        print(f"error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     data_dir = args.data_dir or (
         Path(data_override[-1].partition("=")[2]) if data_override else Path("data")
     )
@@ -715,6 +719,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.web or not has_display():
         return serve_web(path, WebPorts.choose(args.host, args.port, args.data_port))
     return open_native(path)
+
+
+def _port_problem(port: int, data_port: int | None) -> str | None:
+    """What is wrong with the web viewer's ports as given, or None."""
+    for flag, value in (("--port", port), ("--data-port", data_port)):
+        if value is not None and not 0 <= value <= 65535:
+            return f"{flag} must be a port from 0 to 65535 (0: a free one), got {value}"
+    if port == 65535 and data_port is None:
+        return "--port 65535 leaves no port after it for the data: give --data-port too"
+    return None
 
 
 def _file_error(exc: OSError | ValueError) -> str:

@@ -145,3 +145,68 @@ def test_reproduce_leaves_no_study_report_describing_replaced_tables(tmp_path, c
     assert not (foreign / "reports").exists()
     _refresh_study_report(data, elsewhere)
     assert is_current(data, data / "reports", ["table1"])
+
+
+# --- input beyond what a number, a sweep, a port or a path can be ---------------------------
+
+
+def test_a_number_beyond_a_float_is_one_line():
+    import tetherlift as tl
+
+    with pytest.raises(ValueError, match="must be finite, got a number of 311 digits"):
+        tl.Uniform(10**310)  # Hydra reads it; the schema refuses it
+    with pytest.raises(ConfigError) as raised:  # Hydra's parser cannot read it at all
+        check_overrides(["+study=single", f"deployment.rate_mps=1{'0' * 5000}"])
+    assert "deployment.rate_mps=1000" in str(raised.value) and len(str(raised.value)) < 400
+
+
+@pytest.mark.parametrize("override", ["~deployment", "~deployment.rate_mps", "~system"])
+def test_a_run_section_cannot_be_removed(override):
+    with pytest.raises(ConfigError, match="every run needs"):
+        check_overrides(["+study=single", override])
+
+
+@pytest.mark.parametrize(
+    ("axis", "message"),
+    [
+        ({"deployment.rate_mps": {"start": 5, "stop": 10, "step": 1e-300}}, "a larger step"),
+        ({"deployment.rate_mps": [[12]]}, "each value is a number"),
+        ({"deployment.rate_mps": [12, {"a": 1}]}, "each value is a number"),
+    ],
+)
+def test_a_sweep_axis_that_cannot_be_is_one_line(axis, message):
+    from pipeline.studies.sweep import sweep_axes
+
+    with pytest.raises(ConfigError, match=message):
+        sweep_axes(axis)
+
+
+def test_a_worker_count_no_machine_has_is_refused():
+    from pipeline.execution.study import MAX_WORKERS, _count
+
+    assert _count("runner.workers", MAX_WORKERS, MAX_WORKERS) == MAX_WORKERS
+    with pytest.raises(ConfigError, match="at most"):
+        _count("runner.workers", 10**30, MAX_WORKERS)
+
+
+def test_a_path_with_a_name_too_long_is_refused(tmp_path):
+    from pipeline.execution.study import check_path
+
+    with pytest.raises(ConfigError, match="longer than a file system allows"):
+        check_path("data", str(tmp_path / ("a" * 300)))
+    assert check_path("data", str(tmp_path / ("a" * 255))) == tmp_path / ("a" * 255)
+
+
+@pytest.mark.parametrize(
+    ("port", "data_port", "wrong"),
+    [(70000, None, "--port"), (-1, None, "--port"), (9090, 70000, "--data-port"),
+     (65535, None, "--data-port too"), (9090, None, None), (0, None, None),
+     (65535, 9000, None)],
+)  # fmt: skip
+def test_the_web_viewers_ports_are_checked_first(port, data_port, wrong):
+    from pipeline.replay import _port_problem
+
+    problem = _port_problem(port, data_port)
+    assert (problem is None) == (wrong is None)
+    if wrong:
+        assert wrong in problem

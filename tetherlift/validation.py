@@ -120,14 +120,23 @@ def convert(where: str, spec: Spec, value: Any) -> Any:
     if isinstance(value, bool) or not isinstance(value, _NUMBER_TYPES):
         kind_text = "an integer" if kind is int else "a number"
         raise ValueError(f"{where} must be {kind_text}, got {value!r}")
+    try:  # an integer beyond a float's range (10**400) is not finite either
+        as_float = float(value)
+    except OverflowError:
+        as_float = math.inf
     if kind is int:
-        if not math.isfinite(float(value)) or value != int(value):
-            raise ValueError(f"{where} must be an integer, got {value!r}")
+        if not math.isfinite(as_float) or value != int(value):
+            raise ValueError(f"{where} must be a finite integer, got {_short(value)}")
         return _bounded(where, spec, int(value))
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{where} must be finite, got {value!r}")
-    return _bounded(where, spec, value + 0.0)
+    if not math.isfinite(as_float):
+        raise ValueError(f"{where} must be finite, got {_short(value)}")
+    return _bounded(where, spec, as_float + 0.0)
+
+
+def _short(value: object) -> str:
+    """``value`` as a message shows it: a number of hundreds of digits, by its size."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"a number of {len(text)} digits"
 
 
 def _bounded(where: str, spec: Spec, value: float | int) -> float | int:

@@ -23,89 +23,90 @@ defaults:
 study:
   name: fidelity
   sweep: {}
-  cases:   # runs given case by case (not a product); the rigid run first, then EA = 1e5, 1e6, 1e7
+  cases:   # runs given case by case (not a product); the rigid run first (its engine named, so that
+           # integrator=... given outside is refused, not applied to the baselines), then EA = 1e5, 1e6, 1e7
     # k = 3 valley, roll 0 deg
-    - {deployment.rate_mps: 17.8225, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 17.8225, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 17.8225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 17.8225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 17.8225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 4 peak, roll 0 deg
-    - {deployment.rate_mps: 13.3033, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 13.3033, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 13.3033, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 13.3033, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 13.3033, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 5 valley, roll 0 deg
-    - {deployment.rate_mps: 10.5225, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 10.5225, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 10.5225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 10.5225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 10.5225, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 6 peak, roll 0 deg
-    - {deployment.rate_mps: 8.8077, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 8.8077, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 8.8077, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 8.8077, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 8.8077, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 7 valley, roll 0 deg
-    - {deployment.rate_mps: 7.5076, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 7.5076, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 7.5076, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 7.5076, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 7.5076, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 8 peak, roll 0 deg
-    - {deployment.rate_mps: 6.6051, initial.roll_deg: 0.0}
+    - {deployment.rate_mps: 6.6051, initial.roll_deg: 0.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 6.6051, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 6.6051, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 6.6051, initial.roll_deg: 0.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 3 valley, roll 30 deg
-    - {deployment.rate_mps: 15.434, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 15.434, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 15.434, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 15.434, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 15.434, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 4 peak, roll 30 deg
-    - {deployment.rate_mps: 11.876, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 11.876, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 11.876, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 11.876, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 11.876, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 5 valley, roll 30 deg
-    - {deployment.rate_mps: 9.6049, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 9.6049, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 9.6049, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 9.6049, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 9.6049, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 6 peak, roll 30 deg
-    - {deployment.rate_mps: 8.1489, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 8.1489, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 8.1489, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 8.1489, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 8.1489, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 7 valley, roll 30 deg
-    - {deployment.rate_mps: 7.0122, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 7.0122, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 7.0122, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 7.0122, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 7.0122, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # k = 8 peak, roll 30 deg
-    - {deployment.rate_mps: 6.2506, initial.roll_deg: 30.0}
+    - {deployment.rate_mps: 6.2506, initial.roll_deg: 30.0, integrator.engine: heyoka_batch}
     - {deployment.rate_mps: 6.2506, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {deployment.rate_mps: 6.2506, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {deployment.rate_mps: 6.2506, initial.roll_deg: 30.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # Table 1's orbit e = 0
-    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.0, deployment.rate_mps: 10.0}
+    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.0, deployment.rate_mps: 10.0, integrator.engine: heyoka_batch}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.0, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.0, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.0, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # Table 1's orbit e = 0.01
-    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.01, deployment.rate_mps: 10.0}
+    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.01, deployment.rate_mps: 10.0, integrator.engine: heyoka_batch}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.01, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.01, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.01, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # Table 1's orbit e = 0.05
-    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.05, deployment.rate_mps: 10.0}
+    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.05, deployment.rate_mps: 10.0, integrator.engine: heyoka_batch}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.05, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.05, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.05, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # Table 1's orbit e = 0.1
-    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.1, deployment.rate_mps: 10.0}
+    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.1, deployment.rate_mps: 10.0, integrator.engine: heyoka_batch}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.1, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.1, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.1, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}
     # Table 1's orbit e = 0.5
-    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.5, deployment.rate_mps: 10.0}
+    - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.5, deployment.rate_mps: 10.0, integrator.engine: heyoka_batch}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.5, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+5}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.5, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+6}
     - {system.orbiter_mass_kg: 100000.0, system.payload_mass_kg: 500.0, orbit.perigee_radius_km: 6818.0, orbit.eccentricity: 0.5, deployment.rate_mps: 10.0, integrator.engine: flexible, integrator.beads: 8, integrator.tol: 1.0e-10, integrator.EA_N: 1.0e+7}

@@ -498,10 +498,15 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
     try:  # deployment.scheme=NAME selects a group option, as normalize_overrides makes it
         normalized = [_quote_home(_choice_override(o)) for o in overrides]
         parsed = OverridesParser.create().parse_overrides(normalized)
-    except hydra_errors() as exc:
+    except (*hydra_errors(), ValueError) as exc:  # ValueError: an integer of 4,300+ digits
         raise ConfigError(_grammar_error(overrides, normalized, exc)) from None
     groups = config_groups()
     for o in parsed:
+        if o.is_delete() and o.key_or_group.split(".")[0] in SECTIONS:
+            raise ConfigError(
+                f"{o.input_line}: every run needs its {o.key_or_group} (a run section and its "
+                "keys cannot be removed); give it a value instead"
+            )
         if o.key_or_group == "study" and not (o.is_add() or o.is_force_add() or o.is_delete()):
             raise ConfigError(
                 f"{o.input_line}: use +{o.input_line} (a study is added to the config with '+')"
@@ -548,8 +553,11 @@ def _grammar_error(overrides: list[str], normalized: list[str], exc: BaseExcepti
     for raw, override in zip(overrides, normalized, strict=True):
         try:
             parser.parse_overrides([override])
-        except hydra_errors() as one:
-            return f"{raw}: not an override Hydra can read ({one_line(one)})"
+        except (*hydra_errors(), ValueError) as one:
+            shown = raw if len(raw) <= 80 else f"{raw[:60]}... ({len(raw):,} characters)"
+            reason = one_line(one)
+            reason = reason if len(reason) <= 200 else f"{reason[:200]}..."
+            return f"{shown}: not an override Hydra can read ({reason})"
     return one_line(exc)
 
 

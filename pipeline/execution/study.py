@@ -175,10 +175,26 @@ def _flag(where: str, value: Any) -> bool:
     return value
 
 
-def _count(where: str, value: Any) -> int:
+#: The most worker processes a command starts: a number beyond it is a slip (an operating
+#: system gives a process a few thousand at most), not a machine.
+MAX_WORKERS = 10_000
+
+
+def _count(where: str, value: Any, most: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(f"{where} must be a positive integer, got {value!r}")
+        raise ConfigError(f"{where} must be a positive integer, got {_shown(value)}")
+    if most is not None and value > most:
+        raise ConfigError(f"{where} must be at most {most:,}, got {_shown(value)}")
     return value
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"a number of {len(text)} digits"
+
+
+#: The longest name of a file or directory (Linux, macOS: 255 bytes).
+NAME_MAX = 255
 
 
 def check_path(key: str, value: Any) -> Path:
@@ -188,6 +204,12 @@ def check_path(key: str, value: Any) -> Path:
     if not isinstance(value, str) or not value:
         raise ConfigError(f"paths.{key} must be a path, got {value!r}")
     path = Path(value).expanduser()
+    long = [part for part in path.parts if len(os.fsencode(part)) > NAME_MAX]
+    if long:
+        raise ConfigError(
+            f"paths.{key}: a name in it is longer than a file system allows ({NAME_MAX} bytes): "
+            f"{long[0][:40]}..."
+        )
     probe = path
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent  # the nearest existing ancestor
@@ -223,7 +245,7 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
             raise ConfigError(f"outputs.sinks: {SINKS.unknown(sink)}")
     workers = runner.get("workers")
     if workers is not None:
-        _count("runner.workers", workers)
+        _count("runner.workers", workers, MAX_WORKERS)
     batch = runner.get("batch_size")
     if batch is not None:
         _count("runner.batch_size", batch)

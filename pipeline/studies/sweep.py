@@ -47,6 +47,10 @@ class Range(Sequence):
         return f"Range(start={self.start!r}, step={self.step!r}, count={self.count})"
 
 
+#: More values than one axis of a sweep can have (a step of 1e-300 is a slip).
+MAX_AXIS_VALUES = 1e12
+
+
 def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
     """``{start, stop, step}`` -> values, stop included (to a tolerance of 1e-9 steps)."""
     if set(spec) != RANGE_KEYS:
@@ -60,7 +64,12 @@ def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
         raise ConfigError(f"{key}.step must be > 0, got {spec['step']!r}")
     if stop < start:
         raise ConfigError(f"{key}.stop must be >= start, got start={start!r} stop={stop!r}")
-    return Range(start, step, math.floor((stop - start) / step + 1e-9) + 1)
+    count = (stop - start) / step + 1e-9
+    if count >= MAX_AXIS_VALUES:  # the run count is refused later; its arithmetic must not fail
+        raise ConfigError(
+            f"{key} gives {count:.3g} values, more than any study runs: a larger step"
+        )
+    return Range(start, step, math.floor(count) + 1)
 
 
 def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -83,6 +92,12 @@ def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, Sequence[Any]]:
             values = expand_range(f"study.sweep.{dotted}", spec)
         elif isinstance(spec, list | tuple):
             values = list(spec)
+            for value in values:
+                if isinstance(value, Mapping | list | tuple):
+                    raise ConfigError(
+                        f"study.sweep.{dotted}: each value is a number, a string or a boolean; "
+                        f"got {value!r}"
+                    )
         else:
             raise ConfigError(
                 f"study.sweep.{dotted} must be a list or a range {{start, stop, step}}, "
