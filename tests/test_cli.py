@@ -208,8 +208,9 @@ def test_help_lists_commands_studies_groups_and_an_example(cli, tmp_path, args):
     assert out.returncode == 0, out.stderr
     for command in ("+study=NAME", "report", "reproduce", "replay", "bench"):
         assert command in out.stdout
+    flowing = " ".join(out.stdout.split())  # a long description is wrapped over lines
     for study, description in study_descriptions().items():
-        assert description and f"{study}  " in out.stdout and description in out.stdout
+        assert description and f"{study}  " in out.stdout and description in flowing
     for group in ("system", "orbit", "deployment", "integrator", "runner", "outputs", "paths"):
         assert f"\n  {group} " in out.stdout
     assert "python -m pipeline +study=single deployment.rate_mps=15" in out.stdout

@@ -229,9 +229,11 @@ def run(
 
 #: Bookkeeping whose bytes differ from run to run by design: the lock holder's pid, the journal's
 #: part names, SQLite's files (the trials are compared through trials.parquet), the report's
-#: manifest (it names its data directory, each case's own; tests/report checks what it says).
+#: manifest (it names its data directory, each case's own; tests/report checks what it says),
+#: the optimizer's scratch table of a batch (written over by the next batch or command).
 VOLATILE = re.compile(
-    r"(^|/)(\.lock|\.journal(/.*)?|optuna\.db(-wal|-shm|-journal)?|\.manifest\.json)$"
+    r"(^|/)(\.lock|\.journal(/.*)?|optuna\.db(-wal|-shm|-journal)?|\.manifest\.json"
+    r"|\.batch-metrics\.parquet)$"
 )
 TABLES = ("metrics.parquet", "trials.parquet")
 
@@ -316,7 +318,7 @@ def snapshot(root: Path) -> Snapshot:
             except Exception as exc:  # a damaged table is a difference, not a crash here
                 files[name] = f"unreadable: {type(exc).__name__}"
             continue
-        if path.name == "best.json":
+        if path.name in ("best.json", "optimize_summary.json"):  # the report's, the same
             files[name] = _best_digest(path)
             continue
         if path.name == ".written_by":  # it must vouch for the files beside it, as they are
@@ -532,12 +534,16 @@ def check_ending(outcome: Outcome, scenario: Scenario, injected: str | None) -> 
     return problems
 
 
-STUDY_LINE = re.compile(r"^study \S+: \d+ runs \((\d+) computed", re.MULTILINE)
+STUDY_LINE = re.compile(r"^study \S+: \d+ runs? \((\d+) computed", re.MULTILINE)
+#: The optimizer's own line: its batches' computations together (their lines are not shown).
+OPTIMIZER_LINE = re.compile(r"^study \S+: \d+ trials, \d+ distinct runs, (\d+) run computations",
+                            re.MULTILINE)  # fmt: skip
 
 
 def computed(stderr: str) -> int:
-    """The runs a command computed (its plans' lines, summed)."""
-    return sum(int(n) for n in STUDY_LINE.findall(stderr))
+    """The runs a command computed (its plans' lines, and the optimizer's, summed)."""
+    lines = STUDY_LINE.findall(stderr) + OPTIMIZER_LINE.findall(stderr)
+    return sum(int(n) for n in lines)
 
 
 def journaled(directory: Path) -> int:
