@@ -160,7 +160,7 @@ def test_a_number_beyond_a_float_is_one_line():
     assert "deployment.rate_mps=1000" in str(raised.value) and len(str(raised.value)) < 400
 
 
-@pytest.mark.parametrize("override", ["~deployment", "~deployment.rate_mps", "~system"])
+@pytest.mark.parametrize("override", ["~deployment", "~system", "~release"])
 def test_a_run_section_cannot_be_removed(override):
     with pytest.raises(ConfigError, match="every run needs"):
         check_overrides(["+study=single", override])

@@ -502,10 +502,10 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[str]:
         raise ConfigError(_grammar_error(overrides, normalized, exc)) from None
     groups = config_groups()
     for o in parsed:
-        if o.is_delete() and o.key_or_group.split(".")[0] in SECTIONS:
+        if o.is_delete() and o.key_or_group in SECTIONS:  # a key of one may go (its default)
             raise ConfigError(
-                f"{o.input_line}: every run needs its {o.key_or_group} (a run section and its "
-                "keys cannot be removed); give it a value instead"
+                f"{o.input_line}: every run needs its {o.key_or_group} section (it cannot be "
+                "removed); select another option or set its keys instead"
             )
         if o.key_or_group == "study" and not (o.is_add() or o.is_force_add() or o.is_delete()):
             raise ConfigError(

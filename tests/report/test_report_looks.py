@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from matplotlib.colors import same_color, to_rgba
 
-from pipeline.report import MODULES
 from pipeline.report._io import ReportFiles
 from pipeline.report.data import ReportData
+from pipeline.report.sections import sections
 from pipeline.report.style import LOOKS
 
 #: Words that name how a line or a mark is drawn: any of them in a figure's text must be
@@ -72,13 +72,13 @@ def _figure(data: ReportData, study: str, tmp_path: Path, stamp: str = ""):
     with ReportFiles.staging(tmp_path / study) as out:
         (tmp_path / study).mkdir(exist_ok=True)
         out.stamps[study] = stamp
-        MODULES[study].render(data, out)
+        sections()[study].render(data, out)
         return out.figures[study]
 
 
 def figure_text(fig, study: str) -> str:
     """What a reader reads beside the drawn artists: the caption and the key, the titles."""
-    module = MODULES[study]
+    module = sections()[study]
     parts = [getattr(module, "CAPTION", ""), getattr(module, "KEY", "")]
     parts += [ax.get_title() for ax in fig.axes]
     if fig._suptitle is not None:
