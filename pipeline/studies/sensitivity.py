@@ -33,23 +33,12 @@ import pandas as pd
 import tetherlift as tl
 
 from ..config.plan import CaseColumns
-from ..config.schema import ConfigError, build_case, check_key, set_dotted
+from ..config.schema import ConfigError, build_case, check_key, flatten, set_dotted
 from .dispersion import round_significant
 
 WHERE = "study.sensitivity"
 SPEC_KEYS = ("n", "seed", "bootstrap", "confidence", "outputs", "parameters")
 DEFAULTS = {"bootstrap": 1000, "confidence": 0.95}
-
-
-def _leaves(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        dotted = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(_leaves(value, dotted + "."))
-        else:
-            out[dotted] = value
-    return out
 
 
 def _number(where: str, value: Any) -> float:
@@ -66,7 +55,7 @@ def parameter_bounds(
     if not isinstance(given, Mapping) or not given:
         raise ConfigError(f"{where} must be a non-empty mapping of keys to [low, high]")
     out = {}
-    for dotted, bounds in _leaves(given).items():
+    for dotted, bounds in flatten(given).items():
         here = f"{where}.{dotted}"
         if check_key(here, dotted).kind not in (float, int):
             raise ConfigError(f"{here}: {dotted} is not a number")
