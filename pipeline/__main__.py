@@ -461,7 +461,7 @@ def shared_workers(plans: list[Any]) -> AbstractContextManager:
     """Where ``plans`` run: with several, one pool of workers for them all
     (:func:`pipeline.execution.runner.kept_executors`: ``+study=all`` starts its workers once, not
     once a study), closed before the report. A single study closes its own as before: idle
-    workers keep the memory of a big sweep (350 MB after a million runs)."""
+    workers keep the memory of a big sweep."""
     from .execution.runner import kept_executors
 
     return kept_executors() if len(plans) > 1 else nullcontext()

@@ -50,7 +50,7 @@ class TreeSampler:
     """Samples the resident memory of a process and all its descendants (Linux ``/proc``), and
     the CPU time each of them has used itself (the largest seen: what a process does in its
     last ``every_s`` is not seen; a slope between two commands cancels it, and the pool's
-    workers are idle by then). A sample costs about 2 ms of CPU."""
+    workers are idle by then). A sample is cheap: a few small reads of ``/proc``."""
 
     def __init__(self, pid: int, every_s: float = 0.2) -> None:
         self.pid, self.every_s = pid, every_s

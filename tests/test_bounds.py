@@ -1,16 +1,15 @@
-"""Bounded by design, and the bounds physics implies (issue 28, instances 6 and 9).
+"""Bounded by design, and the bounds physics implies and what a run may cost.
 
 - a deployment that would not end in bounded time is refused before anything runs: one
   line naming the key, with the smallest accepted value, exit 2, nothing written; a run at
   that value completes;
-- a run's memory does not grow with its length: a run of 50,000 steps (the batched engine
-  used to hold 16 kB a step: 0.8 GB, and the reported run grew until the OOM killer) stays
-  within a bound, measured as the peak RSS of a subprocess; its tension does not depend on
-  when the record of its steps was folded, on the runs beside it, nor (beyond round-off) on
-  the chunking;
+- a run's memory does not grow with its length: a run of 50,000 steps (a record of a step is
+  kilobytes: kept whole, a long run's grows until the OOM killer acts) stays within a bound,
+  measured as the peak RSS of a subprocess; its tension does not depend on when the record of its
+  steps was folded, on the runs beside it, nor (beyond round-off) on the chunking;
 - every numeric field of every run-config type, at the extremes of the doubles, is either
   refused (one line naming the key) or runs to an outcome: no traceback, no runaway;
-- a perigee below the Earth's surface (instance 6) and the other inputs whose meaning is
+- a perigee below the Earth's surface and the other inputs whose meaning is
   lost are refused; a released payload whose new perigee is below the surface is an
   outcome, recorded as such (``reentry``, ``perigee_radius_after_km``), not a success.
 """
@@ -44,7 +43,7 @@ def lines(text: str) -> list[str]:
 # ------------------------------------------------------------------- refused up front
 @pytest.mark.parametrize("rate", ["1e-5", "1e-300"])
 def test_a_deployment_that_would_not_end_is_refused_with_the_smallest_rate(tmp_path, cli, rate):
-    """Instance 9: accepted, the worker grew 130-170 MB/s until the OOM killer acted."""
+    """Accepted, the worker would grow until the OOM killer acts."""
     out = cli("+study=single", f"deployment.rate_mps={rate}", "outputs.trajectories=false",
               "paths.data=d", "paths.reports=r", cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2, out.stderr
@@ -74,7 +73,7 @@ def test_a_run_at_the_smallest_accepted_rate_completes_in_bounded_memory(tmp_pat
     assert out.returncode == 0, out.stderr
     status, peak_mb = out.stdout.split("peak")[-1].split()
     assert status == "0" and "released" in out.stdout
-    assert int(peak_mb) < 1000  # the reported run had reached 9,300 MB after 72 s
+    assert int(peak_mb) < 1000  # unbounded, such a run grows by tens of MB a second
 
 
 def test_a_sweep_reaching_beyond_the_bound_is_refused_before_it_starts():
@@ -100,7 +99,7 @@ print(result.status, result.rhs_evaluations, int(peak.split()[1]) // 1024, resul
 def test_a_run_of_fifty_thousand_steps_stays_in_bounded_memory():
     """Deployment at 1 mm/s (the engines accept what the pipeline refuses): 51,000 steps of
     the batched engine. The record of the steps is folded as it goes; the address space is
-    limited to 1.5 GB, which the record alone used to exceed (16 kB a step). (The scalar
+    limited to 1.5 GB, which the record alone would exceed if it were kept whole. (The scalar
     engine's fold: test_the_scalar_and_batched_engines_agree_on_a_long_run.)"""
     engine = "heyoka_batch"
     limit = "import resource; resource.setrlimit(resource.RLIMIT_AS, (3 << 29, -1))\n"
@@ -201,7 +200,7 @@ def test_every_numeric_field_at_its_extremes_is_refused_or_runs():
 # ----------------------------------------------------------------------- physics bounds
 REFUSED = [
     (["orbit.perigee_radius_km=6000"], "orbit.perigee_radius_km=6000.0 is below the Earth's "
-     "surface", "6378.137 km (tetherlift.params.EARTH_EQUATORIAL_RADIUS_KM)"),  # instance 6
+     "surface", "6378.137 km (tetherlift.params.EARTH_EQUATORIAL_RADIUS_KM)"),
     (["orbit.eccentricity=0.999999"], "beyond the Earth's Hill sphere",
      "the largest accepted orbit.eccentricity is 0.99"),
     (["system.max_length_km=2000"], "system.max_length_km=2000.0 is longer than the orbit's "
@@ -232,7 +231,7 @@ def test_inputs_whose_physical_meaning_is_lost_are_refused(overrides, start, end
 
 
 def test_a_perigee_below_the_surface_is_one_line_and_exit_2(tmp_path, cli):
-    """Instance 6: it was accepted and reported as "released, 687 km"."""
+    """Not a run reported "released": there is no orbit below the surface."""
     out = cli("+study=single", "orbit.perigee_radius_km=6000", "paths.data=d", "paths.reports=r",
               cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2 and len(lines(out.stderr)) == 1, out.stderr

@@ -1,6 +1,6 @@
 """Own only what you wrote: the clean-up of leftover run directories removes only what the
 project made (a directory with its marker, and in it only its files), never follows a
-symbolic link, and names anything else in one warning line (issue 28, instance 7).
+symbolic link, and names anything else in one warning line.
 
 User files, directories and symbolic links (to files, to directories, dangling) are planted
 under ``STUDY/runs/`` of a real study; every command still works and nothing outside the
@@ -44,10 +44,10 @@ def plant(tmp_path: Path, journaled: list[str]) -> tuple[Path, dict[str, Path]]:
     (outside / "dir/trajectory.mcap").write_text("a user's file, named as ours")
     (outside / "file.txt").write_text("keep me too")
     (runs / "cafe").mkdir()
-    (runs / "cafe/notes.txt").write_text("a user's notes")  # instance 7
+    (runs / "cafe/notes.txt").write_text("a user's notes")
     (runs / "0123456789abcdef").mkdir()  # a run id's name, not the project's directory
     (runs / "0123456789abcdef/notes.txt").write_text("mine")
-    (runs / "beef").symlink_to(outside / "dir")  # instance 7: to a directory elsewhere
+    (runs / "beef").symlink_to(outside / "dir")  # to a directory elsewhere
     (runs / "aaaaaaaaaaaaaaaa").symlink_to(outside / "dir")  # a run id's name, linked
     (runs / "1111111111111111").symlink_to(outside / "file.txt")  # to a file
     (runs / "2222222222222222").symlink_to(tmp_path / "nowhere")  # dangling

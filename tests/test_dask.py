@@ -66,9 +66,10 @@ def cluster():
 
 
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
-    """The reference engine (20-60 ms a run) and one run per task: after 5 results a worker
-    busy with a task is SIGKILLed (its pid from the cluster, ``client.run(os.getpid)``; its
-    nanny starts a new one). Every run still comes back exactly once: Dask reran its tasks."""
+    """The reference engine (slow enough to be caught mid-task) and one run per task: after 5
+    results a worker busy with a task is SIGKILLed (its pid from the cluster,
+    ``client.run(os.getpid)``; its nanny starts a new one). Every run still comes
+    back exactly once: Dask reran its tasks."""
     local, client = cluster
     pids = client.run(os.getpid)
     plan = plan_study(
@@ -382,8 +383,8 @@ def _stalled_sweep(cluster, tmp_path, retries: int, how: str) -> tuple[list[dict
 )
 def test_a_stopped_worker_s_tasks_are_given_to_another(cluster, tmp_path, caplog, monkeypatch,
                                                        how, said):  # fmt: skip
-    """One of two workers stops (SIGSTOP), holding a task or results not fetched yet: the
-    sweep used to wait for it forever ("ETA 4 s" frozen). After a task's budget its tasks are
+    """One of two workers stops (SIGSTOP), holding a task or results not fetched yet: a
+    sweep must not wait for it forever. After a task's budget its tasks are
     cancelled and run by the other worker, which gets every later task: every run comes back
     once, released. (The workers' start-up allowance is 0 here: they ran a run beforehand.)"""
     monkeypatch.setattr("pipeline.execution.dask_backend.STARTUP_S", 0.0)

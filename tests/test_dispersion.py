@@ -187,7 +187,7 @@ def test_cases_are_nominals_with_common_samples(config):
 
 
 def test_a_large_sample_is_held_as_columns():
-    """The run table holds the samples as columns (a case per run as a dict took 370 MB for a
+    """The run table holds the samples as columns (a case per run as a dict is hundreds of MB for a
     million runs): case by case what sample_cases gives, nominal cases' keys included, in
     far less memory than the dicts."""
     import tracemalloc

@@ -121,10 +121,10 @@ TRAJECTORY_SWEEP = (
     "outputs.trajectories=all",
     "paths.data=d",
     "paths.reports=r",
-)  # 162 runs with trajectory files, about 20 ms each
+)  # 162 runs with trajectory files
 #: The same, with 402 runs: long enough that a fault injected after its first journal
-#: flush (JOURNAL_EVERY_S, 1 s) or its first files lands mid-sweep on a fast machine too
-#: (162 runs took 1 s of computing at times, and the fault then came after the last run).
+#: flush (JOURNAL_EVERY_S) or its first files lands mid-sweep on a fast machine too, where
+#: the short sweep may end before its first flush.
 LONG_TRAJECTORY_SWEEP = tuple(
     "study.sweep.deployment.rate_mps={start: 10, stop: 30, step: 0.1}"
     if arg.startswith("study.sweep.deployment.rate_mps=")
@@ -590,8 +590,8 @@ def _garble_inside(path: Path) -> None:
 def test_a_table_or_journal_part_damaged_inside_is_found_and_rebuilt(tmp_path, cli):
     """Pages damaged behind a sound footer: the study table is written again from the
     journal, and a journal part so damaged is set aside and its runs computed again (both
-    used to pass the footer's check, then fail every later command, the part's as a disk
-    error on the table). The numbers are the first command's."""
+    pass the footer's check, and would otherwise fail every later command, the part's as a
+    disk error on the table). The numbers are the first command's."""
     args = ("+study=table1", "paths.data=d", "paths.reports=r")
     assert cli(*args, cwd=tmp_path).returncode == 0
     first = table(tmp_path, "table1")

@@ -1,5 +1,5 @@
-"""Which of two journal rows of a run is the later is the journal's own sequence, not a clock
-(issue 28, instance 15); and a command's exit status describes its own runs (instance 14)."""
+"""Which of two journal rows of a run is the later is the journal's own sequence, not a clock;
+and a command's exit status describes its own runs."""
 
 from __future__ import annotations
 

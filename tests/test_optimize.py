@@ -284,8 +284,8 @@ def _study_table(study_dir) -> pd.DataFrame:
 def test_an_interrupted_optimization_leaves_the_study_table_whole(tmp_path, signum):
     """A finished study extended by more trials and interrupted (SIGINT or SIGTERM to the
     process group) while it runs them: one line, exit 130 or 143, and ``metrics.parquet`` still
-    the finished study's, row for row (each batch of trials used to rewrite it with its own
-    few rows, read as the study's by the report); the same command then finishes it."""
+    the finished study's, row for row (not a batch of trials' own few rows, which the report
+    would read as the study's); the same command then finishes it."""
     done = _run(tmp_path, "cut")
     _, err = done.communicate(timeout=300)
     assert done.returncode == 0, err
@@ -316,8 +316,8 @@ def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
     """What a kill leaves while a batch of trials is being asked (after a few thousand TPE
     trials most of a batch's time): trials asked, one with some of its parameters, one with
     none. Resumed, the study has the trials of an uninterrupted one (the half-asked batch is
-    asked again from the same history and seed; its trials used to be queued with the
-    parameters they had, the others drawn afresh)."""
+    asked again from the same history and seed, not queued with the parameters its trials
+    had beside others drawn afresh)."""
     import optuna
 
     from pipeline.studies.optimize import _sampler, _storage
@@ -361,7 +361,7 @@ def test_a_kill_while_a_batch_is_asked_resumes_to_the_same_trials(tmp_path):
 def test_a_damaged_database_is_set_aside_and_the_study_resumes_as_it_was(tmp_path, damage):
     """``optuna.db`` damaged (cut short, or garbage over its middle): set aside with one
     warning, the trials asked again from the seed, every run read from the journal, and the
-    bests those of the study before (it used to fail with a traceback on every command)."""
+    bests those of the study before (not a traceback on every command)."""
     first = _run(tmp_path, "db")
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
@@ -386,7 +386,7 @@ def test_a_damaged_database_is_set_aside_and_the_study_resumes_as_it_was(tmp_pat
 def test_a_journal_part_lost_after_its_trials_were_told_is_computed_again(tmp_path):
     """The journal's parts set aside (damaged) after the study finished: the trials in the
     database are complete, so the loop asks for nothing; the runs they name are computed again
-    for the study's table (its last step used to fail for good, a run not in the journal)."""
+    for the study's table (else its last step fails for good, a run not in the journal)."""
     first = _run(tmp_path, "lost")
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
@@ -580,8 +580,8 @@ def test_every_kill_point_resumes_to_the_undisturbed_study(tmp_path, args, ci_ki
     twice: the first finishes the study as if nothing had happened (the same told trials, in
     the same order, with the same parameters and values; the same best.json but its trial
     numbers; the same metrics table), the second too; no temporary file is left in the data
-    directory. A kill used to leave trials that failed every later command (exit 2, "missing
-    key deployment.rate_0_mps") until optuna.db was deleted."""
+    directory. A kill must not leave trials that fail every later command until optuna.db
+    is deleted."""
     log = tmp_path / "steps.txt"
     (statuses,), _ = _run_scenarios([{"dir": str(tmp_path / "ref"), "kills": [],
                                       "log": str(log)}], timeout_s=300, args=args)  # fmt: skip

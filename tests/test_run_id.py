@@ -1,4 +1,4 @@
-"""A run id complete by construction (issue 28, instance 1 and its class).
+"""A run id complete by construction.
 
 - every key of the run schema (each section, each type of a choice section, each field:
   ``pipeline.config.schema.SECTIONS``) changed alone changes the run id; the keys a run does not
@@ -301,9 +301,8 @@ class TwoRateAt(tl.DeploymentScheme):
 
 
 def test_editing_a_second_module_of_a_plugin_changes_the_id_and_the_number(tmp_path, cli):
-    """Instance 1: the scheme's law reads ``switch.py`` of its own package. Edited, the run
-    has a new id and the new number is served (the old code kept the id and served 883.4 km
-    where the edited code gives another number)."""
+    """The scheme's law reads ``switch.py`` of its own package. Edited, the run has a new id
+    and the new number is served, not the number the code before the edit gave."""
     switch = "SWITCH_FRACTION = 0.5\n"
     env = install(tmp_path / "site", "tetherlift-two-rate-at",
                   {"tl_two_rate_at/__init__.py": SCHEME, "tl_two_rate_at/switch.py": switch},

@@ -160,12 +160,12 @@ def nap(stops: str, always: bool, batch: Nap) -> tuple[int, int]:
 
 @pytest.mark.parametrize("always", [False, True])
 def test_a_stopped_worker_process_does_not_stall_the_pool(tmp_path, caplog, monkeypatch, always):
-    """A worker process of the pool stops (SIGSTOP) holding a batch: the pool used to wait for
-    it for good. Once no batch has finished for the largest budget in flight (2 s here: 1 s a
-    run, and one more), the pool is killed (the stopped worker with it) and started again, the
+    """A worker process of the pool stops (SIGSTOP) holding a batch: the pool must not wait for
+    it for good. Once no batch has finished for the largest budget in flight (a run's, and one
+    more), the pool is killed (the stopped worker with it) and started again, the
     batches in flight resubmitted: every result comes back once. A batch that stops its
     worker every time is given up after the third try, as its hook says (each new pool given
-    10 s to start here, not a minute)."""
+    less time to start here than by default)."""
     monkeypatch.setattr("pipeline.execution.runner.STARTUP_S", 10.0)
     stops = tmp_path / "stopped"
     stops.mkdir()

@@ -161,7 +161,7 @@ def test_the_bootstrap_holds_a_block_not_the_resample_matrix(monkeypatch):
 
 def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
     """study.max_runs is checked on N (D + 2) before SALib draws anything (drawing 10 million
-    samples first took a minute and 1.5 GB to say no)."""
+    samples first would take a minute and gigabytes to say no)."""
     from pipeline.execution.study import plan_study
 
     def never(*args, **kwargs):

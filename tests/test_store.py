@@ -93,7 +93,7 @@ def test_the_table_is_written_row_group_by_row_group_from_a_compacted_journal(
 ):
     """A compacted journal is one part (a row group per part merged into it): the table is
     written from its row groups one at a time, never from the part read whole (a million-row
-    part held the whole table in memory, 0.85 GB, to add ten runs), in plan order, the last
+    part would hold the whole table in memory to add ten runs), in plan order, the last
     row of a run winning, with the journal's own columns left out."""
     from pipeline.store.journal import Journal
 

@@ -1,4 +1,4 @@
-"""Only results are cached; circumstances are not (issue 28, instance 2 and its class).
+"""Only results are cached; circumstances are not.
 
 A run over its wall-clock budget, a run that meets a MemoryError, a task whose worker process
 dies every time it runs it, an interrupt inside a run: each injected for real. None is served
@@ -45,7 +45,7 @@ SLOW = ("+study=single", "integrator=reference", "deployment.rate_mps=0.2",
 
 
 def test_a_run_over_its_wall_clock_budget_is_computed_again(tmp_path, cli):
-    """Instance 2: ``runner.max_run_s`` too small for the machine fails the run; run again
+    """``runner.max_run_s`` too small for the machine fails the run; run again
     with the default budget, the run is computed (the cached failure was served)."""
     late = cli(*SLOW, "runner.max_run_s=0.05", cwd=tmp_path)
     assert late.returncode == 3, late.stderr
@@ -164,7 +164,7 @@ class Killer(tl.Uniform):
 def test_a_task_whose_worker_dies_every_time_is_given_up_and_computed_again(tmp_path, cli):
     """The pool gives a task up after its worker died three times running it: its runs are
     failed for the environment, transient; once the cause is gone, the next command computes
-    them (they used to be tried forever)."""
+    them (not tried forever)."""
     flag = tmp_path / "kill"
     flag.write_text("")
     env = install(tmp_path / "site", "tetherlift-killer", {"tl_killer.py": textwrap.dedent(KILLER)},
@@ -192,8 +192,8 @@ def test_a_task_whose_worker_dies_every_time_is_given_up_and_computed_again(tmp_
 
 def test_an_interrupt_inside_a_run_is_no_result(tmp_path):
     """``runner.backend=serial``: the run computes in the command's own process, where
-    SIGINT raises inside the engine. It used to be caught as the run's failure and cached
-    ("Interrupted: interrupted by SIGINT"); it is the command's interruption: exit 130,
+    SIGINT raises inside the engine. It is not the run's failure (cached as such, it would be
+    served); it is the command's interruption: exit 130,
     nothing journaled, the run computed by the next command."""
     args = ("+study=single", "integrator=reference", "deployment.rate_mps=0.05",
             "outputs.trajectories=false", "runner.backend=serial", "paths.data=d",

@@ -487,7 +487,7 @@ _TENSION_ROWS = np.array([0, 3, 4, 5, 6, 7])
 
 
 #: Blocks of steps no longer in use, by shape, kept for the next record: fresh memory costs
-#: its page faults on first touch (2.4 of the 4 us a step took to record). Scratch memory,
+#: its page faults on first touch, most of what recording a step costs. Scratch memory,
 #: not results: a block is written before it is read.
 _SPARE_BLOCKS: dict[tuple[int, ...], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
 #: At most this many per shape (2 MB each with heyoka's order 15).

@@ -36,7 +36,7 @@ CHOICE_GROUPS = {"deployment": "scheme", "integrator": "engine", "release": "mod
 def compose(overrides: list[str]):
     """The composed config (an OmegaConf node) for ``overrides``, as Hydra composes it.
 
-    Hydra takes about 60 ms per composition, most of a cached command's time, so a
+    A Hydra composition is most of a cached command's time, so a
     composition is kept (unresolved, as JSON) under :func:`compose_cache_dir`, keyed by
     everything Hydra reads to compose it (:func:`composition_key`): an edit to any file of
     ``conf/``, a plug-in scheme, a Hydra plug-in or another Hydra composes afresh. An entry
@@ -94,7 +94,7 @@ def compose_cache_dir() -> Path:
     """``compositions/`` in the user's tetherlift cache (``$TETHERLIFT_CACHE``, else
     ``$XDG_CACHE_HOME/tetherlift``), beside the compiled integrators. (Not ``compose/``,
     whose bare entries an older tetherlift reads: the two never read each other's.)"""
-    from tetherlift.engines.heyoka_engine import cache_dir
+    from tetherlift.engines.heyoka_cache import cache_dir
 
     return cache_dir() / "compositions"
 
@@ -139,7 +139,7 @@ def composition_key(overrides: list[str], nodes: Mapping[str, Any] | None = None
 def _unsafe(directory: Path) -> bool:
     """Whether the cache ``directory`` or the directory holding it could be written by
     another user (then nothing is read from it or saved in it)."""
-    from tetherlift.engines.heyoka_engine import unsafe_reason
+    from tetherlift.engines.heyoka_cache import unsafe_reason
 
     return bool(unsafe_reason(directory.parent) or unsafe_reason(directory))
 

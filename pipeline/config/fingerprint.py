@@ -106,7 +106,7 @@ def plugin_objects(engine: str | None, scheme_type: type | None) -> list[object]
 def _entry_point_distributions() -> dict[str, tuple[importlib.metadata.Distribution, ...]]:
     """Top-level module -> the distributions whose plug-in entry points load from it (read
     from the entry points alone: finding the owner of any module scans every installed
-    distribution's file list, 0.4 s here)."""
+    distribution's file list)."""
     found: dict[str, dict[str, importlib.metadata.Distribution]] = {}
     for group in PLUGIN_GROUPS:
         for ep in importlib.metadata.entry_points(group=group):

@@ -45,8 +45,8 @@ class Chunk:
 
 class CaseColumns(Sequence):
     """Cases held as columns: ``study.cases`` of a sampled study (a Monte Carlo or Saltelli
-    sample, a case per run) without a dict per run (a million-run dispersion study's cases
-    took 370 MB as dicts, 40 MB as columns).
+    sample, a case per run) without a dict per run: a column of numbers is a tenth of the
+    memory of as many dicts.
 
     ``blocks`` are ``(shared, columns)`` pairs: each row of ``columns`` (dotted key -> a 1-D
     array, all of one length) is a case, ``shared`` (dotted key -> value) updated with that
@@ -149,8 +149,8 @@ class RunTable:
         self._shape = tuple(len(v) for v in self.axes.values())
         self._names = list(self.axes)
         # The sections the cases set, found once: each chunk asks for every section, and a
-        # scan of every case for each (a Monte Carlo study is a case per run) made the plan
-        # quadratic: 63 s of a 200,000-run dispersion study's 69.
+        # scan of every case for each (a Monte Carlo study is a case per run) makes the plan
+        # quadratic in the runs.
         self._cased_sections = {k.partition(".")[0] for k in case_keys(self.cases)}
         sections = [n for n in SECTIONS if n in self.base or self._axes_of(n) or self._cased(n)]
         self._sections = sections

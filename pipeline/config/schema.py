@@ -278,8 +278,7 @@ def fingerprint_of(case: Case) -> str:
 
 
 #: What ``json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=True)`` uses,
-#: made once: dumps makes a new encoder every call (a 5-key section: 9.1 against 5.9 us in a
-#: micro-benchmark; inside the planner the gain was within its noise).
+#: made once: dumps makes a new encoder every call.
 _ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=True)
 
 
@@ -301,10 +300,9 @@ class CaseBuilder:
     million runs costs a few microseconds a run.
     """
 
-    #: Entries kept before a cache is cleared: memory stays flat (about 1 kB an entry; a
-    #: million-run sweep's planner grew by 80-100 MB with 100,000 and stays level with 10,000,
-    #: 551-581 MB for all processes). The cost: a sweep with more distinct values is validated
-    #: again when its tasks are made (+1.7 us a run planning 100,000 runs of 20,000 rates).
+    #: Entries kept before a cache is cleared, so that memory stays flat however many distinct
+    #: values a sweep has (an entry is about a kilobyte). The cost: a sweep with more distinct
+    #: values than this is validated again when its tasks are made.
     LIMIT = 10_000
 
     def __init__(self) -> None:

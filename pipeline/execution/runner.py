@@ -44,13 +44,10 @@ def fewer_collections() -> Iterator[None]:
     generations. Around a study command (the main process) and a batch of runs (a worker);
     nested or in several threads, the first entry sets it and the last exit restores it.
 
-    Time spent collecting, measured with ``gc.callbacks``:
-
-    - the main process of a 100,005-run fig5 sweep: 1.2-1.3 s of its 6.5-7.7 s of CPU with
-      Python's settings (9 full collections: 0.7-0.8 s); frozen, 0.79 s with a threshold of
-      2,000, 0.62 s with 10,000, 0.44 s with 50,000 (no full collection);
-    - the batched engine, 3 x 1,280 runs in one process: 17 us a run (60 collections) of about
-      300, and none with this.
+    Why: a sweep's main process holds millions of long-lived objects (its plan, its
+    journal's index) that every full collection walks again, and the batched engine makes
+    many short-lived containers a step that trip the youngest generation's threshold; neither
+    holds a cycle worth collecting. ``gc.callbacks`` shows the time spent collecting.
     """
     global _collections_depth, _collections_saved, _collections_froze
     with _collections_lock:

@@ -73,7 +73,7 @@ MAX_SAMPLES = 200_000
 MAX_SAMPLES_LIMIT = 2_000_000
 #: Finished runs are journaled at least this often, s (what a kill can lose).
 JOURNAL_EVERY_S = 1.0
-#: Work per task: runs without trajectories are cheap, with trajectories ~15 ms each.
+#: Work per task: runs without trajectories are cheap, with trajectories far dearer (their files).
 TASK_RUNS, TASK_RUNS_TRAJECTORIES = 512, 32
 
 
@@ -677,8 +677,8 @@ def extrema_run_ids(plan: StudyPlan) -> list[str]:
     chosen = []
     for rows in np.split(order, starts[1:]) if order.size else []:
         chosen += [rows[e.index] for e in local_extrema(x[rows], y[rows])]
-    # The row numbers as an Arrow array from their buffer: pa.array() imports pandas (0.2-0.4 s
-    # on a command that finds its study cached), whatever it is given.
+    # The row numbers as an Arrow array from their buffer: pa.array() imports pandas, whatever
+    # it is given, which a command that finds its study cached should not pay.
     rows = np.asarray(chosen, dtype=np.int64)
     rows = pa.Array.from_buffers(pa.int64(), len(rows), [None, pa.py_buffer(rows)])
     return table.column("run_id").take(rows).to_pylist()

@@ -87,7 +87,7 @@ def summarize(data: ReportData) -> dict | None:
     spec = (config.get("study") or {}).get("dispersion") or {}
     threshold = spec.get("valley_threshold_km", DEFAULT_THRESHOLD_KM)  # null: no threshold
     # The columns summarised, not the whole table: a million-run study's forty columns and
-    # their released rows' copy took 1.16 GB.
+    # their released rows' copy would not fit a small machine.
     sampled = _dispersed_columns(spec)
     df = data.metrics(STUDY, ["status", "status_reason", *sampled, *METRICS])
     rel = released(df)

@@ -287,9 +287,9 @@ def render(data: ReportData, out: ReportFiles) -> list[Path]:
 
 def csv_text(t: pd.DataFrame, rows_at_once: int = 65536) -> str:
     """``t.to_csv(index=False, float_format="%.4f")``, the same text, formatted a column at
-    a time: pandas formats each value through its own machinery, which took 20-40 s for a
-    million-row table. A column of the paper's values, empty but on its rows, is formatted
-    only there; ``rows_at_once`` rows are formatted at a time (a million rows' cells as
+    a time: pandas formats each value through its own machinery, a Python call a cell. A column
+    of the paper's values, empty but on its rows, is formatted only there; ``rows_at_once`` rows
+    are formatted at a time (a million rows' cells as
     Python strings would take a gigabyte)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")

@@ -61,7 +61,7 @@ def _runs(n: int):
 def _time_once(write, records, directory: Path) -> tuple[float, float]:
     """Per-run (wall, CPU) seconds of ``write(path, record)`` over ``records``, once, into a
     fresh folder: as a sweep writes new files (replacing an existing file costs ext4 a flush
-    of the new one, 0.2-0.3 ms here, which no sweep pays)."""
+    of the new one, which no sweep pays)."""
     fresh = Path(tempfile.mkdtemp(dir=directory))
     w0, c0 = time.perf_counter(), time.process_time()
     for i, record in enumerate(records):

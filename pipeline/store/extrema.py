@@ -48,8 +48,8 @@ def local_extrema(x, y) -> list[Extremum]:
     is_max = (mid > left) & (mid > right)
     is_min = (mid < left) & (mid < right)
     out = []
-    for i in np.flatnonzero(is_max | is_min) + 1:  # only the extrema in Python: a million
-        xv, yv, _ = parabola_vertex(x[i - 1 : i + 2], y[i - 1 : i + 2])  # samples in 10 ms
+    for i in np.flatnonzero(is_max | is_min) + 1:  # only the extrema in Python, not every sample
+        xv, yv, _ = parabola_vertex(x[i - 1 : i + 2], y[i - 1 : i + 2])
         out.append(Extremum(xv, yv, "max" if is_max[i - 1] else "min", int(i)))
     return out
 

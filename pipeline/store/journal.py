@@ -91,9 +91,8 @@ def atomic_parquet(path: Path, schema: pa.Schema) -> Iterator[pq.ParquetWriter]:
 
     Without dictionary encoding: pyarrow tries it on every column by default, hashing every
     value until a column's dictionary outgrows its page, and a sweep's metrics are mostly
-    distinct numbers. On a 100,005-run fig5 table (43 columns) the default took 141 ms and
-    14.3 MB; without it 41 ms and 11.2 MB (zstd makes short work of the repeats), and it reads
-    back as fast (20 ms against 23; medians of 7).
+    distinct numbers: without it a table is written faster and smaller (zstd makes short work
+    of the repeats) and reads back as fast.
     """
     with storage_errors(path), atomic_path(path, fsync=True) as tmp:
         with pq.ParquetWriter(tmp, schema, compression="zstd", use_dictionary=False) as writer:
@@ -144,9 +143,8 @@ class DoneIndex:
 
 def readable(path: Path) -> None:
     """Read every page of the Parquet file ``path``, one row group at a time (a footer that
-    reads well says nothing of the pages before it: a part damaged inside used to pass, then
-    fail every command that read it); raises what pyarrow raises on a damaged file. About
-    0.35 s for a million rows of forty columns here."""
+    reads well says nothing of the pages before it: a part damaged inside would pass it, then
+    fail every command that read it); raises what pyarrow raises on a damaged file."""
     with pq.ParquetFile(path) as file:
         for group in range(file.metadata.num_row_groups):
             file.read_row_group(group)
@@ -296,8 +294,8 @@ class Journal:
     def write_table(self, path: Path, plan_keys: np.ndarray, metadata: dict[bytes, bytes]) -> None:
         """Write the rows of the runs ``plan_keys`` (uint64, plan order) to ``path``,
         streaming: row groups in plan order, each row group of each part read once, kept only
-        while needed (a compacted journal is one part of a million rows: read whole, it held
-        the whole table in memory, 0.85 GB, to add ten runs to it)."""
+        while needed (a compacted journal is one part of a million rows: read whole, it would
+        hold the whole table in memory to add ten runs to it)."""
         part_of, row_of, parts = self._winners(plan_keys)
         if (part_of < 0).any():
             missing = int((part_of < 0).sum())
@@ -405,7 +403,7 @@ class Journal:
 def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
     """Which entries of a string column are ``value`` (a null is not), compared on the
     column's own buffers: pyarrow would convert ``value`` to an Arrow scalar, and any such
-    conversion imports pandas (0.3 s a command that finds its study cached)."""
+    conversion imports pandas, which a command that finds its study cached should not pay."""
     chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
     wanted = np.frombuffer(value.encode(), dtype=np.uint8)
     parts = [np.zeros(0, dtype=bool)]
@@ -433,8 +431,8 @@ def text_equals(column: pa.ChunkedArray | pa.Array, value: str) -> np.ndarray:
 
 def column_to_numpy(column: pa.ChunkedArray | pa.Array, dtype: Any) -> np.ndarray:
     """A column as a numpy array of ``dtype``. Read from its buffers when it holds exactly that
-    type (numbers, or booleans) and no null: pyarrow's ``to_numpy`` imports pandas (0.2-0.4 s),
-    and checking that a study is cached should not cost that. Any other column (another type,
+    type (numbers, or booleans) and no null: pyarrow's ``to_numpy`` imports pandas, and
+    checking that a study is cached should not cost that. Any other column (another type,
     nulls) is converted by pyarrow."""
     chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
     arrow_type = pa.bool_() if dtype is bool else pa.from_numpy_dtype(dtype)

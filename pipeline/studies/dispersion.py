@@ -180,7 +180,7 @@ def _round(value: float) -> float:
 
 def round_significant(values: np.ndarray) -> np.ndarray:
     """``float(f"{v:.12g}")`` of every value (:data:`SIGNIFICANT_DIGITS`), exactly, without a
-    Python call per value (a million-run study's samples took 6-7 s that way).
+    Python call per value (a million-run study has millions of values).
 
     With ``k = 11 - floor(log10 |v|)``, the 12-digit mantissa is ``m = rint(v 10^k)`` and the
     value ``m / 10^k``: ``m`` and ``10^k`` are exact (``k <= 22``), so the division rounds as

@@ -106,7 +106,7 @@ def _storage(study_dir: Path):
     """The Optuna storage: ``STUDY_DIR/optuna.db`` (SQLite), in write-ahead-log mode with
     ``synchronous=NORMAL``: a commit survives the process being killed (it is in the OS's
     hands), only a power cut can lose the last ones, and a commit costs no disk flush (with
-    the default, about 7 ms each here, some fifteen per trial)."""
+    the default, some fifteen per trial)."""
     import optuna
     import sqlalchemy
 

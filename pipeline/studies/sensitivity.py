@@ -168,7 +168,7 @@ def outputs_in_sample_order(spec: Mapping[str, Any], frame: pd.DataFrame) -> pd.
     if missing:
         raise ValueError(f"the metrics table has no column {missing[0]!r}")
     # A row's parameter values as one key of their bytes (-0.0 made 0.0, as validation does):
-    # a sort and a binary search, not a merge on D float columns (0.9 GB for 655,360 rows).
+    # a sort and a binary search, not a merge on D float columns (a copy of them all).
     width = np.dtype((np.void, 8 * len(names)))
 
     def keys(values: np.ndarray) -> np.ndarray:
@@ -198,13 +198,12 @@ def sobol_indices(
     ``sobol.analyze(..., calc_second_order=False)`` returns (``S1``, ``S1_conf``, ``ST``,
     ``ST_conf``), bit for bit, in memory that does not grow with the study.
 
-    SALib draws an ``(N, resamples)`` index matrix and gathers the sample arrays through it
-    about ``12 d`` times, each a new array of that size: 25 s and 1.5 GB for N = 16,384 groups
-    and 1,000 resamples, growing with N. Here the same indices (the same generator, drawn a
-    block of rows at a time, gives the same numbers) gather each sum's terms a block at a time,
-    summed row after row as NumPy sums an axis, so every sum, index and interval is SALib's
-    (``tests/test_sensitivity.py`` compares them exactly); ``y``'s variance over a resample is
-    shared by the parameters, so it is summed once, not ``2 d`` times.
+    SALib draws an ``(N, resamples)`` index matrix and gathers the sample arrays through it about
+    ``12 d`` times, each a new array of that size, growing with N. Here the same indices (the same
+    generator, drawn a block of rows at a time, gives the same numbers) gather each sum's terms a
+    block at a time, summed row after row as NumPy sums an axis, so every sum, index and interval is
+    SALib's (``tests/test_sensitivity.py`` compares them exactly); ``y``'s variance over a resample
+    is shared by the parameters, so it is summed once, not ``2 d`` times.
 
     Parameters
     ----------

@@ -60,13 +60,13 @@ from .base import (
     out_of_time,
     prepare,
 )
+from .heyoka_cache import compiled
 from .heyoka_engine import (
     Crossings,
     HeyokaOptions,
     Wait,
     _deployment_system,
     _fixed_length_system,
-    compiled,
 )
 from .heyoka_tension import COMPILED_TENSION
 
@@ -86,10 +86,9 @@ def lanes() -> int:
     twice heyoka's SIMD width (8 with AVX2).
 
     Two vectors, not one: the Python around each step (the tension's record of it, the wait's
-    checks) costs the same for any number of lanes, and 16 lanes took 0.78-0.83x the CPU time
-    a run of 8 (AVX-512, 256 and 512 runs, medians of 8 alternating repeats in one process);
-    32 was no better on mixed runs (idle lanes). ``TETHERLIFT_LANES`` overrides it (the tests
-    run 1, 4, 8 and 16 lanes to show that results do not depend on it).
+    checks) costs the same for any number of lanes, so two vectors share it over twice the runs;
+    more lanes gain nothing on mixed runs, whose short runs leave lanes idle. ``TETHERLIFT_LANES``
+    overrides it (the tests run 1, 4, 8 and 16 lanes to show that results do not depend on it).
     """
     if os.environ.get("TETHERLIFT_LANES"):
         return int(os.environ["TETHERLIFT_LANES"])
@@ -98,8 +97,8 @@ def lanes() -> int:
 
 @functools.cache
 def _simd_width() -> int:
-    """The CPU's SIMD width in doubles, found once (every batch asks; reading /proc/cpuinfo
-    and asking heyoka cost about 0.1 ms)."""
+    """The CPU's SIMD width in doubles, found once: every batch asks, and the answer needs
+    /proc/cpuinfo and heyoka."""
     import heyoka as hy
 
     return 8 if _has_avx512() else int(hy.recommended_simd_size())
@@ -206,7 +205,7 @@ class HeyokaBatchEngine:
         """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order.
 
         Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps the steps' Taylor
-        coefficients (about 0.25 MB a run of the paper's; a long run's are evaluated chunk by
+        coefficients (a few hundred steps of a paper's run; a long run's are evaluated chunk by
         chunk as it goes, :class:`tetherlift.tension.TaylorPieces`), so memory stays flat
         however many runs are given and however long they are; more at once would not fill
         the lanes better. A run over its wall-clock budget raises
@@ -326,7 +325,7 @@ def _deploy(ta, block: list[_Run], law, count: int, options, width: int, steps_o
             )[0]
             time = np.array(ta.time)
             again = False
-            # Fetched once for all lanes (each fetch builds every lane's tuple: 3 us).
+            # Fetched once for all lanes: each fetch builds every lane's tuple.
             results = ta.propagate_res
             finite = (np.isfinite(ta.state).all(axis=0) & np.isfinite(time)).tolist()
             for lane, run in enumerate(block):

@@ -1,7 +1,7 @@
 """The fast engine: Eq. (2) compiled into Taylor integrators (heyoka, via LLVM).
 
 Same physics, phases and release rule as the reference engine
-(:mod:`tetherlift.engines.scipy_engine`), about fifty times faster. The compiled system is
+(:mod:`tetherlift.engines.scipy_engine`), many times faster. The compiled system is
 :func:`tetherlift.dynamics.state_derivative` itself, evaluated on heyoka's symbolic variables,
 with the scheme's :class:`tetherlift.deployment.LengthLaw` as the length: Eq. (2) and every
 length law are written once.
@@ -15,19 +15,14 @@ length law are written once.
   No step is cut at a crossing, so the batched engine, which cannot stop one lane alone,
   takes exactly the same steps;
 - compiled code is kept in heyoka's own LLVM disk cache, keyed by the code itself, in a
-  private per-user directory (:func:`cache_dir`): a new worker process builds an integrator
-  in milliseconds instead of compiling it, and an edit to the physics can never load a
-  stale one.
+  private per-user directory (:func:`tetherlift.engines.heyoka_cache.cache_dir`): a new
+  worker process loads an integrator instead of compiling it, and an edit to the physics
+  can never load a stale one.
 """
 
 from __future__ import annotations
 
-import os
-import stat
-import warnings
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from time import monotonic
 from types import SimpleNamespace
 from typing import ClassVar, TypeVar
@@ -52,6 +47,7 @@ from ..result import trajectory_from_states as _trajectory
 from ..tension import TaylorPieces
 from ..validation import check_fields, param
 from .base import STEPS_BETWEEN_CHECKS, OutOfWallTime, non_finite, out_of_time, prepare
+from .heyoka_cache import compiled
 from .heyoka_tension import COMPILED_TENSION
 
 T = TypeVar("T")
@@ -175,8 +171,8 @@ def _fixed_length_system():
 
 def integrator(law: LengthLaw | None, tol: float):
     """The compiled integrator of deployment with ``law`` (``None``: the fixed-length wait,
-    with the crossings of ``sin alpha``), from this process, heyoka's disk cache, or compiled (about
-    0.6 s; 20 ms from the disk cache)."""
+    with the crossings of ``sin alpha``), from this process, heyoka's disk cache, or compiled
+    (compiling is the slowest of the three by far)."""
     key = (law, tol)
     if key in _INTEGRATORS:
         return _INTEGRATORS[key]
@@ -199,93 +195,6 @@ def integrator(law: LengthLaw | None, tol: float):
         ta = compiled(lambda: hy.taylor_adaptive(system, [1.0] * 8, tol=tol, pars=[0.0] * n_pars))
     _INTEGRATORS[key] = ta
     return ta
-
-
-def compiled(build: Callable[[], T]) -> T:
-    """``build()``: a heyoka integrator or compiled function, its code from heyoka's disk
-    cache where it is there (:func:`_use_disk_cache`).
-
-    heyoka checks that a cache entry is the one asked for (the whole key: the code, the
-    compilation flags, the environment), not that its object code is whole: a damaged entry
-    fails to load. The cache is then cleared (heyoka's own calls) and the code compiled
-    again, with a warning; a second failure is not the cache's and is raised.
-    """
-    import heyoka as hy
-
-    _use_disk_cache()
-    try:
-        return build()
-    except (ValueError, RuntimeError) as exc:
-        if not hy.llvm_state.get_diskcache_enabled():
-            raise
-        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        warnings.warn(
-            f"compiled-integrator cache {hy.llvm_state.get_diskcache_path()}: an entry could "
-            f"not be loaded ({line}); the cache is cleared and the code compiled again",
-            stacklevel=2,
-        )
-        hy.llvm_state.clear_diskcache()
-        hy.llvm_state.clear_memcache()
-        return build()
-
-
-def cache_dir() -> Path:
-    """Where compiled integrators are kept: ``$TETHERLIFT_CACHE``, else
-    ``$XDG_CACHE_HOME/tetherlift`` (default ``~/.cache/tetherlift``)."""
-    root = os.environ.get("TETHERLIFT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tetherlift"
-    )
-    return Path(root).expanduser()
-
-
-def unsafe_reason(path: Path) -> str | None:
-    """Why ``path`` must not be trusted (as ssh judges key files), or None if it may be.
-
-    A cache holds native code that this process will run: it must be owned by the user and
-    writable by nobody else.
-    """
-    try:
-        st = path.lstat()
-    except FileNotFoundError:
-        return None
-    if stat.S_ISLNK(st.st_mode):
-        return f"{path} is a symbolic link"
-    if st.st_uid != os.getuid():
-        return f"{path} is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
-    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):o})"
-    return None
-
-
-_DISK_CACHE_CHECKED = False
-
-
-def _use_disk_cache() -> None:
-    """Point heyoka's own LLVM disk cache at a private directory, or turn it off.
-
-    heyoka keys its cache by the LLVM code of the compiled system (the symbolic Eq. 2 and the
-    length law), so an edit anywhere in the physics compiles anew and never loads a stale
-    integrator. The directory is created 0700; one that another user could have written is
-    refused (compiled in memory instead, with a warning).
-    """
-    global _DISK_CACHE_CHECKED
-    if _DISK_CACHE_CHECKED:
-        return
-    import heyoka as hy
-
-    _DISK_CACHE_CHECKED = True
-    directory = cache_dir() / "heyoka"
-    try:
-        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        reason = unsafe_reason(directory) or unsafe_reason(directory / "cache.db")
-    except OSError as exc:
-        reason = f"{directory}: {exc.strerror}"
-    if reason is None:
-        hy.llvm_state.set_diskcache_path(str(directory))
-        hy.llvm_state.set_diskcache_enabled(True)
-        return
-    hy.llvm_state.set_diskcache_enabled(False)
-    warnings.warn(f"compiled-integrator cache refused: {reason}; compiling in memory", stacklevel=3)
 
 
 class HeyokaEngine:

@@ -2,10 +2,10 @@
 
 The fast engines evaluate the tension at two points of every integrator step and then zoom
 in on its extremes (:class:`tetherlift.tension.TaylorPieces`): several hundred evaluations a
-run. In NumPy (about forty array operations, one after the other) the tension took about
-half of a batched run's time (104-118 of 242-254 us). :func:`tetherlift.tension.tension_terms`
-is written once for NumPy arrays and heyoka expressions; here it is compiled (``heyoka.cfunc``:
-SIMD, every term in registers, 5.5 ns a point against NumPy's 56), and for the zoom's points
+run. In NumPy (about forty array operations, one after the other) the tension was about half
+of a batched run's time. :func:`tetherlift.tension.tension_terms` is written once for NumPy
+arrays and heyoka expressions; here it is compiled (``heyoka.cfunc``: SIMD, every term in
+registers, one pass over the points instead of forty), and for the zoom's points
 with the step's Horner sum inside (:func:`_in_steps`), so that the states are never stored.
 
 It is the same formula, evaluated in another order of operations where heyoka rearranges the
@@ -37,9 +37,8 @@ _RHO_ROW = KINEMATICS.index("rho_kg_m") - len(KINEMATICS)
 
 #: heyoka evaluates a compiled function on a large array in several threads (TBB) unless told
 #: not to (``batch_parallel``, heyoka 7.8). The engines are single-threaded by design (the
-#: runner runs one per core), and a second thread made a batched run slower, not only dearer:
-#: 195-203 us a run against 188-193 on one thread, with 240 us of CPU against 190 (1,024 runs,
-#: 2 cores, one process).
+#: runner runs one per core), and a second thread makes a batched run slower, not only dearer:
+#: the arrays are too short for the threads' start to pay.
 ONE_THREAD = {"batch_parallel": False}
 
 
@@ -49,8 +48,8 @@ def _at_states():
     import heyoka as hy
 
     # Compiled after the run's integrators, which turn on heyoka's disk cache (or refuse it):
-    # it is kept there with them (and compiled anew, in 0.05 s, where the cache is off).
-    from .heyoka_engine import compiled
+    # it is kept there with them (and compiled anew where the cache is off).
+    from .heyoka_cache import compiled
 
     variables = hy.make_vars(*STATES, *KINEMATICS)
     return compiled(lambda: hy.cfunc(list(tension_terms(*variables, cos=hy.cos)), list(variables)))
@@ -72,7 +71,7 @@ def _in_steps(terms: int):
             acc = acc * dt + coefficients[k * len(STATES) + s]
         states.append(acc)
     variables = [*coefficients, dt, *kinematics]
-    from .heyoka_engine import compiled
+    from .heyoka_cache import compiled
 
     return compiled(
         lambda: hy.cfunc(list(tension_terms(*states, *kinematics, cos=hy.cos)), variables)
@@ -82,7 +81,7 @@ def _in_steps(terms: int):
 class _Scratch(threading.local):
     """Input arrays reused from call to call, one per compiled function and thread: a fresh
     array of a few MB is new memory each time, and its page faults cost more than filling
-    it (the states' fill took 9.8 us a run, the compiled formula 2.7). Only inputs: the
+    it (the fill costs more than the compiled formula itself). Only inputs: the
     outputs are returned to the caller (a least or greatest tension may be an output row)."""
 
     def __init__(self) -> None:

@@ -3,7 +3,7 @@
 Phase 1 integrates each deployment segment with the scheme's length law; phase 2 holds the
 tether at ``l_max`` until the release, located by ``solve_ivp``'s root finding on the dense
 output of ``sin alpha`` (a terminal event rising through zero, a non-terminal one falling).
-Slow (about 10 ms a run) and independent of the fast engine's compiled code: the agreement
+Slow, and independent of the fast engine's compiled code: the agreement
 tests hold the two together.
 """
 
@@ -191,7 +191,7 @@ class ScipyEngine:
         options: ScipyOptions,
         sample_dt_s: float | None = None,
     ) -> RunResult:
-        from scipy.integrate import solve_ivp  # here: importing SciPy costs 0.4 s a process
+        from scipy.integrate import solve_ivp  # here: slow to import, and only this engine uses it
 
         s = prepare(system, orbit, attitude, scheme, release, sample_dt_s)
         dense = sample_dt_s is not None

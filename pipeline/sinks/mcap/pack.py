@@ -1,8 +1,8 @@
 """An MCAP file built in memory, its messages packed in bulk.
 
 The ``mcap`` package's :class:`mcap.writer.Writer` costs a Python call, a record object and a
-dozen ``struct.pack`` per message (about 15 us; 70 % of a run's recording time with 600
-messages a run). Here a channel's messages are given at once, as their log times and payloads
+dozen ``struct.pack`` per message, most of a run's recording time with hundreds of
+messages a run. Here a channel's messages are given at once, as their log times and payloads
 (the rows of one byte array: a channel's messages have one length); the channel's records are
 the rows of one byte array too (a NumPy structured header, then the payload), the chunk is one
 ``bytes.join`` of rows in log-time order, the message indexes are arrays. The schema and

@@ -6,7 +6,7 @@ with or without damping. Everything else (masses, lengths, stiffness, the law's 
 segments are taut) is a runtime parameter, so one compiled integrator serves every run with
 that structure. They are compiled in heyoka's compact mode (a system of ten bodies compiles in
 about a second instead of half a minute, and steps about half as fast) and kept in the
-project's compiled-code cache (:func:`tetherlift.engines.heyoka_engine.cache_dir`).
+project's compiled-code cache (:func:`tetherlift.engines.heyoka_cache.cache_dir`).
 
 Events, all terminal with a callback that lets the integration go on (the step is cut at the
 root, so the next one starts on the right branch of the tension law):
@@ -25,7 +25,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from ...deployment import LengthLaw
-from ..heyoka_engine import _use_disk_cache
+from ..heyoka_cache import _use_disk_cache
 from . import equations
 
 #: The runtime parameters every stage has, after the law's and ``inv_n, inv_l`` (deployment

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..heyoka_engine import _use_disk_cache
+from ..heyoka_cache import _use_disk_cache
 from . import equations
 
 _INTEGRATORS: dict[float, object] = {}
