@@ -95,6 +95,34 @@ def cli():
     return run_cli
 
 
+@pytest.fixture
+def command(monkeypatch, capsys):
+    """``command(*args, cwd=...)``: ``python -m pipeline ARGS`` called in this process
+    (:func:`pipeline.app.run`, what ``__main__`` calls) in ``cwd``; a
+    :class:`subprocess.CompletedProcess` as :func:`run_cli` gives. For what a command says,
+    without a new interpreter each time; what only a process shows (a signal, its exit, its
+    imports) is :func:`run_cli`'s. A warning is printed as Python prints it, not recorded."""
+    import subprocess
+    import warnings
+
+    from pipeline.app import run
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+    def call(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+        monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = show
+            code = run(list(args))
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess(list(args), code, out.out, out.err)
+
+    return call
+
+
 def pytest_addoption(parser):
     parser.addoption(
         "--long",

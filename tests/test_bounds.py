@@ -27,7 +27,7 @@ import pytest
 
 import tetherlift as tl
 import tetherlift.tension as tension
-from pipeline.__main__ import compose_plain, run_summary
+from pipeline.app import compose_plain, run_summary
 from pipeline.config.schema import SECTIONS, ConfigError, build_case, run_sections
 from pipeline.execution.study import plan_study
 from tetherlift.engines.base import OutOfWallTime, wall_budget
@@ -58,11 +58,8 @@ def test_a_run_at_the_smallest_accepted_rate_completes_in_bounded_memory(tmp_pat
     (``runner.backend=serial``) whose peak RSS stays far below what the growth reached."""
     code = textwrap.dedent("""
         import sys
-        from pipeline.__main__ import run
-        try:
-            run(sys.argv[1:])
-        except SystemExit as exc:
-            code = exc.code
+        from pipeline.app import run
+        code = run(sys.argv[1:])
         peak = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM")][0]
         print("peak", code, int(peak.split()[1]) // 1024)
     """)

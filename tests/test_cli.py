@@ -81,9 +81,21 @@ BAD_INPUT = [
 
 
 @pytest.mark.parametrize(("args", "message"), BAD_INPUT)
-def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, args, message):
+def test_bad_input_one_line_exit_2_nothing_written(command, tmp_path, args, message):
+    """In-process (the command's own function); :func:`test_bad_input_as_a_user_meets_it`
+    runs a few of them as a user does."""
+    _one_line_exit_2_nothing_written(command, tmp_path, args, message)
+
+
+@pytest.mark.parametrize(("args", "message"), [BAD_INPUT[0], BAD_INPUT[2], BAD_INPUT[-1]])
+def test_bad_input_as_a_user_meets_it(cli, tmp_path, args, message):
+    """``python -m pipeline`` in a new process: the same line and status as in-process."""
+    _one_line_exit_2_nothing_written(cli, tmp_path, args, message)
+
+
+def _one_line_exit_2_nothing_written(call, tmp_path, args, message):
     data = tmp_path / "data"
-    out = cli(*args, f"paths.data={data}", f"paths.reports={tmp_path}/reports", cwd=tmp_path)
+    out = call(*args, f"paths.data={data}", f"paths.reports={tmp_path}/reports", cwd=tmp_path)
     assert out.returncode == 2, out.stderr
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, out.stderr
@@ -321,8 +333,8 @@ from pipeline import errors
 def failing(plan):
     raise {error}
 pipeline.execution.study.run_plan = failing
-from pipeline.__main__ import run
-run(sys.argv[1:])
+from pipeline.app import run
+raise SystemExit(run(sys.argv[1:]))
 """
 
 

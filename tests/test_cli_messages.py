@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from pipeline.__main__ import help_text, run_summary
+from pipeline.app import help_text, run_summary
 from pipeline.config.compose import check_overrides, first_sentence, study_descriptions
 from pipeline.errors import ConfigError, count
 
@@ -128,7 +128,7 @@ def test_reproduce_leaves_no_study_report_describing_replaced_tables(tmp_path, c
     """``reproduce`` runs the studies into DATA and rebuilds the committed report; the report
     the study commands keep in DATA/reports, drawn from tables it replaced, is rebuilt too
     (what ``reproduce`` calls after its build), and one drawn from elsewhere is left alone."""
-    from pipeline.__main__ import _refresh_study_report
+    from pipeline.app import _refresh_study_report
     from pipeline.report.freshness import is_current
 
     data = tmp_path / "d"

@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.execute import execute_task
 from pipeline.execution.runner import make_executor
 from pipeline.execution.study import plan_study, plan_tasks, run_ids, run_plan

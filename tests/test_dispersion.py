@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.schema import ConfigError, build_case, run_id
 from pipeline.execution.study import plan_study, run_plan
 from pipeline.studies.dispersion import _round, round_significant, sample_cases

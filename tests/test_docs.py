@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.__main__ import plans_of, split_flags
+from pipeline.app import plans_of, split_flags
 from pipeline.config.compose import check_overrides, multirun_jobs, normalize_overrides
 
 REPO = Path(__file__).resolve().parent.parent

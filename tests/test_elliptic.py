@@ -13,7 +13,7 @@ import pytest
 from invariants import prescribed_release_orbit
 
 import tetherlift as tl
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.report.elliptic import true_anomaly_after_deg
 from pipeline.studies.sweep import expand_study
 

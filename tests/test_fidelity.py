@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.report import DEVIATES, REPRODUCED, STUDIES, build_report
 from pipeline.report import fidelity as section
 from pipeline.report.analysis import second_order_term_km

@@ -422,7 +422,7 @@ def test_options_are_checked():
 def test_the_command_line_selects_the_flexible_engine_and_its_options():
     """``integrator=flexible integrator.EA_N=...`` composes (conf/integrator/flexible.yaml)
     into the engine's options; a key of another engine is refused, naming it."""
-    from pipeline.__main__ import compose_plain
+    from pipeline.app import compose_plain
     from pipeline.config.schema import ConfigError, build_case
     from pipeline.studies.sweep import expand_study
 

@@ -26,11 +26,13 @@ PACKAGES = ("tetherlift", "pipeline")
 #: A folder is one layer (its modules are named by prefix); ``tetherlift`` is below them all.
 LAYERS = (
     ("pipeline.errors", "pipeline.files"),
-    ("pipeline.config", "pipeline.sinks"),
+    ("pipeline.config",),
     ("pipeline.store",),
+    ("pipeline.sinks",),
     ("pipeline.studies",),
     ("pipeline.execution", "pipeline.report"),
     ("pipeline.replay", "pipeline.bench"),
+    ("pipeline.app",),
     ("pipeline.__main__",),
 )
 #: What the physics core must never import (the brief: pure functions, no I/O).

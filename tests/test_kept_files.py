@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.study import plan_study, run_ids, run_plan
 from pipeline.sinks import DIGEST, FORMAT_FILE, SINKS, file_record, is_intact, written_record
 

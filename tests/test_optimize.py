@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.schema import ConfigError
 from pipeline.execution.study import plan_study
 from pipeline.studies.optimize import robust_value, validate_spec
@@ -496,7 +496,7 @@ def _drive(job: dict) -> list[list[int]]:
     import ctypes
 
     import pipeline.studies.optimize  # noqa: F401  (imported once, before the forks)
-    from pipeline.__main__ import run
+    from pipeline.app import run
 
     statuses = []
     for scenario in job["scenarios"]:
@@ -511,10 +511,7 @@ def _drive(job: dict) -> list[list[int]]:
                     os.chdir(scenario["dir"])
                     logged = scenario.get("log") if not codes else None
                     _arm(kill_at, logged)
-                    run(list(job["args"]))
-                    code = 0
-                except SystemExit as exc:
-                    code = exc.code if isinstance(exc.code, int) else 1
+                    code = run(list(job["args"]))
                 finally:
                     sys.stdout.flush()
                     sys.stderr.flush()

@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.schema import ConfigError, build_case, run_id, run_id_of
 from pipeline.execution.study import plan_study, run_plan
 from pipeline.store.journal import read_provenance

@@ -17,7 +17,7 @@ import pytest
 import rerun as rr
 
 from pipeline import replay as replay_module
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.study import plan_study, plan_tasks, run_ids, run_plan
 from pipeline.sinks import files_stamp, written_by
 

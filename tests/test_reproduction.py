@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.study import plan_study, run_plan
 from pipeline.report import build_report
 

@@ -27,7 +27,7 @@ import yaml
 from plugin_dist import install
 
 import tetherlift as tl
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.fingerprint import (
     PACKAGE_DIR,
     model_fingerprint,
@@ -362,7 +362,7 @@ class MyOptions(ScipyOptions):
 """
 RUN_ID = """
 import json
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.schema import build_case, run_id, run_sections
 tree = run_sections(compose_plain("+study=single", "integrator=reference",
                                   "integrator.engine=my_scipy",

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 import pipeline.studies.sensitivity as sensitivity
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.config.schema import ConfigError
 from pipeline.studies.sensitivity import analyze, sample_matrix, sobol_indices, validate_spec
 from pipeline.studies.sweep import expand_study

@@ -10,7 +10,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.study import extrema_run_ids, plan_study, run_plan
 from pipeline.store.journal import column_to_numpy, text_equals
 

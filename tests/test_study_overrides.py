@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.__main__ import refuse_overrides_of_the_study
+from pipeline.app import refuse_overrides_of_the_study
 from pipeline.config.compose import CONF_DIR, compose_plain
 from pipeline.errors import ConfigError
 from pipeline.execution.study import plan_study
@@ -204,7 +204,7 @@ def test_a_key_of_a_section_no_run_uses_is_refused_and_ignored(study):
 
 def test_of_several_studies_one_that_uses_the_value_is_enough(tmp_path):
     """``+study=all integrator.tol=1e-11``: Table 1 integrates nothing, the figures do."""
-    from pipeline.__main__ import plans_of
+    from pipeline.app import plans_of
     from pipeline.config.compose import normalize_overrides
 
     data = f"paths.data={tmp_path}/d"

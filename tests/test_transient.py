@@ -112,7 +112,7 @@ def test_the_wall_clock_budget_is_each_threads_own():
 
 MEMORY = """
 import dataclasses, json, resource, sys
-from pipeline.__main__ import compose_plain
+from pipeline.app import compose_plain
 from pipeline.execution.execute import execute_task
 from pipeline.execution.study import plan_study, plan_tasks
 
