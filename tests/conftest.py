@@ -123,6 +123,30 @@ def command(monkeypatch, capsys):
     return call
 
 
+@pytest.fixture
+def tmpfs(tmp_path):
+    """``tmpfs(size)``: a new tmpfs of ``size`` (as ``mount`` writes it: ``"2m"``) under
+    ``tmp_path``, unmounted after the test; the test is skipped where the machine allows no
+    mount (not root). A disk that fills up for real, for the tests of a full disk."""
+    import subprocess
+
+    mounts: list[Path] = []
+
+    def make(size: str) -> Path:
+        mount = tmp_path / f"disk{len(mounts)}"
+        mount.mkdir()
+        made = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)],
+                              capture_output=True)  # fmt: skip
+        if made.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
+        mounts.append(mount)
+        return mount
+
+    yield make
+    for mount in mounts:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
 def pytest_addoption(parser):
     parser.addoption(
         "--long",

@@ -520,18 +520,9 @@ def test_a_tilde_in_a_path_is_the_home_directory(tmp_path, cli):
 
 
 @pytest.fixture
-def small_disk(tmp_path):
-    """A 2 MB tmpfs where the machine allows mounting one (root), else skip."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)],
-                          capture_output=True)  # fmt: skip
-    if made.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
+def small_disk(tmpfs):
+    """A 2 MB disk (:func:`tests.conftest.tmpfs`)."""
+    return tmpfs("2m")
 
 
 def test_a_full_disk_ends_with_one_line_and_resumes(small_disk, cli):

@@ -463,13 +463,16 @@ def check_key(where: str, dotted: str) -> Spec:
     raise ConfigError(f"{where}: unknown key {dotted}{hint}")
 
 
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"a": {"b": 1}} -> {"a.b": 1}``."""
+def flatten(
+    tree: Mapping[str, Any], prefix: str = "", leaf: Callable[[Mapping], bool] | None = None
+) -> dict[str, Any]:
+    """``{"a": {"b": 1}} -> {"a.b": 1}``; a mapping for which ``leaf`` is true is a value
+    (a sweep's range ``{start, stop, step}``), not a subtree."""
     flat: dict[str, Any] = {}
     for key, value in tree.items():
         dotted = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, dotted + "."))
+        if isinstance(value, Mapping) and not (leaf and leaf(value)):
+            flat.update(flatten(value, dotted + ".", leaf))
         else:
             flat[dotted] = value
     return flat

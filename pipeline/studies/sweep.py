@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..config.plan import CaseColumns, RunTable, case_keys
-from ..config.schema import RANGE_KEYS, ConfigError, check_key, run_sections, set_dotted
+from ..config.schema import RANGE_KEYS, ConfigError, check_key, flatten, run_sections, set_dotted
 from . import kinds_of
 
 
@@ -72,21 +72,10 @@ def expand_range(key: str, spec: Mapping[str, Any]) -> Range:
     return Range(start, step, math.floor(count) + 1)
 
 
-def _leaves(sweep: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in sweep.items():
-        dotted = f"{prefix}{key}"
-        if isinstance(value, Mapping) and not (set(value) & RANGE_KEYS):
-            out.update(_leaves(value, dotted + "."))
-        else:
-            out[dotted] = value
-    return out
-
-
 def sweep_axes(sweep: Mapping[str, Any] | None) -> dict[str, Sequence[Any]]:
     """The sweep's axes: dotted key -> list of values."""
     axes: dict[str, list[Any]] = {}
-    for dotted, spec in _leaves(sweep or {}).items():
+    for dotted, spec in flatten(sweep or {}, leaf=lambda m: bool(set(m) & RANGE_KEYS)).items():
         check_key(f"study.sweep.{dotted}", dotted)
         if isinstance(spec, Mapping):
             values = expand_range(f"study.sweep.{dotted}", spec)

@@ -23,18 +23,9 @@ PAGE = 4096
 
 
 @pytest.fixture
-def small_disk(tmp_path):
-    """A 4 MB tmpfs where the machine allows mounting one (root), else skip."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)],
-                          capture_output=True)  # fmt: skip
-    if made.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
+def small_disk(tmpfs):
+    """A 4 MB disk (:func:`tests.conftest.tmpfs`)."""
+    return tmpfs("4m")
 
 
 def snapshot(directory: Path) -> dict[str, bytes]:
