@@ -94,4 +94,13 @@ def test_a_plugin_kind_is_counted_before_it_draws_and_checks_its_spec(cli, tmp_p
               cwd=tmp_path, env=lhs_env)  # fmt: skip
     assert bad.returncode == 2
     assert "error: study.lhs.parameters.initial.roll_deg must be [low, high]" in bad.stderr
+    # A key the kind draws in every run (its keys_set), given outside: refused, not ignored.
+    ignored = cli("+study=lhs", "initial.roll_deg=5", "paths.data=d", cwd=tmp_path, env=lhs_env)
+    assert ignored.returncode == 2
+    (line,) = ignored.stderr.strip().splitlines()
+    assert line == (
+        "error: initial.roll_deg=5: +study=lhs sets initial.roll_deg in each of its runs "
+        "(study.lhs.parameters.initial.roll_deg), so a value given here would be ignored; set "
+        "it there instead"
+    ), line
     assert not (tmp_path / "d").exists()  # bad input writes nothing

@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from pipeline.config.plan import CaseColumns
-from pipeline.config.schema import check_key
+from pipeline.config.schema import check_key, flatten
 from pipeline.errors import ConfigError
 
 WHERE = "study.lhs"
@@ -69,7 +69,7 @@ class LatinHypercube:
         if not isinstance(given, Mapping) or not given:
             raise ConfigError(f"{WHERE}.parameters must map run-config keys to [low, high]")
         parameters = {}
-        for key, bounds in _leaves(given).items():
+        for key, bounds in flatten(given).items():
             where = f"{WHERE}.parameters.{key}"
             check_key(where, key)
             ok = isinstance(bounds, Sequence) and len(bounds) == 2
@@ -105,16 +105,10 @@ class LatinHypercube:
             columns[key] = np.round(low + strata * (high - low), 9)
         return CaseColumns([(dict(case), columns) for case in cases])
 
-
-def _leaves(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"deployment": {"rate_mps": [8, 20]}}`` -> ``{"deployment.rate_mps": [8, 20]}``."""
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, Mapping):
-            out.update(_leaves(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+    def keys_set(self, spec: Any) -> dict[str, str]:
+        """The parameters, drawn in every run: a value given to one outside the study would
+        be ignored, so the command refuses it."""
+        return {key: f"{WHERE}.parameters.{key}" for key in self.validate(spec)["parameters"]}
 
 
 #: The registered kind (the entry point names it).

@@ -10,6 +10,8 @@ plug-in's joins through the ``tetherlift.study_kinds`` entry-point group). It
   ``study.max_runs`` is refused without drawing a billion samples; ``None`` where the kind
   keeps the count of the cases it is given),
 - expands the cases it is given into its own (``cases``),
+- optionally names the run-config keys it sets in every run it makes (``keys_set``), so that
+  a value given to one of them outside the study is refused instead of ignored,
 - optionally drives batches of runs through the study loop itself (``drive``: the
   optimizer), and
 - names its report section (``report_section``: ``"module:attribute"`` of a
@@ -55,6 +57,9 @@ class StudyKind(Protocol):
     ) -> Sequence[Mapping[str, Any]]:
         """The study's cases (dotted overrides of the run config ``base``) from ``cases``."""
         ...
+
+    # Optional: ``keys_set(spec) -> {run-config key: the study key that sets it}``, the keys
+    # the kind sets in the runs it makes (:func:`pipeline.studies.sweep.set_by_study`).
 
 
 class DrivingKind(StudyKind, Protocol):

@@ -301,3 +301,12 @@ class DispersionKind:
 
     def cases(self, spec, base, cases, sweep_keys=()) -> CaseColumns:
         return dispersed_cases(spec, base, cases, sweep_keys=sweep_keys)
+
+    def keys_set(self, spec: Any) -> dict[str, str]:
+        """The keys drawn whatever the base config holds: not those drawn around its
+        value (:func:`uses_nominal`), for which the base value is the nominal."""
+        return {
+            key: f"study.dispersion.distributions.{key}"
+            for key, dist in distributions(spec).items()
+            if not uses_nominal(dist)
+        }

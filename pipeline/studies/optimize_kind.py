@@ -26,6 +26,21 @@ class OptimizeKind:
     def cases(self, spec, base, cases, sweep_keys=()) -> list[dict[str, Any]]:
         return planned_cases(spec, base, cases, sweep_keys=sweep_keys)
 
+    def keys_set(self, spec: Any) -> dict[str, str]:
+        """Each design's parameters and, where every design gives its own, the
+        ``deployment`` section (its key alone)."""
+        designs = validate_spec(spec)["designs"]
+        where = {
+            key: f"study.optimize.designs.{name}.parameters.{key}"
+            for name, design in designs.items()
+            for key in design["parameters"]
+        }
+        if designs and all(d["deployment"] is not None for d in designs.values()):
+            where.setdefault(
+                "deployment", f"study.optimize.designs.{next(iter(designs))}.deployment"
+            )
+        return where
+
     def drive(self, plan: Any, loop: Any) -> dict[str, Any]:
         from .optimize import run_optimization  # Optuna, pandas: only when it drives
 

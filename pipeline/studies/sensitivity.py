@@ -368,3 +368,6 @@ class SensitivityKind:
 
     def cases(self, spec, base, cases, sweep_keys=()) -> CaseColumns:
         return sobol_cases(spec, base, cases, sweep_keys=sweep_keys)
+
+    def keys_set(self, spec: Any) -> dict[str, str]:
+        return {k: f"study.sensitivity.parameters.{k}" for k in validate_spec(spec)["parameters"]}

@@ -143,23 +143,18 @@ def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
     keys the cases set, given in ``study.cases`` or drawn by a sampler), but for a key some
     case leaves to the base config and a dispersed key drawn around its nominal value
     (:func:`pipeline.studies.dispersion.uses_nominal`), for which the base value is the nominal;
-    and, for an optimization, whose trials are not in its table, each design's parameters
-    and, where every design gives its own, the ``deployment`` section (its key alone).
+    and the keys a kind that runs its own batches sets (its trials are not in its table:
+    the optimizer's designs' parameters). Each kind names its keys (``keys_set``).
     """
     study = cfg.get("study") or {}
     given = study.get("cases") or []
-    sampled: dict[str, str] = {}
-    if study.get("sensitivity") is not None:
-        from .sensitivity import validate_spec
-
-        for key in validate_spec(study["sensitivity"])["parameters"]:
-            sampled[key] = f"study.sensitivity.parameters.{key}"
-    if study.get("dispersion") is not None:
-        from .dispersion import distributions, uses_nominal
-
-        for key, dist in distributions(study["dispersion"]).items():
-            if not uses_nominal(dist):
-                sampled.setdefault(key, f"study.dispersion.distributions.{key}")
+    sampled: dict[str, str] = {}  # by a kind whose runs are the table's
+    driven: dict[str, str] = {}  # by a kind that runs its own (trials not in its table)
+    for kind in kinds_of(study):
+        keys_set = getattr(kind, "keys_set", None)
+        into = driven if callable(getattr(kind, "drive", None)) else sampled
+        for key, setter in (keys_set(study[kind.name]) if keys_set else {}).items():
+            into.setdefault(key, setter)
     where: dict[str, str] = {}
     for key in table.swept:
         if key in table.axes:
@@ -168,17 +163,8 @@ def set_by_study(cfg: Mapping[str, Any], table: RunTable) -> dict[str, str]:
             where[key] = "study.cases"
         elif key in sampled:
             where[key] = sampled[key]
-    if study.get("optimize") is not None:
-        from .optimize_spec import validate_spec as optimize_spec
-
-        designs = optimize_spec(study["optimize"])["designs"]
-        for name, design in designs.items():
-            for key in design["parameters"]:
-                where.setdefault(key, f"study.optimize.designs.{name}.parameters.{key}")
-        if designs and all(d["deployment"] is not None for d in designs.values()):
-            where.setdefault(
-                "deployment", f"study.optimize.designs.{next(iter(designs))}.deployment"
-            )
+    for key, setter in driven.items():
+        where.setdefault(key, setter)
     return where
 
 
