@@ -118,7 +118,8 @@ def _long_run(rate=0.02, roll=10.0):
 
 
 def _tension(result) -> tuple:
-    return result.status, result.tension_min_N, result.tension_max_N, result.tension_at_release_N
+    return (result.status, result.tension_min_N, result.tension_max_N, result.tension_at_release_N,
+            result.tension_margin, result.tension_margin_at_s)  # fmt: skip
 
 
 def test_a_long_runs_tension_does_not_depend_on_when_its_steps_were_folded(monkeypatch):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import tetherlift as tl
-from tetherlift.engines import engines_of
+from tetherlift.engines import FlexibleOptions, engines_of
 from tetherlift.validation import field_specs
 
 REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
@@ -61,6 +61,11 @@ CASES = {
 }
 
 
+#: Where the least slack margin is, s: the engines agree to ~2e-4 s on the cases here (a
+#: flat minimum's place is the least determined of its numbers: its value agrees to 1e-10).
+MARGIN_AT_S = 1e-2
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", list(CASES))
 def test_engines_agree(circular_system, name, engine):
@@ -72,6 +77,10 @@ def test_engines_agree(circular_system, name, engine):
     assert fast.taut == ref.taut is not None
     for metric in ("tension_min_N", "tension_max_N"):  # computed for every simulated run
         assert getattr(fast, metric) == pytest.approx(getattr(ref, metric), rel=1e-8), metric
+    # The slack margin too (at the cut-off instant of a slack run, exact in both), and where.
+    assert np.isfinite(ref.tension_margin)
+    assert fast.tension_margin == pytest.approx(ref.tension_margin, rel=1e-8, abs=1e-10)
+    assert fast.tension_margin_at_s == pytest.approx(ref.tension_margin_at_s, abs=MARGIN_AT_S)
     if ref.released:
         metrics = ("delta", "apogee_gain_km", "apogee_gain_from_perigee_km",
                    "semimajor_axis_gain_km", "release_time_s", "eccentricity_after",
@@ -157,6 +166,12 @@ def test_engines_agree_on_random_cases(engine):
         fast = tl.simulate(system, orbit, attitude, scheme, options(engine))
         assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
         outcomes.add((ref.status, ref.status_reason))
+        assert fast.tension_margin == pytest.approx(
+            ref.tension_margin, rel=1e-8, abs=1e-10, nan_ok=True
+        )
+        assert fast.tension_margin_at_s == pytest.approx(
+            ref.tension_margin_at_s, abs=MARGIN_AT_S, nan_ok=True
+        )
         if ref.released:
             assert fast.delta == pytest.approx(ref.delta, rel=1e-8, abs=1e-10)
             assert fast.apogee_gain_km == pytest.approx(ref.apogee_gain_km, rel=1e-8)
@@ -205,6 +220,9 @@ def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
             assert getattr(got, metric) == pytest.approx(
                 getattr(want, metric), rel=1e-9, abs=1e-9 * want.tension_max_N, nan_ok=True
             ), metric
+        assert got.tension_margin == pytest.approx(
+            want.tension_margin, rel=1e-9, abs=1e-12, nan_ok=True
+        )
         outcomes.add(got.status)
         if want.released:
             for metric in GAINS:
@@ -270,3 +288,25 @@ def test_batched_trajectories_match_the_scalar_ones(circular_system, engine):
                 getattr(got.trajectory, name), getattr(want.trajectory, name), rtol=1e-9,
                 atol=1e-10, err_msg=name,
             )  # fmt: skip
+
+
+@pytest.mark.parametrize("engine", RIGID)
+def test_a_deployments_margin_is_set_after_its_first_percent(circular_system, engine):
+    """Uniform 15 m/s, roll 10: the least tension is at ~10 m, in the first seconds; the least
+    margin, counted from the first percent of the length (tests/test_tension.py checks it
+    there), is below the rest value of about 1 and later than that, before the release."""
+    run = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(roll_deg=10),
+                      tl.Uniform(15.0), options(engine))  # fmt: skip
+    assert 0.0 < run.tension_margin < 1.0 and run.taut
+    first_percent_s = 0.01 * (100e3 - 10.0) / 15.0
+    assert first_percent_s < run.tension_margin_at_s < run.release_time_s
+
+
+def test_the_flexible_engine_leaves_the_margin_nan():
+    """The margin is the rigid tether's (docs of RunResult): the flexible engine's slack is
+    its slack_episodes / slack_time_s."""
+    system = tl.TetherSystem(86_000.0, 23_100.0, 500.0, 10.0, 100.0)
+    flexible = tl.simulate(system, CIRCULAR, tl.InitialAttitude(roll_deg=10), tl.Uniform(20.0),
+                           FlexibleOptions(beads=2))  # fmt: skip
+    assert flexible.released and np.isnan(flexible.tension_margin)
+    assert np.isnan(flexible.tension_margin_at_s) and np.isfinite(flexible.slack_time_s)

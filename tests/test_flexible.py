@@ -25,6 +25,8 @@ N_RAD_S = ORBIT.mean_motion_rad_s
 PERIOD_S = 2 * math.pi / N_RAD_S
 MASSLESS = tl.TetherSystem(86_000.0, 23_100.0, 0.0, 10.0, 100.0)
 REDUCED_KG = 86_000.0 * 23_100.0 / 109_100.0
+#: The rigid tether's slack margin: NaN for the flexible one (its slack is counted instead).
+RIGID_ONLY = ("tension_margin", "tension_margin_at_s")
 
 
 def _period_s(t, x):
@@ -348,7 +350,8 @@ def test_a_flexible_run_fills_every_metric_and_a_rigid_one_leaves_its_own_nan(ci
     assert flexible.released and flexible.engine == "flexible"
     metrics = flexible.metrics()
     assert list(metrics) == list(tl.METRIC_NAMES)
-    assert all(math.isfinite(v) for v in metrics.values()), metrics
+    assert all(math.isfinite(v) for k, v in metrics.items() if k not in RIGID_ONLY), metrics
+    assert all(math.isnan(metrics[name]) for name in RIGID_ONLY)
     own = ("strain_max", "segment_tension_min_N", "segment_tension_max_N", "slack_episodes",
            "slack_time_s")  # fmt: skip
     assert all(math.isnan(rigid.metrics()[name]) for name in own)
@@ -403,7 +406,8 @@ def test_a_tether_at_rest_on_the_vertical_is_released_at_once(circular_system):
                       FlexibleOptions(beads=2), sample_dt_s=60.0)  # fmt: skip
     rigid = tl.simulate(circular_system, ORBIT, tl.InitialAttitude(), tl.FullLength())
     assert run.released and run.release_time_s == 0.0 == rigid.release_time_s
-    assert all(math.isfinite(v) for v in run.metrics().values()), run.metrics()
+    metrics = run.metrics()
+    assert all(math.isfinite(v) for k, v in metrics.items() if k not in RIGID_ONLY), metrics
     assert abs(run.delta) < 1e-12 and run.trajectory.t_s.tolist() == [0.0]
     assert run.tension_max_N == pytest.approx(rigid.tension_max_N, rel=2e-2)
 

@@ -7,7 +7,9 @@
   rest on the local vertical, and its tether-mass correction;
 - Newton's law on the simulated motion: for a massless tether, the payload's mass times its
   along-tether acceleration (finite differences of its inertial position) minus gravity;
-- the run's extremes against far denser sampling, and slack runs flagged.
+- the run's extremes against far denser sampling, and slack runs flagged;
+- the slack margin: its cut-off instant against each law's inverse, its closed form at rest on
+  the vertical, and the least of the NumPy formula's ratio on sampled states after the cut-off.
 """
 
 from __future__ import annotations
@@ -20,7 +22,14 @@ import sympy as sp
 
 import tetherlift as tl
 from tetherlift.engines import engines_of
-from tetherlift.tension import fixed_kinematics, run_tension, tension_N
+from tetherlift.tension import (
+    fixed_kinematics,
+    margin_from_s,
+    margin_ratio,
+    reduced_mass_kg,
+    run_tension,
+    tension_N,
+)
 
 ORBIT = tl.InitialOrbit(7516.0)
 K = tl.MU_EARTH_KM3_S2 * 1e9  # m^3/s^2
@@ -379,12 +388,14 @@ def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
         (tl.InitialAttitude(roll_deg=60), tl.Uniform(25.0)),  # slack
         (tl.InitialAttitude(roll_deg=30), tl.Uniform(15.0)),
         (tl.InitialAttitude(pitch_deg=-40, roll_deg=20), tl.FullLength()),
+        (tl.InitialAttitude(roll_deg=10), tl.SmoothStart(10.0)),  # least margin at the cut-off
+        (tl.InitialAttitude(roll_deg=10), tl.Exponential(10.0)),
     ]
     dense_of = []  # how to evaluate the captured run 512 times per step
 
-    def spy_pieces(pieces, system, orbit, points_per_step=tension.POINTS_PER_STEP):
-        dense_of.append(lambda: tension.run_tension(pieces, system, orbit, 512))
-        return tension.run_tension(pieces, system, orbit, points_per_step)
+    def spy_pieces(pieces, system, orbit, points_per_step=tension.POINTS_PER_STEP, **margin):
+        dense_of.append(lambda: tension.run_tension(pieces, system, orbit, 512, **margin))
+        return tension.run_tension(pieces, system, orbit, points_per_step, **margin)
 
     original_table = tension.TaylorPieces.tension
 
@@ -404,6 +415,9 @@ def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
         )
         assert result.tension_max_N == pytest.approx(dense.max_N, rel=1e-9)
         assert result.tension_min_N <= dense.min_N + 1e-9 * result.tension_max_N
+        assert result.tension_margin == pytest.approx(dense.margin, rel=1e-9, abs=1e-12)
+        assert result.tension_margin <= dense.margin + 1e-12
+        assert result.tension_margin_at_s == pytest.approx(dense.margin_at_s, abs=1e-2)
 
 
 def test_a_peak_between_samples_is_not_lost_to_a_lower_one_sampled_at_its_top():
@@ -538,3 +552,157 @@ def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
         steps = tension._steps_of(table, run_of_piece)
         assert np.array_equal(steps.piece, piece) and np.array_equal(steps.start, start)
     assert steps.start.tolist() == [4.0, 5.0, 1.0, 2.0, 3.0, 8.0, 9.0]  # run 0, then run 1
+
+
+# ------------------------------------------------------------------------ the slack margin
+SPAN = tl.Span(10.0, 1e5, ORBIT.mean_motion_rad_s)
+REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
+#: Runs whose least margin is inside the run, at the cut-off instant, on a steady exponential
+#: deployment and in a free swing at full length (cut-off at the start).
+MARGIN_CASES = {
+    "uniform 25 m/s, roll 60 (slack)": (tl.InitialAttitude(roll_deg=60), tl.Uniform(25.0)),
+    "smooth 10 m/s, roll 10 (slack)": (tl.InitialAttitude(roll_deg=10), tl.SmoothStart(10.0)),
+    "exponential 10 m/s, roll 10": (tl.InitialAttitude(roll_deg=10), tl.Exponential(10.0)),
+    "none, swing 40/20": (tl.InitialAttitude(pitch_deg=-40, roll_deg=20), tl.FullLength()),
+}
+
+
+def test_the_margin_counts_from_the_first_instant_one_percent_of_the_length_is_out():
+    """:func:`margin_from_s` against each law's inverse at ``l0 + 1 % (l_max - l0)``, to the
+    last bit of the time: the law's length there is at the target, one float earlier short."""
+    target = 10.0 + 0.01 * (1e5 - 10.0)
+    c = tl.Exponential(10.0).growth_rate_per_s(SPAN)
+    u = next(r.real for r in np.roots([-2.0, 3.0, 0.0, -0.01]) if 0 < r.real < 1)
+    inverse = {
+        tl.Uniform(15.0): (target - 10.0) / 15.0,
+        tl.Exponential(10.0): math.log(target / 10.0) / c,
+        tl.SmoothStart(10.0): u * (1e5 - 10.0) / 10.0,
+    }
+    for scheme, expected in inverse.items():
+        t_c = margin_from_s(scheme, SPAN)
+        assert t_c == pytest.approx(expected, rel=1e-12), scheme
+        assert scheme.length_m(t_c, SPAN) >= target > scheme.length_m(np.nextafter(t_c, 0), SPAN)
+    assert margin_from_s(tl.FullLength(), SPAN) == 0.0  # no deployment: from the start
+    assert margin_from_s(tl.Uniform(15.0), tl.Span(10.0, 10.0, SPAN.mean_motion_rad_s)) == 0.0
+
+
+def test_the_margin_of_a_tether_at_rest_on_the_vertical_is_its_closed_form():
+    """At rest on the local vertical: 1 for a massless tether (its tension is 3 n^2 l m_r);
+    with mass the least tension is the payload's, 3 n^2 m2 q2, so the margin is
+    m2 q2 / (l m_r), (m1 + mt/2) / m1 at full length."""
+    n = ORBIT.mean_motion_rad_s
+    m1, m2, lmax = 86_000.0, 23_100.0, 1e5
+    for mt in (0.0, 500.0):
+        system = tl.TetherSystem(m1, m2, mt, 10.0, lmax / 1e3)
+        m = m1 + m2 + mt
+        assert reduced_mass_kg(system) == pytest.approx(m1 * m2 / m, rel=1e-15)
+        for length in (1e3, 5e4, lmax):
+            q2 = length - (m2 * length + mt / lmax * length**2 / 2) / m
+            ratio = margin_ratio(_at_rest(system, length).least_N, length, n, m1 * m2 / m)
+            assert float(ratio) == pytest.approx(m2 * q2 / (length * m1 * m2 / m), rel=1e-12)
+        assert float(ratio) == pytest.approx((m1 + mt / 2) / m1, rel=1e-12)
+        if mt == 0.0:
+            assert float(ratio) == pytest.approx(1.0, rel=1e-13)
+
+
+@pytest.mark.parametrize("engine", engines_of("rigid"))
+def test_a_simulated_tether_at_rest_on_the_vertical_has_the_closed_form_margin(engine):
+    """Released at its first instant (on the vertical, no swing): the margin is the closed
+    form, to rounding. With a small swing it waits for the release: the least margin is near
+    the closed form (the c.m.'s radial oscillation, a few parts in 1e3, as the tension's
+    test above), and no more than at the start, which counts."""
+    options = tl.ENGINES[engine].options_type()
+    m1, m2 = 86_000.0, 23_100.0
+    for mt in (0.0, 500.0):
+        system = tl.TetherSystem(m1, m2, mt, 10.0, 100.0)
+        closed = (m1 + mt / 2) / m1
+        rest = tl.simulate(system, ORBIT, tl.InitialAttitude(), tl.FullLength(), options)
+        assert rest.released and rest.release_time_s == 0.0
+        assert rest.tension_margin == pytest.approx(closed, rel=1e-14)
+        assert rest.tension_margin_at_s == 0.0
+        swing = tl.simulate(system, ORBIT, tl.InitialAttitude(pitch_deg=-1e-3), tl.FullLength(),
+                            options)  # fmt: skip
+        s = m1 * (m2 + mt / 2) / system.total_mass_kg**2 * (1e5 / 7516e3) ** 2
+        assert swing.released and swing.release_time_s > 1e3
+        assert closed * (1 - 100 * s) < swing.tension_margin <= closed * (1 + 1e-9)
+
+
+def _reference_run(system, attitude, scheme, monkeypatch):
+    """The reference engine's run sampled every 5 s, and its pieces (its dense output)."""
+    from tetherlift import tension
+    from tetherlift.engines import scipy_engine
+
+    captured = []
+
+    def spy(pieces, *args, **kwargs):
+        captured.append(pieces)
+        return tension.run_tension(pieces, *args, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(scipy_engine, "run_tension", spy)
+        result = tl.simulate(system, ORBIT, attitude, scheme, REFERENCE, sample_dt_s=5.0)
+    return result, captured[0]
+
+
+def _ratio_on(pieces, system, t_s: float) -> float:
+    """The margin's ratio at ``t_s`` on a run's dense output (at a kink of the length law,
+    the lesser of its two sides), by the NumPy formula."""
+    n = ORBIT.mean_motion_rad_s
+    tau = np.array([n * t_s])
+    values = []
+    for piece in pieces:
+        if piece.step_tau[0] <= tau[0] <= piece.step_tau[-1]:
+            kinematics = piece.kinematics(tau / n)
+            y = np.asarray(piece.states(tau), dtype=float).reshape(8, 1)
+            least = tension_N(y, *kinematics, system, ORBIT).least_N
+            values.append(float(margin_ratio(least, kinematics[0], n, reduced_mass_kg(system))[0]))
+    return min(values)
+
+
+@pytest.mark.parametrize("engine", engines_of("rigid"))
+def test_the_margin_is_the_least_ratio_after_the_cut_off_and_is_where_it_is_said(
+    circular_system, engine, monkeypatch
+):
+    """Against the NumPy formula on the reference's states every 5 s from the cut-off to the
+    end: no sample's ratio is below the margin, and the margin is no further below the
+    least sample than the ratio moves between samples; on the reference's dense output the
+    ratio at ``tension_margin_at_s`` is the margin."""
+    n, m_r = ORBIT.mean_motion_rad_s, reduced_mass_kg(circular_system)
+    options = tl.ENGINES[engine].options_type()
+    for name, (attitude, scheme) in MARGIN_CASES.items():
+        ref, pieces = _reference_run(circular_system, attitude, scheme, monkeypatch)
+        run = tl.simulate(circular_system, ORBIT, attitude, scheme, options)
+        traj = ref.trajectory
+        y = np.array([traj.R_km / ORBIT.semimajor_axis_km,
+                      traj.R_rate_kms / (ORBIT.semimajor_axis_km * n),
+                      traj.theta_rad, traj.theta_rate, traj.alpha_rad, traj.alpha_rate,
+                      traj.gamma_rad, traj.gamma_rate])  # fmt: skip
+        length = scheme.length_m(traj.t_s, SPAN)
+        least = tension_N(y, length, scheme.speed_mps(traj.t_s, SPAN),
+                          scheme.acceleration_mps2(traj.t_s, SPAN), circular_system,
+                          ORBIT).least_N  # fmt: skip
+        ratio = margin_ratio(least, length, n, m_r)
+        cut = margin_from_s(scheme, SPAN)
+        after = ratio[traj.t_s >= cut]
+        assert after.size > 100, name
+        assert run.tension_margin <= after.min() + 1e-10 * max(abs(after.min()), 1.0), name
+        assert run.tension_margin >= after.min() - np.max(np.abs(np.diff(after))), name
+        assert cut <= run.tension_margin_at_s <= traj.t_s[-1], name
+        assert _ratio_on(pieces, circular_system, run.tension_margin_at_s) == pytest.approx(
+            run.tension_margin, rel=1e-8, abs=1e-10
+        ), name
+
+
+@pytest.mark.parametrize("engine", engines_of("rigid"))
+def test_a_least_margin_at_the_cut_off_is_the_ratio_there(circular_system, engine, monkeypatch):
+    """Smooth start at 10 m/s, roll 10: the tether goes slack in the first seconds, and from
+    the cut-off on the ratio rises: the margin is the ratio at the cut-off instant itself
+    (on the dense output, not at a sample near it), and that is where it is said to be."""
+    attitude, scheme = MARGIN_CASES["smooth 10 m/s, roll 10 (slack)"]
+    cut = margin_from_s(scheme, SPAN)
+    ref, pieces = _reference_run(circular_system, attitude, scheme, monkeypatch)
+    run = tl.simulate(circular_system, ORBIT, attitude, scheme, tl.ENGINES[engine].options_type())
+    assert run.taut is False and run.tension_margin < 0
+    assert run.tension_margin_at_s == cut
+    assert run.tension_margin == pytest.approx(_ratio_on(pieces, circular_system, cut), rel=1e-9)
+    assert ref.tension_margin == pytest.approx(_ratio_on(pieces, circular_system, cut), rel=1e-14)

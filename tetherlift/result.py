@@ -56,6 +56,8 @@ METRIC_NAMES = (
     "tension_max_N",
     "tension_at_release_N",
     "taut",
+    "tension_margin",
+    "tension_margin_at_s",
     # The flexible tether's own (NaN for a rigid tether): docs/flexible.md.
     "strain_max",
     "segment_tension_min_N",
@@ -112,6 +114,17 @@ class RunResult:
     along the tether over deployment and the wait) and ``taut`` (``tension_min_N > 0``) are
     computed for every simulated run that did not fail; ``tension_at_release_N`` is the
     deployer's tension at the release. ``taut`` is ``None`` where no tension was computed.
+    ``tension_margin`` is the slack margin, dimensionless: the least over the run, from the
+    instant 1 % of the deployable length is out (``t_c``, the first time ``l_t`` reaches
+    ``l_t0 + 0.01 (l_max - l_t0)``: :func:`tetherlift.tension.margin_from_s`) to its end, of the
+    least tension along the tether over the gravity-gradient tension of the current length,
+    ``3 n^2 l_t m_r`` (:func:`tetherlift.tension.margin_ratio`): about 1 at rest on the local
+    vertical, 0.5 with half of that tension left, below 0 slack. ``tension_margin_at_s`` is
+    when it occurs, s from the start of the run (``t_c`` itself when the least is there).
+    ``tension_min_N``, set in the first seconds at ~10 m of tether, does not say that; ``taut``
+    stays the validity flag. NaN if the run ends before ``t_c``. The flexible engine leaves
+    both NaN: its segments' tension is the elastic one of their strain, and its slack is
+    counted as ``slack_episodes``/``slack_time_s`` (docs/flexible.md).
 
     A flexible tether (docs/flexible.md) also gives ``strain_max``, the greatest strain of any
     segment, ``segment_tension_min_N``/``segment_tension_max_N``, the least and greatest
@@ -140,6 +153,8 @@ class RunResult:
     tension_max_N: float = math.nan
     tension_at_release_N: float = math.nan
     taut: bool | None = None
+    tension_margin: float = math.nan
+    tension_margin_at_s: float = math.nan
     strain_max: float = math.nan
     segment_tension_min_N: float = math.nan
     segment_tension_max_N: float = math.nan
@@ -184,6 +199,8 @@ def tension_metrics(tension: RunTension, status: Status, reason: str) -> dict:
         "tension_max_N": tension.max_N,
         "tension_at_release_N": tension.at_end_N if status == RELEASED else math.nan,
         "taut": taut,
+        "tension_margin": tension.margin,
+        "tension_margin_at_s": tension.margin_at_s,
     }
 
 

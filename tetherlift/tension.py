@@ -279,11 +279,132 @@ def instant_piece(y0: np.ndarray, scheme: DeploymentScheme, span: Span) -> Piece
 
 class RunTension(NamedTuple):
     """The tension over a run: least and greatest along the tether over the whole run, and at
-    the deployer at the run's last instant (the release), N."""
+    the deployer at the run's last instant (the release), N; and the run's slack margin, the
+    least :func:`margin_ratio` from :func:`margin_from_s` to the end of the run
+    (dimensionless), and when it occurs (s from the start of the run)."""
 
     min_N: float
     max_N: float
     at_end_N: float
+    margin: float = math.nan
+    margin_at_s: float = math.nan
+
+
+#: The slack margin counts from the instant this fraction of the deployable length is out
+#: (:func:`margin_from_s`): with ~10 m of tether the gravity-gradient tension is a fraction
+#: of a newton, and the least tension of a run is set there whatever the rest of it does.
+MARGIN_FROM_FRACTION = 0.01
+
+
+def margin_from_s(scheme: DeploymentScheme, span: Span) -> float:
+    """The instant from which the slack margin counts, s from the start of the run: the first
+    time the deployed length reaches ``l_t0 + MARGIN_FROM_FRACTION (l_max - l_t0)``, 1 % of
+    the deployable length (:data:`MARGIN_FROM_FRACTION`).
+
+    A length, not a share of the deployment's duration: an exponential deployment spends half
+    its time below 1 % of its length, where the tension's scale is a fraction of a newton.
+    Found on the scheme's own law by bisection to the last bit of the time (the smallest
+    float at which the law's length is at or above the target; a law that first reaches it
+    between 65 equally spaced points of a segment, and leaves it again, is not seen). 0 with
+    no deployment; the end of deployment if the law never reaches it (the tether is at
+    ``l_max`` from then on).
+
+    Parameters
+    ----------
+    scheme : DeploymentScheme
+        The run's deployment.
+    span : Span
+        ``l_t0``, ``l_max`` (m) and the mean motion (rad/s).
+
+    Returns
+    -------
+    float
+        ``t_c``, s.
+    """
+    target = span.l0_m + MARGIN_FROM_FRACTION * max(span.lmax_m - span.l0_m, 0.0)
+    start = 0.0
+    for end, parameters in scheme.segments(span):
+
+        def short(t_s, parameters=parameters) -> bool:
+            return bool(scheme.law.length(t_s, parameters, NUMPY_OPS) < target)
+
+        if not short(start):
+            return start
+        t = np.linspace(start, end, 65)
+        reached = [i for i, t_s in enumerate(t.tolist()) if not short(t_s)]
+        if reached:
+            lo, hi = float(t[reached[0] - 1]), float(t[reached[0]])
+            while lo < 0.5 * (lo + hi) < hi:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if short(mid) else (lo, mid)
+            return hi
+        start = float(end)
+    return start
+
+
+def reduced_mass_kg(system: TetherSystem) -> float:
+    """``m_r = m1 m2 / m``, kg (``m`` the total mass, tether included)."""
+    return system.orbiter_mass_kg * system.payload_mass_kg / system.total_mass_kg
+
+
+def margin_ratio(least_N, length_m, n_rad_s, reduced_mass_kg) -> np.ndarray:
+    """The slack margin at an instant: the least tension along the tether over the
+    gravity-gradient tension of the current length, ``3 n^2 l_t m_r`` (module docstring),
+    dimensionless. 1 for a massless tether at rest on the local vertical of a circular orbit;
+    ``m2 q2 / (l_t m_r)`` (slightly above 1) for one with mass, whose least tension is at the
+    payload; below 0: slack.
+
+    Parameters
+    ----------
+    least_N : array
+        Least tension along the tether, N.
+    length_m : array
+        ``l_t``, m.
+    n_rad_s, reduced_mass_kg : float or array
+        The initial orbit's mean motion (rad/s) and ``m_r = m1 m2 / m`` (kg,
+        :func:`reduced_mass_kg`).
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return np.asarray(least_N, dtype=float) / (
+            3.0 * np.asarray(n_rad_s, dtype=float) ** 2 * np.asarray(length_m, dtype=float)
+            * np.asarray(reduced_mass_kg, dtype=float)
+        )  # fmt: skip
+
+
+def _counted(ratio, tau, from_tau) -> np.ndarray:
+    """``ratio`` where ``tau >= from_tau`` (the margin's part of the run), NaN before."""
+    return np.where(np.asarray(tau) >= from_tau, ratio, math.nan)
+
+
+def _least_located(tau, stretch, owner, ratio, evaluate, count: int):
+    """Each owner's least ``ratio`` and its ``tau``, (count,) arrays (NaN: none counted).
+
+    The least sample (every sample is an instant the ratio is exact at: the cut-off, each
+    piece's ends, the integrator's points), then each sampled local minimum of the ratio
+    itself within :data:`NEAR_BEST` of it refined on the dense output by :func:`_zoom_located`,
+    as :func:`_extremes` refines the tension's. ``ratio``: NaN where not counted;
+    ``evaluate(grid, chosen)``: ``-ratio`` at times ``grid`` (windows, points) near the
+    samples ``chosen``, NaN where not counted. ``owner`` sorted; ``stretch`` the samples'
+    pieces (no window leaves one)."""
+    value, at = np.full(count, -np.inf), np.full(count, math.nan)
+    scored = np.where(np.isfinite(ratio), -np.asarray(ratio, dtype=float), -np.inf)
+    if tau.size:
+        order = np.lexsort((-scored, owner))  # stable: the first of equal samples
+        firsts = order[_starts(owner[order])]
+        firsts = firsts[np.isfinite(scored[firsts])]
+        value[owner[firsts]], at[owner[firsts]] = scored[firsts], tau[firsts]
+        chosen = _near_best_extremes(scored, owner, tau, stretch)
+        lo, hi = _windows(stretch, chosen)
+        inside = lo < hi
+        chosen, lo, hi = chosen[inside], lo[inside], hi[inside]
+        if chosen.size:
+            refined, where = _zoom_located(tau[lo], tau[hi], lambda grid: evaluate(grid, chosen))
+            for r, v, x in zip(owner[chosen].tolist(), refined.tolist(), where.tolist(),
+                               strict=True):  # fmt: skip
+                if v > value[r]:
+                    value[r], at[r] = v, x
+    found = np.isfinite(value)
+    return np.where(found, -value, math.nan), np.where(found, at, math.nan)
 
 
 def _fine_grid(step_tau: np.ndarray, points_per_step: int) -> np.ndarray:
@@ -368,17 +489,26 @@ def _windows(piece: np.ndarray, chosen: np.ndarray) -> tuple[np.ndarray, np.ndar
 def _vertices(grid: np.ndarray, values: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Per row, the value at the vertex of the parabola through samples ``j - 1, j, j + 1``
     (``j`` inside the row), else the sample ``j`` itself."""
+    return _vertex_points(grid, values, j)[0]
+
+
+def _vertex_points(grid: np.ndarray, values: np.ndarray, j: np.ndarray):
+    """:func:`_vertices`, and where each value is (the vertex's place, or the sample's)."""
     rows = np.arange(values.shape[0])
     inner = (j > 0) & (j < values.shape[1] - 1)
     k = np.clip(j, 1, values.shape[1] - 2)
     (x0, x1, x2), (f0, f1, f2) = ([a[rows, k + d] for d in (-1, 0, 1)] for a in (grid, values))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # A vertex that is not finite (a flat or overflowing window) falls back to the sample.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         d01, d21 = (f0 - f1) / (x0 - x1), (f2 - f1) / (x2 - x1)
         curvature = (d21 - d01) / (x2 - x0)  # half the second derivative
         slope = d01 + curvature * (x1 - x0)  # the parabola's slope at x1
         vertex = f1 - slope * slope / (4.0 * curvature)
-    vertex = np.where(inner & (curvature != 0.0) & np.isfinite(vertex), vertex, f1)
-    return np.where(inner, vertex, values[rows, j])
+        x_vertex = x1 - slope / (2.0 * curvature)
+    good = inner & (curvature != 0.0) & np.isfinite(vertex)
+    vertex = np.where(good, vertex, f1)
+    x_vertex = np.where(good & np.isfinite(x_vertex), x_vertex, x1)
+    return (np.where(inner, vertex, values[rows, j]), np.where(inner, x_vertex, grid[rows, j]))
 
 
 def _zoom(lo: np.ndarray, hi: np.ndarray, evaluate: Callable[[np.ndarray], np.ndarray]):
@@ -386,17 +516,25 @@ def _zoom(lo: np.ndarray, hi: np.ndarray, evaluate: Callable[[np.ndarray], np.nd
     of :data:`ZOOM_POINTS` points, each between the previous stage's best sample's
     neighbours, then the parabola through the finest three. ``evaluate(tau)`` takes and
     returns arrays (windows, points)."""
+    return _zoom_located(lo, hi, evaluate)[0]
+
+
+def _zoom_located(lo: np.ndarray, hi: np.ndarray, evaluate: Callable[[np.ndarray], np.ndarray]):
+    """:func:`_zoom`, and where each maximum is (the best point's time, or its vertex's)."""
     best = np.full(lo.shape, -np.inf)
+    where = np.full(lo.shape, math.nan)
     fractions = np.linspace(0.0, 1.0, ZOOM_POINTS)
+    rows = np.arange(lo.size)
     for _ in range(ZOOM_STAGES):
         grid = lo[:, None] + (hi - lo)[:, None] * fractions
         values = evaluate(grid)
         j = np.argmax(np.where(np.isnan(values), -np.inf, values), axis=1)
-        rows = np.arange(lo.size)
+        where = np.where(values[rows, j] > best, grid[rows, j], where)
         best = np.fmax(best, values[rows, j])
         lo = grid[rows, np.maximum(j - 1, 0)]
         hi = grid[rows, np.minimum(j + 1, ZOOM_POINTS - 1)]
-    return np.fmax(best, _vertices(grid, values, j))
+    vertex, x_vertex = _vertex_points(grid, values, j)
+    return np.fmax(best, vertex), np.where(vertex > best, x_vertex, where)
 
 
 def _signed(tension: TensionAlongTether, sign: np.ndarray) -> np.ndarray:
@@ -442,6 +580,8 @@ def run_tension(
     system: TetherSystem,
     orbit: InitialOrbit,
     points_per_step: int = POINTS_PER_STEP,
+    *,
+    margin_from_s: float = 0.0,
 ) -> RunTension:
     """The tension's extremes over a run integrated as ``pieces`` (the scipy engine's).
 
@@ -457,6 +597,12 @@ def run_tension(
     At a kink of the length law (the start and end of deployment, a switch of rate) each side
     is evaluated with its own law: an instantaneous stop of the reel is an impulse, not a
     tension, and is not counted. :class:`TaylorPieces` does the same for many runs at once.
+
+    The slack margin (:func:`margin_ratio`) is the least over the run from ``margin_from_s``
+    (s from the start, :func:`margin_from_s`) to its end: the same samples and the instant
+    ``margin_from_s`` itself (where the least often is, the ratio rising from there: exact,
+    not a sample near it), with the ratio's own sampled minima refined as the tension's
+    extremes are (:func:`_least_located`).
     """
     if not pieces:
         return RunTension(math.nan, math.nan, math.nan)
@@ -479,7 +625,34 @@ def run_tension(
         return out
 
     least, greatest = _extremes(tau, owner, np.zeros(tau.size, dtype=int), sampled, evaluate, 1)
-    return RunTension(float(least[0]), float(greatest[0]), float(sampled.deployer_N[-1]))
+
+    m_r, from_tau = reduced_mass_kg(system), n * margin_from_s
+
+    def ratio_at(piece: Piece, grid: np.ndarray) -> np.ndarray:
+        y = np.asarray(piece.states(grid), dtype=float).reshape(8, -1)
+        kinematics = piece.kinematics(grid / n)
+        local = tension_N(y, *kinematics, system, orbit)
+        return _counted(margin_ratio(local.least_N, kinematics[0], n, m_r), grid, from_tau)
+
+    ratio = _counted(margin_ratio(sampled.least_N, length, n, m_r), tau, from_tau)
+    for i, piece in enumerate(pieces):  # the cut-off instant, in the piece that holds it
+        mine = np.flatnonzero(owner == i)
+        if piece.step_tau[0] <= from_tau < piece.step_tau[-1]:
+            if not np.any(tau[mine] == from_tau):
+                at = mine[0] + int(np.searchsorted(tau[mine], from_tau))
+                value = ratio_at(piece, np.array([from_tau]))
+                tau, owner, ratio = (np.insert(tau, at, from_tau), np.insert(owner, at, i),
+                                     np.insert(ratio, at, value))  # fmt: skip
+            break
+
+    def evaluate_margin(grid, chosen):
+        rows = zip(chosen.tolist(), grid, strict=True)
+        return -np.stack([ratio_at(pieces[owner[c]], row) for c, row in rows])
+
+    margin, at = _least_located(tau, owner, np.zeros(tau.size, dtype=int), ratio,
+                                evaluate_margin, 1)  # fmt: skip
+    return RunTension(float(least[0]), float(greatest[0]), float(sampled.deployer_N[-1]),
+                      float(margin[0]), float(at[0] / n))  # fmt: skip
 
 
 #: The states the tension depends on: R, theta', alpha, alpha', gamma, gamma' (not R', theta).
@@ -686,17 +859,22 @@ class TaylorPieces:
     def __init__(self, formula: TensionFormula = NUMPY_TENSION) -> None:
         self.formula = formula  #: how the tension is evaluated at many points
         self._runs: list[tuple[TetherSystem, InitialOrbit]] = []
+        self._margin_from_s: list[float] = []  # each run's :func:`margin_from_s`
         self._pieces: list[list] = []  # [run, law or None, parameters, end]
         self._buffers: dict[tuple[int, int], _StepBuffer] = {}  # by (coefficients, lanes)
         self._stepped: set[int] = set()  # runs with a step recorded (scalar records only)
         # Chunks of a run evaluated early (:meth:`_before_growing`) and their steps dropped:
         self._consumed: dict[int, int] = {}  # run -> its steps dropped
         self._chunks_done: dict[int, int] = {}  # run -> its chunks evaluated
-        self._partial: dict[int, tuple[float, float]] = {}  # run -> (least, greatest) so far
+        #: run -> (least, greatest, margin, its tau) so far
+        self._partial: dict[int, tuple[float, float, float, float]] = {}
         self._check_at = MAX_RECORDED_BYTES  # the memory at which to look again
 
-    def add_run(self, system: TetherSystem, orbit: InitialOrbit) -> int:
+    def add_run(self, system: TetherSystem, orbit: InitialOrbit, margin_from_s: float = 0.0) -> int:
+        """A new run (its number): its masses, its orbit and the instant its slack margin
+        counts from (s from its start, :func:`margin_from_s`)."""
         self._runs.append((system, orbit))
+        self._margin_from_s.append(float(margin_from_s))
         return len(self._runs) - 1
 
     def add_piece(self, run: int, law: LengthLaw | None, parameters: Sequence[float]) -> int:
@@ -928,20 +1106,33 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
     count = len(table._runs)
     least, greatest = np.full(count, math.nan), np.full(count, math.nan)
     at_end = np.full(count, math.nan)
-    for run, (low, high) in table._partial.items():
-        least[run], greatest[run] = low, high
+    margin, margin_tau = np.full(count, math.nan), np.full(count, math.nan)
+    for run, (low, high, m, m_tau) in table._partial.items():
+        least[run], greatest[run], margin[run], margin_tau[run] = low, high, m, m_tau
+    n = np.array([o.mean_motion_rad_s for _, o in table._runs])
     if any(b.size for b in table._buffers.values()):
         constants = _RunConstants(table)
         steps = _steps_of(table, constants.run_of_piece)
         if steps.piece.size:
             chunks = _chunks(table, steps, constants.run_of_piece, complete=False)
-            low, high, end = _evaluate(constants, chunks, k)
+            low, high, end, m, m_tau = _evaluate(constants, chunks, k)
             np.fmin.at(least, chunks.run, low)
             np.fmax.at(greatest, chunks.run, high)
+            _keep_least(margin, margin_tau, chunks.run, m, m_tau)
             last = np.r_[chunks.run[1:] != chunks.run[:-1], True]  # a run's last chunk
             at_end[chunks.run[last]] = end[last]
-    return [RunTension(float(a), float(b), float(c))
-            for a, b, c in zip(least, greatest, at_end, strict=True)]  # fmt: skip
+    return [RunTension(float(a), float(b), float(c), float(d), float(e / rate))
+            for a, b, c, d, e, rate in zip(least, greatest, at_end, margin, margin_tau, n,
+                                           strict=True)]  # fmt: skip
+
+
+def _keep_least(value: np.ndarray, at: np.ndarray, run, new, new_at) -> None:
+    """``value[r], at[r]`` become ``new, new_at`` of each entry of run ``r`` below them (or
+    where they are NaN): the least margin over a run's chunks, with where it is."""
+    for r, v, a in zip(np.asarray(run).tolist(), np.asarray(new).tolist(),
+                       np.asarray(new_at).tolist(), strict=True):  # fmt: skip
+        if math.isfinite(v) and not (value[r] <= v):
+            value[r], at[r] = v, a
 
 
 def _fold(table: TaylorPieces) -> None:
@@ -955,11 +1146,15 @@ def _fold(table: TaylorPieces) -> None:
     if steps.piece.size:
         chunks = _chunks(table, steps, constants.run_of_piece, complete=True)
         if chunks.run.size:
-            low, high, _ = _evaluate(constants, chunks, POINTS_PER_STEP)
-            for r, chunk, a, b in zip(chunks.run.tolist(), chunks.chunk.tolist(),
-                                      low.tolist(), high.tolist(), strict=True):  # fmt: skip
-                was = table._partial.get(r, (math.nan, math.nan))
-                table._partial[r] = (float(np.fmin(was[0], a)), float(np.fmax(was[1], b)))
+            low, high, _, margin, margin_tau = _evaluate(constants, chunks, POINTS_PER_STEP)
+            for r, chunk, a, b, m, m_tau in zip(
+                chunks.run.tolist(), chunks.chunk.tolist(), low.tolist(), high.tolist(),
+                margin.tolist(), margin_tau.tolist(), strict=True,
+            ):  # fmt: skip
+                was = table._partial.get(r, (math.nan, math.nan, math.nan, math.nan))
+                least = (m, m_tau) if math.isfinite(m) and not (was[2] <= m) else was[2:]
+                table._partial[r] = (float(np.fmin(was[0], a)), float(np.fmax(was[1], b)),
+                                     *least)  # fmt: skip
                 table._chunks_done[r] = max(table._chunks_done.get(r, 0), chunk + 1)
                 table._consumed[r] = table._chunks_done[r] * STEPS_PER_CHUNK - 1
     kept_from = np.array([table._consumed.get(r, 0) for r in run.tolist()], dtype=np.int64)
@@ -969,8 +1164,9 @@ def _fold(table: TaylorPieces) -> None:
 
 
 def _evaluate(constants: _RunConstants, chunks: _Chunks, k: int):
-    """Each chunk's least and greatest tension and the deployer's at its last sample, (G,)
-    arrays each: :func:`run_tension`'s rule on the chunk's steps."""
+    """Each chunk's least and greatest tension, the deployer's at its last sample, and its
+    least slack margin and where (tau), (G,) arrays each: :func:`run_tension`'s rule on the
+    chunk's steps."""
     steps, group, end = chunks.steps, chunks.of_chunk, chunks.end
     count = chunks.run.size
     # Samples: k per step inside its piece, and each piece's end (in its last step).
@@ -1001,14 +1197,14 @@ def _evaluate(constants: _RunConstants, chunks: _Chunks, k: int):
     owner = group[step]  # the chunk of each sample
     # A chunk's pieces, each its own stretch: no refinement window leaves one.
     stretch = owner * len(constants.run_of_piece) + piece
-    sampled = constants.tension(states, tau, piece)
+    kinematics = constants.kinematics(tau, piece)
+    sampled = constants.formula.at_states(*states, *kinematics)
 
     # A point near sample i lies in its step, or the previous or next step (samples are a
     # fraction of a step apart, and the windows never leave the piece). The three steps'
-    # coefficients are gathered once for all the refinement's stages.
-    near: dict[str, np.ndarray] = {}
-
-    def evaluate(grid, chosen, sign):
+    # coefficients are gathered once for all the refinement's stages (one gathering for each
+    # set of chosen samples: the tension's extremes, the margin's).
+    def near_tension(near: dict, grid, chosen, step):
         if "steps" not in near:
             s = step[chosen]
             three = np.stack([np.maximum(s - 1, 0), s, np.minimum(s + 1, steps.piece.size - 1)])
@@ -1021,15 +1217,60 @@ def _evaluate(constants: _RunConstants, chunks: _Chunks, k: int):
         at = three[which, column].ravel()
         dt = grid.ravel() - steps.start[at]
         index = (which * chosen.size + column).ravel()  # into the gathered coefficients
-        owners = np.repeat(piece[chosen], grid.shape[1])
-        local = constants.in_steps(near["coefficients"], index, dt, grid.ravel(), owners)
+        owners = np.repeat(steps.piece[step[chosen]], grid.shape[1])
+        return constants.in_steps(near["coefficients"], index, dt, grid.ravel(), owners), owners
+
+    near_extremes: dict[str, np.ndarray] = {}
+
+    def evaluate(grid, chosen, sign):
+        local, _ = near_tension(near_extremes, grid, chosen, step)
         return _signed(local, np.repeat(sign, grid.shape[1])).reshape(grid.shape)
 
     least, greatest = _extremes(tau, stretch, owner, sampled, evaluate, count)
     at_end = np.full(count, math.nan)
     ends_of = np.r_[owner[1:] != owner[:-1], True]
     at_end[owner[ends_of]] = sampled.deployer_N[ends_of]
-    return least, greatest, at_end
+
+    # The slack margin: the same samples, and each run's cut-off instant in the step that
+    # holds it (unless a sample is there), in time order.
+    run_of_piece, from_tau = constants.run_of_piece, constants.margin_from_tau
+
+    def ratio_of(tension: TensionAlongTether, length, grid, pieces) -> np.ndarray:
+        run = run_of_piece[pieces]
+        ratio = margin_ratio(tension.least_N, length, constants.n[run], constants.m_r[run])
+        return _counted(ratio, grid, from_tau[run])
+
+    ratio = ratio_of(sampled, kinematics[0], tau, piece)
+    cut = from_tau[run_of_piece[steps.piece]]  # (S,)
+    same_next = (steps.piece[1:] == steps.piece[:-1]) & (group[1:] == group[:-1])
+    following = np.where(np.r_[same_next, False], np.r_[steps.start[1:], math.inf],
+                         np.where(np.isfinite(end), end, steps.start + steps.h))  # fmt: skip
+    with np.errstate(invalid="ignore"):
+        holds = (steps.start <= cut) & (cut < following)
+        holds &= ~np.any((times[:, :k] == cut[:, None]) & valid, axis=1)
+    cuts = np.flatnonzero(holds)
+    step_m, tau_m, owner_m, stretch_m = step, tau, owner, stretch
+    if cuts.size:
+        at_cut = steps.at((cut[cuts] - steps.start[cuts])[None], cuts)[:, 0, :]  # (6, C)
+        local = constants.tension(at_cut, cut[cuts], steps.piece[cuts])
+        value = ratio_of(local, constants.kinematics(cut[cuts], steps.piece[cuts])[0],
+                         cut[cuts], steps.piece[cuts])  # fmt: skip
+        first = np.r_[0, np.cumsum(slots.sum(axis=1))[:-1]]  # each step's first sample
+        where = first[cuts] + np.sum((times[cuts, :k] < cut[cuts, None]) & valid[cuts], axis=1)
+        step_m = np.insert(step, where, cuts)
+        tau_m, ratio = np.insert(tau, where, cut[cuts]), np.insert(ratio, where, value)
+        owner_m = group[step_m]
+        stretch_m = owner_m * len(run_of_piece) + steps.piece[step_m]
+
+    near_margins: dict[str, np.ndarray] = {}
+
+    def evaluate_margin(grid, chosen):
+        local, owners = near_tension(near_margins, grid, chosen, step_m)
+        length = constants.kinematics(grid.ravel(), owners)[0]
+        return -ratio_of(local, length, grid.ravel(), owners).reshape(grid.shape)
+
+    margin, margin_tau = _least_located(tau_m, stretch_m, owner_m, ratio, evaluate_margin, count)
+    return least, greatest, at_end, margin, margin_tau
 
 
 class _RunConstants:
@@ -1043,6 +1284,8 @@ class _RunConstants:
         self.rho = np.array([s.tether_mass_kg / s.max_length_m for s in systems])
         self.m2 = np.array([s.payload_mass_kg for s in systems])
         self.lmax = np.array([s.max_length_m for s in systems])
+        self.m_r = np.array([reduced_mass_kg(s) for s in systems])
+        self.margin_from_tau = self.n * np.array(table._margin_from_s)
         pieces = table._pieces
         self.run_of_piece = np.array([p[0] for p in pieces])
         self.laws: list[LengthLaw] = []  # the distinct laws; a piece's index, -1: held fixed

@@ -24,6 +24,7 @@ from ..deployment import DeploymentScheme, Span
 from ..params import InitialAttitude, InitialOrbit, TetherSystem
 from ..release import SimulatedRelease, initial_state
 from ..result import RunResult
+from ..tension import margin_from_s
 
 
 class EngineOptions(Protocol):
@@ -73,6 +74,7 @@ class Setup:
     tau_dep: float  #: end of deployment
     tau_stop: float  #: end of the wait
     y0: np.ndarray
+    margin_from_s: float  #: the instant the slack margin counts from, s (tension.margin_from_s)
 
     @property
     def t_dep_s(self) -> float:
@@ -102,6 +104,7 @@ def prepare(
         tau_dep=tau_dep,
         tau_stop=tau_dep + 2.0 * math.pi * release.max_wait_orbits,
         y0=initial_state(orbit, attitude),
+        margin_from_s=margin_from_s(scheme, span),
     )
 
 

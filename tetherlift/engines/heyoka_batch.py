@@ -231,7 +231,7 @@ class HeyokaBatchEngine:
             run = _Run(
                 i, system, orbit, prepare(system, orbit, attitude, scheme, release, sample_dt_s)
             )
-            steps_of.add_run(system, orbit)  # as run i
+            steps_of.add_run(system, orbit, run.setup.margin_from_s)  # as run i
             if sample_dt_s is not None:
                 s = run.setup
                 run.grid = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n

@@ -322,7 +322,7 @@ class HeyokaEngine:
         if dense:  # the whole grid up front; the integrator fills it as far as it gets
             grid_tau = sample_times_s(sample_dt_s, s.t_dep_s, s.tau_stop / s.n) * s.n
         steps_of = TaylorPieces(COMPILED_TENSION)  # every step, for the tension
-        run = steps_of.add_run(system, orbit)
+        run = steps_of.add_run(system, orbit, s.margin_from_s)
         steps = 0
 
         started = monotonic()

@@ -213,7 +213,7 @@ class ScipyEngine:
             if status != FAILED:
                 if not stretches:  # released at the start: the initial state alone
                     stretches.append(instant_piece(s.y0, scheme, s.span))
-                tension = run_tension(stretches, system, orbit)
+                tension = run_tension(stretches, system, orbit, margin_from_s=s.margin_from_s)
                 values.update(tension_metrics(tension, status, reason))
                 reason = values.pop("status_reason")
             return RunResult(
