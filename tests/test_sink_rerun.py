@@ -323,10 +323,11 @@ def test_after_the_release_the_local_views_let_the_payload_go(chunks, run):
 def test_the_run_panel_puts_the_result_first(chunks, run):
     (document,) = _rows(chunks, "/run", static=True)
     text = document["TextDocument:text"][0]
-    order = [text.index(s) for s in ("apogee gain", "δ", "status", "released", "input",
-                                     "deployment.rate_mps")]  # fmt: skip
+    order = [text.index(s) for s in ("apogee gain", "δ", "status", "released", "slack margin",
+                                     "input", "deployment.rate_mps")]  # fmt: skip
     assert order == sorted(order), text
     assert f"{run.apogee_gain_km:+,.1f} km" in text and f"{run.delta:.4f} n" in text
+    assert f"{run.tension_margin:.3f} at t = {run.tension_margin_at_s:,.0f} s" in text
 
 
 def test_the_orbit_marks_the_release_and_the_new_apogee(chunks, run):

@@ -519,6 +519,10 @@ def _summary_markdown(story: RunStory) -> str:
             ("**pitch rate at release, δ**", f"**{m.get('delta', math.nan):.4f} n**"),
         ]
     rows.append(("status", outcome(story.status, story.status_reason)))
+    margin = m.get("tension_margin", math.nan)
+    if math.isfinite(margin):  # the rigid tether's (NaN for the flexible one)
+        at_s = m.get("tension_margin_at_s", math.nan)
+        rows.append(("slack margin (least T / 3n²l m_r)", f"{margin:.3f} at t = {at_s:,.0f} s"))
     if story.release is not None:
         rows += [
             ("release time", f"{m.get('release_time_s', math.nan):,.1f} s"),
