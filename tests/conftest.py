@@ -162,3 +162,36 @@ def pytest_configure(config):
         "markers",
         "harness: a failpoint or kill-point harness of tests/faults/ (every point with --long)",
     )
+    config.addinivalue_line(
+        "markers",
+        "slow: seconds or more (a command in a new process, a cluster, a study computed, a "
+        "symbolic derivation): `pytest -m 'not slow'` is the quick inner loop, CI runs all",
+    )
+
+
+#: Fixtures that start what takes seconds: a command in a new interpreter, a Dask cluster,
+#: the fault harnesses' shim, a plug-in installed, a tmpfs filled up.
+SLOW_FIXTURES = {"cli", "cluster", "shim", "rrd_verify", "tmpfs", "lhs_env", "two_rate_installed"}
+
+
+#: Modules whose tests compute studies end to end (every test of them is ``slow``).
+SLOW_MODULES = {
+    "test_bench", "test_cache_entries", "test_cleanup", "test_dask", "test_elliptic",
+    "test_faults", "test_fidelity", "test_flexible", "test_headlines", "test_journal_order",
+    "test_kept_files", "test_optimize", "test_pipeline", "test_plugins", "test_progress",
+    "test_replay", "test_reproduction", "test_run_id", "test_runner", "test_transient",
+    "test_report_artefacts", "test_report_freshness", "test_report_looks",
+    "test_report_partial", "test_report_reads_the_store", "test_report_scale",
+    "test_report_storage", "test_report_verdicts", "test_report_claims_recomputed",
+    "test_study_overrides", "test_compose_cache",
+}  # fmt: skip
+
+
+def pytest_collection_modifyitems(config, items):
+    """``slow``: a test of a slow module, or using a slow fixture, or a harness, without
+    saying so; any other test says it (``@pytest.mark.slow``)."""
+    for item in items:
+        fixtures = set(getattr(item, "fixturenames", ()))
+        module = Path(str(item.fspath)).stem
+        if SLOW_FIXTURES & fixtures or module in SLOW_MODULES or item.get_closest_marker("harness"):
+            item.add_marker(pytest.mark.slow)

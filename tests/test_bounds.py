@@ -53,6 +53,7 @@ def test_a_deployment_that_would_not_end_is_refused_with_the_smallest_rate(tmp_p
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
+@pytest.mark.slow
 def test_a_run_at_the_smallest_accepted_rate_completes_in_bounded_memory(tmp_path):
     """The value the refusal suggests runs (about 1,000 orbits of deployment), in one process
     (``runner.backend=serial``) whose peak RSS stays far below what the growth reached."""
@@ -93,6 +94,7 @@ print(result.status, result.rhs_evaluations, int(peak.split()[1]) // 1024, resul
 """
 
 
+@pytest.mark.slow
 def test_a_run_of_fifty_thousand_steps_stays_in_bounded_memory():
     """Deployment at 1 mm/s (the engines accept what the pipeline refuses): 51,000 steps of
     the batched engine. The record of the steps is folded as it goes; the address space is
@@ -118,6 +120,7 @@ def _tension(result) -> tuple:
             result.tension_margin, result.tension_margin_at_s)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_a_long_runs_tension_does_not_depend_on_when_its_steps_were_folded(monkeypatch):
     """About 4,000 steps: four chunks. Folded as often as possible (a tiny memory bound) or
     never before the end, alone or beside other runs: the same numbers to the bit; and within
@@ -168,6 +171,7 @@ def _numeric_fields():
                 yield tree, name, leaf
 
 
+@pytest.mark.slow
 def test_every_numeric_field_at_its_extremes_is_refused_or_runs():
     """A value that validates must mean something: each numeric field of the run config at
     the extremes of the doubles is refused by validation (a ConfigError naming the field or

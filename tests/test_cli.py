@@ -338,6 +338,7 @@ raise SystemExit(run(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("error", "status", "line"),
     [
@@ -354,6 +355,7 @@ def test_an_expected_failure_is_one_line_with_its_exit_status(tmp_path, error, s
     assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_debug_shows_the_traceback_of_an_expected_failure(tmp_path):
     code = INJECT.format(error='errors.StorageError("disk full: d/x (errno 28)")')
     args = [sys.executable, "-c", code, "+study=table1", "paths.data=d", "--debug"]
@@ -363,6 +365,7 @@ def test_debug_shows_the_traceback_of_an_expected_failure(tmp_path):
     assert out.stderr.strip().splitlines()[-1] == "error: disk full: d/x (errno 28)"
 
 
+@pytest.mark.slow
 def test_a_bug_shows_its_traceback_and_asks_to_report_it(tmp_path):
     code = INJECT.format(error='KeyError("a bug")')
     out = subprocess.run(

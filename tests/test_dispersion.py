@@ -186,6 +186,7 @@ def test_cases_are_nominals_with_common_samples(config):
     assert [r["initial"] for r in low] == [r["initial"] for r in high]
 
 
+@pytest.mark.slow
 def test_a_large_sample_is_held_as_columns():
     """The run table holds the samples as columns (a case per run as a dict is hundreds of MB for a
     million runs): case by case what sample_cases gives, nominal cases' keys included, in
@@ -255,6 +256,7 @@ def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
         plan_study(cfg)
 
 
+@pytest.mark.slow
 def test_small_study_end_to_end(tmp_path):
     """N = 50 through the command line: cached runs, the Parquet columns, the summary, the
     figure and the index section; then a second time, nothing is computed."""

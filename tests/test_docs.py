@@ -22,6 +22,7 @@ def project_files():
                 yield path
 
 
+@pytest.mark.slow
 def test_nothing_refers_to_files_outside_the_project():
     # Built from pieces, so that this file, which is checked too, does not name them itself.
     names = ("NOTES" + ".md", "shared" + "/paper", ".." + "/shared")
@@ -62,6 +63,7 @@ STUDY_COMMANDS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", STUDY_COMMANDS, ids=[" ".join(c) for c in STUDY_COMMANDS])
 def test_the_readme_study_commands_plan(args, tmp_path):
     """Each study command of the README composes and validates (nothing is run)."""

@@ -66,6 +66,7 @@ CASES = {
 MARGIN_AT_S = 1e-2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", list(CASES))
 def test_engines_agree(circular_system, name, engine):
@@ -137,6 +138,7 @@ def test_an_overflow_is_a_failure_not_a_verdict(engine):
     assert result.status == "failed" and "non-finite" in result.status_reason
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ENGINES)
 def test_engines_agree_on_random_cases(engine):
     """40 random systems, orbits (e up to 0.6, any start anomaly), attitudes and schemes."""
@@ -205,6 +207,7 @@ def _random_runs(count: int, seed: int) -> list[tuple]:
     return runs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", BATCHED)
 def test_a_batch_agrees_with_the_scalar_engine_run_by_run(engine):
     """Many runs at once (every scheme, masses, orbits, attitudes mixed in one batch): the same

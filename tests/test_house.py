@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import io
 import itertools
 import re
@@ -71,6 +72,7 @@ def imports(name: str, path: Path) -> set[str]:
     return out
 
 
+@functools.cache
 def graph() -> dict[str, set[str]]:
     """Module -> the project's modules it imports (a name resolved to its module)."""
     mods = modules()

@@ -15,6 +15,7 @@ def _gain(system, orbit, rate):
     return result.apogee_gain_km
 
 
+@pytest.mark.slow
 def test_uniform_extrema_at_53_4_over_k(circular_system, circular_orbit):
     """Apogee gain vs uniform rate: extrema within 0.5 m/s of sqrt(3) n l_max/(pi k), k = 3..8."""
     predicted = tl.uniform_extremum_rates_mps(

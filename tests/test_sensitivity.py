@@ -133,6 +133,7 @@ def test_the_bootstrap_is_salibs_bit_for_bit(monkeypatch, values_at_once):
             np.testing.assert_array_equal(ours[key], np.asarray(theirs[key]), err_msg=key)
 
 
+@pytest.mark.slow
 def test_the_bootstrap_holds_a_block_not_the_resample_matrix(monkeypatch):
     """Memory: SALib holds (N, resamples) arrays (16 MB each here); the bootstrap holds a
     block of a few MB, whatever N (numpy's allocations, traced)."""
@@ -177,6 +178,7 @@ def test_too_many_runs_are_refused_before_a_sample_is_drawn(monkeypatch):
         plan_study(cfg)
 
 
+@pytest.mark.slow
 def test_small_study_end_to_end(tmp_path):
     """N = 8 (80 runs) from the command line: the table, the summary with indices and the
     reading, the figure; a second invocation computes nothing."""

@@ -480,6 +480,7 @@ def _threads() -> int:
     return len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc (Linux)")
 def test_many_files_do_not_leak_threads(run, circular_system, tmp_path):
     """A worker writes many recordings: no file may leave a thread behind (each file's
@@ -507,6 +508,7 @@ for i in range(3):
 """
 
 
+@pytest.mark.slow
 def test_writing_recordings_prints_nothing(tmp_path):
     """The SDK warns ("Dropping data in ...Sink") when a stream goes with data it could not
     send; the sink leaves it none, so a sweep's log stays clean."""
@@ -541,6 +543,7 @@ def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
     assert is_intact(rrd_path, record) and not is_intact(tmp_path / "inside", record)
 
 
+@pytest.mark.slow
 def test_file_sizes(run, circular_system, circular_orbit, tmp_path):
     """Print the sizes of both files for a 15 m/s and a 1 m/s run (sample_dt_s = 10 s)."""
     slow = _simulate(circular_system, circular_orbit, 1.0)

@@ -58,6 +58,7 @@ def test_column_to_numpy_is_pyarrows_to_numpy(values, type_, dtype):
          "study.sweep.initial.roll_deg=[0.0, 20.0]", "+study.sweep.initial.pitch_deg=[0.0, 8.0]"],
     ],
 )  # fmt: skip
+@pytest.mark.slow
 def test_the_extrema_kept_are_those_of_each_curve(tmp_path, sweep):
     cfg = compose_plain("+study=fig5", *sweep, f"paths.data={tmp_path}")
     plan = plan_study(cfg)

@@ -107,6 +107,7 @@ def _substitute(expr, symbols, values):
     return float(expr.subs(masses))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_derivation_by_computer_algebra(symbolic, seed):
     """tension_N equals, at random states, deployment rates and accelerations: Lagrange's
@@ -376,6 +377,7 @@ def test_massless_tether_tension_is_newtons_law_on_the_payload(engine):
     assert np.max(relative[ours[smooth] > 0.5 * scale]) < 3 * r2_over_R
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
     """The run's least and greatest tension against 512 points per integrator step, on the
@@ -434,6 +436,7 @@ def test_a_peak_between_samples_is_not_lost_to_a_lower_one_sampled_at_its_top():
     assert set(chosen.tolist()) <= a_samples and len(chosen) == 1
 
 
+@pytest.mark.slow
 def test_batch_extremes_match_dense_sampling_on_random_runs(monkeypatch):
     """Sixty random runs (every scheme, masses, orbits, attitudes; slack ones among them) in
     one batch: the extremes from the default sampling against 128 points per step on the same
@@ -659,6 +662,7 @@ def _ratio_on(pieces, system, t_s: float) -> float:
     return min(values)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", engines_of("rigid"))
 def test_the_margin_is_the_least_ratio_after_the_cut_off_and_is_where_it_is_said(
     circular_system, engine, monkeypatch

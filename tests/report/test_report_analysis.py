@@ -31,6 +31,7 @@ def test_implied_r2_and_drift_rate():
     assert drift_rate(t, np.full_like(t, -0.5), 1000.0, 0.001) == 0.0
 
 
+@pytest.mark.slow
 def test_a_thinned_curve_keeps_every_peak_and_valley_and_is_short():
     from pipeline.report.style import thin
 
