@@ -1,11 +1,11 @@
 """Exact invariants of a set of point masses in a central field, written from the state.
 
-The helpers of ``tests/test_invariants.py``. They take point masses, whatever model produced
-them: the rigid tether of Eq. (1) is mapped onto five point masses that carry its mass, its
-inertia and its material velocities exactly (:func:`rigid_tether_points`); a lumped-mass
-tether's beads are point masses already. Nothing here calls into tetherlift: the geometry
-(Eq. 5 and its time derivative) is written out again, so a mistake in Eq. (2) cannot hide in
-code these checks share with it.
+The helpers of ``tests/tetherlift/test_invariants.py``. They take point masses, whatever model
+produced them: the rigid tether of Eq. (1) is mapped onto five point masses that carry its mass, its
+inertia and its material velocities exactly (:func:`rigid_tether_points`); a lumped-mass tether's
+beads are point masses already. Nothing here calls into tetherlift: the geometry (Eq. 5 and its time
+derivative) is written out again, so a mistake in Eq. (2) cannot hide in code these checks share
+with it.
 
 Units are the caller's: masses, positions and velocities in any consistent units, with the
 gravitational constant ``mu`` in the same ones (the rigid tether's are dimensionless: masses

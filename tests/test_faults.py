@@ -556,9 +556,9 @@ def test_a_trajectory_too_long_to_keep_is_refused(tmp_path, cli):
 
 @pytest.mark.parametrize("integrator", ["fast", "reference"])
 def test_a_runaway_run_fails_on_its_wall_clock_budget(tmp_path, cli, integrator):
-    """A deployment of 800 orbits with the tether spinning fifty times an orbit takes
-    millions of steps: with a budget of 0.05 s a run, it ends failed with the reason, not in
-    a hang (failed for the environment: tests/test_transient.py shows it computed again)."""
+    """A deployment of 800 orbits with the tether spinning fifty times an orbit takes millions of
+    steps: with a budget of 0.05 s a run, it ends failed with the reason, not in a hang (failed for
+    the environment: tests/pipeline/execution/test_transient.py shows it computed again)."""
     out = cli("+study=single", "deployment.rate_mps=0.02", "initial.roll_rate=50",
               f"integrator={integrator}", "outputs.trajectories=false", "runner.max_run_s=0.05",
               "paths.data=d", "paths.reports=r", cwd=tmp_path)  # fmt: skip

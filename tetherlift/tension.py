@@ -585,14 +585,14 @@ def run_tension(
 ) -> RunTension:
     """The tension's extremes over a run integrated as ``pieces`` (the scipy engine's).
 
-    The least and greatest tension along the tether are evaluated at ``points_per_step``
-    points of every integrator step, from the integrator's own dense output; each sampled
-    local extreme whose peak (the parabola through it and its neighbours) is within
-    :data:`NEAR_BEST` of the best is then refined on the dense output (:func:`_zoom`, down to
-    1/512 of a step, then a parabola). The step is what the integrator needs to resolve the
-    motion at its tolerance: on it the tension is a smooth, nearly polynomial function, and
-    two samples a step, ranked by their parabolas, find every candidate peak; the extremes
-    agree with 128 and 512 points per step to about 1e-10 relative (``tests/test_tension.py``).
+    The least and greatest tension along the tether are evaluated at ``points_per_step`` points of
+    every integrator step, from the integrator's own dense output; each sampled local extreme whose
+    peak (the parabola through it and its neighbours) is within :data:`NEAR_BEST` of the best is
+    then refined on the dense output (:func:`_zoom`, down to 1/512 of a step, then a parabola). The
+    step is what the integrator needs to resolve the motion at its tolerance: on it the tension is a
+    smooth, nearly polynomial function, and two samples a step, ranked by their parabolas, find
+    every candidate peak; the extremes agree with 128 and 512 points per step to about 1e-10
+    relative (``tests/tetherlift/test_tension.py``).
 
     At a kink of the length law (the start and end of deployment, a switch of rate) each side
     is evaluated with its own law: an instantaneous stop of the reel is an impulse, not a

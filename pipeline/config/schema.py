@@ -7,11 +7,11 @@ Three sections are a choice among types, selected by one key: ``deployment.schem
 ``release.mode`` and ``integrator.engine``; their other keys are the chosen type's fields.
 
 A *run config* is the canonical nested dict of the sections that apply to a run (a prescribed
-release needs no deployment, attitude or integrator), every value of its declared type. Its
-hash with the model's fingerprint (:mod:`pipeline.config.fingerprint`) is the run id: every key of
-the run sections is in it. What else a composed config holds is declared outside the result
-(:data:`OUTSIDE_RESULT`, with the reason); ``tests/test_run_id.py`` changes every key of both
-kinds and checks that the id changes, or that the numbers do not.
+release needs no deployment, attitude or integrator), every value of its declared type. Its hash
+with the model's fingerprint (:mod:`pipeline.config.fingerprint`) is the run id: every key of the
+run sections is in it. What else a composed config holds is declared outside the result
+(:data:`OUTSIDE_RESULT`, with the reason); ``tests/pipeline/config/test_run_id.py`` changes every
+key of both kinds and checks that the id changes, or that the numbers do not.
 """
 
 from __future__ import annotations

@@ -87,9 +87,9 @@ def _ea_key(ea: float) -> str:
 
 
 #: Table 1's system and perigee radius (conf/system/elliptic_paper.yaml and
-#: conf/orbit/elliptic_paper.yaml; tests/test_fidelity.py checks that they agree): the
-#: report tells the study's Table 1 orbits from its Fig. 5 cases by them, reading the store
-#: only (it never composes a config).
+#: conf/orbit/elliptic_paper.yaml; tests/pipeline/studies/test_fidelity.py checks that they agree):
+#: the report tells the study's Table 1 orbits from its Fig. 5 cases by them, reading the store only
+#: (it never composes a config).
 TABLE1_CASE = {
     "system.orbiter_mass_kg": 100_000.0,
     "system.payload_mass_kg": 500.0,

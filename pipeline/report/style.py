@@ -40,7 +40,7 @@ class Look:
 
     A figure draws with ``ax.plot(x, y, **LOOKS[name].kw(color=...))`` and its caption says
     ``LOOKS[name].words``: the caption's words for a style then come from the definition the
-    plot is drawn with (``tests/report/test_report_looks.py`` checks both against the drawn
+    plot is drawn with (``tests/pipeline/report/test_report_looks.py`` checks both against the drawn
     artists)."""
 
     words: str  #: what a caption calls it ("dashed", "ringed in red")

@@ -202,8 +202,8 @@ def sobol_indices(
     ``12 d`` times, each a new array of that size, growing with N. Here the same indices (the same
     generator, drawn a block of rows at a time, gives the same numbers) gather each sum's terms a
     block at a time, summed row after row as NumPy sums an axis, so every sum, index and interval is
-    SALib's (``tests/test_sensitivity.py`` compares them exactly); ``y``'s variance over a resample
-    is shared by the parameters, so it is summed once, not ``2 d`` times.
+    SALib's (``tests/pipeline/studies/test_sensitivity.py`` compares them exactly); ``y``'s variance
+    over a resample is shared by the parameters, so it is summed once, not ``2 d`` times.
 
     Parameters
     ----------

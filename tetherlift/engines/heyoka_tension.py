@@ -9,11 +9,10 @@ registers, one pass over the points instead of forty), and for the zoom's points
 with the step's Horner sum inside (:func:`_in_steps`), so that the states are never stored.
 
 It is the same formula, evaluated in another order of operations where heyoka rearranges the
-expression (and with its own cosine): the values agree with NumPy's to rounding, relative to
-the size of the terms the tension is a difference of (``tests/test_tension.py``: 1e-13). On
-200 random runs the tension metrics moved by at most 2.2e-14 relative (the least tension, a
-small number) and nothing else moved at all: far inside the 1e-10 to which the extremes are
-located.
+expression (and with its own cosine): the values agree with NumPy's to rounding, relative to the
+size of the terms the tension is a difference of (``tests/tetherlift/test_tension.py``: 1e-13). On
+200 random runs the tension metrics moved by at most 2.2e-14 relative (the least tension, a small
+number) and nothing else moved at all: far inside the 1e-10 to which the extremes are located.
 """
 
 from __future__ import annotations

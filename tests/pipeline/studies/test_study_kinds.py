@@ -17,7 +17,7 @@ from plugin_dist import install
 
 from pipeline.studies import BUILTIN_KINDS, STUDY_KINDS, driving_kind, kinds_of
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "lhs"
+EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "lhs"
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """What the project reads back as already done vouches for itself: a run directory's
 ``.written_by`` names its run and each file's size and sha256, and is believed only for
 those files of that run (the composition cache and the report's manifest have their own
-tests: test_compose_cache.py, tests/report/test_report_freshness.py).
+tests: test_compose_cache.py, tests/pipeline/report/test_report_freshness.py).
 """
 
 from __future__ import annotations

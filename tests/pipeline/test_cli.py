@@ -14,7 +14,7 @@ import pytest
 import tetherlift as tl
 from pipeline.config.compose import study_descriptions
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 BAD_INPUT = [

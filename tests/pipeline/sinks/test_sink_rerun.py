@@ -395,7 +395,7 @@ def test_no_module_touches_the_sdks_private_names_or_the_rrd_format():
     """Rerun is used through its public API: no private name of an SDK (``_ARROW_DATATYPE``,
     ``rerun_bindings``, ``rr.x._y``), no ``.rrd`` framing (its magic bytes, footer checksum,
     LZ4 blocks) anywhere in the project's code."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[3]
     patterns = [
         r"_ARROW_DATATYPE", r"rerun_bindings", r"\brr[a-z]*\.([A-Za-z0-9_]+\.)*_[a-z]",
         r"from rerun[a-z_.]*\._", r"import rerun[a-z_.]*\._", r"RRF2", r"RRF2FOOT", r"xxh32",
@@ -403,7 +403,7 @@ def test_no_module_touches_the_sdks_private_names_or_the_rrd_format():
     ]  # fmt: skip
     found = subprocess.run(
         ["git", "grep", "--untracked", "-n", "-E", "|".join(patterns), "--", "pipeline",
-         "tetherlift", "examples", "conf", "*.py", ":!tests/test_sink_rerun.py"],
+         "tetherlift", "examples", "conf", "*.py", ":!tests/pipeline/sinks/test_sink_rerun.py"],
         cwd=root, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert found.returncode == 1, found.stdout  # 1: nothing found
@@ -524,7 +524,7 @@ def test_a_damaged_recording_is_told_from_a_whole_one(rrd_path, tmp_path):
     """The sink's check (after each write) opens the file with the SDK: a file cut short,
     empty, foreign or with a damaged footer fails it. A byte changed inside the data may
     decode as other data: that is the digest's to find (:func:`pipeline.sinks.is_intact`,
-    which the cache check uses; tests/test_kept_files.py)."""
+    which the cache check uses; tests/pipeline/store/test_kept_files.py)."""
     sink = SINKS["rerun"]
     assert sink.is_complete(rrd_path) and rerun_sink.is_whole_recording(rrd_path, decode=True)
     data = rrd_path.read_bytes()

@@ -18,7 +18,7 @@ import pytest
 from pipeline.report import build_report
 from pipeline.report.freshness import MANIFEST, is_current
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 FAST = {"table1", "fig6", "fig7"}  # no trajectories, quick to draw
 
 

@@ -241,5 +241,5 @@ def test_a_changed_study_says_so_on_the_figure(tmp_path):
     assert "Not the paper&#39;s configuration: study.sweep.deployment.rate_mps" in svg or (
         "Not the paper's configuration: study.sweep.deployment.rate_mps" in svg
     )
-    committed = Path(__file__).parents[2] / "reports" / "fig7.svg"
+    committed = Path(__file__).parents[3] / "reports" / "fig7.svg"
     assert "configuration" not in committed.read_text()

@@ -18,10 +18,10 @@ dependence, ``T`` is quadratic in all the velocities, and the energy obeys
 
     d(T + U)/dt = Lambda l',   Lambda = d/dt dL/dl' - dL/dl,
 
-the power of the constraint force on the prescribed length. The tension at the deployer is
-``T_d = -Lambda + rho l'^2/2`` (:mod:`tetherlift.tension`, whose derivation
-``tests/test_tension.py`` checks), so ``d(T + U)/dt = -(T_d - rho l'^2/2) l'``: the work the
-deployer's pull does on the paid-out tether, with the variable-mass term ``rho l'^3/2``.
+the power of the constraint force on the prescribed length. The tension at the deployer is ``T_d =
+-Lambda + rho l'^2/2`` (:mod:`tetherlift.tension`, whose derivation
+``tests/tetherlift/test_tension.py`` checks), so ``d(T + U)/dt = -(T_d - rho l'^2/2) l'``: the work
+the deployer's pull does on the paid-out tether, with the variable-mass term ``rho l'^3/2``.
 
 The invariants are computed from the state by code of their own (``tests/invariants.py``: the
 system as point masses, their angular momentum about the orbit normal and their energy),
@@ -129,7 +129,7 @@ def _power(y, length_m, speed_mps, accel_mps2):
 
 def test_every_registered_scheme_and_engine_has_a_case(two_rate):
     """Every scheme, and every engine of the rigid model (Eq. 2; the flexible tether's
-    invariants are its own: tests/test_flexible.py)."""
+    invariants are its own: tests/tetherlift/test_flexible.py)."""
     from tetherlift.engines import RIGID, engines_of
 
     assert set(SCHEME_FIELDS) == set(tl.SCHEMES)

@@ -20,7 +20,7 @@ import pytest
 
 from pipeline.report import DEVIATES, NOT_REPRODUCIBLE, REPRODUCED
 
-COMMITTED = Path(__file__).resolve().parents[2] / "reports" / "claims.json"
+COMMITTED = Path(__file__).resolve().parents[3] / "reports" / "claims.json"
 K_KM3_S2 = 398600.4418
 #: Table 1's system (docs/model.md): r2 = (m1 + mt/2)/m l_max, and its perigee radius.
 TABLE1_R2_KM = (1e5 + 500.0 / 2) / (1e5 + 500.0 + 500.0) * 100.0

@@ -49,7 +49,7 @@ from pipeline.config.schema import (
 from pipeline.execution.study import plan_study, results, run_plan
 from tetherlift.validation import field_specs
 
-CONF = Path(__file__).resolve().parent.parent / "conf"
+CONF = Path(__file__).resolve().parents[3] / "conf"
 
 
 def base_tree() -> dict:

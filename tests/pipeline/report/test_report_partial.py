@@ -88,5 +88,5 @@ def test_plots_are_headless_without_pyplot(study_data, tmp_path, copied, claims_
         "assert 'matplotlib.pyplot' not in sys.modules"
     )
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}  # no DISPLAY, no MPLBACKEND
-    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=Path(__file__).parents[2])
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=Path(__file__).parents[3])
     assert (tmp_path / "out" / "fig7.png").is_file()

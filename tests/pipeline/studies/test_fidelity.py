@@ -18,7 +18,7 @@ from pipeline.report import fidelity as section
 from pipeline.report.analysis import second_order_term_km
 from pipeline.studies.sweep import expand_study
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 STIFFNESSES = (1e5, 1e6, 1e7)
 
 

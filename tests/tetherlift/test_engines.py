@@ -1,10 +1,10 @@
 """Every rigid engine of the registry against the SciPy reference engine on the same cases.
 
-All integrate the same Eq. (2); they must agree on the outcome and, when released, on delta
-and the gains to 1e-8 relative. The reference runs at tight tolerances so that its own error
-is well below that. A new engine is tested by registering it with ``model = "rigid"``; the
-flexible tether (``model = "flexible"``, tests/test_flexible.py) converges to them only as
-its stiffness grows, and shares only the failure tests here.
+All integrate the same Eq. (2); they must agree on the outcome and, when released, on delta and the
+gains to 1e-8 relative. The reference runs at tight tolerances so that its own error is well below
+that. A new engine is tested by registering it with ``model = "rigid"``; the flexible tether
+(``model = "flexible"``, tests/tetherlift/test_flexible.py) converges to them only as its stiffness
+grows, and shares only the failure tests here.
 """
 
 import numpy as np
@@ -296,7 +296,7 @@ def test_batched_trajectories_match_the_scalar_ones(circular_system, engine):
 @pytest.mark.parametrize("engine", RIGID)
 def test_a_deployments_margin_is_set_after_its_first_percent(circular_system, engine):
     """Uniform 15 m/s, roll 10: the least tension is at ~10 m, in the first seconds; the least
-    margin, counted from the first percent of the length (tests/test_tension.py checks it
+    margin, counted from the first percent of the length (tests/tetherlift/test_tension.py checks it
     there), is below the rest value of about 1 and later than that, before the release."""
     run = tl.simulate(circular_system, CIRCULAR, tl.InitialAttitude(roll_deg=10),
                       tl.Uniform(15.0), options(engine))  # fmt: skip
