@@ -17,7 +17,7 @@ import logging
 import os
 import time
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 import tetherlift as tl
 
 from ..config.compose import paper_configuration
-from ..config.plan import Chunk, RunTable, run_keys
+from ..config.plan import Chunk, RunTable, case_keys, run_keys
 from ..config.schema import ConfigError, build_case, run_config_of
 from ..config.schema import run_id as model_run_id
 from ..errors import Interrupted, count, first_line
@@ -283,6 +283,40 @@ def plan_study(cfg: Mapping[str, Any]) -> StudyPlan:
         accumulate=_flag("study.accumulate", study.get("accumulate", False)),
         paper=paper_configuration(cfg),
     )
+    return _with_runs_checked(plan, max_samples)
+
+
+def plan_batch(
+    plan: StudyPlan,
+    runs: list[Mapping[str, Any]],
+    *,
+    deployment: Mapping[str, Any] | None = None,
+    trajectories: bool = False,
+    table_name: str = "metrics.parquet",
+) -> StudyPlan:
+    """``runs`` (dotted overrides of ``plan``'s run sections, its ``deployment`` section
+    replaced where given) as a plan of their own, with every option ``plan`` was given and
+    checked: how a kind that drives its own batches (the optimizer's trials) hands them to
+    the loop. Only the runs are validated; nothing is composed or planned again."""
+    base = dict(plan.runs.base)
+    if deployment is not None:
+        base["deployment"] = dict(deployment)
+    cases = [dict(r) for r in runs] or [{}]
+    batch = replace(
+        plan,
+        runs=RunTable(base, cases, {}, list(case_keys(cases))),
+        policy=TrajectoryPolicy.parse(trajectories),
+        table_name=table_name,
+        stats={},
+    )
+    outputs = plan.config["outputs"]
+    return _with_runs_checked(
+        batch, _count("outputs.max_samples", outputs.get("max_samples", MAX_SAMPLES))
+    )
+
+
+def _with_runs_checked(plan: StudyPlan, max_samples: int) -> StudyPlan:
+    """``plan`` with its runs validated, their keys in plan order and a repeated run found."""
     plan.swept = plan.runs.swept
     keys = []
     # Every run validated first (its cases only to check its trajectory's samples).

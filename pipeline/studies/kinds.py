@@ -19,6 +19,19 @@ class StudyLoop(Protocol):
         """The validated plan of a composed study config (a ``StudyPlan``); writes nothing."""
         ...
 
+    def plan_batch(
+        self,
+        plan: Any,
+        runs: list[Mapping[str, Any]],
+        *,
+        deployment: Mapping[str, Any] | None = None,
+        trajectories: bool = False,
+        table_name: str = "metrics.parquet",
+    ) -> Any:
+        """``runs`` (dotted overrides of ``plan``'s run sections) as a plan of their own,
+        under ``plan``'s checked options; writes nothing."""
+        ...
+
     def run_plan(self, plan: Any) -> dict[str, Any]:
         """Run every run of ``plan`` that is not cached; its counts (computed, cached, ...)."""
         ...

@@ -235,7 +235,7 @@ class _Evaluator:
         from ..config.schema import run_sections
 
         self.loop = loop  # what runs a batch (the execution layer's study loop)
-        self.config = plan.config
+        self.plan = plan
         self.base = run_sections(plan.config)
         self.spec = spec
         self.stats = {"computed": 0, "cached": 0, "failed": 0, "runs": 0}
@@ -256,22 +256,18 @@ class _Evaluator:
                 ids.append(None)
         return runs, ids, len(runs) // max(len(cases), 1)
 
-    def config_for(self, design, runs, trajectories: bool = False) -> dict:
-        cfg = copy.deepcopy(self.config)
-        if design["deployment"] is not None:
-            cfg["deployment"] = dict(design["deployment"])
-        study = {k: v for k, v in cfg["study"].items() if k not in ("optimize", "dispersion")}
-        cfg["study"] = {**study, "cases": [dict(c) for c in runs], "sweep": {}}
-        cfg["outputs"] = {**cfg["outputs"], "trajectories": trajectories}
-        return cfg
-
     def run(self, design, cases, objective: str, trajectories: bool = False):
         runs, ids, per = self.expand(design, cases, objective)
         valid = [r for r, i in zip(runs, ids, strict=True) if i is not None]
         frame = pd.DataFrame()
         if valid:
-            plan = self.loop.plan_study(self.config_for(design, valid, trajectories))
-            plan.table_name = BATCH_TABLE
+            plan = self.loop.plan_batch(
+                self.plan,
+                valid,
+                deployment=design["deployment"],
+                trajectories=trajectories,
+                table_name=BATCH_TABLE,
+            )
             with _batch_lines_hidden():
                 stats = self.loop.run_plan(plan)
             for key in ("computed", "cached", "failed", "runs"):
