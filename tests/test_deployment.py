@@ -69,6 +69,65 @@ def test_exponential_rate_constant_eq18():
         tl.Exponential(10.0, c_over_n=0.7)
 
 
+def test_exponential_speed_and_acceleration_are_the_closed_forms_and_zero_after():
+    """``l = l0 exp(c t)`` (Eq. 17): ``dl/dt = c l`` and ``d2l/dt2 = c^2 l`` during deployment;
+    once the full length is out (``t > T``) the reel is still: both are 0."""
+    scheme = tl.Exponential(c_over_n=0.6)
+    c, T = 0.6 * SPAN.mean_motion_rad_s, scheme.duration_s(SPAN)
+    t = np.array([0.0, 0.25 * T, 0.5 * T, T])
+    length = L0 * np.exp(c * t)
+    np.testing.assert_allclose(scheme.speed_mps(t, SPAN), c * length, rtol=1e-12)
+    np.testing.assert_allclose(scheme.acceleration_mps2(t, SPAN), c * c * length, rtol=1e-12)
+    after = np.array([T * (1 + 1e-9), 2 * T, 1e9])
+    for uniform in (tl.Uniform(7.0), scheme):
+        assert np.all(uniform.speed_mps(after, SPAN) == 0.0)
+        assert np.all(uniform.acceleration_mps2(after, SPAN) == 0.0)
+        assert float(uniform.speed_mps(2 * T, SPAN)) == 0.0
+    assert float(tl.Uniform(7.0).speed_mps(1.0, SPAN)) == 7.0
+
+
+def test_at_a_switch_of_rate_the_earlier_segment_holds(two_rate):
+    """Fast (30 m/s) to half length, then slow (10 m/s): at the switch, t1 = half / 30, the
+    speed is still the fast one; just after it, the slow one. At t = 0 it is the first's."""
+    scheme = two_rate(fast_mps=30.0, slow_mps=10.0)
+    t1 = 0.5 * (LMAX - L0) / 30.0
+    speed = scheme.speed_mps(np.array([0.0, t1, t1 * (1 + 1e-12), 2 * t1]), SPAN)
+    assert speed.tolist() == [30.0, 30.0, 10.0, 10.0]
+    assert float(scheme.length_m(t1, SPAN)) == pytest.approx(L0 + 0.5 * (LMAX - L0), rel=1e-14)
+
+
+def test_a_scalar_time_gives_a_scalar():
+    for scheme in (tl.Uniform(7.0), tl.Exponential(c_over_n=0.6), tl.SmoothStart(9.0)):
+        for of in (scheme.length_m, scheme.speed_mps, scheme.acceleration_mps2):
+            assert isinstance(of(100.0, SPAN), float), (scheme, of)
+            assert np.shape(of(np.array([100.0]), SPAN)) == (1,)
+
+
+def test_exponential_c_over_n_is_its_derived_column():
+    assert tl.Exponential(c_over_n=0.6).derived(SPAN) == {"c_over_n": pytest.approx(0.6, 1e-14)}
+    assert tl.Exponential(10.0).derived(SPAN)["c_over_n"] == pytest.approx(
+        10.0 / (LMAX - L0) * math.log(LMAX / L0) / SPAN.mean_motion_rad_s, rel=1e-14
+    )  # Eq. (18)
+
+
+def test_scheme_mistakes_are_one_line_naming_the_key():
+    with pytest.raises(ValueError, match=r"^deployment\.scheme: .*'spiral'"):
+        tl.make_scheme("spiral")
+    fields = r"\(its fields: rate_mps\)$"
+    with pytest.raises(
+        ValueError, match=r"^deployment\.speed is not a field of the 'uniform' scheme " + fields
+    ):
+        tl.make_scheme("uniform", speed=3.0)
+    with pytest.raises(ValueError, match=r"\(its fields: rate_mps, c_over_n\)$"):
+        tl.make_scheme("exponential", speed=3.0)
+    with pytest.raises(ValueError, match=r"\(its fields: none\)$"):
+        tl.make_scheme("none", rate_mps=3.0)
+    with pytest.raises(ValueError, match=r"^deployment\.rate_mps"):
+        tl.Uniform(-1.0)
+    with pytest.raises(ValueError, match=r"^deployment: the exponential scheme takes exactly one"):
+        tl.Exponential()
+
+
 def test_smooth_start_starts_and_stops_at_rest():
     scheme = tl.SmoothStart(10.0)
     T = scheme.duration_s(SPAN)

@@ -132,3 +132,29 @@ def test_roll_changes_the_orbital_plane(circular_system, circular_orbit):
     )
     assert planar.inclination_change_deg == pytest.approx(0.0, abs=1e-12)
     assert 1e-4 < rolled.inclination_change_deg < 1.0
+
+
+@pytest.mark.parametrize("e", [0.0, 0.5])
+def test_a_prescribed_release_is_at_perigee_with_its_rate_in_either_reference(elliptic_system, e):
+    """At perigee the local orbital rate is ``theta_dot_p = n sqrt((1 + e) / (1 - e)^3)``
+    (``sqrt(12) n`` at e = 0.5, ``n`` on a circular orbit). A pitch rate ``delta`` of the local
+    rate is ``delta theta_dot_p / n`` in units of ``n``; of the mean motion, ``delta``. The
+    release is at perigee whatever true anomaly the given orbit starts from, and at once
+    (time 0, deployment over at 0)."""
+    local = math.sqrt((1 + e) / (1 - e) ** 3)
+    for nu_deg in (0.0, 120.0):
+        orbit = tl.InitialOrbit(6818.0, e, nu_deg)
+        for reference, per_n in (("local", local), ("mean", 1.0)):
+            result = tl.release_from_prescribed_state(elliptic_system, orbit, 0.3, reference)
+            assert result.delta == pytest.approx(0.3 * per_n, rel=1e-12), (reference, nu_deg)
+            assert result.status == "released"
+            assert result.release_time_s == 0.0 and result.deployment_end_s == 0.0
+            r = np.linalg.norm(result.release_position_km)  # on the vertical, above perigee
+            assert r == pytest.approx(6818.0 + elliptic_system.payload_offset_km, rel=1e-12)
+        default = tl.release_from_prescribed_state(elliptic_system, orbit, 0.3)
+        assert default.delta == pytest.approx(0.3 * local, rel=1e-12)  # Table 1's reading
+
+
+def test_a_bad_prescribed_release_is_named_by_its_key():
+    with pytest.raises(ValueError, match=r"release\.rate_reference"):
+        tl.PrescribedRelease(0.1, "sideways")

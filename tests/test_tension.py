@@ -538,3 +538,151 @@ def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
         steps = tension._steps_of(table, run_of_piece)
         assert np.array_equal(steps.piece, piece) and np.array_equal(steps.start, start)
     assert steps.start.tolist() == [4.0, 5.0, 1.0, 2.0, 3.0, 8.0, 9.0]  # run 0, then run 1
+
+
+# The extremes' search on hand-made samples: which samples are refined (_near_best_extremes),
+# a sample's neighbours in its piece (_windows), the parabola's vertex (_vertices) and the
+# zoom on a window (_zoom), each against values worked out by hand.
+
+
+def _refined(scored, group, piece=None, tau=None):
+    from tetherlift.tension import _near_best_extremes
+
+    scored = np.asarray(scored, dtype=float)
+    n = scored.size
+    piece = np.arange(n) if piece is None else np.asarray(piece)  # own piece: no parabola
+    tau = np.arange(n, dtype=float) if tau is None else np.asarray(tau, dtype=float)
+    chosen = _near_best_extremes(scored, np.asarray(group), tau, piece)
+    assert chosen.dtype.kind == "i"  # indices
+    return chosen.tolist()
+
+
+def test_no_sample_no_candidate_and_a_single_sample_is_one():
+    assert _refined([], []) == []
+    assert _refined([3.0], [0]) == [0]
+
+
+def test_the_local_maxima_of_each_group_stop_at_its_ends():
+    """Four runs; a run's first and last sample are compared with their own run only. Run 0's
+    end (2.0) is its best although run 1 starts higher; run 1 keeps its start (5.0) and end
+    (4.99995, within 1e-3) but not 4.9999, whose right neighbour is higher; run 2's start
+    (3.0) is its best although run 1 ends higher; in run 3, 0.9999 follows a higher sample."""
+    scored = [1.0, 0.5, 2.0, 5.0, 4.9998, 4.9999, 4.99995, 3.0, 1.0, 1.0, 0.9999, 0.5]
+    group = [0, 0, 0, 1, 1, 1, 1, 2, 2, 3, 3, 3]
+    assert _refined(scored, group) == [2, 3, 6, 7, 9]
+
+
+def test_near_best_is_within_a_thousandth_of_the_best_or_of_one():
+    """Per run, the peaks within ``1e-3 max(|best|, 1)`` of its best, at most four, the highest
+    first: 0.999 is on the bound (kept) and 0.9985 beyond it; at 1000 the bound is 1 (999.5
+    kept, 998.9 not); of six near-equal peaks the four highest."""
+    scored = [1.0, 0.0, 0.999, 0.0, 0.9985]
+    scored += [1000.0, 0.0, 999.5, 0.0, 998.9]
+    scored += [1.0, 0.0, 1.0001, 0.0, 0.9999, 0.0, 1.0002, 0.0, 0.9998, 0.0, 1.00005]
+    group = [0] * 5 + [1] * 5 + [2] * 11
+    assert _refined(scored, group) == [0, 2, 5, 7, 16, 12, 20, 10]
+    assert _refined([0.5, 0.0, 0.4985, 0.0, 0.4992], [0] * 5) == [0, 4]  # the bound is 1e-3
+
+
+def test_a_peak_is_ranked_by_the_parabola_within_its_piece_only():
+    """Piece 1 starts with a sample (1.0) after a far lower one of piece 0: the parabola
+    through both would put a peak of 1.71 there, but the two sides of a kink are different
+    laws, so it counts as sampled (1.0) and loses to piece 2's peak (1.2, symmetric)."""
+    scored = [-5.0, -6.0, -5.0, 1.0, 0.9, 0.0, 1.0, 1.2, 1.0]
+    piece = [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert _refined(scored, [0] * 9, piece) == [7]
+
+
+def test_a_peak_is_estimated_from_its_own_neighbours():
+    """B's samples around its peak are those of ``1.25 - 2/3 (t - 0.3)^2``: the parabola
+    through them puts the peak at 1.25 and ranks B above A, sampled at its top (1.2, not
+    within 1e-3 of 1.25). The samples two away from B's (0.5 before, 1.0 after) lie off that
+    parabola (through 0.5 and B's top two samples it would peak at 1.195, below A)."""
+    g = [1.25 - 2.0 / 3.0 * (t - 0.3) ** 2 for t in (-1.0, 0.0, 1.0)]
+    scored = [1.0, 1.2, 1.0, 0.5, *g, 1.0]
+    piece = [0, 0, 0, 1, 1, 1, 1, 1]
+    assert _refined(scored, [0] * 8, piece) == [5]
+
+
+def test_a_samples_window_is_its_neighbours_in_its_own_piece():
+    from tetherlift.tension import _windows
+
+    piece = np.array([0, 0, 0, 1, 1, 2])
+    lo, hi = _windows(piece, np.arange(6))
+    assert lo.tolist() == [0, 0, 1, 3, 3, 5]
+    assert hi.tolist() == [1, 2, 2, 4, 4, 5]
+    piece = np.array([0, 1, 1, 2, 2])
+    lo, hi = _windows(piece, np.array([0, 1, 2, 3, 4]))
+    assert lo.tolist() == [0, 1, 1, 3, 3]
+    assert hi.tolist() == [0, 2, 2, 4, 4]
+
+
+@pytest.mark.filterwarnings("error")  # flat and straight samples are no floating-point event
+def test_the_vertex_of_the_parabola_through_three_samples():
+    """Per row, the peak of the parabola through samples ``j - 1, j, j + 1``, by hand:
+    ``(0, 0), (1, 2), (2, 1)`` give ``-1.5 x^2 + 3.5 x``, whose vertex is 49/24 (and the same
+    shifted by 2 at the row's end); ``(x - 0.5)^2`` has its vertex 0 (a minimum); three samples
+    of ``3 - (x - 1.3)^2`` on an uneven grid give 3. On the row's ends, on a straight line and
+    on a plateau (no vertex, or none of its own) it is the sample itself."""
+    from tetherlift.tension import _vertices
+
+    x = np.arange(5.0)
+    rows = [
+        (x, [0.0, 2.0, 1.0, 7.0, 0.0], 1, 49 / 24),
+        (x, [9.0, 0.0, 1.0, 2.0, 0.0], 3, 49 / 24),
+        (x, [0.25, 0.25, 2.25, 6.25, 12.25], 1, 0.0),
+        (np.array([0.0, 0.5, 2.0, 3.0, 4.0]), None, 1, 3.0),
+        (x, [4.0, 5.0, 6.0, 5.0, 4.0], 0, 4.0),
+        (x, [0.0, 1.0, 3.0, 4.0, 2.0], 4, 2.0),
+        (x, [0.0, 1.0, 2.0, 3.0, 4.0], 2, 2.0),
+        (x, [2.0, 2.0, 2.0, 2.0, 2.0], 2, 2.0),
+        (np.ones(5), [2.0, 2.0, 2.0, 2.0, 2.0], 2, 2.0),  # a collapsed window
+    ]
+    grid = np.array([r[0] for r in rows])
+    values = np.array([3.0 - (r[0] - 1.3) ** 2 if r[1] is None else r[1] for r in rows])
+    out = _vertices(grid, values, np.array([r[2] for r in rows]))
+    assert out.dtype == float
+    np.testing.assert_allclose(out, [r[3] for r in rows], rtol=1e-14, atol=1e-15)
+
+
+def test_the_zoom_narrows_on_the_best_samples_neighbours():
+    """Four stages of nine points, each between the previous stage's best sample's neighbours:
+    on [0, 1], ``t`` (best at the right end) is zoomed on [7/8, 1], [63/64, 1], [511/512, 1];
+    ``-t`` on [0, 1/8], ...; ``-(t - 1/2)^2`` on [3/8, 5/8], [15/32, 17/32], [63/128, 65/128].
+    Their maxima are 1, 0 and 0; a function undefined (NaN) below 1/2 and ``2 - t`` above has
+    its maximum 1.5 at 1/2. Every window here is exact in binary."""
+    from tetherlift.tension import _zoom
+
+    grids = []
+
+    def evaluate(grid):
+        grids.append(grid.copy())
+        t = grid
+        nan_below = np.where(t[3] < 0.5, np.nan, 2.0 - t[3])
+        return np.stack([t[0], -t[1], -((t[2] - 0.5) ** 2), nan_below])
+
+    out = _zoom(np.zeros(4), np.ones(4), evaluate)
+    np.testing.assert_allclose(out, [1.0, 0.0, 0.0, 1.5], rtol=0, atol=1e-15)
+    windows = [
+        [(0, 1), (7 / 8, 1), (63 / 64, 1), (511 / 512, 1)],
+        [(0, 1), (0, 1 / 8), (0, 1 / 64), (0, 1 / 512)],
+        [(0, 1), (3 / 8, 5 / 8), (15 / 32, 17 / 32), (63 / 128, 65 / 128)],
+        [(0, 1), (3 / 8, 5 / 8), (15 / 32, 17 / 32), (63 / 128, 65 / 128)],
+    ]
+    assert len(grids) == 4
+    for stage, grid in enumerate(grids):
+        assert grid.shape == (4, 9)
+        for row, by_stage in enumerate(windows):
+            lo, hi = by_stage[stage]
+            assert grid[row].tolist() == [lo + (hi - lo) * k / 8 for k in range(9)], (row, stage)
+
+
+def test_signed_tension_is_the_greatest_or_minus_the_least():
+    """Both extremes as maxima: ``greatest_N`` for sign +1, ``-least_N`` for sign -1."""
+    from tetherlift.tension import TensionAlongTether, _signed
+
+    least, greatest = np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([[5.0, 6.0], [7.0, 8.0]])
+    tension = TensionAlongTether(least + 0.5, least + 0.25, least, greatest)
+    out = _signed(tension, np.array([[1.0], [-1.0]]))
+    assert out.tolist() == [[5.0, 6.0], [-3.0, -4.0]]
+    assert _signed(tension, -1.0).tolist() == [[-1.0, -2.0], [-3.0, -4.0]]
