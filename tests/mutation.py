@@ -13,7 +13,13 @@ Usage::
     python -m tests.mutation                       # the whole scope, then docs/testing.md
     python -m tests.mutation 'tetherlift.orbit.*'  # only these mutants (mutmut's names)
     python -m tests.mutation --survivors           # again the mutants not detected yet
+    python -m tests.mutation --only tetherlift/tension.py   # one module (repeatable)
     python -m tests.mutation --report              # docs/testing.md from the kept results
+
+``--only MODULE`` (a target's path or its dotted name) narrows a run, ``--survivors`` and
+``--report`` to that module: its row and its survivors in ``docs/testing.md`` are written
+anew, every other module's are kept as the last run that covered it left them. Each row
+gives the module's score before (the one the document held) and after this run.
 
 ``mutmut show NAME`` prints one mutant's diff; ``mutmut apply NAME`` writes it into the
 source tree (undo with ``git checkout``).
@@ -141,41 +147,90 @@ def changed_lines(name: str, path: str) -> str:
 
 
 DETECTED = ("killed", "timeout", "segfault")
+UNDETECTED = ("survived", "no tests")
+HEADER = (
+    "| module | mutants | killed | of them by timeout | survived | no test | not run "
+    "| score before | score after |"
+)
+COLUMNS = [c.strip() for c in HEADER.strip("|").split("|")]
 
 
-def markdown(found: dict[str, dict[str, str]], cpu_s: float | None, wall_s: float | None) -> str:
-    lines = [
-        "| module | mutants | killed | of them by timeout | survived | no test | score |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    total = Counter()
-    for path, statuses in found.items():
+def _score(killed: int, n: int) -> str:
+    return f"{100 * killed / n:.1f} %" if n else "–"
+
+
+def previous(text: str) -> tuple[dict[str, dict[str, str]], dict[str, list[str]]]:
+    """The rows (``{path: {column: cell}}``) and survivor lines (``{module: [line]}``) of the
+    results block in ``text``. A block written before the "score before" and "not run"
+    columns existed has a single "score", the one before this run."""
+    if BEGIN not in text or END not in text:
+        return {}, {}
+    block = text.partition(BEGIN)[2].partition(END)[0]
+    rows, lines, columns = {}, {}, None
+    for line in block.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("| module |"):
+            columns = ["score after" if c == "score" else c for c in cells]
+        elif line.startswith("| `") and columns:
+            rows[cells[0].strip("`")] = dict(zip(columns, cells, strict=True))
+        elif line.startswith("- `"):
+            name = line[3:].partition("`")[0]
+            lines.setdefault(name.partition(".x")[0], []).append(line)
+    return rows, lines
+
+
+def markdown(
+    found: dict[str, dict[str, str]],
+    cpu_s: float | None,
+    wall_s: float | None,
+    before: tuple[dict[str, dict[str, str]], dict[str, list[str]]] = ({}, {}),
+) -> str:
+    """The results block: one row per target, in ``[tool.tetherlift.mutation.targets]``'s
+    order. ``found`` holds the modules of this run (computed from mutmut's results); the
+    others keep their row and survivors from ``before`` (the document's block)."""
+    rows_before, lines_before = before
+    lines = [HEADER, "| --- |" + " ---: |" * (len(COLUMNS) - 1)]
+    total, unknown = Counter(), False
+    left = []
+    for path in targets():
+        old = rows_before.get(path, {})
+        if path not in found:
+            if not old:
+                continue
+            cells = [old.get(c, "–") for c in COLUMNS[1:]]
+            lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
+            for key, cell in zip(COLUMNS[1:7], cells, strict=False):
+                if cell.isdigit():
+                    total[key] += int(cell)
+                else:
+                    unknown = True
+            left += lines_before.get(module_of(path), [])
+            continue
+        statuses = found[path]
         count = Counter(statuses.values())
         killed = sum(count[s] for s in DETECTED)
-        n = len(statuses)
         n = len(statuses) - count["not checked"]
-        total.update({"n": n, "killed": killed, "timeout": count["timeout"],
-                      "survived": count["survived"], "no tests": count["no tests"]})  # fmt: skip
-        score = f"{100 * killed / n:.1f} %" if n else "–"
-        lines.append(f"| `{path}` | {n} | {killed} | {count['timeout']} | {count['survived']} | "
-                     f"{count['no tests']} | {score} |")  # fmt: skip
-    n = total["n"]
-    score = f"{100 * total['killed'] / n:.1f} %" if n else "–"
-    lines.append(f"| **all** | {n} | {total['killed']} | {total['timeout']} | "
-                 f"{total['survived']} | {total['no tests']} | **{score}** |")  # fmt: skip
+        cells = [n, killed, count["timeout"], count["survived"], count["no tests"],
+                 count["not checked"]]  # fmt: skip
+        total.update(dict(zip(COLUMNS[1:7], cells, strict=True)))
+        was = old.get("score after", "–")
+        lines.append(f"| `{path}` | " + " | ".join(map(str, cells))
+                     + f" | {was} | {_score(killed, n)} |")  # fmt: skip
+        left += [f"- `{name}` ({status}): {changed_lines(name, path)}"
+                 for name, status in statuses.items() if status in UNDETECTED]  # fmt: skip
+    score = _score(total["killed"], total["mutants"])
+    not_run = "–" if unknown else str(total["not run"])
+    lines.append(f"| **all** | {total['mutants']} | {total['killed']} | "
+                 f"{total['of them by timeout']} | {total['survived']} | {total['no test']} | "
+                 f"{not_run} | | **{score}** |")  # fmt: skip
     if cpu_s is not None:
-        lines += ["", f"The run took {cpu_s / 60:.1f} CPU minutes ({wall_s / 60:.1f} minutes of "
-                      "wall clock on two shared cores, niced)."]  # fmt: skip
-    left = [(path, name, status) for path, statuses in found.items()
-            for name, status in statuses.items() if status in ("survived", "no tests")]  # fmt: skip
-    unchecked = sum(s == "not checked" for statuses in found.values() for s in statuses.values())
-    if unchecked:
-        lines += ["", f"{unchecked} mutants were not run (the run was stopped before them)."]
+        ran = ", ".join(f"`{path}`" for path in found)
+        lines += ["", f"The last run ({ran}) took {cpu_s / 60:.1f} CPU minutes ({wall_s / 60:.1f} "
+                      "minutes of wall clock on two shared cores, niced)."]  # fmt: skip
     lines += ["", f"Mutants no test detects ({len(left)}):" if left else "No mutant survives."]
     if left:
         lines.append("")
-    for path, name, status in left:
-        lines.append(f"- `{name}` ({status}): {changed_lines(name, path)}")
+    lines += left
     return "\n".join(lines)
 
 
@@ -197,18 +252,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("mutants", nargs="*", help="only these mutants (mutmut's name globs)")
     parser.add_argument("--report", action="store_true", help="no run: write the kept results")
     parser.add_argument(
+        "--only",
+        action="append",
+        metavar="MODULE",
+        help="only this target module (its path or dotted name; repeatable)",
+    )
+    parser.add_argument(
         "--survivors", action="store_true", help="run again only the mutants not detected yet"
     )
     args = parser.parse_args(argv)
     table = targets()
+    if args.only:
+        by_name = {module_of(path): path for path in table}
+        unknown = [m for m in args.only if m not in table and m not in by_name]
+        if unknown:
+            fail(f"--only {unknown[0]!r}: not a target in [tool.tetherlift.mutation.targets]")
+        chosen = {by_name.get(m, m) for m in args.only}
+        table = {path: fns for path, fns in table.items() if path in chosen}
     globs = [g for gs in patterns(table).values() for g in gs]
     cpu_s = wall_s = None
     if args.survivors:
         # Each name as a glob matching only itself: mutmut looks a plain name's function up
         # among those with tests, and a "no tests" mutant's function has none.
-        undetected = ("survived", "no tests")
         args.mutants = [f"{name[:-1]}[{name[-1]}]" for statuses in results(table).values()
-                        for name, status in statuses.items() if status in undetected]  # fmt: skip
+                        for name, status in statuses.items() if status in UNDETECTED]  # fmt: skip
         if not args.mutants:
             args.report = True
     if not args.report:
@@ -218,8 +285,11 @@ def main(argv: list[str] | None = None) -> int:
         run_mutmut(table, args.mutants or globs)
         cpu_s, wall_s = _cpu_s() - start, time.monotonic() - t0
     os.chdir(ROOT)
-    whole = not args.mutants or args.survivors
-    block = markdown(results(table), cpu_s if whole else None, wall_s)
+    # Named mutants alone are a look at them; with --only, the module's row is written from
+    # all its kept results (those not run counted as such).
+    whole = not args.mutants or args.survivors or bool(args.only)
+    before = previous(DOC.read_text()) if DOC.exists() else ({}, {})
+    block = markdown(results(table), cpu_s if whole else None, wall_s, before)
     print(block)
     if whole:
         write_doc(block)
