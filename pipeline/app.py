@@ -575,6 +575,13 @@ def run_summary(row: Any, replay_target: str | None = None) -> str:
     dep = row.get("deployment_end_s", math.nan)
     if dep == dep and dep > 0:  # not NaN: a deployment ran
         lines[-1] += f", {(t_s - dep) / period_s:.2f} orbits after deployment ended"
+    margin = float(row.get("tension_margin", math.nan))
+    if math.isfinite(margin):  # the rigid tether's (NaN for the flexible one)
+        at_s = float(row.get("tension_margin_at_s", math.nan))
+        lines.append(
+            f"  slack margin                 {margin:.3f} at {at_s:,.0f} s (tension / 3 n^2 l m_r, "
+            "past 1 % deployed)"
+        )
     if replay_target:
         lines.append(f"  replay: python -m pipeline replay {replay_target}")
     return "\n".join(lines)

@@ -272,6 +272,8 @@ def test_a_single_run_shows_its_result(cli, tmp_path):
     assert f"semimajor-axis gain          {row['semimajor_axis_gain_km']:,.1f} km" in text
     assert f"inclination change           {row['inclination_change_deg']:.4f} deg" in text
     assert f"release time                 {row['release_time_s']:,.0f} s" in text
+    margin = f"{row['tension_margin']:.3f} at {row['tension_margin_at_s']:,.0f} s"
+    assert 0 < row["tension_margin"] < 10 and f"slack margin                 {margin}" in text
     assert f"replay: python -m pipeline replay d/single/runs/{row['run_id']}" in text
     # The run's directory, not its id: Fig. 3's first case is this same run, with this id.
     assert (tmp_path / "d/single/runs" / row["run_id"] / "recording.rrd").is_file()
