@@ -309,12 +309,18 @@ def split_flags(argv: list[str]) -> tuple[Flags, list[str]]:
         elif name in ("--info", "-i"):
             flags.hydra.append(name)
             nxt = value if eq else (argv[i + 1] if i + 1 < len(argv) else "")
+            if eq and nxt not in HYDRA_INFO_VALUES:
+                _fail(f"{name} takes one of {', '.join(HYDRA_INFO_VALUES)}, got {nxt!r}")
             if nxt in HYDRA_INFO_VALUES:
                 flags.hydra.append(nxt)
                 i += 0 if eq else 1
         else:
             _fail(f"unknown option {arg} (python -m pipeline --help lists the options)")
         i += 1
+    shown = [o for o in flags.hydra if o in ("--resolve", "--package", "-p")]
+    if shown and not {"--cfg", "-c"} & set(flags.hydra):
+        example = "--cfg job " + ("--resolve" if shown[0] == "--resolve" else f"{shown[0]} system")
+        _fail(f"{shown[0]} goes with --cfg: it says how the config is printed ({example})")
     return flags, overrides
 
 
@@ -322,8 +328,13 @@ def study_command(argv: list[str]) -> int:
     """``+study=NAME [KEY=VALUE ...]``: validate every job, then run them, each with its report."""
     flags, overrides = split_flags(argv)
     check_overrides(overrides, multirun=flags.multirun)
-    if flags.hydra:
-        return _hydra_info(flags, overrides)
+    if flags.hydra:  # with --multirun, each job's (Hydra's own refuses the pair)
+        jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
+        for i, job in enumerate(jobs):
+            if flags.multirun:
+                print(f"# job {i + 1} of {len(jobs)}: {shlex.join(job)}", flush=True)
+            _hydra_info(flags, job)
+        return 0
     from .execution.runner import fewer_collections
 
     jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
@@ -350,8 +361,7 @@ def _hydra_info(flags: Flags, overrides: list[str]) -> int:
     def task(cfg) -> None:
         raise AssertionError("Hydra runs no task with --cfg or --info")
 
-    multirun = ["--multirun"] if flags.multirun else []
-    sys.argv = [sys.argv[0], *multirun, *flags.hydra, *normalize_overrides(overrides)]
+    sys.argv = [sys.argv[0], *flags.hydra, *normalize_overrides(overrides)]
     task()
     return 0
 

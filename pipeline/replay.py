@@ -225,6 +225,11 @@ def recording_for(target: str, data_dir: Path, study: str | None = None) -> Path
         return path
     if path.is_dir() and (path / RECORDING_NAME).is_file():
         return path / RECORDING_NAME
+    if target.startswith(("/", ".", "~")) or target.count("/") > 1 or path.suffix == ".rrd":
+        raise ReplayError(
+            f"{target}: no .rrd file there, and no run directory with its {RECORDING_NAME} "
+            "(a run id, STUDY/RUN_ID, an .rrd file or a run directory)"
+        )
     ref = find_run(target, data_dir, study)
     if _kept(ref):
         return ref.recording
@@ -690,7 +695,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     data_override = [a for a in args_in if a.startswith("paths.data=")]
     args_in = [a for a in args_in if not a.startswith("paths.data=")]
     args = _parser().parse_args(args_in)
-    problem = _port_problem(args.port, args.data_port)
+    problem = _port_problem(args.port, args.data_port) or _host_problem(args.host)
+    if args.runs and args.where:
+        problem = "--runs names the runs to compare and --where chooses them: give one of them"
     if problem:  # found before anything is read or recomputed
         print(f"error: {problem}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -728,6 +735,27 @@ def _port_problem(port: int, data_port: int | None) -> str | None:
             return f"{flag} must be a port from 0 to 65535 (0: a free one), got {value}"
     if port == 65535 and data_port is None:
         return "--port 65535 leaves no port after it for the data: give --data-port too"
+    return None
+
+
+def _host_problem(host: str | None) -> str | None:
+    """What is wrong with ``--host`` (an address the web viewer can listen on), or None."""
+    import errno
+    import socket
+
+    if host is None:
+        return None
+    try:
+        family = socket.getaddrinfo(host, None)[0][0]
+    except (OSError, UnicodeError) as exc:
+        return f"--host {host}: no such address ({getattr(exc, 'strerror', None) or exc})"
+    with socket.socket(family) as s:
+        try:
+            s.bind((host, 0))
+        except OSError as exc:
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return f"--host {host}: not an address of this machine"
+            return f"--host {host}: cannot listen there ({exc.strerror})"
     return None
 
 

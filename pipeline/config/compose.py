@@ -464,14 +464,32 @@ def multirun_jobs(overrides: list[str]) -> list[list[str]]:
     """The jobs of ``--multirun``: the product of the sweep overrides' values, as Hydra's basic
     sweeper makes them (public parser API)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import ValueType
 
     axes = []
     for override in OverridesParser.create().parse_overrides(overrides):
-        if override.is_sweep_override():
-            key = override.get_key_element()
-            axes.append([f"{key}={value}" for value in override.sweep_string_iterator()])
-        else:
+        if not override.is_sweep_override():
             axes.append([override.input_line])
+            continue
+        key, line = override.get_key_element(), override.input_line
+        if override.value_type == ValueType.INTERVAL_SWEEP:
+            raise ConfigError(
+                f"{line}: interval() is for a sweeper that samples values, which --multirun "
+                "does not have; give the values (a,b,c) or range(start,stop,step)"
+            )
+        if override.value_type == ValueType.GLOB_CHOICE_SWEEP:  # a config group's options
+            options = config_groups().get(override.key_or_group.lstrip("+~"))
+            if options is None:
+                raise ConfigError(
+                    f"{line}: glob() chooses among a config group's options, and "
+                    f"{override.key_or_group} is not a group (groups: {', '.join(config_groups())})"
+                )
+            values = override.value().filter(options)
+        else:
+            values = list(override.sweep_string_iterator())
+        if not values:
+            raise ConfigError(f"{line}: gives no value, so --multirun would run no job")
+        axes.append([f"{key}={value}" for value in values])
     return [list(job) for job in itertools.product(*axes)]
 
 

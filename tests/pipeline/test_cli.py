@@ -69,12 +69,19 @@ BAD_INPUT = [
     (["+study=single", "system.payload_mass_kg=500,1000"], "add --multirun"),
     (["+study=single", "--frobnicate"], "unknown option --frobnicate"),
     (["+study=single", "--cfg"], "--cfg takes one of job, hydra, all"),
+    (["+study=single", "--resolve"], "--resolve goes with --cfg"),
+    (["+study=single", "--package", "system"], "--package goes with --cfg"),
+    (["+study=single", "--info=bogus"], "--info takes one of all, config, defaults"),
     (["reproduce", "deployment.rate_mps=5"], "reproduce runs the paper's studies as configured"),
     # A key in a case and on a sweep axis: the planner let whichever value sorted last win.
     (
         ["+study=fig3", "+study.sweep.deployment.rate_mps=[5.0, 20.0]"],
         "study.cases[0].deployment.rate_mps: deployment.rate_mps is also a sweep axis",
     ),
+    # --multirun's sweeps: one that gives no job, or that only a sampling sweeper knows.
+    (["-m", "+study=table1", "system.payload_mass_kg=range(0)"], "would run no job"),
+    (["-m", "+study=table1", "system.payload_mass_kg=interval(1,2)"], "interval() is for a"),
+    (["-m", "+study=table1", "system.payload_mass_kg=glob(*)"], "is not a group"),
     (["report", "fig9"], "unknown study 'fig9'"),
     (["report", "fig5"], "run python -m pipeline +study=fig5 first"),
 ]
@@ -251,6 +258,20 @@ def test_cfg_job_prints_the_config_and_runs_nothing(cli, tmp_path, form):
     assert out.returncode == 0, out.stderr
     study = out.stdout.split("\nstudy:\n", 1)[1]
     assert "rate_mps: 15" in out.stdout and "\n  name: single\n" in f"\n{study}"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cfg_job_with_multirun_prints_each_jobs_config(command, tmp_path):
+    """``-m`` with ``--cfg job``: each job's config under its own heading (Hydra alone
+    refuses the pair with a traceback), a glob over a group's options included."""
+    out = command("-m", "+study=single", "system.payload_mass_kg=500,1000", "orbit=glob(*)",
+                  "--cfg", "job", cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    heads = [ln for ln in out.stdout.splitlines() if ln.startswith("# job ")]
+    assert [h.split(": ", 1)[0] for h in heads] == [f"# job {i} of 4" for i in (1, 2, 3, 4)]
+    assert "system.payload_mass_kg=1000 orbit=elliptic_paper" in heads[3]
+    bodies = out.stdout.split("# job ")[1:]
+    assert [b.count("payload_mass_kg: 1000") for b in bodies] == [0, 0, 1, 1]
     assert list(tmp_path.iterdir()) == []
 
 

@@ -128,6 +128,30 @@ def test_cli_prints_paths_and_names_bad_targets(two_studies, capsys):
     assert "no run 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["{data}/fig5/runs/nope"], "{data}/fig5/runs/nope: no .rrd file there"),
+        (["nope.rrd"], "nope.rrd: no .rrd file there"),
+        (["fig5/{run_id}", "--web", "--host", "no-such-host.invalid"], "--host no-such-host"),
+        (["fig5/{run_id}", "--web", "--host", "192.0.2.1"], "not an address of this machine"),
+        (["fig5", "--runs", "{run_id}", "--where", "deployment.rate_mps=5"], "give one of them"),
+    ],
+)
+def test_a_bad_target_host_or_choice_is_one_line_and_reads_nothing(two_studies, capsys, args,
+                                                                   message):  # fmt: skip
+    """A path named whole (not cut at its first ``/``), an address the machine does not have
+    (not "in use"), ``--runs`` beside ``--where`` (one of them would be ignored): one line,
+    exit 2, before any run is read or recomputed."""
+    data, run_id = two_studies
+    before = sorted(p.relative_to(data) for p in data.rglob("*"))
+    args = [a.format(data=data, run_id=run_id) for a in args]
+    assert replay_module.main([*args, "--print", "--data-dir", str(data)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: ") and message.format(data=data) in line, line
+    assert sorted(p.relative_to(data) for p in data.rglob("*")) == before
+
+
 def test_comparison_overlays_every_runs_series(not_kept, rrd_verify):
     data, _ = not_kept
     code = replay_module.main(["fig5", "--where", "deployment.rate_mps=13.3,17.8", "--print",
