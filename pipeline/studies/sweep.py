@@ -118,6 +118,13 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
                     "study.cases or in study.sweep, not both)"
                 )
     count = len(cases) * math.prod(len(v) for v in axes.values())
+    given = study.get("cases") or []
+    source = (
+        " and ".join(
+            [*(["study.sweep"] if axes else []), *(["study.cases"] if len(given) > 1 else [])]
+        )
+        or "study.sweep"
+    )
     for kind in kinds_of(study):  # the study kinds it uses (pipeline.studies.STUDY_KINDS)
         spec = study[kind.name]
         size = kind.runs_per_case(spec)
@@ -126,7 +133,7 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
             _refuse_beyond(count, max_runs, f"study.{kind.name}.n")
         cases = kind.cases(spec, base, cases, sweep_keys=axes)
         count = len(cases) * math.prod(len(v) for v in axes.values())
-    _refuse_beyond(count, max_runs)
+    _refuse_beyond(count, max_runs, source)
     swept = [*axes, *(k for k in case_keys(cases) if k not in axes)]
     if not isinstance(cases, CaseColumns):
         cases = [dict(c) for c in cases]
@@ -188,7 +195,9 @@ def unused_sections(table: RunTable) -> dict[str, str]:
 def _refuse_beyond(count: int, max_runs: int | None, source: str = "study.sweep") -> None:
     """One line naming what sets the count (the sweep, or a sampled study's size)."""
     if max_runs is not None and count > max_runs:
-        fewer = "sweep fewer values" if source == "study.sweep" else f"a smaller {source}"
+        fewer = {"study.sweep": "sweep fewer values", "study.cases": "fewer cases"}.get(
+            source, f"a smaller {source}" if " and " not in source else "fewer values or cases"
+        )
         raise ConfigError(
             f"{source} gives {count:,} runs, more than study.max_runs={max_runs:,} "
             f"({fewer}, or raise study.max_runs)"

@@ -82,6 +82,9 @@ BAD_INPUT = [
     (["-m", "+study=table1", "system.payload_mass_kg=range(0)"], "would run no job"),
     (["-m", "+study=table1", "system.payload_mass_kg=interval(1,2)"], "interval() is for a"),
     (["-m", "+study=table1", "system.payload_mass_kg=glob(*)"], "is not a group"),
+    # study.max_runs names what gives the runs: a sweep, or a list of cases.
+    (["+study=fig5", "study.max_runs=5"], "study.sweep gives 711 runs, more than study.max_runs=5"),
+    (["+study=fig3", "study.max_runs=1"], "study.cases gives 2 runs, more than study.max_runs=1"),
     (["report", "fig9"], "unknown study 'fig9'"),
     (["report", "fig5"], "run python -m pipeline +study=fig5 first"),
 ]
