@@ -2,8 +2,9 @@
 
 - the physics core (``tetherlift/``) imports nothing of the pipeline and no I/O library;
 - no two modules import each other, however indirectly (imports inside functions count);
-- the pipeline's layers import downwards only: compose -> plan -> execute -> store -> report
-  as the folders say (:data:`LAYERS`), the commands above them all;
+- the pipeline's layers import downwards only, as the folders say (:data:`LAYERS`): the
+  configuration, the store, the sinks, the study kinds, the execution and the report, the
+  commands above them all;
 - comments and docstrings say why, not how long: no measured time or memory (those are the
   benchmark's output and ``docs/performance.md``).
 """
