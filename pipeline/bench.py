@@ -17,12 +17,18 @@ and noisy); ratios are against baselines measured in the same run. It prints:
    of a long sweep can take however well the work is spread, which says whether a goal is
    within reach (the wall slope of a short sweep can be lower: its extra runs fill a core that
    the small command leaves idle);
+2b. the engine at its integrator's cost, on runs of the paper's Fig. 5 sweep: the CPU per run
+   of the batched engine's own integrators propagating each run over the span the engine
+   integrated it (no events, no callbacks, no tension), of the whole batched engine, their
+   ratio; beside them the pipeline's wall slope per run on the process runner (from 2) and on
+   ``runner=dask`` (a local Dask cluster of 2 workers, as conf/runner/dask.yaml starts it),
+   and the Dask runner's over the process runner's;
 3. ``+study=all`` from a clean data directory, and again with every run cached;
 4. with ``--big N``: an N-run sweep without trajectories end to end (report included), its
    peak memory (all processes of the command together) and its memory sampled over time.
 
-It says up front how long it will take; ``--quick`` (one repeat, smaller sweeps) runs in under
-a minute here.
+It says up front how long it will take; ``--quick`` (one repeat, smaller sweeps) runs in about
+a minute and a half here.
 """
 
 from __future__ import annotations
@@ -162,6 +168,147 @@ def raw_per_run_s(repeats: int, count: int) -> dict[str, float]:
     return {name: statistics.median(v) for name, v in out.items()}
 
 
+def fig5_runs(count: int) -> list[tuple]:
+    """``count`` runs of the paper's Fig. 5 sweep (uniform 1-60 m/s, roll 0, 10 and 30 deg, the
+    circular paper system): the rates spread over the range, every roll at each rate."""
+    import tetherlift as tl
+
+    system, orbit = tl.TetherSystem(86_000, 23_100, 500, 10, 100), tl.InitialOrbit(7516.0)
+    rolls = (0.0, 10.0, 30.0)
+    rates = np.linspace(1.0, 60.0, -(-count // len(rolls))).tolist()
+    return [(system, orbit, tl.InitialAttitude(roll_deg=roll), tl.Uniform(rate),
+             tl.SimulatedRelease()) for rate in rates for roll in rolls][:count]  # fmt: skip
+
+
+def _bare_wait_integrator(tol: float, width: int):
+    """The batched engine's fixed-length integrator of ``width`` lanes without its event on
+    ``sin alpha``: the wait's bare integration."""
+    import heyoka as hy
+
+    from tetherlift.engines.heyoka_batch import _has_avx512
+    from tetherlift.engines.heyoka_cache import compiled
+    from tetherlift.engines.heyoka_engine import _fixed_length_system
+
+    system, n_pars = _fixed_length_system()
+    extra = {"force_avx512": True} if width == 8 and _has_avx512() else {}
+    return compiled(lambda: hy.taylor_adaptive_batch(
+        system, np.ones((8, width)), tol=tol, pars=np.zeros((n_pars, width)), **extra))  # fmt: skip
+
+
+def propagate_only_cpu_s(runs: list[tuple], release_tau: list[float], tol: float) -> float:
+    """CPU seconds to integrate ``runs`` with the batched engine's own integrators at ``tol``,
+    and nothing else: no event, no callback, no tension, no sampling. ``lanes()`` runs at a
+    time (grouped by length law and segment count, sorted by deployment time, as the engine
+    deploys them), each lane ``propagate_until`` its own segment ends, then its own
+    ``release_tau`` (the end of its run as the engine integrated it, dimensionless time)."""
+    from tetherlift.engines.base import prepare
+    from tetherlift.engines.heyoka_batch import _batch_integrator, lanes
+
+    width = lanes()
+    wait = _bare_wait_integrator(tol, width)
+    setups = [prepare(*run, None) for run in runs]
+    groups: dict[tuple, list[int]] = {}
+    for i, (run, s) in enumerate(zip(runs, setups, strict=True)):
+        groups.setdefault((run[3].law, len(s.segments)), []).append(i)
+    cpu = 0.0
+    for (law, count), members in groups.items():
+        members.sort(key=lambda i: setups[i].tau_dep)
+        deploy = _batch_integrator(law, tol, width) if count else None
+        for first in range(0, len(members), width):
+            block = members[first : first + width]
+            pad = block + [block[-1]] * (width - len(block))
+            runs_of, s_of = [runs[i] for i in pad], [setups[i] for i in pad]
+            m = [r[0].total_mass_kg for r in runs_of]
+            start = time.process_time()
+            if deploy is not None:
+                deploy.set_time(np.zeros(width))
+                deploy.state[:] = np.array([s.y0 for s in s_of]).T
+                for k in range(count):
+                    deploy.pars[:] = np.array([
+                        [*s.segments[k][1], 1.0 / s.n, 1.0 / (s.a_km * 1e3),
+                         r[0].tether_mass_kg / r[0].max_length_m / mk, r[0].payload_mass_kg / mk]
+                        for r, s, mk in zip(runs_of, s_of, m, strict=True)]).T  # fmt: skip
+                    deploy.propagate_until(np.array([s.segments[k][0] for s in s_of]))
+                wait.state[:] = deploy.state
+            else:
+                wait.state[:] = np.array([s.y0 for s in s_of]).T
+            wait.pars[:] = np.array([
+                [r[0].max_length_m / (s.a_km * 1e3),
+                 r[0].tether_mass_kg / r[0].max_length_m / mk * r[0].max_length_m,
+                 r[0].payload_mass_kg / mk]
+                for r, s, mk in zip(runs_of, s_of, m, strict=True)]).T  # fmt: skip
+            wait.set_time(np.array([s.tau_dep for s in s_of]))
+            wait.propagate_until(np.array([release_tau[i] for i in pad]))
+            cpu += time.process_time() - start
+    return cpu
+
+
+def engine_cost_s(repeats: int, count: int) -> tuple[float, float]:
+    """The batched engine's CPU per run on ``count`` runs of Fig. 5 (:func:`fig5_runs`), and
+    the same runs' propagate-only CPU per run (:func:`propagate_only_cpu_s`, each run to the
+    instant the engine ended it): medians over ``repeats``, alternating, after a warm-up."""
+    import tetherlift as tl
+    from tetherlift.engines.base import prepare
+
+    runs = fig5_runs(count)
+    engine = tl.ENGINES["heyoka_batch"]
+    options = engine.options_type()
+    results = engine.simulate_batch(runs, options)  # warm-up, and where each run ends
+    release_tau = []  # a run not released ends at the end of its wait
+    for run, result in zip(runs, results, strict=True):
+        s = prepare(*run, None)
+        end = result.release_time_s
+        release_tau.append(end * s.n if math.isfinite(end) else s.tau_stop)
+    propagate_only_cpu_s(runs, release_tau, options.tol)  # warm-up: its integrator compiles
+    bare, full = [], []
+    for _ in range(repeats):
+        bare.append(propagate_only_cpu_s(runs, release_tau, options.tol) / count)
+        start = time.process_time()
+        engine.simulate_batch(runs, options)
+        full.append((time.process_time() - start) / count)
+    return statistics.median(bare), statistics.median(full)
+
+
+@dataclass(frozen=True)
+class Cost:
+    """The engine at its integrator's cost, and the pipeline's marginal cost on two runners:
+    CPU per run of the propagation alone and of the whole batched engine, s; the process
+    runner's and the Dask runner's wall slopes (:class:`Slope`)."""
+
+    propagate_s: float
+    engine_s: float
+    process: Slope
+    dask: Slope
+
+    @property
+    def engine_ratio(self) -> float:
+        """The engine's CPU over its bare propagation's."""
+        return self.engine_s / self.propagate_s
+
+    @property
+    def dask_ratio(self) -> float:
+        """The Dask runner's marginal cost per run over the process runner's (NaN when either
+        slope is inside its noise: no measurement)."""
+        if not (self.process.measured and self.dask.measured):
+            return math.nan
+        return self.dask.per_run_s / self.process.per_run_s
+
+    def lines(self) -> list[str]:
+        """The columns, one line each."""
+        dask = (f"{self.dask_ratio:5.2f}x the process runner" if math.isfinite(self.dask_ratio)
+                else "no ratio: a slope within twice its noise")  # fmt: skip
+        return [
+            f"   propagate only (no events, callbacks, tension) {self.propagate_s * 1e3:8.3f} ms "
+            "of CPU a run",
+            f"   the batched engine                             {self.engine_s * 1e3:8.3f} ms "
+            f"of CPU a run   {self.engine_ratio:5.2f}x propagate only",
+            f"   pipeline, process runner (2 workers)           {self.process.per_run_s * 1e3:8.3f}"
+            f" ms ± {self.process.noise_s * 1e3:.3f} a run (wall slope)",
+            f"   pipeline, runner=dask (LocalCluster, 2 workers) {self.dask.per_run_s * 1e3:7.3f}"
+            f" ms ± {self.dask.noise_s * 1e3:.3f} a run (wall slope)   {dask}",
+        ]
+
+
 def flexible_per_run_s(repeats: int) -> dict[str, float]:
     """The flexible engine on the paper's case (uniform 13.25 m/s, circular orbit, the paper's
     masses) at its default bead count, beside the scalar rigid engine on the same run (medians,
@@ -190,12 +337,13 @@ def flexible_per_run_s(repeats: int) -> dict[str, float]:
     return out
 
 
-def sweep_args(n_runs: int, trajectories: bool, data: Path) -> list[str]:
+def sweep_args(n_runs: int, trajectories: bool, data: Path, runner: str = "process") -> list[str]:
     rolls = [0.0, 10.0, 30.0, 5.0, 20.0] if n_runs >= 1000 else [0.0]
     n_rates = max(n_runs // len(rolls), 2)
     step = 59.0 / (n_rates - 1)  # rates spread over 1-60 m/s, as in Fig. 5
     return [
         "+study=fig5",
+        f"runner={runner}",
         f"study.sweep.deployment.rate_mps={{start: 1.0, stop: 60.0, step: {step!r}}}",
         f"study.sweep.initial.roll_deg={rolls}",
         f"outputs.trajectories={'true' if trajectories else 'false'}",
@@ -260,7 +408,9 @@ def _cpu_ms(per_run_s: float) -> str:
     return f"{per_run_s * 1e3:.3f}"
 
 
-def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slope:
+def marginal_s(
+    small: int, large: int, trajectories: bool, repeats: int, runner: str = "process"
+) -> Slope:
     """The :class:`Slope` of a command's wall time between a ``small`` and a ``large`` sweep
     (the small one timed before and after the large one, which also tells the noise), with the
     largest memory of the large sweep's process tree, MB."""
@@ -269,9 +419,9 @@ def marginal_s(small: int, large: int, trajectories: bool, repeats: int) -> Slop
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
-            before = command(sweep_args(small, trajectories, tmp / "a"), tmp)
-            big = command(sweep_args(large, trajectories, tmp / "b"), tmp)
-            after = command(sweep_args(small, trajectories, tmp / "c"), tmp)
+            before = command(sweep_args(small, trajectories, tmp / "a", runner), tmp)
+            big = command(sweep_args(large, trajectories, tmp / "b", runner), tmp)
+            after = command(sweep_args(small, trajectories, tmp / "c", runner), tmp)
         smalls.append((before.wall_s, after.wall_s))
         larges.append(big.wall_s)
         peaks.append(big.peak_mb)
@@ -326,8 +476,9 @@ def main(argv: list[str] | None = None) -> None:
     repeats = 1 if args.quick else args.repeats
     small, large = (20, 10020) if args.quick else (20, 20020)
     small_t, large_t = (10, 210) if args.quick else (20, 420)
+    cost_runs = 128 if args.quick else 512
     # Measured on 2 cores at a load of about 1 (a busy machine takes up to twice as long).
-    estimate_s = (40 if args.quick else 20 + 45 * repeats) + args.big * 1.5e-4
+    estimate_s = (70 if args.quick else 20 + 80 * repeats) + args.big * 1.5e-4
     when = f"{estimate_s:.0f} s" if estimate_s < 90 else f"{estimate_s / 60:.0f} min"
     from tetherlift.engines.heyoka_batch import lanes
 
@@ -378,6 +529,14 @@ def main(argv: list[str] | None = None) -> None:
           f"{recorded.describe(batched, 'the batched raw cost')}   "
           f"peak memory of the process tree {recorded.peak_mb:.0f} MB")  # fmt: skip
     print(f"   {'':28}{recorded.describe_cpu(cores)}")
+    sys.stdout.flush()
+    dask = marginal_s(small, large, False, repeats, runner="dask")
+    bare, engine = engine_cost_s(repeats, cost_runs)
+    print(f"\n2b. the engine at its integrator's cost ({cost_runs} runs of Fig. 5, one process; "
+          f"the pipeline's slopes {small} -> {large} runs, no trajectories):")  # fmt: skip
+    for line in Cost(bare, engine, plain, dask).lines():
+        print(line)
+    print(f"   {'':4}dask: {dask.describe_cpu(cores)}")
     sys.stdout.flush()
 
     if not args.quick:

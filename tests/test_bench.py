@@ -1,6 +1,8 @@
 """The benchmark's arithmetic: a marginal cost is a slope, and a slope inside the machine's
 noise is not reported as a number (``python -m pipeline.bench`` itself is run by hand)."""
 
+import math
+
 import pytest
 
 from pipeline import bench
@@ -68,3 +70,34 @@ def test_a_cpu_slope_below_zero_is_no_growth_not_a_negative_time():
     assert "main process ~0 (no growth with the runs)" in text
     assert "0.232 ms of CPU" in text
     assert "-" not in text.split("ms of CPU")[0]
+
+
+def test_the_engine_is_set_against_its_bare_propagation_and_dask_against_processes():
+    # 0.08 ms of CPU to propagate a run, 0.5 ms for the whole engine: 6.25x. The process
+    # runner's slope 0.6 ms a run, the Dask runner's 0.9 ms: 1.5x.
+    process = Slope.of(10_000, [(4.0, 4.2)], [10.1])
+    dask = Slope.of(10_000, [(6.0, 6.0)], [15.0])
+    cost = bench.Cost(propagate_s=8e-5, engine_s=5e-4, process=process, dask=dask)
+    assert cost.engine_ratio == pytest.approx(6.25)
+    assert cost.dask_ratio == pytest.approx(1.5)
+    text = "\n".join(cost.lines())
+    assert "0.080 ms of CPU a run" in text and "0.500 ms of CPU a run" in text
+    assert "6.25x propagate only" in text
+    assert "0.600 ms ± 0.020 a run" in text and "0.900 ms ± 0.000 a run" in text
+    assert "1.50x the process runner" in text
+
+
+def test_no_dask_ratio_from_a_slope_inside_the_noise():
+    process = Slope.of(10_000, [(4.0, 4.2)], [10.1])
+    noisy = Slope.of(2_000, [(4.0, 4.5)], [4.05])
+    cost = bench.Cost(propagate_s=8e-5, engine_s=5e-4, process=process, dask=noisy)
+    assert math.isnan(cost.dask_ratio)
+    assert "no ratio" in cost.lines()[-1] and "x the process runner" not in cost.lines()[-1]
+
+
+def test_the_propagate_only_runs_are_the_engines_runs():
+    # The fig5 runs: every roll at each rate, over 1-60 m/s.
+    runs = bench.fig5_runs(7)
+    assert len(runs) == 7
+    assert [r[2].roll_deg for r in runs[:3]] == [0.0, 10.0, 30.0]
+    assert runs[0][3].rate_mps == 1.0 and runs[-1][3].rate_mps == 60.0
