@@ -706,3 +706,29 @@ def test_a_least_margin_at_the_cut_off_is_the_ratio_there(circular_system, engin
     assert run.tension_margin_at_s == cut
     assert run.tension_margin == pytest.approx(_ratio_on(pieces, circular_system, cut), rel=1e-9)
     assert ref.tension_margin == pytest.approx(_ratio_on(pieces, circular_system, cut), rel=1e-14)
+
+
+def test_a_batchs_tension_does_not_depend_on_when_its_chunks_are_folded(
+    circular_system, circular_orbit, monkeypatch
+):
+    """Many runs of a few chunks each (short chunks) in one batch: their steps folded as often
+    as possible (a tiny memory bound: each run's count of chunks done and steps dropped kept
+    as it goes) or never before the end give the same numbers to the bit."""
+    from tetherlift import tension
+
+    runs = [(circular_system, circular_orbit, tl.InitialAttitude(roll_deg=roll), scheme,
+             tl.SimulatedRelease())
+            for rate in np.linspace(4.0, 40.0, 16).tolist()
+            for scheme in (tl.Uniform(rate), tl.Exponential(rate_mps=rate))
+            for roll in (0.0, 20.0)]  # fmt: skip
+    # 64 runs: more records than a block holds, so that the memory bound is looked at.
+    engine, options = tl.ENGINES["heyoka_batch"], tl.HeyokaBatchOptions()
+    monkeypatch.setattr(tension, "STEPS_PER_CHUNK", 16)
+    got = {}
+    for cap in (1 << 40, 1 << 12):
+        monkeypatch.setattr(tension, "MAX_RECORDED_BYTES", cap)
+        got[cap] = [(r.status, r.tension_min_N, r.tension_max_N, r.tension_at_release_N,
+                     r.tension_margin, r.tension_margin_at_s)
+                    for r in engine.simulate_batch(runs, options)]  # fmt: skip
+    assert all(r.rhs_evaluations > 2 * 16 for r in engine.simulate_batch(runs, options))
+    assert got[1 << 12] == got[1 << 40]

@@ -47,6 +47,7 @@ expressions, and the heyoka engines evaluate it compiled
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from collections.abc import Callable, Sequence
@@ -321,7 +322,16 @@ def margin_from_s(scheme: DeploymentScheme, span: Span) -> float:
     float
         ``t_c``, s.
     """
-    target = span.l0_m + MARGIN_FROM_FRACTION * max(span.lmax_m - span.l0_m, 0.0)
+    try:  # a sweep repeats a scheme over its other axes: each found once
+        return _margin_from_s(scheme, span, MARGIN_FROM_FRACTION)
+    except TypeError:  # a scheme that cannot be hashed (a plug-in's): found every time
+        return _margin_from_s.__wrapped__(scheme, span, MARGIN_FROM_FRACTION)
+
+
+@functools.lru_cache(maxsize=4096)
+def _margin_from_s(scheme: DeploymentScheme, span: Span, fraction: float) -> float:
+    """:func:`margin_from_s` with the fraction of the length given."""
+    target = span.l0_m + fraction * max(span.lmax_m - span.l0_m, 0.0)
     start = 0.0
     for end, parameters in scheme.segments(span):
 
@@ -331,8 +341,10 @@ def margin_from_s(scheme: DeploymentScheme, span: Span) -> float:
         if not short(start):
             return start
         t = np.linspace(start, end, 65)
-        reached = [i for i, t_s in enumerate(t.tolist()) if not short(t_s)]
-        if reached:
+        # The 65 points in one call of the law: elementwise, each point's bits as alone.
+        length = np.broadcast_to(scheme.law.length(t, parameters, NUMPY_OPS), t.shape)
+        reached = np.flatnonzero(~(length < target))
+        if reached.size:
             lo, hi = float(t[reached[0] - 1]), float(t[reached[0]])
             while lo < 0.5 * (lo + hi) < hi:
                 mid = 0.5 * (lo + hi)
@@ -1059,12 +1071,21 @@ class _Chunks(NamedTuple):
     end: np.ndarray  # (S,): the end of each step's piece in its chunk (inf: goes on after)
 
 
+def _per_run(table: TaylorPieces, counts: dict[int, int]) -> np.ndarray:
+    """``counts`` (run -> a count, 0 where absent) as an array over the table's runs: looked
+    up for every step at once by indexing, not one dictionary lookup a step."""
+    out = np.zeros(len(table._runs), dtype=np.int64)
+    if counts:
+        out[np.fromiter(counts, dtype=np.int64)] = np.fromiter(counts.values(), dtype=np.int64)
+    return out
+
+
 def _numbers(table: TaylorPieces, run: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each held step's number in its run (counting the steps dropped before), and its run's
     count of steps so far (``run``: the steps' runs, sorted)."""
     starts = _starts(run)
     counts = np.diff(np.r_[starts, run.size])
-    consumed = np.array([table._consumed.get(r, 0) for r in run[starts].tolist()], dtype=np.int64)
+    consumed = _per_run(table, table._consumed)[run[starts]]
     index = np.arange(run.size) - np.repeat(starts, counts) + np.repeat(consumed, counts)
     return index, np.repeat(consumed + counts, counts)
 
@@ -1081,7 +1102,7 @@ def _chunks(
     repeated = np.flatnonzero(((index + 1) % size == 0) & (index + 1 < total))
     pick = np.r_[np.arange(run.size), repeated]
     chunk = np.r_[index // size, (index[repeated] + 1) // size]
-    done = np.array([table._chunks_done.get(r, 0) for r in run[pick].tolist()], dtype=np.int64)
+    done = _per_run(table, table._chunks_done)[run[pick]]
     keep = chunk >= done
     if complete:
         keep &= total[pick] >= (chunk + 1) * size + 1
@@ -1121,9 +1142,9 @@ def _taylor_tension(table: TaylorPieces, k: int) -> list[RunTension]:
             _keep_least(margin, margin_tau, chunks.run, m, m_tau)
             last = np.r_[chunks.run[1:] != chunks.run[:-1], True]  # a run's last chunk
             at_end[chunks.run[last]] = end[last]
-    return [RunTension(float(a), float(b), float(c), float(d), float(e / rate))
-            for a, b, c, d, e, rate in zip(least, greatest, at_end, margin, margin_tau, n,
-                                           strict=True)]  # fmt: skip
+    # As Python floats once for all runs (IEEE division, the same bits as one run at a time).
+    columns = (least, greatest, at_end, margin, margin_tau / n)
+    return [RunTension(*row) for row in zip(*(c.tolist() for c in columns), strict=True)]
 
 
 def _keep_least(value: np.ndarray, at: np.ndarray, run, new, new_at) -> None:
@@ -1157,7 +1178,7 @@ def _fold(table: TaylorPieces) -> None:
                                      *least)  # fmt: skip
                 table._chunks_done[r] = max(table._chunks_done.get(r, 0), chunk + 1)
                 table._consumed[r] = table._chunks_done[r] * STEPS_PER_CHUNK - 1
-    kept_from = np.array([table._consumed.get(r, 0) for r in run.tolist()], dtype=np.int64)
+    kept_from = _per_run(table, table._consumed)[run]
     needed = index >= kept_from
     for g, buffer in enumerate(steps.buffers):
         buffer.keep_only(np.sort(steps.flat[needed & (steps.group == g)]))
