@@ -297,15 +297,17 @@ class Cost:
         """The columns, one line each."""
         dask = (f"{self.dask_ratio:5.2f}x the process runner" if math.isfinite(self.dask_ratio)
                 else "no ratio: a slope within twice its noise")  # fmt: skip
+        noise = {s: "" if s.measured else "   not a measurement: within twice the noise"
+                 for s in (self.process, self.dask)}  # fmt: skip
         return [
             f"   propagate only (no events, callbacks, tension) {self.propagate_s * 1e3:8.3f} ms "
             "of CPU a run",
             f"   the batched engine                             {self.engine_s * 1e3:8.3f} ms "
             f"of CPU a run   {self.engine_ratio:5.2f}x propagate only",
             f"   pipeline, process runner (2 workers)           {self.process.per_run_s * 1e3:8.3f}"
-            f" ms ± {self.process.noise_s * 1e3:.3f} a run (wall slope)",
+            f" ms ± {self.process.noise_s * 1e3:.3f} a run (wall slope){noise[self.process]}",
             f"   pipeline, runner=dask (LocalCluster, 2 workers) {self.dask.per_run_s * 1e3:7.3f}"
-            f" ms ± {self.dask.noise_s * 1e3:.3f} a run (wall slope)   {dask}",
+            f" ms ± {self.dask.noise_s * 1e3:.3f} a run (wall slope)   {dask}{noise[self.dask]}",
         ]
 
 

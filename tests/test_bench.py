@@ -93,6 +93,7 @@ def test_no_dask_ratio_from_a_slope_inside_the_noise():
     cost = bench.Cost(propagate_s=8e-5, engine_s=5e-4, process=process, dask=noisy)
     assert math.isnan(cost.dask_ratio)
     assert "no ratio" in cost.lines()[-1] and "x the process runner" not in cost.lines()[-1]
+    assert "not a measurement" in cost.lines()[-1] and "not a measurement" not in cost.lines()[-2]
 
 
 def test_the_propagate_only_runs_are_the_engines_runs():
