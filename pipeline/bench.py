@@ -263,10 +263,21 @@ def engine_cost_s(repeats: int, count: int) -> tuple[float, float]:
     bare, full = [], []
     for _ in range(repeats):
         bare.append(propagate_only_cpu_s(runs, release_tau, options.tol) / count)
+        _forget_margin_instants()  # each repeat meets its runs' schemes as a sweep does: anew
         start = time.process_time()
         engine.simulate_batch(runs, options)
         full.append((time.process_time() - start) / count)
     return statistics.median(bare), statistics.median(full)
+
+
+def _forget_margin_instants() -> None:
+    """Empty the engines' store of each scheme's margin instant
+    (:func:`tetherlift.tension.margin_from_s`), where the engine keeps one."""
+    from tetherlift import tension
+
+    cached = getattr(tension, "_margin_from_s", None)
+    if hasattr(cached, "cache_clear"):
+        cached.cache_clear()
 
 
 @dataclass(frozen=True)
