@@ -195,12 +195,16 @@ def _bare_wait_integrator(tol: float, width: int):
         system, np.ones((8, width)), tol=tol, pars=np.zeros((n_pars, width)), **extra))  # fmt: skip
 
 
-def propagate_only_cpu_s(runs: list[tuple], release_tau: list[float], tol: float) -> float:
+def propagate_only_cpu_s(
+    runs: list[tuple], release_tau: list[float], tol: float
+) -> tuple[float, int]:
     """CPU seconds to integrate ``runs`` with the batched engine's own integrators at ``tol``,
-    and nothing else: no event, no callback, no tension, no sampling. ``lanes()`` runs at a
-    time (grouped by length law and segment count, sorted by deployment time, as the engine
+    and nothing else: no event, no callback, no tension, no sampling; and the steps taken by
+    the runs' lanes (a lane that pads a block not counted). ``lanes()`` runs at a time
+    (grouped by length law and segment count, sorted by deployment time, as the engine
     deploys them), each lane ``propagate_until`` its own segment ends, then its own
-    ``release_tau`` (the end of its run as the engine integrated it, dimensionless time)."""
+    ``release_tau`` (the end of its run as the engine integrated it, dimensionless time).
+    Only the integrators' calls are timed: their inputs are made before."""
     from tetherlift.engines.base import prepare
     from tetherlift.engines.heyoka_batch import _batch_integrator, lanes
 
@@ -210,37 +214,42 @@ def propagate_only_cpu_s(runs: list[tuple], release_tau: list[float], tol: float
     groups: dict[tuple, list[int]] = {}
     for i, (run, s) in enumerate(zip(runs, setups, strict=True)):
         groups.setdefault((run[3].law, len(s.segments)), []).append(i)
-    cpu = 0.0
+    cpu, steps = 0.0, 0
     for (law, count), members in groups.items():
         members.sort(key=lambda i: setups[i].tau_dep)
         deploy = _batch_integrator(law, tol, width) if count else None
         for first in range(0, len(members), width):
             block = members[first : first + width]
             pad = block + [block[-1]] * (width - len(block))
-            runs_of, s_of = [runs[i] for i in pad], [setups[i] for i in pad]
-            m = [r[0].total_mass_kg for r in runs_of]
-            start = time.process_time()
-            if deploy is not None:
-                deploy.set_time(np.zeros(width))
-                deploy.state[:] = np.array([s.y0 for s in s_of]).T
-                for k in range(count):
-                    deploy.pars[:] = np.array([
-                        [*s.segments[k][1], 1.0 / s.n, 1.0 / (s.a_km * 1e3),
-                         r[0].tether_mass_kg / r[0].max_length_m / mk, r[0].payload_mass_kg / mk]
-                        for r, s, mk in zip(runs_of, s_of, m, strict=True)]).T  # fmt: skip
-                    deploy.propagate_until(np.array([s.segments[k][0] for s in s_of]))
-                wait.state[:] = deploy.state
-            else:
-                wait.state[:] = np.array([s.y0 for s in s_of]).T
-            wait.pars[:] = np.array([
-                [r[0].max_length_m / (s.a_km * 1e3),
-                 r[0].tether_mass_kg / r[0].max_length_m / mk * r[0].max_length_m,
-                 r[0].payload_mass_kg / mk]
-                for r, s, mk in zip(runs_of, s_of, m, strict=True)]).T  # fmt: skip
-            wait.set_time(np.array([s.tau_dep for s in s_of]))
-            wait.propagate_until(np.array([release_tau[i] for i in pad]))
-            cpu += time.process_time() - start
-    return cpu
+            systems, s_of = [runs[i][0] for i in pad], [setups[i] for i in pad]
+            y0 = np.array([s.y0 for s in s_of]).T
+            segments = [(np.array([
+                [*s.segments[k][1], 1.0 / s.n, 1.0 / (s.a_km * 1e3),
+                 sy.tether_mass_kg / sy.max_length_m / sy.total_mass_kg,
+                 sy.payload_mass_kg / sy.total_mass_kg]
+                for sy, s in zip(systems, s_of, strict=True)]).T,
+                np.array([s.segments[k][0] for s in s_of])) for k in range(count)]  # fmt: skip
+            wait_pars = np.array([
+                [sy.max_length_m / (s.a_km * 1e3),
+                 sy.tether_mass_kg / sy.max_length_m / sy.total_mass_kg * sy.max_length_m,
+                 sy.payload_mass_kg / sy.total_mass_kg]
+                for sy, s in zip(systems, s_of, strict=True)]).T  # fmt: skip
+            tau_dep = np.array([s.tau_dep for s in s_of])
+            ends = np.array([release_tau[i] for i in pad])
+            calls = [(deploy, *segment) for segment in segments] + [(wait, wait_pars, ends)]
+            for k, (ta, pars, targets) in enumerate(calls):
+                begin = time.process_time()
+                if k == 0 and ta is deploy:  # the start of deployment
+                    ta.set_time(np.zeros(width))
+                    ta.state[:] = y0
+                elif ta is wait:  # the wait at full length, from the end of deployment
+                    ta.state[:] = y0 if deploy is None else deploy.state
+                    ta.set_time(tau_dep)
+                ta.pars[:] = pars
+                ta.propagate_until(targets)
+                cpu += time.process_time() - begin
+                steps += sum(r[3] for r in ta.propagate_res[: len(block)])
+    return cpu, steps
 
 
 def engine_cost_s(repeats: int, count: int) -> tuple[float, float]:
@@ -262,7 +271,7 @@ def engine_cost_s(repeats: int, count: int) -> tuple[float, float]:
     propagate_only_cpu_s(runs, release_tau, options.tol)  # warm-up: its integrator compiles
     bare, full = [], []
     for _ in range(repeats):
-        bare.append(propagate_only_cpu_s(runs, release_tau, options.tol) / count)
+        bare.append(propagate_only_cpu_s(runs, release_tau, options.tol)[0] / count)
         _forget_margin_instants()  # each repeat meets its runs' schemes as a sweep does: anew
         start = time.process_time()
         engine.simulate_batch(runs, options)

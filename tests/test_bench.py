@@ -102,3 +102,20 @@ def test_the_propagate_only_runs_are_the_engines_runs():
     assert len(runs) == 7
     assert [r[2].roll_deg for r in runs[:3]] == [0.0, 10.0, 30.0]
     assert runs[0][3].rate_mps == 1.0 and runs[-1][3].rate_mps == 60.0
+
+
+def test_the_bare_propagation_takes_the_engines_steps():
+    """The propagate-only baseline integrates each run over the span the engine did: with the
+    same integrators and tolerance it takes the same steps (within a step of the few whose
+    last step the release cuts)."""
+    import tetherlift as tl
+    from tetherlift.engines.base import prepare
+
+    runs = bench.fig5_runs(24)
+    engine = tl.ENGINES["heyoka_batch"]
+    results = engine.simulate_batch(runs, engine.options_type())
+    ends = [r.release_time_s * prepare(*run, None).n for run, r in zip(runs, results, strict=True)]
+    _, steps = bench.propagate_only_cpu_s(runs, ends, engine.options_type().tol)
+    engine_steps = sum(r.rhs_evaluations for r in results)
+    assert all(r.status == "released" for r in results)
+    assert abs(steps - engine_steps) <= len(runs) // 4, (steps, engine_steps)
