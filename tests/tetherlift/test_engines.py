@@ -7,6 +7,8 @@ that. A new engine is tested by registering it with ``model = "rigid"``; the fle
 grows, and shares only the failure tests here.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,15 @@ from tetherlift.engines import FlexibleOptions, engines_of
 from tetherlift.validation import field_specs
 
 REFERENCE = tl.ScipyOptions(rtol=1e-12, atol=1e-14)
+
+
+@functools.cache
+def reference(system, orbit, attitude, scheme) -> tl.RunResult:
+    """The SciPy reference run of a case, computed once per test process whichever engine it
+    is compared with (the cases are frozen, hashable dataclasses)."""
+    return tl.simulate(system, orbit, attitude, scheme, REFERENCE)
+
+
 RIGID = engines_of("rigid")
 ENGINES = [name for name in RIGID if name != tl.ScipyOptions.engine]
 CIRCULAR = tl.InitialOrbit(7516.0)
@@ -71,7 +82,7 @@ MARGIN_AT_S = 1e-2
 @pytest.mark.parametrize("name", list(CASES))
 def test_engines_agree(circular_system, name, engine):
     orbit, attitude, scheme = CASES[name]
-    ref = tl.simulate(circular_system, orbit, attitude, scheme, REFERENCE)
+    ref = reference(circular_system, orbit, attitude, scheme)
     fast = tl.simulate(circular_system, orbit, attitude, scheme, options(engine))
     assert ref.engine == "scipy" and fast.engine == engine
     assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
@@ -164,7 +175,7 @@ def test_engines_agree_on_random_cases(engine):
         scheme = [tl.Uniform(rate), tl.Exponential(rate), tl.SmoothStart(rate), tl.FullLength()][
             rng.integers(4)
         ]
-        ref = tl.simulate(system, orbit, attitude, scheme, REFERENCE)
+        ref = reference(system, orbit, attitude, scheme)
         fast = tl.simulate(system, orbit, attitude, scheme, options(engine))
         assert (fast.status, fast.status_reason) == (ref.status, ref.status_reason)
         outcomes.add((ref.status, ref.status_reason))
