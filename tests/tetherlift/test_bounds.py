@@ -26,10 +26,10 @@ import pandas as pd
 import pytest
 
 import tetherlift as tl
-import tetherlift.tension as tension
 from pipeline.app import compose_plain, run_summary
 from pipeline.config.schema import SECTIONS, ConfigError, build_case, run_sections
 from pipeline.execution.study import plan_study
+from tetherlift.engines import taylor_tension
 from tetherlift.engines.base import OutOfWallTime, wall_budget
 from tetherlift.validation import field_specs
 
@@ -129,19 +129,19 @@ def test_a_long_runs_tension_does_not_depend_on_when_its_steps_were_folded(monke
     others = [_long_run(v, r) for v in (3.3, 12.0, 25.0) for r in (0.0, 30.0)]
     got = {}
     for cap in (1 << 40, 1 << 16):
-        monkeypatch.setattr(tension, "MAX_RECORDED_BYTES", cap)
+        monkeypatch.setattr(taylor_tension, "MAX_RECORDED_BYTES", cap)
         got[("alone", cap)] = _tension(engine.simulate_batch([_long_run()], options)[0])
         mixed = engine.simulate_batch([others[0], _long_run(), *others[1:]], options)
         got[("mixed", cap)] = _tension(mixed[1])
     assert len(set(got.values())) == 1, got
     assert engine.simulate_batch([_long_run()], options)[0].rhs_evaluations > 3 * 1024
-    monkeypatch.setattr(tension, "STEPS_PER_CHUNK", 10**9)
+    monkeypatch.setattr(taylor_tension, "STEPS_PER_CHUNK", 10**9)
     whole = _tension(engine.simulate_batch([_long_run()], options)[0])
     np.testing.assert_allclose(whole[1:], next(iter(got.values()))[1:], rtol=1e-10)
 
 
 def test_the_scalar_and_batched_engines_agree_on_a_long_run(monkeypatch):
-    monkeypatch.setattr(tension, "MAX_RECORDED_BYTES", 1 << 16)  # both fold
+    monkeypatch.setattr(taylor_tension, "MAX_RECORDED_BYTES", 1 << 16)  # both fold
     scalar = tl.ENGINES["heyoka"].simulate(*_long_run(), tl.HeyokaOptions())
     batched = tl.ENGINES["heyoka_batch"].simulate(*_long_run(), tl.HeyokaBatchOptions())
     assert scalar.rhs_evaluations == batched.rhs_evaluations

@@ -21,7 +21,7 @@ import pytest
 import sympy as sp
 
 import tetherlift as tl
-from tetherlift.engines import engines_of
+from tetherlift.engines import engines_of, taylor_tension
 from tetherlift.tension import (
     fixed_kinematics,
     margin_from_s,
@@ -399,14 +399,14 @@ def test_extremes_match_dense_sampling(circular_system, engine, monkeypatch):
         dense_of.append(lambda: tension.run_tension(pieces, system, orbit, 512, **margin))
         return tension.run_tension(pieces, system, orbit, points_per_step, **margin)
 
-    original_table = tension.TaylorPieces.tension
+    original_table = taylor_tension.TaylorPieces.tension
 
     def spy_table(table, points_per_step=tension.POINTS_PER_STEP):
         dense_of.append(lambda: original_table(table, 512)[0])
         return original_table(table, points_per_step)
 
     monkeypatch.setattr(scipy_engine, "run_tension", spy_pieces)
-    monkeypatch.setattr(tension.TaylorPieces, "tension", spy_table)
+    monkeypatch.setattr(taylor_tension.TaylorPieces, "tension", spy_table)
     for attitude, scheme in cases:
         dense_of.clear()
         result = tl.simulate(circular_system, ORBIT, attitude, scheme, options)
@@ -446,13 +446,13 @@ def test_batch_extremes_match_dense_sampling_on_random_runs(monkeypatch):
     from tetherlift import tension
 
     tables = []
-    original = tension.TaylorPieces.tension
+    original = taylor_tension.TaylorPieces.tension
 
     def spy(table, points_per_step=tension.POINTS_PER_STEP):
         tables.append(table)
         return original(table, points_per_step)
 
-    monkeypatch.setattr(tension.TaylorPieces, "tension", spy)
+    monkeypatch.setattr(taylor_tension.TaylorPieces, "tension", spy)
     runs = _random_runs(60, seed=3)
     results = tl.ENGINES["heyoka_batch"].simulate_batch(runs, tl.HeyokaBatchOptions())
     dense = [r for table in tables for r in original(table, 128)]
@@ -524,8 +524,6 @@ def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
     whose steps were recorded out of time order (sorted on all three)."""
     from test_engines import _random_runs
 
-    from tetherlift import tension
-
     def lexsorted(table):
         buffers = list(table._buffers.values())
         piece, start, h = (np.concatenate([getattr(b, n) for b in buffers])
@@ -536,12 +534,12 @@ def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
         return piece[kept], start[kept], run_of_piece
 
     tables = []
-    original = tension.TaylorPieces.tension
-    monkeypatch.setattr(tension.TaylorPieces, "tension",
+    original = taylor_tension.TaylorPieces.tension
+    monkeypatch.setattr(taylor_tension.TaylorPieces, "tension",
                         lambda table, *a: tables.append(table) or original(table, *a))  # fmt: skip
     tl.ENGINES["heyoka_batch"].simulate_batch(_random_runs(40, seed=5), tl.HeyokaBatchOptions())
 
-    shuffled = tension.TaylorPieces()
+    shuffled = taylor_tension.TaylorPieces()
     for _ in range(2):
         shuffled.add_run(tl.TetherSystem(86_000, 23_100, 500, 10, 100), ORBIT)
     pieces = [shuffled.add_piece(run, None, ()) for run in (1, 0, 1)]
@@ -552,7 +550,7 @@ def test_steps_are_ordered_by_run_piece_and_time(monkeypatch):
 
     for table in tables:
         piece, start, run_of_piece = lexsorted(table)
-        steps = tension._steps_of(table, run_of_piece)
+        steps = taylor_tension._steps_of(table, run_of_piece)
         assert np.array_equal(steps.piece, piece) and np.array_equal(steps.start, start)
     assert steps.start.tolist() == [4.0, 5.0, 1.0, 2.0, 3.0, 8.0, 9.0]  # run 0, then run 1
 
@@ -866,7 +864,6 @@ def test_a_batchs_tension_does_not_depend_on_when_its_chunks_are_folded(
     """Many runs of a few chunks each (short chunks) in one batch: their steps folded as often
     as possible (a tiny memory bound: each run's count of chunks done and steps dropped kept
     as it goes) or never before the end give the same numbers to the bit."""
-    from tetherlift import tension
 
     runs = [(circular_system, circular_orbit, tl.InitialAttitude(roll_deg=roll), scheme,
              tl.SimulatedRelease())
@@ -875,10 +872,10 @@ def test_a_batchs_tension_does_not_depend_on_when_its_chunks_are_folded(
             for roll in (0.0, 20.0)]  # fmt: skip
     # 64 runs: more records than a block holds, so that the memory bound is looked at.
     engine, options = tl.ENGINES["heyoka_batch"], tl.HeyokaBatchOptions()
-    monkeypatch.setattr(tension, "STEPS_PER_CHUNK", 16)
+    monkeypatch.setattr(taylor_tension, "STEPS_PER_CHUNK", 16)
     got = {}
     for cap in (1 << 40, 1 << 12):
-        monkeypatch.setattr(tension, "MAX_RECORDED_BYTES", cap)
+        monkeypatch.setattr(taylor_tension, "MAX_RECORDED_BYTES", cap)
         got[cap] = [(r.status, r.tension_min_N, r.tension_max_N, r.tension_at_release_N,
                      r.tension_margin, r.tension_margin_at_s)
                     for r in engine.simulate_batch(runs, options)]  # fmt: skip

@@ -51,7 +51,6 @@ from ..result import (
     tension_metrics,
 )
 from ..result import trajectory_from_states as _trajectory
-from ..tension import TaylorPieces
 from .base import (
     STEPS_BETWEEN_CHECKS,
     OutOfWallTime,
@@ -69,6 +68,7 @@ from .heyoka_engine import (
     _fixed_length_system,
 )
 from .heyoka_tension import COMPILED_TENSION
+from .taylor_tension import TaylorPieces
 
 _INTEGRATORS: dict[tuple, object] = {}
 
@@ -204,13 +204,12 @@ class HeyokaBatchEngine:
     ) -> list[RunResult]:
         """Many runs, each ``(system, orbit, attitude, scheme, release)``; results in order.
 
-        Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps the steps' Taylor
-        coefficients (a few hundred steps of a paper's run; a long run's are evaluated chunk by
-        chunk as it goes, :class:`tetherlift.tension.TaylorPieces`), so memory stays flat
-        however many runs are given and however long they are; more at once would not fill
-        the lanes better. A run over its wall-clock budget raises
-        :class:`~tetherlift.engines.base.OutOfWallTime` once the others are done, with their
-        results (``None`` for those out of time).
+        Integrated :data:`RUNS_AT_ONCE` at a time: the tension keeps the steps' Taylor coefficients
+        (a few hundred steps of a paper's run; a long run's are evaluated chunk by chunk as it goes,
+        :class:`tetherlift.engines.taylor_tension.TaylorPieces`), so memory stays flat however many
+        runs are given and however long they are; more at once would not fill the lanes better. A
+        run over its wall-clock budget raises :class:`~tetherlift.engines.base.OutOfWallTime` once
+        the others are done, with their results (``None`` for those out of time).
         """
         out: list[RunResult | None] = []
         late: list[str] = []

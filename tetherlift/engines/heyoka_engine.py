@@ -44,11 +44,11 @@ from ..release import (
 )
 from ..result import FAILED, NO_RELEASE, RELEASED, RunResult, sample_times_s, tension_metrics
 from ..result import trajectory_from_states as _trajectory
-from ..tension import TaylorPieces
 from ..validation import check_fields, param
 from .base import STEPS_BETWEEN_CHECKS, OutOfWallTime, non_finite, out_of_time, prepare
 from .heyoka_cache import compiled
 from .heyoka_tension import COMPILED_TENSION
+from .taylor_tension import TaylorPieces
 
 T = TypeVar("T")
 
@@ -58,10 +58,10 @@ class HeyokaOptions:
     """Options of the fast engine (``integrator=fast``).
 
     ``tol`` is the Taylor integrator's tolerance (relative and absolute, on the dimensionless
-    state); 1e-12 agrees with the reference engine at ``rtol = 1e-13`` to about 1e-12, and
-    the loosest allowed, 1e-6, is within 10 m on the apogee gain (measured at 1 and 15 m/s).
-    ``max_steps`` bounds a run's time, not its memory: the record of its steps the tension
-    is found on is evaluated chunk by chunk (:data:`tetherlift.tension.STEPS_PER_CHUNK`).
+    state); 1e-12 agrees with the reference engine at ``rtol = 1e-13`` to about 1e-12, and the
+    loosest allowed, 1e-6, is within 10 m on the apogee gain (measured at 1 and 15 m/s).
+    ``max_steps`` bounds a run's time, not its memory: the record of its steps the tension is found
+    on is evaluated chunk by chunk (:data:`tetherlift.engines.taylor_tension.STEPS_PER_CHUNK`).
     """
 
     section: ClassVar[str] = "integrator"

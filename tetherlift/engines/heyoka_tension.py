@@ -1,12 +1,12 @@
 """The tension's formula compiled by heyoka: the Taylor engines' evaluation of it.
 
-The fast engines evaluate the tension at two points of every integrator step and then zoom
-in on its extremes (:class:`tetherlift.tension.TaylorPieces`): several hundred evaluations a
-run. In NumPy (about forty array operations, one after the other) the tension was about half
-of a batched run's time. :func:`tetherlift.tension.tension_terms` is written once for NumPy
-arrays and heyoka expressions; here it is compiled (``heyoka.cfunc``: SIMD, every term in
-registers, one pass over the points instead of forty), and for the zoom's points
-with the step's Horner sum inside (:func:`_in_steps`), so that the states are never stored.
+The fast engines evaluate the tension at two points of every integrator step and then zoom in on its
+extremes (:class:`tetherlift.engines.taylor_tension.TaylorPieces`): several hundred evaluations a
+run. In NumPy (about forty array operations, one after the other) the tension was about half of a
+batched run's time. :func:`tetherlift.tension.tension_terms` is written once for NumPy arrays and
+heyoka expressions; here it is compiled (``heyoka.cfunc``: SIMD, every term in registers, one pass
+over the points instead of forty), and for the zoom's points with the step's Horner sum inside
+(:func:`_in_steps`), so that the states are never stored.
 
 It is the same formula, evaluated in another order of operations where heyoka rearranges the
 expression (and with its own cosine): the values agree with NumPy's to rounding, relative to the
