@@ -158,3 +158,98 @@ def test_a_prescribed_release_is_at_perigee_with_its_rate_in_either_reference(el
 def test_a_bad_prescribed_release_is_named_by_its_key():
     with pytest.raises(ValueError, match=r"release\.rate_reference"):
         tl.PrescribedRelease(0.1, "sideways")
+
+
+# ------------------------------------------------------------- the rules every engine shares
+@pytest.mark.parametrize("e", [0.1, 0.5])
+@pytest.mark.parametrize("anomaly_deg", [30.0, 135.0, 250.0])
+def test_the_initial_state_is_the_keplerian_orbit(e, anomaly_deg):
+    """In units of ``a`` and ``1/n`` (``mu = 1``): the conic's radius, vis-viva
+    ``R'^2 + (R theta')^2 = 2/R - 1``, the angular momentum ``R^2 theta' = sqrt(1 - e^2)``
+    and the sign of ``R'`` (rising from perigee to apogee), at starts off the apsides."""
+    orbit = tl.InitialOrbit(7516.0, e, anomaly_deg)
+    attitude = tl.InitialAttitude(pitch_deg=10.0, roll_deg=-20.0, pitch_rate=0.3, roll_rate=-0.1)
+    R, dR, theta, dtheta, alpha, dalpha, gamma, dgamma = tl.release.initial_state(orbit, attitude)
+    nu = math.radians(anomaly_deg)
+    assert R == pytest.approx((1 - e * e) / (1 + e * math.cos(nu)), rel=1e-15)
+    assert dR**2 + (R * dtheta) ** 2 == pytest.approx(2 / R - 1, rel=1e-14)
+    assert R * R * dtheta == pytest.approx(math.sqrt(1 - e * e), rel=1e-15)
+    assert (dR > 0) == (anomaly_deg < 180.0) and theta == nu
+    assert (alpha, dalpha, gamma, dgamma) == (math.radians(10.0), 0.3, math.radians(-20.0), -0.1)
+
+
+@pytest.mark.parametrize(
+    ("alpha_rad", "rising", "kind"),
+    [
+        (0.0, True, "release"),  # up through the upright vertical
+        (2 * math.pi, True, "release"),
+        (math.pi, True, "inverted_backward"),  # up through the inverted one: payload below
+        (-math.pi, True, "inverted_backward"),
+        (0.0, False, "upright_backward"),  # down through the upright vertical
+        (math.pi, False, None),  # down through the inverted one: nothing
+        (math.pi / 2 - 1e-9, True, "release"),  # the sign of cos alpha decides
+        (math.pi / 2 + 1e-9, True, "inverted_backward"),
+    ],
+)
+def test_what_a_crossing_of_the_vertical_is(alpha_rad, rising, kind):
+    assert tl.release.crossing(alpha_rad, rising) == kind
+
+
+@pytest.mark.parametrize(
+    ("inverted", "upright", "alpha_dep_rad", "reason"),
+    [
+        (1, 1, 0.0, "tumbling"),  # backwards through both verticals
+        (2, 3, 0.0, "tumbling"),
+        (1, 0, 0.0, "flipped"),  # through the inverted one only
+        (0, 0, math.pi, "flipped"),  # the payload below when deployment ended
+        (0, 0, math.pi / 2 + 1e-9, "flipped"),
+        (0, 1, 0.0, "timeout"),  # backwards through the upright one only: still upright
+        (0, 0, 0.5, "timeout"),
+        (0, 0, math.pi / 2 - 1e-9, "timeout"),
+    ],
+)
+def test_why_a_wait_ended_without_a_release(inverted, upright, alpha_dep_rad, reason):
+    assert tl.release.no_release_reason(inverted, upright, alpha_dep_rad) == reason
+
+
+def _end(alpha, dalpha, gamma, dgamma):
+    return np.array([1.0, 0.0, 0.0, 1.0, alpha, dalpha, gamma, dgamma])
+
+
+@pytest.mark.parametrize(
+    ("state", "now"),
+    [
+        (_end(0.0, 0.1, 0.2, 0.3), True),  # on the vertical, pitching up: any roll
+        (_end(0.0, 0.1, -0.2, -0.3), True),
+        (_end(0.0, 2.0, 0.0, 0.0), True),  # fast (cos of the rate is not the test)
+        (_end(0.0, 0.5, 0.0, 0.0), True),
+        (_end(1e-15, 0.1, 0.0, 0.0), True),  # within 1e-15 of the vertical, on its bound
+        (_end(2e-15, 0.1, 0.0, 0.0), False),
+        (_end(0.0, 0.0, 0.0, 0.0), True),  # at rest on the vertical
+        (_end(0.0, 0.0, 0.1, 0.0), False),  # not at rest: rolled, or rolling
+        (_end(0.0, 0.0, 0.0, 0.1), False),
+        (_end(0.0, -0.1, 0.0, 0.0), False),  # pitching down through it
+        (_end(math.pi, 0.1, 0.0, 0.0), False),  # the inverted vertical
+    ],
+)
+def test_a_deployment_that_ends_on_the_vertical_releases_at_once(state, now):
+    assert bool(tl.release.released_at_deployment_end(state)) is now
+
+
+def test_the_metrics_of_one_release_are_plain_floats(circular_system, circular_orbit):
+    """One state in, Python floats out (a 0-d array is not a number a table or JSON takes);
+    many states in, arrays out."""
+    y = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 0.3, 0.0, 0.0])
+    one = tl.release.release_metrics(y, 100.0, circular_system, circular_orbit)
+    for key in ("delta", "rule_7_4delta_km", "eq26_apogee_gain_km"):
+        assert type(one[key]) is float, key
+    many = tl.release.release_metrics(np.stack([y, y], axis=1), np.array([100.0, 100.0]),
+                                      circular_system, circular_orbit)  # fmt: skip
+    assert np.shape(many["delta"]) == (2,) and many["delta"][1] == one["delta"]
+
+
+def test_a_bad_wait_is_named_by_its_key():
+    with pytest.raises(
+        ValueError, match=r"^release\.max_wait_orbits must be in \(0, 1000\], got -1.0"
+    ):
+        tl.SimulatedRelease(max_wait_orbits=-1.0)
