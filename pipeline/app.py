@@ -170,7 +170,8 @@ def run(argv: list[str] | None = None) -> int:
     handler.setFormatter(logging.Formatter("%(message)s"))
     root = logging.getLogger()
     root.addHandler(handler)
-    level, root.level = root.level, logging.INFO
+    level = root.level
+    root.setLevel(logging.INFO)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PluginWarning)  # told below, once, as one line
@@ -201,7 +202,7 @@ def run(argv: list[str] | None = None) -> int:
     finally:
         _tell_broken_plugins(told)
         root.removeHandler(handler)
-        root.level = level
+        root.setLevel(level)
 
 
 def _tell_broken_plugins(told: set[str]) -> None:
@@ -328,8 +329,8 @@ def study_command(argv: list[str]) -> int:
     """``+study=NAME [KEY=VALUE ...]``: validate every job, then run them, each with its report."""
     flags, overrides = split_flags(argv)
     check_overrides(overrides, multirun=flags.multirun)
+    jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
     if flags.hydra:  # with --multirun, each job's (Hydra's own refuses the pair)
-        jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
         for i, job in enumerate(jobs):
             if flags.multirun:
                 print(f"# job {i + 1} of {len(jobs)}: {shlex.join(job)}", flush=True)
@@ -337,7 +338,6 @@ def study_command(argv: list[str]) -> int:
         return 0
     from .execution.runner import fewer_collections
 
-    jobs = multirun_jobs(overrides) if flags.multirun else [overrides]
     with fewer_collections():
         planned = [plans_of(normalize_overrides(job)) for job in jobs]  # all checked first
         save_compositions()  # the input is accepted: its compositions may be kept

@@ -162,7 +162,7 @@ def test_the_layers_import_downwards_only():
         f"{source} -> {target}"
         for source, targets in sorted(edges.items())
         for target in sorted(targets)
-        if source != "pipeline" and (layer_of(target) or -1) > (layer_of(source) or -1)
+        if "pipeline" not in (source, target) and layer_of(target) > layer_of(source)
     ]
     assert not upward
 

@@ -682,14 +682,11 @@ def _study_limits() -> tuple[str, ...]:
     return tuple(flatten(base.get("study") or {}))
 
 
-def _flatten_ranges(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, Mapping) and value and set(value) != RANGE_KEYS:
-            out.update(_flatten_ranges(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = dict(value) if isinstance(value, Mapping) else value
-    return out
+def _flatten_ranges(tree: Mapping[str, Any]) -> dict[str, Any]:
+    """:func:`flatten`, an empty mapping or a range ``{start, stop, step}`` kept as one value
+    (a copy: the flat config is cached)."""
+    flat = flatten(tree, leaf=lambda m: not m or set(m) == RANGE_KEYS)
+    return {k: dict(v) if isinstance(v, Mapping) else v for k, v in flat.items()}
 
 
 @functools.cache

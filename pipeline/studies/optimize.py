@@ -232,11 +232,9 @@ class _Evaluator:
     a dispersed rate beyond the reel's limit, is a lost row with status ``invalid``)."""
 
     def __init__(self, plan, spec: Mapping[str, Any], loop: StudyLoop | None = None) -> None:
-        from ..config.schema import run_sections
-
         self.loop = loop  # what runs a batch (the execution layer's study loop)
         self.plan = plan
-        self.base = run_sections(plan.config)
+        self.base = plan.runs.base  # the study's run sections
         self.spec = spec
         self.stats = {"computed": 0, "cached": 0, "failed": 0, "runs": 0}
 

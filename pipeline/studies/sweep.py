@@ -118,13 +118,13 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
                     "study.cases or in study.sweep, not both)"
                 )
     count = len(cases) * math.prod(len(v) for v in axes.values())
-    given = study.get("cases") or []
-    source = (
-        " and ".join(
-            [*(["study.sweep"] if axes else []), *(["study.cases"] if len(given) > 1 else [])]
+    source, fewer = "study.sweep", "sweep fewer values"  # what gives the runs, and the remedy
+    if len(cases) > 1:
+        source, fewer = (
+            ("study.sweep and study.cases", "fewer values or cases")
+            if axes
+            else ("study.cases", "fewer cases")
         )
-        or "study.sweep"
-    )
     for kind in kinds_of(study):  # the study kinds it uses (pipeline.studies.STUDY_KINDS)
         spec = study[kind.name]
         size = kind.runs_per_case(spec)
@@ -133,7 +133,7 @@ def run_table(cfg: Mapping[str, Any], max_runs: int | None = None) -> RunTable:
             _refuse_beyond(count, max_runs, f"study.{kind.name}.n")
         cases = kind.cases(spec, base, cases, sweep_keys=axes)
         count = len(cases) * math.prod(len(v) for v in axes.values())
-    _refuse_beyond(count, max_runs, source)
+    _refuse_beyond(count, max_runs, source, fewer)
     swept = [*axes, *(k for k in case_keys(cases) if k not in axes)]
     if not isinstance(cases, CaseColumns):
         cases = [dict(c) for c in cases]
@@ -192,12 +192,11 @@ def unused_sections(table: RunTable) -> dict[str, str]:
     return dict.fromkeys(SIMULATION_ONLY, f"release.mode={mode}")
 
 
-def _refuse_beyond(count: int, max_runs: int | None, source: str = "study.sweep") -> None:
-    """One line naming what sets the count (the sweep, or a sampled study's size)."""
+def _refuse_beyond(count: int, max_runs: int | None, source: str, fewer: str | None = None) -> None:
+    """One line naming what sets the count (the sweep, the cases, or a sampled study's size)
+    and what to do: ``fewer`` (default: a smaller ``source``), or raise the limit."""
     if max_runs is not None and count > max_runs:
-        fewer = {"study.sweep": "sweep fewer values", "study.cases": "fewer cases"}.get(
-            source, f"a smaller {source}" if " and " not in source else "fewer values or cases"
-        )
+        fewer = fewer or f"a smaller {source}"
         raise ConfigError(
             f"{source} gives {count:,} runs, more than study.max_runs={max_runs:,} "
             f"({fewer}, or raise study.max_runs)"
